@@ -1,0 +1,2 @@
+//! Generic batched MPPI (model-predictive path integral) control.
+#![warn(missing_docs)]

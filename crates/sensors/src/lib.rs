@@ -1,0 +1,39 @@
+//! Frame and state types, the PicoFlexx processing chain and the hardware boundary of membrane.
+//!
+//! Everything downstream of the hardware sees the types of this crate: [`DepthFrame`]s from the
+//! two ToF cameras inside the Soft Bubbles, [`WrenchSample`]s from the wrist F/T sensor, the grasp
+//! pose from the robot, and the [`MembraneState`] `s_t = (p_t, w_t, r_t)` of the paper built from
+//! them. Hardware is reached only through the traits [`DepthCamera`], [`WrenchSensor`] and
+//! [`Robot`], one per file, so a simulated backend, a replayed recording and a real driver are
+//! interchangeable.
+//!
+//! Units are SI throughout (metres, newtons, newton metres, radians, nanoseconds for stamps);
+//! names carry frames and units (`x_world_grasp`, `depth_m`).
+//!
+//! ```
+//! use membrane_sensors::{ActionBounds, GripperAction};
+//!
+//! let bounds = ActionBounds::drawing();
+//! let clamped = bounds.clamp(GripperAction::new(0.1, 0.0, 0.0, 0.0));
+//! assert_eq!(clamped.get().grasp_width_m, bounds.high.grasp_width_m);
+//! ```
+#![warn(missing_docs)]
+
+pub mod action;
+pub mod camera;
+pub mod error;
+pub mod frame;
+pub mod math;
+pub mod robot;
+pub mod state;
+pub mod wrench;
+pub mod wrench_sensor;
+
+pub use action::{ActionBounds, BoundedAction, GripperAction};
+pub use camera::DepthCamera;
+pub use error::{Error, Result};
+pub use frame::{CameraInfo, DeformationMap, DepthFrame};
+pub use robot::Robot;
+pub use state::MembraneState;
+pub use wrench::{Wrench, WrenchSample};
+pub use wrench_sensor::WrenchSensor;

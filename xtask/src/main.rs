@@ -1,0 +1,37 @@
+//! `cargo xtask`: project automation. Heavy logic lives in the library crates; this only parses
+//! arguments and calls them.
+
+mod bench;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// Project automation for membrane.
+#[derive(Parser)]
+#[command(name = "xtask")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the criterion benches of the workspace (or of one package).
+    Bench {
+        /// Only this package, e.g. `membrane-mppi`.
+        #[arg(long, short)]
+        package: Option<String>,
+    },
+}
+
+/// The workspace root, from this crate's manifest directory.
+pub fn project_root() -> PathBuf {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    dir.parent().unwrap_or(dir).to_path_buf()
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Bench { package } => bench::run(package.as_deref()),
+    }
+}
