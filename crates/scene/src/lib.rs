@@ -6,7 +6,9 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod gripper;
 pub mod tool;
 
 pub use error::{Error, Result};
+pub use gripper::{BubbleGeometry, GripperModel, Side};
 pub use tool::{MarkerTip, Split, ToolKind, ToolModel, ToolShape};

@@ -15,7 +15,9 @@ pub enum Error {
         got: usize,
     },
     /// Two inputs that must have the same shape do not.
-    #[error("{what}: shape {got_width}x{got_height} does not match {expected_width}x{expected_height}")]
+    #[error(
+        "{what}: shape {got_width}x{got_height} does not match {expected_width}x{expected_height}"
+    )]
     ShapeMismatch {
         /// What was compared.
         what: String,

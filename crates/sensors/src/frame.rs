@@ -130,7 +130,11 @@ impl CameraInfo {
 
     /// The unnormalised ray through pixel `(u, v)` with z = 1 (distortion ignored).
     pub fn ray(&self, u: f64, v: f64) -> Vector3 {
-        Vector3::new((u - self.cx()) / self.fx(), (v - self.cy()) / self.fy(), 1.0)
+        Vector3::new(
+            (u - self.cx()) / self.fx(),
+            (v - self.cy()) / self.fy(),
+            1.0,
+        )
     }
 
     /// Deprojects pixel `(u, v)` with z-depth `depth_m` to a point in the optical frame.

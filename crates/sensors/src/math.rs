@@ -25,7 +25,10 @@ pub fn pose_to_vector6(pose: &Pose3) -> Vector6 {
 
 /// Inverse of [`pose_to_vector6`].
 pub fn pose_from_vector6(v: &Vector6) -> Pose3 {
-    Pose3::new(Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]))
+    Pose3::new(
+        Vector3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
 }
 
 /// A pose in the grasp frame's y-z plane: translation `(0, y, z)` and rotation `theta` about x.
