@@ -7,8 +7,20 @@
 //! long semi-axis lies along grasp z. Its ToF camera sits on the footprint frame's -z axis,
 //! looking along +z, with image columns (optical x) along grasp z.
 
+use std::path::Path;
+
 use membrane_sensors::math::{Matrix3, Pose3, UnitQuat, Vector3};
 use serde::{Deserialize, Serialize};
+
+use crate::Result;
+use crate::urdf::{Source, read_text};
+
+/// Link names the gripper URDF must have (see `assets/urdf/gripper.urdf`).
+pub const GRASP_FRAME: &str = "grasp_frame";
+/// The wrist F/T sensor frame.
+pub const FT_FRAME: &str = "ft_sensor";
+/// Footprint frame link of each bubble, by [`Side::index`].
+pub const FOOTPRINT_FRAMES: [&str; 2] = ["left_bubble_footprint", "right_bubble_footprint"];
 
 /// Which finger.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -85,6 +97,149 @@ impl GripperModel {
         }
     }
 
+    /// Loads the gripper from a URDF file (the shipped one is `assets/urdf/gripper.urdf`).
+    ///
+    /// Frames come from the joint tree: links [`GRASP_FRAME`], [`FT_FRAME`],
+    /// [`FOOTPRINT_FRAMES`] and the camera optical frames of [`Side::camera_frame_id`]; the
+    /// footprints must follow this module's frame convention at zero joint position, each camera
+    /// on its footprint's axis with parallel axes. The `<membrane:bubble>` element gives the
+    /// rest shape, `<membrane:gripper>` the finger joint and the width-to-gap mapping (the
+    /// finger joints move each footprint along its +z by [`Self::finger_joint_m`]).
+    pub fn from_urdf(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = read_text(path)?;
+        let src = Source::parse(path, &text)?;
+        let bubble_el = src.ext_one("bubble")?;
+        let bubble = BubbleGeometry {
+            semi_axis_long_m: bubble_el.f64_in("semi_axis_long", 0.0, 1.0, true)?,
+            semi_axis_short_m: bubble_el.f64_in("semi_axis_short", 0.0, 1.0, true)?,
+            apex_height_m: bubble_el.f64_in("apex_height", 0.0, 1.0, true)?,
+            camera_depth_m: 0.0,
+        };
+        let gripper_el = src.ext_one("gripper")?;
+        let apex_gap_per_width = gripper_el.f64("apex_gap_per_width")?;
+        let finger = gripper_el.str("finger_joint")?;
+        let finger_joint = src.joint(finger)?;
+        if finger_joint.joint_type != urdf_rs::JointType::Prismatic
+            || (Vector3::from(finger_joint.axis.xyz.0) - Vector3::z()).norm() > 1e-9
+        {
+            return Err(src.error_at(
+                "joint",
+                Some(finger),
+                "the finger joint must be prismatic with axis \"0 0 1\" (the footprint normal)",
+            ));
+        }
+        let poses = src.link_poses(&|_| 0.0)?;
+        let pose = |link: &str| {
+            poses.get(link).copied().ok_or_else(|| {
+                let mut known: Vec<_> = poses.keys().map(String::as_str).collect();
+                known.sort_unstable();
+                src.error_at(
+                    "robot",
+                    None,
+                    format!("no link {link:?}; links: {}", known.join(", ")),
+                )
+            })
+        };
+        let x_root_grasp = pose(GRASP_FRAME)?;
+        let x_grasp_ft = x_root_grasp.inverse() * pose(FT_FRAME)?;
+        let nominal = Self {
+            x_grasp_ft,
+            bubble,
+            apex_gap_at_zero_width_m: 0.0,
+            apex_gap_per_width,
+        };
+        let mut gaps = [0.0; 2];
+        let mut depths = [0.0; 2];
+        for side in Side::BOTH {
+            let footprint = FOOTPRINT_FRAMES[side.index()];
+            let x_grasp_fp = x_root_grasp.inverse() * pose(footprint)?;
+            // The convention's footprint at zero gap, to compare rotation and axis.
+            let expected = nominal.x_grasp_footprint(side, 0.0);
+            let offset = x_grasp_fp.translation.vector;
+            if x_grasp_fp.rotation.angle_to(&expected.rotation) > 1e-6
+                || offset.y.abs() > 1e-9
+                || offset.z.abs() > 1e-9
+            {
+                return Err(src.error_at(
+                    "link",
+                    Some(footprint),
+                    "footprint frame does not follow the convention (on the grasp x axis, z \
+                     towards the other finger, x along grasp z)",
+                ));
+            }
+            gaps[side.index()] = 2.0 * (offset.x.abs() - bubble.apex_height_m);
+            let camera = side.camera_frame_id();
+            let x_fp_cam = pose(footprint)?.inverse() * pose(camera)?;
+            let t = x_fp_cam.translation.vector;
+            if x_fp_cam.rotation.angle() > 1e-6
+                || t.x.abs() > 1e-9
+                || t.y.abs() > 1e-9
+                || t.z >= 0.0
+            {
+                return Err(src.error_at(
+                    "link",
+                    Some(camera),
+                    "camera optical frame must sit on its footprint's -z axis with parallel axes",
+                ));
+            }
+            depths[side.index()] = -t.z;
+        }
+        if (gaps[0] - gaps[1]).abs() > 1e-9 || (depths[0] - depths[1]).abs() > 1e-9 {
+            return Err(src.error_at(
+                "robot",
+                None,
+                format!(
+                    "the two fingers are not symmetric (apex gaps {gaps:?} m, camera depths \
+                     {depths:?} m)"
+                ),
+            ));
+        }
+        let right = src
+            .robot
+            .joints
+            .iter()
+            .find(|j| j.child.link == FOOTPRINT_FRAMES[1]);
+        let left = src
+            .robot
+            .joints
+            .iter()
+            .find(|j| j.child.link == FOOTPRINT_FRAMES[0]);
+        for j in [left, right].into_iter().flatten() {
+            let mimics = j.mimic.as_ref().is_some_and(|m| {
+                m.joint == finger
+                    && m.multiplier.unwrap_or(1.0) == 1.0
+                    && m.offset.unwrap_or(0.0) == 0.0
+            });
+            if j.name != finger && !mimics {
+                return Err(src.error_at(
+                    "joint",
+                    Some(&j.name),
+                    format!("must be {finger:?} or mimic it with multiplier 1 and offset 0"),
+                ));
+            }
+        }
+        Ok(Self {
+            bubble: BubbleGeometry {
+                camera_depth_m: depths[0],
+                ..bubble
+            },
+            apex_gap_at_zero_width_m: gaps[0],
+            ..nominal
+        })
+    }
+
+    /// Loads the shipped gripper, `assets/urdf/gripper.urdf` (see [`crate::assets_dir`]).
+    pub fn load_default() -> Result<Self> {
+        Self::from_urdf(crate::assets_dir().join("urdf/gripper.urdf"))
+    }
+
+    /// Position of the finger joints for a commanded grasp width, metres: how far each
+    /// footprint moves along its +z (towards the other finger) from its place at zero width.
+    pub fn finger_joint_m(&self, grasp_width_m: f64) -> f64 {
+        -0.5 * self.apex_gap_per_width * grasp_width_m
+    }
+
     /// Distance between the undeformed apexes for a commanded grasp width, metres.
     /// Negative values mean the rest shapes would overlap (the tool holds them apart).
     pub fn apex_gap_m(&self, grasp_width_m: f64) -> f64 {
@@ -116,6 +271,104 @@ impl GripperModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn close(a: &Pose3, b: &Pose3, tol: f64) -> bool {
+        (a.translation.vector - b.translation.vector).norm() < tol
+            && a.rotation.angle_to(&b.rotation) < tol
+    }
+
+    #[test]
+    fn shipped_urdf_is_the_nominal_gripper() {
+        let g = GripperModel::load_default().unwrap();
+        let n = GripperModel::soft_bubble();
+        assert!(close(&g.x_grasp_ft, &n.x_grasp_ft, 1e-12));
+        for (a, b) in [
+            (g.bubble.semi_axis_long_m, n.bubble.semi_axis_long_m),
+            (g.bubble.semi_axis_short_m, n.bubble.semi_axis_short_m),
+            (g.bubble.apex_height_m, n.bubble.apex_height_m),
+            (g.bubble.camera_depth_m, n.bubble.camera_depth_m),
+            (g.apex_gap_at_zero_width_m, n.apex_gap_at_zero_width_m),
+            (g.apex_gap_per_width, n.apex_gap_per_width),
+        ] {
+            assert!((a - b).abs() < 1e-12, "{a} != {b}");
+        }
+    }
+
+    #[test]
+    fn camera_extrinsics_follow_the_urdf_joints_at_every_width() {
+        let path = crate::assets_dir().join("urdf/gripper.urdf");
+        let text = read_text(&path).unwrap();
+        let src = Source::parse(&path, &text).unwrap();
+        let g = GripperModel::from_urdf(&path).unwrap();
+        for width in [-0.01, 0.0, 0.012, 0.025, 0.04] {
+            let q = g.finger_joint_m(width);
+            let poses = src
+                .link_poses(&|j| if j == "left_finger_joint" { q } else { 0.0 })
+                .unwrap();
+            let x_root_grasp = poses[GRASP_FRAME];
+            for side in Side::BOTH {
+                let x_grasp_cam = x_root_grasp.inverse() * poses[side.camera_frame_id()];
+                let model = g.x_grasp_camera(side, width);
+                assert!(
+                    close(&x_grasp_cam, &model, 1e-9),
+                    "{side:?} at {width}: urdf {x_grasp_cam} vs model {model}"
+                );
+                let x_grasp_fp = x_root_grasp.inverse() * poses[FOOTPRINT_FRAMES[side.index()]];
+                assert!(close(&x_grasp_fp, &g.x_grasp_footprint(side, width), 1e-9));
+            }
+        }
+    }
+
+    #[test]
+    fn bad_gripper_urdfs_name_file_and_element() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = read_text(&crate::assets_dir().join("urdf/gripper.urdf")).unwrap();
+        let cases = [
+            (
+                good.replace("apex_height=\"0.025\"", "apex_heigth=\"0.025\""),
+                "membrane:bubble",
+                "unknown attribute \"apex_heigth\"; known attributes: semi_axis_long",
+            ),
+            (
+                good.replace("semi_axis_short=\"0.030\"", "semi_axis_short=\"-1\""),
+                "membrane:bubble",
+                "out of range",
+            ),
+            (
+                good.replace(
+                    "<membrane:gripper finger_joint=\"left_finger_joint\"",
+                    "<membrane:gripper finger_joint=\"left_joint\"",
+                ),
+                "robot",
+                "no joint \"left_joint\"; joints: ft_sensor_joint",
+            ),
+            (
+                good.replace(
+                    "<origin xyz=\"0 0 -0.08\" rpy=\"0 0 0\"/>",
+                    "<origin xyz=\"0 0.01 -0.08\"/>",
+                ),
+                "link name=\"pico_flexx_left_optical_frame\"",
+                "camera optical frame must sit",
+            ),
+            (
+                good.replace(
+                    "<mimic joint=\"left_finger_joint\" multiplier=\"1\"",
+                    "<mimic joint=\"left_finger_joint\" multiplier=\"2\"",
+                ),
+                "joint name=\"right_finger_joint\"",
+                "mimic it",
+            ),
+            (good.replace("</robot>", ""), "", "malformed xml"),
+        ];
+        for (i, (text, element, reason)) in cases.iter().enumerate() {
+            let path = dir.path().join(format!("bad{i}.urdf"));
+            std::fs::write(&path, text).unwrap();
+            let e = GripperModel::from_urdf(&path).unwrap_err().to_string();
+            assert!(e.contains(&format!("bad{i}.urdf")), "{e}");
+            assert!(e.contains(element), "case {i}: {e}");
+            assert!(e.contains(reason), "case {i}: {e}");
+        }
+    }
 
     #[test]
     fn cameras_look_at_each_other() {
