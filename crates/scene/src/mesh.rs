@@ -191,6 +191,18 @@ impl Mesh {
             .sum()
     }
 
+    /// Signed enclosed volume (divergence theorem): positive for a closed mesh with outward
+    /// winding, in the mesh's units cubed.
+    pub fn signed_volume(&self) -> f64 {
+        self.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| self.vertices[i as usize].coords);
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum()
+    }
+
     fn triangle_normal(&self, t: &[u32; 3]) -> Vector3 {
         let [a, b, c] = t.map(|i| self.vertices[i as usize]);
         (b - a).cross(&(c - a))

@@ -223,7 +223,7 @@ impl ToolModel {
             })
             .collect();
         let total = cdf.last().copied().unwrap_or(0.0);
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(Error::InvalidParameter {
                 field: format!("{}: shapes", self.name),
                 reason: "the shapes have no surface area".into(),
@@ -250,8 +250,8 @@ impl ToolModel {
                     return false;
                 }
                 let q = s.x_tool_shape.inverse_transform_point(&p);
-                let proj = s.shape.project_local_point(&q, false);
-                proj.is_inside && (proj.point - q).norm() > INSIDE_TOL_M
+                s.shape.contains_local_point(&q)
+                    && (s.shape.project_local_point(&q, false).point - q).norm() > INSIDE_TOL_M
             });
             if !buried {
                 points.push(p);
@@ -269,7 +269,8 @@ impl ToolModel {
             let q = s.x_tool_shape.inverse_transform_point(p_tool);
             let proj = s.shape.project_local_point(&q, false);
             best = best.min((proj.point - q).norm());
-            inside |= proj.is_inside;
+            // `contains_local_point` uses a mesh's pseudo-normals; the projection's flag does not.
+            inside |= s.shape.contains_local_point(&q);
         }
         (best, inside)
     }
@@ -341,6 +342,17 @@ fn shape_from_urdf(
             let mesh = Mesh::read(&file)
                 .map_err(|e| src.error_at("mesh", Some(filename), e.to_string()))?
                 .scaled(scale);
+            let volume = mesh.signed_volume();
+            if volume.is_nan() || volume <= 0.0 {
+                return Err(src.error_at(
+                    "mesh",
+                    Some(filename),
+                    format!(
+                        "the mesh must be closed with outward-facing triangles (counter-clockwise \
+                         seen from outside); its signed volume is {volume:e} m^3"
+                    ),
+                ));
+            }
             let flags = TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES;
             let shape = SharedShape::trimesh_with_flags(mesh.vertices, mesh.triangles, flags)
                 .map_err(|e| src.error_at("mesh", Some(filename), format!("bad mesh: {e:?}")))?;
