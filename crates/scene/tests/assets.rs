@@ -205,3 +205,30 @@ fn gripper_and_surfaces_load() {
     let e = Surface::load("floor").unwrap_err().to_string();
     assert!(e.contains("floor.urdf") && e.contains("cannot read"), "{e}");
 }
+
+#[test]
+fn the_asset_catalogue_doc_lists_every_tool() {
+    let doc = std::fs::read_to_string(membrane_scene::assets_dir().join("../docs/assets.md"))
+        .expect("docs/assets.md");
+    for t in catalogue().tools() {
+        let row = doc
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{}` |", t.name)))
+            .unwrap_or_else(|| panic!("docs/assets.md has no row for {}", t.name));
+        let kind = if t.kind == ToolKind::Marker {
+            "marker"
+        } else {
+            "pivot"
+        };
+        let split = if t.split == Split::Train {
+            "train"
+        } else {
+            "test"
+        };
+        assert!(row.contains(&format!("| {kind} | {split} |")), "{row}");
+        assert!(
+            row.contains(&format!("| {} |", t.mass_kg * 1000.0)),
+            "{row}: mass"
+        );
+    }
+}
