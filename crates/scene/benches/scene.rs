@@ -1,4 +1,6 @@
 //! Loading costs: the whole tool catalogue, one tool's surface sampling, the gripper.
+// criterion_group! generates an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use membrane_scene::{Catalogue, GripperModel};

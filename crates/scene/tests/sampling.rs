@@ -167,3 +167,59 @@ fn overlapping_parts_keep_only_the_outer_surface() {
     assert!(t.points_tool.iter().any(|p| p.z > 0.045));
     assert!(t.points_tool.iter().any(|p| p.z < -0.045));
 }
+
+mod property {
+    use membrane_scene::{Split, ToolKind, ToolModel, ToolShape};
+    use membrane_sensors::math::{Point3, Pose3, Vector3};
+    use parry3d_f64::shape::SharedShape;
+    use proptest::prelude::*;
+
+    fn one_shape_tool(shape: SharedShape, x_tool_shape: Pose3) -> ToolModel {
+        ToolModel {
+            name: "prop".into(),
+            kind: ToolKind::Pivot,
+            split: Split::Train,
+            shapes: vec![ToolShape {
+                x_tool_shape,
+                shape,
+            }],
+            mass_kg: 0.05,
+            com_tool: Point3::origin(),
+            friction_membrane: 0.5,
+            friction_environment: 0.5,
+            length_m: 0.1,
+            radius_m: 0.01,
+            marker: None,
+            points_tool: Vec::new(),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Points sampled from any primitive in any pose lie on its surface.
+        #[test]
+        fn samples_lie_on_any_primitive(
+            kind in 0usize..4,
+            a in 0.002f64..0.05,
+            b in 0.002f64..0.05,
+            c in 0.002f64..0.05,
+            rot in prop::array::uniform3(-3.0f64..3.0),
+            seed in any::<u64>(),
+        ) {
+            let shape = match kind {
+                0 => SharedShape::ball(a),
+                1 => SharedShape::cuboid(a, b, c),
+                2 => SharedShape::cylinder(a, b),
+                _ => SharedShape::capsule_y(a, b),
+            };
+            let pose = Pose3::new(Vector3::new(c, -a, b), Vector3::from(rot));
+            let tool = one_shape_tool(shape, pose);
+            let points = tool.sample_surface_points(64, seed).unwrap();
+            prop_assert_eq!(points.len(), 64);
+            for p in &points {
+                prop_assert!(tool.distance_to_surface_m(p).0 < 1e-9);
+            }
+        }
+    }
+}
