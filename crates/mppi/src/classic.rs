@@ -1,0 +1,136 @@
+//! The classic pendulum swing-up, as a reference system for checks, examples and benches.
+//!
+//! Gym's `Pendulum-v0` dynamics as pytorch_mppi's own pendulum test writes them: `g = 10`,
+//! `m = 1`, `l = 1`, `dt = 0.05 s`, torque clamped to 2 N m, angular velocity clamped to 8 rad/s
+//! after the angle update. The angle `theta` is 0 upright and pi hanging.
+
+use std::f64::consts::{PI, TAU};
+
+use crate::batch::{Batch, BatchMut};
+use crate::error::Result;
+use crate::model::{Dynamics, RunningCost};
+
+/// Wraps an angle into `[-pi, pi)` (gym's `angle_normalize`).
+#[inline]
+pub fn angle_normalize(theta_rad: f64) -> f64 {
+    // Python's floored modulo, without a libm fmod call.
+    let x = theta_rad + PI;
+    x - TAU * (x / TAU).floor() - PI
+}
+
+/// The gym pendulum; state `[theta_rad, theta_dot_rad_s]`, action `[torque_n_m]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pendulum {
+    /// Gravity, m/s^2.
+    pub g_m_s2: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Length, m.
+    pub length_m: f64,
+    /// Time step, s.
+    pub dt_s: f64,
+    /// Torque limit, N m (the action is clamped to it).
+    pub max_torque_n_m: f64,
+    /// Angular velocity limit, rad/s.
+    pub max_speed_rad_s: f64,
+}
+
+impl Default for Pendulum {
+    fn default() -> Self {
+        Self {
+            g_m_s2: 10.0,
+            mass_kg: 1.0,
+            length_m: 1.0,
+            dt_s: 0.05,
+            max_torque_n_m: 2.0,
+            max_speed_rad_s: 8.0,
+        }
+    }
+}
+
+impl Pendulum {
+    /// One step of one pendulum: the next `[theta_rad, theta_dot_rad_s]`.
+    #[inline]
+    pub fn step_one(&self, state: &[f64], torque_n_m: f64) -> [f64; 2] {
+        let (th, thdot) = (state[0], state[1]);
+        let u = torque_n_m.clamp(-self.max_torque_n_m, self.max_torque_n_m);
+        let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
+        let new_thdot =
+            thdot + (-3.0 * g / (2.0 * l) * (th + PI).sin() + 3.0 / (m * l * l) * u) * dt;
+        let new_th = th + new_thdot * dt;
+        [
+            new_th,
+            new_thdot.clamp(-self.max_speed_rad_s, self.max_speed_rad_s),
+        ]
+    }
+}
+
+impl Dynamics for Pendulum {
+    fn step(
+        &mut self,
+        states: Batch<'_>,
+        actions: Batch<'_>,
+        _t: usize,
+        mut next_states: BatchMut<'_>,
+    ) -> Result<()> {
+        for ((x, u), next) in states
+            .rows()
+            .zip(actions.rows())
+            .zip(next_states.rows_mut())
+        {
+            next.copy_from_slice(&self.step_one(x, u[0]));
+        }
+        Ok(())
+    }
+}
+
+/// The swing-up cost `angle_normalize(theta)^2 + 0.1 theta_dot^2` (no action cost).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PendulumCost;
+
+impl PendulumCost {
+    /// The cost of one state `[theta_rad, theta_dot_rad_s]`.
+    #[inline]
+    pub fn of(state: &[f64]) -> f64 {
+        angle_normalize(state[0]).powi(2) + 0.1 * state[1].powi(2)
+    }
+}
+
+impl RunningCost for PendulumCost {
+    fn cost(
+        &mut self,
+        states: Batch<'_>,
+        _actions: Batch<'_>,
+        _t: usize,
+        costs: &mut [f64],
+    ) -> Result<()> {
+        for (c, x) in costs.iter_mut().zip(states.rows()) {
+            *c = Self::of(x);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angle_normalize_matches_floored_modulo() {
+        for x in [-7.0, -PI, -1.0, 0.0, 1.0, PI, 4.0, 20.0] {
+            let want = (x + PI).rem_euclid(TAU) - PI;
+            assert!((angle_normalize(x) - want).abs() < 1e-12, "{x}");
+        }
+    }
+
+    #[test]
+    fn pendulum_falls_from_near_upright() {
+        let p = Pendulum::default();
+        let mut x = [0.1, 0.0];
+        for _ in 0..20 {
+            x = p.step_one(&x, 0.0);
+        }
+        assert!(x[0] > 0.2, "gravity pulls it away from upright: {x:?}");
+        assert!(p.step_one(&[0.0, 100.0], 0.0)[1] <= 8.0);
+    }
+}
