@@ -201,7 +201,8 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
 
     /// Back to the initial nominal sequence: `initial_nominal` if one was configured, else a
     /// fresh draw from the noise distribution (smooth variant: zeros), as pytorch_mppi does.
-    /// The random generator is not reseeded.
+    /// After [`Mppi::change_horizon`] the initial sequence is the configured one resized the
+    /// same way as the nominal one. The random generator is not reseeded.
     pub fn reset(&mut self) {
         let smooth = self.config.smooth.is_some();
         if smooth {
