@@ -5,7 +5,7 @@
 use std::f64::consts::PI;
 use std::hint::black_box;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_main};
 use membrane_mppi::classic::{Pendulum, PendulumCost};
 use membrane_mppi::{
     Batch, BatchMut, Bounds, Covariance, Dynamics, Mppi, MppiConfig, Result, RunningCost,
@@ -76,5 +76,8 @@ fn benches(c: &mut Criterion) {
     pendulum(c, 1000);
 }
 
-criterion_group!(mppi_benches, benches);
-criterion_main!(mppi_benches);
+/// A private module, so that the `pub fn` that `criterion_group!` writes needs no docs.
+mod group {
+    criterion::criterion_group!(mppi_benches, super::benches);
+}
+criterion_main!(group::mppi_benches);

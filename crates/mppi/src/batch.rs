@@ -29,7 +29,7 @@ impl<'a> Batch<'a> {
     ///
     /// Fails if `dim` is zero or does not divide `data.len()`.
     pub fn from_flat(data: &'a [f64], dim: usize) -> Result<Self> {
-        let n_rows = if dim == 0 { 0 } else { data.len() / dim };
+        let n_rows = data.len().checked_div(dim).unwrap_or(0);
         Self::new(data, n_rows, dim)
     }
 

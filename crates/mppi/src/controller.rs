@@ -879,3 +879,100 @@ fn validate(c: &MppiConfig) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::batch::BatchBuf;
+    use crate::noise::Covariance;
+
+    struct Still;
+    impl Dynamics for Still {
+        fn step(
+            &mut self,
+            x: Batch<'_>,
+            _: Batch<'_>,
+            _: usize,
+            mut n: BatchMut<'_>,
+        ) -> Result<()> {
+            n.as_mut_slice().copy_from_slice(x.as_slice());
+            Ok(())
+        }
+    }
+    struct Zero;
+    impl RunningCost for Zero {
+        fn cost(&mut self, _: Batch<'_>, _: Batch<'_>, _: usize, _: &mut [f64]) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    fn full_covariance_mppi(num_samples: usize, horizon: usize) -> Mppi<Still, Zero> {
+        let sigma = Covariance::full(2, &[2.0, 0.6, 0.6, 0.5]).unwrap();
+        let config = MppiConfig {
+            num_samples,
+            horizon,
+            noise_mu: Some(vec![0.3, -0.2]),
+            initial_nominal: Some(BatchBuf::new([1.0, -2.0].repeat(horizon), horizon, 2).unwrap()),
+            seed: 5,
+            ..MppiConfig::new(1, sigma)
+        };
+        Mppi::new(config, Still, Zero).unwrap()
+    }
+
+    #[test]
+    fn noise_has_the_configured_mean_and_full_covariance() {
+        let n = 40_000;
+        let mut mppi = full_covariance_mppi(n, 1);
+        mppi.sample_perturbations();
+        let e = &mppi.noise;
+        let mean = |i: usize| (0..n).map(|k| e[2 * k + i]).sum::<f64>() / n as f64;
+        let (m0, m1) = (mean(0), mean(1));
+        assert!(
+            (m0 - 0.3).abs() < 0.03 && (m1 + 0.2).abs() < 0.02,
+            "mean {m0} {m1}"
+        );
+        let cov = |i: usize, j: usize| {
+            let mi = [m0, m1][i];
+            let mj = [m0, m1][j];
+            (0..n)
+                .map(|k| (e[2 * k + i] - mi) * (e[2 * k + j] - mj))
+                .sum::<f64>()
+                / n as f64
+        };
+        for (i, j, want) in [(0, 0, 2.0), (0, 1, 0.6), (1, 1, 0.5)] {
+            let got = cov(i, j);
+            assert!(
+                (got - want).abs() < 0.05 * want.max(1.0),
+                "cov({i},{j}) {got}"
+            );
+        }
+    }
+
+    #[test]
+    fn action_cost_is_lambda_u_sigma_inv_noise() {
+        for abs in [false, true] {
+            let mut mppi = full_covariance_mppi(4, 3);
+            mppi.config.lambda = 0.7;
+            mppi.config.noise_abs_cost = abs;
+            mppi.sample_perturbations();
+            mppi.action_costs();
+            let inv = mppi.config.noise_sigma.inverse().to_vec();
+            for k in 0..4 {
+                let mut want = 0.0;
+                for t in 0..3 {
+                    let u = &mppi.u[2 * t..2 * t + 2];
+                    let e: Vec<f64> = mppi.noise[(t * 4 + k) * 2..(t * 4 + k) * 2 + 2]
+                        .iter()
+                        .map(|v| if abs { v.abs() } else { *v })
+                        .collect();
+                    for i in 0..2 {
+                        for j in 0..2 {
+                            want += 0.7 * e[i] * inv[i * 2 + j] * u[j];
+                        }
+                    }
+                }
+                assert!((mppi.cost_total[k] - want).abs() < 1e-12, "sample {k}");
+            }
+        }
+    }
+}

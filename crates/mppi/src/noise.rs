@@ -42,8 +42,9 @@ impl Covariance {
             for col in (row + 1)..dim {
                 let (a, b) = (matrix[row * dim + col], matrix[col * dim + row]);
                 let scale = a.abs().max(b.abs()).max(f64::MIN_POSITIVE);
+                let symmetric = (a - b).abs() <= SYMMETRY_TOLERANCE * scale;
                 // A NaN fails this test too.
-                if !((a - b).abs() <= SYMMETRY_TOLERANCE * scale) {
+                if !symmetric {
                     return Err(MppiError::NotSymmetric {
                         row,
                         col,
@@ -198,7 +199,9 @@ impl Bounds {
             });
         }
         for (dim, (lo, hi)) in min.iter().zip(&max).enumerate() {
-            if !(lo <= hi) {
+            let ordered = lo <= hi;
+            // A NaN fails this test too.
+            if !ordered {
                 return Err(MppiError::InvalidBounds {
                     dim,
                     min: *lo,
