@@ -15,7 +15,18 @@ use crate::model::{Dynamics, RunningCost};
 pub fn angle_normalize(theta_rad: f64) -> f64 {
     // Python's floored modulo, without a libm fmod call.
     let x = theta_rad + PI;
-    x - TAU * (x / TAU).floor() - PI
+    x - TAU * floor(x / TAU) - PI
+}
+
+/// `y.floor()`, by truncation where that is exact (a libm call on baseline x86-64 otherwise).
+#[inline]
+fn floor(y: f64) -> f64 {
+    if y.abs() < 4.5e15 {
+        let t = y as i64 as f64;
+        if t > y { t - 1.0 } else { t }
+    } else {
+        y.floor()
+    }
 }
 
 /// The gym pendulum; state `[theta_rad, theta_dot_rad_s]`, action `[torque_n_m]`.
@@ -73,12 +84,14 @@ impl Dynamics for Pendulum {
         _t: usize,
         mut next_states: BatchMut<'_>,
     ) -> Result<()> {
-        for ((x, u), next) in states
-            .rows()
-            .zip(actions.rows())
-            .zip(next_states.rows_mut())
-        {
-            next.copy_from_slice(&self.step_one(x, u[0]));
+        // Fixed-size chunks rather than `rows()`, so the loop knows nx = 2 and nu = 1.
+        let rows = states
+            .as_slice()
+            .chunks_exact(2)
+            .zip(actions.as_slice().iter().step_by(actions.dim()))
+            .zip(next_states.as_mut_slice().chunks_exact_mut(2));
+        for ((x, u), next) in rows {
+            next.copy_from_slice(&self.step_one(x, *u));
         }
         Ok(())
     }
@@ -104,7 +117,7 @@ impl RunningCost for PendulumCost {
         _t: usize,
         costs: &mut [f64],
     ) -> Result<()> {
-        for (c, x) in costs.iter_mut().zip(states.rows()) {
+        for (c, x) in costs.iter_mut().zip(states.as_slice().chunks_exact(2)) {
             *c = Self::of(x);
         }
         Ok(())

@@ -9,6 +9,35 @@ use crate::config::MppiConfig;
 use crate::error::{MppiError, Result};
 use crate::model::{Dynamics, NoTerminalCost, RunningCost, TerminalCost};
 
+/// Runs `$body` with `$n` bound to the action dimension, as a constant for the common small
+/// dimensions so that the row loops inside unroll.
+macro_rules! with_nu {
+    ($nu:expr, $n:ident => $body:expr) => {
+        match $nu {
+            1 => {
+                let $n = 1;
+                $body
+            }
+            2 => {
+                let $n = 2;
+                $body
+            }
+            3 => {
+                let $n = 3;
+                $body
+            }
+            4 => {
+                let $n = 4;
+                $body
+            }
+            other => {
+                let $n = other;
+                $body
+            }
+        }
+    };
+}
+
 /// The state a command starts from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum InitialState<'a> {
@@ -80,7 +109,17 @@ pub struct Mppi<D, C, F = NoTerminalCost> {
     weights: Vec<f64>,
     sigma_inv_u: Vec<f64>,
     z: Vec<f64>,
-    eps: Vec<f64>,
+    /// Per-dimension parameters repeated K times (K x nu): derivative (or action) bounds,
+    /// action bounds of the smooth variant, noise mean and standard deviation (diagonal
+    /// covariance), and scratch for U_t and a_t repeated.
+    lo_rep: Vec<f64>,
+    hi_rep: Vec<f64>,
+    alo_rep: Vec<f64>,
+    ahi_rep: Vec<f64>,
+    mu_rep: Vec<f64>,
+    sd_rep: Vec<f64>,
+    u_rep: Vec<f64>,
+    a_rep: Vec<f64>,
 }
 
 impl<D: Dynamics, C: RunningCost> Mppi<D, C, NoTerminalCost> {
@@ -122,7 +161,14 @@ impl<D: Dynamics, C: RunningCost> Mppi<D, C, NoTerminalCost> {
             weights: Vec::new(),
             sigma_inv_u: Vec::new(),
             z: vec![0.0; nu],
-            eps: vec![0.0; nu],
+            lo_rep: Vec::new(),
+            hi_rep: Vec::new(),
+            alo_rep: Vec::new(),
+            ahi_rep: Vec::new(),
+            mu_rep: Vec::new(),
+            sd_rep: Vec::new(),
+            u_rep: Vec::new(),
+            a_rep: Vec::new(),
         };
         mppi.allocate();
         mppi.reset();
@@ -157,7 +203,14 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
             weights: self.weights,
             sigma_inv_u: self.sigma_inv_u,
             z: self.z,
-            eps: self.eps,
+            lo_rep: self.lo_rep,
+            hi_rep: self.hi_rep,
+            alo_rep: self.alo_rep,
+            ahi_rep: self.ahi_rep,
+            mu_rep: self.mu_rep,
+            sd_rep: self.sd_rep,
+            u_rep: self.u_rep,
+            a_rep: self.a_rep,
         }
     }
 
@@ -412,6 +465,23 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         resize(&mut self.cost_total, k);
         resize(&mut self.weights, k);
         resize(&mut self.sigma_inv_u, t * nu);
+        let (lo, hi) = bound_rows(self.config.u_bounds.as_ref(), nu);
+        let smooth_bounds = self
+            .config
+            .smooth
+            .as_ref()
+            .and_then(|s| s.action_bounds.as_ref());
+        let (alo, ahi) = bound_rows(smooth_bounds, nu);
+        let l = self.config.noise_sigma.cholesky_lower();
+        let sd: Vec<f64> = (0..nu).map(|i| l[i * nu + i]).collect();
+        self.lo_rep = lo.repeat(k);
+        self.hi_rep = hi.repeat(k);
+        self.alo_rep = alo.repeat(k);
+        self.ahi_rep = ahi.repeat(k);
+        self.mu_rep = self.mu.repeat(k);
+        self.sd_rep = sd.repeat(k);
+        resize(&mut self.u_rep, k * nu);
+        resize(&mut self.a_rep, k * nu);
     }
 
     fn check_state(&self, state: InitialState<'_>, rows: usize) -> Result<()> {
@@ -456,9 +526,11 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         self.sample_perturbations();
         self.action_costs();
 
-        // Actions as the models see them: scaled, repeated over the M rollouts.
+        // Actions as the models see them: scaled, repeated over the M rollouts (the sampled
+        // ones as they are when that changes nothing).
         let u_scale = self.config.u_scale;
-        for t in 0..horizon {
+        let direct = m_n == 1 && u_scale == 1.0;
+        for t in (0..horizon).filter(|_| !direct) {
             let src = &self.perturbed[t * k_n * nu..(t + 1) * k_n * nu];
             let dst = &mut self.scaled[t * mk * nu..(t + 1) * mk * nu];
             for rollout in dst.chunks_exact_mut(k_n * nu) {
@@ -475,7 +547,12 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         for t in 0..horizon {
             let (done, rest) = self.states.split_at_mut((t + 1) * mk * nx);
             let next = &mut rest[..mk * nx];
-            let actions = Batch::from_parts(&self.scaled[t * mk * nu..(t + 1) * mk * nu], mk, nu);
+            let model_actions = if direct {
+                &self.perturbed
+            } else {
+                &self.scaled
+            };
+            let actions = Batch::from_parts(&model_actions[t * mk * nu..(t + 1) * mk * nu], mk, nu);
             self.dynamics.step(
                 Batch::from_parts(&done[t * mk * nx..], mk, nx),
                 actions,
@@ -501,7 +578,16 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         self.step_cost.fill(0.0);
         self.terminal_cost.cost(
             Trajectories::from_parts(&self.states[mk * nx..], mk, horizon, nx),
-            Trajectories::from_parts(&self.scaled, mk, horizon, nu),
+            Trajectories::from_parts(
+                if direct {
+                    &self.perturbed
+                } else {
+                    &self.scaled
+                },
+                mk,
+                horizon,
+                nu,
+            ),
             &mut self.step_cost,
         )?;
         let inv_m = 1.0 / m_n as f64;
@@ -524,131 +610,140 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
     }
 
     /// Draws the noise, builds the clamped sampled actions and recomputes the noise from them.
+    ///
+    /// Flat passes over each step's K x nu block, with the per-dimension parameters repeated
+    /// K times, so the loops vectorise whatever nu is.
     fn sample_perturbations(&mut self) {
         let k_n = self.config.num_samples;
-        let horizon = self.config.horizon;
         let nu = self.nu;
+        let kn = k_n * nu;
+        for z in self.noise.iter_mut() {
+            *z = self.rng.sample(StandardNormal);
+        }
+        if self.config.noise_sigma.is_diagonal() {
+            for block in self.noise.chunks_exact_mut(kn) {
+                for ((e, m), s) in block.iter_mut().zip(&self.mu_rep).zip(&self.sd_rep) {
+                    *e = m + s * *e;
+                }
+            }
+        } else {
+            for row in self.noise.chunks_exact_mut(nu) {
+                self.config.noise_sigma.transform_in_place(&self.mu, row);
+            }
+        }
         let null = self.config.sample_null_action;
-        let mut noise = std::mem::take(&mut self.noise);
-        let mut eps = std::mem::take(&mut self.eps);
+        let blocks = self
+            .noise
+            .chunks_exact_mut(kn)
+            .zip(self.perturbed.chunks_exact_mut(kn));
         match &self.config.smooth {
             None => {
-                for t in 0..horizon {
-                    let u_t = &self.u[t * nu..(t + 1) * nu];
-                    for k in 0..k_n {
-                        let i0 = (t * k_n + k) * nu;
-                        for z in self.z.iter_mut() {
-                            *z = self.rng.sample(StandardNormal);
-                        }
-                        self.config
-                            .noise_sigma
-                            .transform(&self.mu, &self.z, &mut eps);
-                        let pa = &mut self.perturbed[i0..i0 + nu];
-                        if null && k == 0 {
-                            pa.fill(0.0);
-                        } else {
-                            for ((p, u), e) in pa.iter_mut().zip(u_t).zip(&eps) {
-                                *p = u + e;
-                            }
-                        }
-                        if let Some(b) = &self.config.u_bounds {
-                            b.clamp(pa);
-                        }
-                        for ((n, p), u) in noise[i0..i0 + nu].iter_mut().zip(&*pa).zip(u_t) {
-                            *n = p - u;
+                for ((e_t, p_t), u_t) in blocks.zip(self.u.chunks_exact(nu)) {
+                    repeat_row(u_t, &mut self.u_rep);
+                    let params = self.u_rep.iter().zip(self.lo_rep.iter().zip(&self.hi_rep));
+                    for ((e, p), (u, (lo, hi))) in e_t.iter_mut().zip(p_t.iter_mut()).zip(params) {
+                        let v = (u + *e).max(*lo).min(*hi);
+                        *p = v;
+                        *e = v - u;
+                    }
+                    if null {
+                        for i in 0..nu {
+                            let v = 0.0_f64.max(self.lo_rep[i]).min(self.hi_rep[i]);
+                            p_t[i] = v;
+                            e_t[i] = v - u_t[i];
                         }
                     }
                 }
             }
             Some(smooth) => {
                 let dt = smooth.delta_t;
-                for t in 0..horizon {
-                    let u_t = &self.u[t * nu..(t + 1) * nu];
-                    let a_t = &self.actions[t * nu..(t + 1) * nu];
-                    for k in 0..k_n {
-                        let i0 = (t * k_n + k) * nu;
-                        for z in self.z.iter_mut() {
-                            *z = self.rng.sample(StandardNormal);
-                        }
-                        self.config
-                            .noise_sigma
-                            .transform(&self.mu, &self.z, &mut eps);
+                let inv_dt = 1.0 / dt;
+                let steps = self.u.chunks_exact(nu).zip(self.actions.chunks_exact(nu));
+                for ((e_t, p_t), (u_t, a_t)) in blocks.zip(steps) {
+                    repeat_row(u_t, &mut self.u_rep);
+                    repeat_row(a_t, &mut self.a_rep);
+                    let derivative = self.lo_rep.iter().zip(&self.hi_rep);
+                    let action = self.alo_rep.iter().zip(&self.ahi_rep);
+                    let params = self
+                        .u_rep
+                        .iter()
+                        .zip(&self.a_rep)
+                        .zip(derivative.zip(action));
+                    for ((e, p), ((u, a), ((lo, hi), (alo, ahi)))) in
+                        e_t.iter_mut().zip(p_t.iter_mut()).zip(params)
+                    {
                         // The perturbed derivative, clamped to its bounds, integrated.
-                        for (e, u) in eps.iter_mut().zip(u_t) {
-                            *e += u;
-                        }
-                        if let Some(b) = &self.config.u_bounds {
-                            b.clamp(&mut eps);
-                        }
-                        let pa = &mut self.perturbed[i0..i0 + nu];
-                        if null && k == 0 {
-                            pa.fill(0.0);
-                        } else {
-                            for ((p, a), d) in pa.iter_mut().zip(a_t).zip(&eps) {
-                                *p = a + d * dt;
-                            }
-                        }
-                        if let Some(b) = &smooth.action_bounds {
-                            b.clamp(pa);
-                        }
-                        for (((n, p), a), u) in
-                            noise[i0..i0 + nu].iter_mut().zip(&*pa).zip(a_t).zip(u_t)
-                        {
-                            *n = (p - a) / dt - u;
+                        let d = (u + *e).max(*lo).min(*hi);
+                        let v = (a + d * dt).max(*alo).min(*ahi);
+                        *p = v;
+                        *e = (v - a) * inv_dt - u;
+                    }
+                    if null {
+                        for i in 0..nu {
+                            let v = 0.0_f64.max(self.alo_rep[i]).min(self.ahi_rep[i]);
+                            p_t[i] = v;
+                            e_t[i] = (v - a_t[i]) * inv_dt - u_t[i];
                         }
                     }
                 }
             }
         }
-        self.noise = noise;
-        self.eps = eps;
     }
 
     /// Writes the action cost `lambda sum_t U_t^T Sigma^-1 noise_t` of each sample into
     /// `cost_total` (with `|noise|` under `noise_abs_cost`), plus the smoothness cost.
     fn action_costs(&mut self) {
         let k_n = self.config.num_samples;
-        let horizon = self.config.horizon;
         let nu = self.nu;
+        let kn = k_n * nu;
         let lambda = self.config.lambda;
         let inv = self.config.noise_sigma.inverse();
-        for t in 0..horizon {
-            let u_t = &self.u[t * nu..(t + 1) * nu];
-            for i in 0..nu {
-                let row = &inv[i * nu..(i + 1) * nu];
-                let dot: f64 = row.iter().zip(u_t).map(|(a, b)| a * b).sum();
-                self.sigma_inv_u[t * nu + i] = lambda * dot;
+        for (w_t, u_t) in self
+            .sigma_inv_u
+            .chunks_exact_mut(nu)
+            .zip(self.u.chunks_exact(nu))
+        {
+            for (w, row) in w_t.iter_mut().zip(inv.chunks_exact(nu)) {
+                *w = lambda * row.iter().zip(u_t).map(|(a, b)| a * b).sum::<f64>();
             }
         }
         self.cost_total.fill(0.0);
         let abs = self.config.noise_abs_cost;
-        for t in 0..horizon {
-            let w = &self.sigma_inv_u[t * nu..(t + 1) * nu];
-            let noise_t = &self.noise[t * k_n * nu..(t + 1) * k_n * nu];
-            for (cost, e) in self.cost_total.iter_mut().zip(noise_t.chunks_exact(nu)) {
-                let dot: f64 = if abs {
-                    w.iter().zip(e).map(|(a, b)| a * b.abs()).sum()
+        for (w_t, e_t) in self
+            .sigma_inv_u
+            .chunks_exact(nu)
+            .zip(self.noise.chunks_exact(kn))
+        {
+            with_nu!(nu, n => {
+                let rows = self.cost_total.iter_mut().zip(e_t.chunks_exact(n));
+                if abs {
+                    for (c, e) in rows {
+                        *c += w_t.iter().zip(e).map(|(a, b)| a * b.abs()).sum::<f64>();
+                    }
                 } else {
-                    w.iter().zip(e).map(|(a, b)| a * b).sum()
-                };
-                *cost += dot;
-            }
+                    for (c, e) in rows {
+                        *c += w_t.iter().zip(e).map(|(a, b)| a * b).sum::<f64>();
+                    }
+                }
+            });
         }
         if let Some(smooth) = &self.config.smooth {
             let w = smooth.w_action_seq_cost;
-            let s = self.config.u_scale;
-            for t in 1..horizon {
-                let prev = &self.perturbed[(t - 1) * k_n * nu..t * k_n * nu];
-                let cur = &self.perturbed[t * k_n * nu..(t + 1) * k_n * nu];
-                for ((cost, p), c) in self
-                    .cost_total
-                    .iter_mut()
-                    .zip(prev.chunks_exact(nu))
-                    .zip(cur.chunks_exact(nu))
-                {
-                    let sq: f64 = p.iter().zip(c).map(|(a, b)| (s * (b - a)).powi(2)).sum();
-                    *cost += w * sq;
-                }
+            let s2 = self.config.u_scale * self.config.u_scale;
+            for t in 1..self.config.horizon {
+                let prev = &self.perturbed[(t - 1) * kn..t * kn];
+                let cur = &self.perturbed[t * kn..(t + 1) * kn];
+                with_nu!(nu, n => {
+                    for ((c, p), q) in self
+                        .cost_total
+                        .iter_mut()
+                        .zip(prev.chunks_exact(n))
+                        .zip(cur.chunks_exact(n))
+                    {
+                        let sq: f64 = p.iter().zip(q).map(|(a, b)| (b - a) * (b - a)).sum();
+                        *c += w * s2 * sq;
+                    }
+                });
             }
         }
     }
@@ -687,13 +782,18 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
     fn update_nominal(&mut self) {
         let k_n = self.config.num_samples;
         let nu = self.nu;
-        for (t, u_t) in self.u.chunks_exact_mut(nu).enumerate() {
-            let noise_t = &self.noise[t * k_n * nu..(t + 1) * k_n * nu];
-            for (w, e) in self.weights.iter().zip(noise_t.chunks_exact(nu)) {
-                for (u, n) in u_t.iter_mut().zip(e) {
-                    *u += w * n;
+        for (u_t, e_t) in self
+            .u
+            .chunks_exact_mut(nu)
+            .zip(self.noise.chunks_exact(k_n * nu))
+        {
+            with_nu!(nu, n => {
+                for (w, e) in self.weights.iter().zip(e_t.chunks_exact(n)) {
+                    for (u, x) in u_t.iter_mut().zip(e) {
+                        *u += w * x;
+                    }
                 }
-            }
+            });
         }
         // The update is a convex combination of clamped samples, so it lies within the bounds
         // up to rounding; the clamp removes the rounding.
@@ -727,6 +827,25 @@ impl<D, C, F> std::fmt::Debug for Mppi<D, C, F> {
             .field("nominal_u", &self.u)
             .field("nominal_actions", &self.actions)
             .finish_non_exhaustive()
+    }
+}
+
+/// Lower and upper bounds per dimension, infinite where there are none.
+fn bound_rows(bounds: Option<&crate::noise::Bounds>, nu: usize) -> (Vec<f64>, Vec<f64>) {
+    match bounds {
+        Some(b) => (b.min().to_vec(), b.max().to_vec()),
+        None => (vec![f64::NEG_INFINITY; nu], vec![f64::INFINITY; nu]),
+    }
+}
+
+/// Fills `out` with copies of `row`.
+fn repeat_row(row: &[f64], out: &mut [f64]) {
+    if let [v] = row {
+        out.fill(*v);
+    } else {
+        for chunk in out.chunks_exact_mut(row.len()) {
+            chunk.copy_from_slice(row);
+        }
     }
 }
 

@@ -99,6 +99,24 @@ impl Covariance {
         &self.inverse
     }
 
+    /// Whether every off-diagonal entry is zero.
+    pub fn is_diagonal(&self) -> bool {
+        let n = self.dim;
+        (0..n).all(|i| (0..n).all(|j| i == j || self.matrix[i * n + j] == 0.0))
+    }
+
+    /// Replaces `z` by `mu + L z` (both of length `dim`).
+    #[inline]
+    pub(crate) fn transform_in_place(&self, mu: &[f64], z: &mut [f64]) {
+        let n = self.dim;
+        // Row i of L z reads z[..=i] only: going down from the last row keeps them unread.
+        for i in (0..n).rev() {
+            let row = &self.cholesky_lower[i * n..i * n + i + 1];
+            let acc: f64 = row.iter().zip(&z[..=i]).map(|(l, zj)| l * zj).sum();
+            z[i] = mu[i] + acc;
+        }
+    }
+
     /// Writes `mu + L z` into `out` (all of length `dim`).
     #[inline]
     pub(crate) fn transform(&self, mu: &[f64], z: &[f64], out: &mut [f64]) {
