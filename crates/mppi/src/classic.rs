@@ -64,15 +64,13 @@ impl Pendulum {
     #[inline]
     pub fn step_one(&self, state: &[f64], torque_n_m: f64) -> [f64; 2] {
         let (th, thdot) = (state[0], state[1]);
-        let u = torque_n_m.clamp(-self.max_torque_n_m, self.max_torque_n_m);
+        let (max_u, max_v) = (self.max_torque_n_m, self.max_speed_rad_s);
+        let u = torque_n_m.max(-max_u).min(max_u);
         let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
-        let new_thdot =
-            thdot + (-3.0 * g / (2.0 * l) * (th + PI).sin() + 3.0 / (m * l * l) * u) * dt;
+        let (gravity, inertia) = (-3.0 * g / (2.0 * l), 3.0 / (m * l * l));
+        let new_thdot = thdot + (gravity * (th + PI).sin() + inertia * u) * dt;
         let new_th = th + new_thdot * dt;
-        [
-            new_th,
-            new_thdot.clamp(-self.max_speed_rad_s, self.max_speed_rad_s),
-        ]
+        [new_th, new_thdot.max(-max_v).min(max_v)]
     }
 }
 
@@ -84,7 +82,7 @@ impl Dynamics for Pendulum {
         _t: usize,
         mut next_states: BatchMut<'_>,
     ) -> Result<()> {
-        // Fixed-size chunks rather than `rows()`, so the loop knows nx = 2 and nu = 1.
+        // Fixed-size chunks rather than `rows()`, so the loop knows nx = 2.
         let rows = states
             .as_slice()
             .chunks_exact(2)
@@ -133,6 +131,25 @@ mod tests {
         for x in [-7.0, -PI, -1.0, 0.0, 1.0, PI, 4.0, 20.0] {
             let want = (x + PI).rem_euclid(TAU) - PI;
             assert!((angle_normalize(x) - want).abs() < 1e-12, "{x}");
+        }
+    }
+
+    #[test]
+    fn batched_step_matches_step_one() {
+        let mut p = Pendulum::default();
+        let x = [3.0, 1.0, -0.2, 9.0, 0.0, -3.0];
+        let u = [5.0, -0.5, 1.0];
+        let mut next = [0.0; 6];
+        p.step(
+            Batch::new(&x, 3, 2).unwrap(),
+            Batch::new(&u, 3, 1).unwrap(),
+            0,
+            BatchMut::new(&mut next, 3, 2).unwrap(),
+        )
+        .unwrap();
+        for r in 0..3 {
+            let want = p.step_one(&x[2 * r..2 * r + 2], u[r]);
+            assert_eq!(&next[2 * r..2 * r + 2], &want);
         }
     }
 
