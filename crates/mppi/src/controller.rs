@@ -457,7 +457,9 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         };
         resize(&mut self.noise, t * k * nu);
         resize(&mut self.perturbed, t * k * nu);
-        resize(&mut self.scaled, t * m * k * nu);
+        // Unused when the models can read the sampled actions directly (see `optimise`).
+        let direct = m == 1 && self.config.u_scale == 1.0;
+        resize(&mut self.scaled, if direct { 0 } else { t * m * k * nu });
         resize(&mut self.states, (t + 1) * m * k * nx);
         resize(&mut self.step_cost, m * k);
         resize(&mut self.cost_samples, m * k);
