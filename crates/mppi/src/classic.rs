@@ -1,0 +1,166 @@
+//! The classic pendulum swing-up, as a reference system for checks, examples and benches.
+//!
+//! Gym's `Pendulum-v0` dynamics as pytorch_mppi's own pendulum test writes them: `g = 10`,
+//! `m = 1`, `l = 1`, `dt = 0.05 s`, torque clamped to 2 N m, angular velocity clamped to 8 rad/s
+//! after the angle update. The angle `theta` is 0 upright and pi hanging.
+
+use std::f64::consts::{PI, TAU};
+
+use crate::batch::{Batch, BatchMut};
+use crate::error::Result;
+use crate::model::{Dynamics, RunningCost};
+
+/// Wraps an angle into `[-pi, pi)` (gym's `angle_normalize`).
+#[inline]
+pub fn angle_normalize(theta_rad: f64) -> f64 {
+    // Python's floored modulo, without a libm fmod call.
+    let x = theta_rad + PI;
+    x - TAU * floor(x / TAU) - PI
+}
+
+/// `y.floor()`, by truncation where that is exact (a libm call on baseline x86-64 otherwise).
+#[inline]
+fn floor(y: f64) -> f64 {
+    if y.abs() < 4.5e15 {
+        let t = y as i64 as f64;
+        if t > y { t - 1.0 } else { t }
+    } else {
+        y.floor()
+    }
+}
+
+/// The gym pendulum; state `[theta_rad, theta_dot_rad_s]`, action `[torque_n_m]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pendulum {
+    /// Gravity, m/s^2.
+    pub g_m_s2: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Length, m.
+    pub length_m: f64,
+    /// Time step, s.
+    pub dt_s: f64,
+    /// Torque limit, N m (the action is clamped to it).
+    pub max_torque_n_m: f64,
+    /// Angular velocity limit, rad/s.
+    pub max_speed_rad_s: f64,
+}
+
+impl Default for Pendulum {
+    fn default() -> Self {
+        Self {
+            g_m_s2: 10.0,
+            mass_kg: 1.0,
+            length_m: 1.0,
+            dt_s: 0.05,
+            max_torque_n_m: 2.0,
+            max_speed_rad_s: 8.0,
+        }
+    }
+}
+
+impl Pendulum {
+    /// One step of one pendulum: the next `[theta_rad, theta_dot_rad_s]`.
+    #[inline]
+    pub fn step_one(&self, state: &[f64], torque_n_m: f64) -> [f64; 2] {
+        let (th, thdot) = (state[0], state[1]);
+        let (max_u, max_v) = (self.max_torque_n_m, self.max_speed_rad_s);
+        let u = torque_n_m.max(-max_u).min(max_u);
+        let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
+        let (gravity, inertia) = (-3.0 * g / (2.0 * l), 3.0 / (m * l * l));
+        let new_thdot = thdot + (gravity * (th + PI).sin() + inertia * u) * dt;
+        let new_th = th + new_thdot * dt;
+        [new_th, new_thdot.max(-max_v).min(max_v)]
+    }
+}
+
+impl Dynamics for Pendulum {
+    fn step(
+        &mut self,
+        states: Batch<'_>,
+        actions: Batch<'_>,
+        _t: usize,
+        mut next_states: BatchMut<'_>,
+    ) -> Result<()> {
+        // Fixed-size chunks rather than `rows()`, so the loop knows nx = 2.
+        let rows = states
+            .as_slice()
+            .chunks_exact(2)
+            .zip(actions.as_slice().iter().step_by(actions.dim()))
+            .zip(next_states.as_mut_slice().chunks_exact_mut(2));
+        for ((x, u), next) in rows {
+            next.copy_from_slice(&self.step_one(x, *u));
+        }
+        Ok(())
+    }
+}
+
+/// The swing-up cost `angle_normalize(theta)^2 + 0.1 theta_dot^2` (no action cost).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PendulumCost;
+
+impl PendulumCost {
+    /// The cost of one state `[theta_rad, theta_dot_rad_s]`.
+    #[inline]
+    pub fn of(state: &[f64]) -> f64 {
+        angle_normalize(state[0]).powi(2) + 0.1 * state[1].powi(2)
+    }
+}
+
+impl RunningCost for PendulumCost {
+    fn cost(
+        &mut self,
+        states: Batch<'_>,
+        _actions: Batch<'_>,
+        _t: usize,
+        costs: &mut [f64],
+    ) -> Result<()> {
+        for (c, x) in costs.iter_mut().zip(states.as_slice().chunks_exact(2)) {
+            *c = Self::of(x);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angle_normalize_matches_floored_modulo() {
+        for x in [-7.0, -PI, -1.0, 0.0, 1.0, PI, 4.0, 20.0] {
+            let want = (x + PI).rem_euclid(TAU) - PI;
+            assert!((angle_normalize(x) - want).abs() < 1e-12, "{x}");
+        }
+    }
+
+    #[test]
+    fn batched_step_matches_step_one() {
+        let mut p = Pendulum::default();
+        let x = [3.0, 1.0, -0.2, 9.0, 0.0, -3.0];
+        let u = [5.0, -0.5, 1.0];
+        let mut next = [0.0; 6];
+        p.step(
+            Batch::new(&x, 3, 2).unwrap(),
+            Batch::new(&u, 3, 1).unwrap(),
+            0,
+            BatchMut::new(&mut next, 3, 2).unwrap(),
+        )
+        .unwrap();
+        for r in 0..3 {
+            let want = p.step_one(&x[2 * r..2 * r + 2], u[r]);
+            assert_eq!(&next[2 * r..2 * r + 2], &want);
+        }
+    }
+
+    #[test]
+    fn pendulum_falls_from_near_upright() {
+        let p = Pendulum::default();
+        let mut x = [0.1, 0.0];
+        for _ in 0..20 {
+            x = p.step_one(&x, 0.0);
+        }
+        assert!(x[0] > 0.2, "gravity pulls it away from upright: {x:?}");
+        assert!(p.step_one(&[0.0, 100.0], 0.0)[1] <= 8.0);
+    }
+}
