@@ -69,6 +69,26 @@ pub enum Error {
         /// The recording or channel that ended.
         source_name: String,
     },
+    /// A recording (MCAP file) is malformed, truncated or exceeds a reading limit.
+    #[error("{path}: at byte offset {offset}: {reason}")]
+    Recording {
+        /// The file (or the name given to an in-memory recording).
+        path: String,
+        /// Byte offset in the file of the record where the problem was found.
+        offset: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A recorded message could not be decoded into its typed value.
+    #[error("channel {channel}, message {index}: {reason}")]
+    Decode {
+        /// The channel's topic.
+        channel: String,
+        /// Index of the message within its channel, from 0.
+        index: u64,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 /// `Result` with this crate's [`Error`].

@@ -24,6 +24,7 @@ pub mod camera;
 pub mod error;
 pub mod frame;
 pub mod math;
+pub mod record;
 pub mod robot;
 pub mod state;
 pub mod wrench;
