@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod inspect_cmd;
+
 /// Tactile manipulation with Soft Bubble sensors.
 #[derive(Parser)]
 #[command(name = "membrane", version, about)]
@@ -14,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print the version and the crates this build contains.
     Version,
+    /// Summarise an MCAP recording: channels, counts, time range, depth and wrench statistics.
+    Inspect(inspect_cmd::InspectArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Version => println!("membrane {}", env!("CARGO_PKG_VERSION")),
+        Command::Inspect(args) => inspect_cmd::run(&args)?,
     }
     Ok(())
 }

@@ -43,6 +43,7 @@ pub mod read;
 pub mod replay;
 pub mod ros2;
 pub mod schema;
+pub mod topics;
 pub mod write;
 
 pub use decode::ChannelKind;
