@@ -24,16 +24,16 @@ pub fn encode(data: &[u8]) -> String {
     out
 }
 
-fn sextet(c: u8) -> Option<u32> {
-    Some(match c {
-        b'A'..=b'Z' => c - b'A',
-        b'a'..=b'z' => c - b'a' + 26,
-        b'0'..=b'9' => c - b'0' + 52,
-        b'+' => 62,
-        b'/' => 63,
-        _ => return None,
-    } as u32)
-}
+/// Sextet value per byte, 0xff for bytes outside the alphabet.
+const DECODE: [u8; 256] = {
+    let mut table = [0xffu8; 256];
+    let mut i = 0;
+    while i < 64 {
+        table[ALPHABET[i] as usize] = i as u8;
+        i += 1;
+    }
+    table
+};
 
 /// Decodes padded base64; `None` on any invalid character or length.
 pub fn decode(text: &str) -> Option<Vec<u8>> {
@@ -41,21 +41,39 @@ pub fn decode(text: &str) -> Option<Vec<u8>> {
     if !bytes.len().is_multiple_of(4) {
         return None;
     }
+    let Some((body, last)) = bytes.split_last_chunk::<4>() else {
+        return Some(Vec::new());
+    };
     let mut out = Vec::with_capacity(bytes.len() / 4 * 3);
-    let groups = bytes.len() / 4;
-    for (g, quad) in bytes.chunks(4).enumerate() {
-        let pad = quad.iter().rev().take_while(|&&c| c == b'=').count();
-        if pad > 2 || (pad > 0 && g + 1 != groups) {
+    for quad in body.chunks_exact(4) {
+        let s = [
+            DECODE[quad[0] as usize],
+            DECODE[quad[1] as usize],
+            DECODE[quad[2] as usize],
+            DECODE[quad[3] as usize],
+        ];
+        if (s[0] | s[1] | s[2] | s[3]) & 0xc0 != 0 {
             return None;
         }
-        let mut n = 0u32;
-        for &c in &quad[..4 - pad] {
-            n = n << 6 | sextet(c)?;
-        }
-        n <<= 6 * pad as u32;
-        let b = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
-        out.extend_from_slice(&b[..3 - pad]);
+        let n =
+            u32::from(s[0]) << 18 | u32::from(s[1]) << 12 | u32::from(s[2]) << 6 | u32::from(s[3]);
+        out.extend_from_slice(&[(n >> 16) as u8, (n >> 8) as u8, n as u8]);
     }
+    let pad = last.iter().rev().take_while(|&&c| c == b'=').count();
+    if pad > 2 {
+        return None;
+    }
+    let mut n = 0u32;
+    for &c in &last[..4 - pad] {
+        let v = DECODE[c as usize];
+        if v == 0xff {
+            return None;
+        }
+        n = n << 6 | u32::from(v);
+    }
+    n <<= 6 * pad as u32;
+    let b = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
+    out.extend_from_slice(&b[..3 - pad]);
     Some(out)
 }
 

@@ -71,6 +71,19 @@ pub struct StampedTransform {
     pub pose: Pose3,
 }
 
+/// `foxglove.RawImage` borrowing its (large) base64 string from the message.
+#[derive(serde::Deserialize)]
+struct RawImageRef<'a> {
+    timestamp: schema::Time,
+    frame_id: String,
+    width: u32,
+    height: u32,
+    encoding: String,
+    step: u32,
+    #[serde(borrow)]
+    data: std::borrow::Cow<'a, str>,
+}
+
 fn decode_err(msg: &RecordedMessage, index: u64, reason: impl Into<String>) -> Error {
     Error::Decode {
         channel: msg.channel.topic.clone(),
@@ -186,7 +199,7 @@ pub fn depth_pixels(
 pub fn depth_frame(msg: &RecordedMessage, index: u64) -> Result<DepthFrame> {
     let (frame_id, stamp_ns, seq, width, height, depth_m) = match ChannelKind::of(&msg.channel) {
         ChannelKind::Depth if msg.channel.message_encoding == "json" => {
-            let m: schema::RawImageMsg = json(msg, index)?;
+            let m: RawImageRef<'_> = json(msg, index)?;
             let data = base64::decode(&m.data)
                 .ok_or_else(|| decode_err(msg, index, "image data is not valid base64"))?;
             let (w, h) = (m.width as usize, m.height as usize);
