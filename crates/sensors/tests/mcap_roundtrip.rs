@@ -270,3 +270,44 @@ fn time_based_flush_bounds_the_loss() {
     // Samples are 1 ms apart: flushes after 6, 11, 16, 21 samples.
     assert_eq!(n, 21);
 }
+
+/// Our own replay: a NaN frame is an error naming channel and index, the stream goes on, a
+/// frame of another size is refused, and the end is `EndOfStream`.
+#[test]
+fn replay_reports_bad_frames_and_goes_on() {
+    use membrane_sensors::DepthCamera;
+    use membrane_sensors::record::ReplayCamera;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("replay.mcap");
+    let mut rec = Recorder::create(&path, RecorderOptions::default()).unwrap();
+    rec.camera_info(
+        "/c",
+        0,
+        &CameraInfo::pinhole("bubble_left_optical", 7, 5, 20.0),
+    )
+    .unwrap();
+    rec.depth_frame("/d", &frame(0)).unwrap();
+    let mut nan = frame(1);
+    nan.depth_m.fill(f32::NAN);
+    rec.depth_frame("/d", &nan).unwrap();
+    let small = DepthFrame::new("bubble_left_optical", 2, 2, vec![0.05; 4]).unwrap();
+    rec.depth_frame("/d", &small).unwrap();
+    rec.depth_frame("/d", &frame(3)).unwrap();
+    rec.finish().unwrap();
+
+    let mut cam = ReplayCamera::open(&path, "/d").unwrap();
+    assert_eq!(cam.camera_info().width, 7);
+    assert_eq!(cam.capture().unwrap().seq, 0);
+    let err = cam.capture().unwrap_err().to_string();
+    assert!(
+        err.contains("channel /d, message 1") && err.contains("no valid pixel"),
+        "{err}"
+    );
+    let err = cam.capture().unwrap_err().to_string();
+    assert!(
+        err.contains("channel /d, message 2") && err.contains("2x2"),
+        "{err}"
+    );
+    assert_eq!(cam.capture().unwrap().seq, 3);
+    assert!(matches!(cam.capture(), Err(Error::EndOfStream { .. })));
+}
