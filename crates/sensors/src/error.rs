@@ -63,6 +63,34 @@ pub enum Error {
         /// What happened.
         reason: String,
     },
+    /// Bytes from a device or file that break its protocol (bad header, unknown command).
+    #[error("{what}: {reason}")]
+    Protocol {
+        /// What was being decoded, with the address or path it came from.
+        what: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A device flagged its data as faulty (for Net F/T: a non-zero RDT status word).
+    #[error("{device}: status word 0x{status:08x} (latched: {latched})")]
+    DeviceStatus {
+        /// The device's address or name.
+        device: String,
+        /// The status word the device sent (or, when latched, the OR of all seen since cleared).
+        status: u32,
+        /// Whether this is the driver's latched status, which persists until cleared.
+        latched: bool,
+    },
+    /// A device did not answer in time.
+    #[error("{device}: no {waiting_for} within {after_ms} ms")]
+    Timeout {
+        /// The device's address or name.
+        device: String,
+        /// What was awaited.
+        waiting_for: String,
+        /// How long was waited, milliseconds.
+        after_ms: u64,
+    },
     /// A backend has no more data (the end of a replayed recording).
     #[error("{source_name}: end of stream")]
     EndOfStream {

@@ -24,6 +24,8 @@ pub mod camera;
 pub mod error;
 pub mod frame;
 pub mod math;
+pub mod netft;
+pub mod processing;
 pub mod robot;
 pub mod state;
 pub mod wrench;
