@@ -63,7 +63,7 @@ pub struct FaultPlan {
     pub dropped: bool,
     /// Sent one byte short (never together with `dropped`).
     pub wrong_size: bool,
-    /// Held back and sent after the next datagram (never with `dropped` or `wrong_size`).
+    /// Held back and sent after the next whole datagram (never with `dropped` or `wrong_size`).
     pub delayed: bool,
     /// Sent with the fault status word.
     pub bad_status: bool,
@@ -220,9 +220,9 @@ pub struct EmulatorStats {
     pub dropped: u64,
     /// Datagrams sent one byte short.
     pub wrong_size: u64,
-    /// Datagrams sent after a newer one.
+    /// Datagrams sent after a newer whole one.
     pub reordered: u64,
-    /// Records sent (whole or short) with the fault status word.
+    /// Records sent in whole datagrams with the fault status word.
     pub bad_status: u64,
     /// Records whose source failed.
     pub source_errors: u64,
@@ -589,8 +589,9 @@ impl Server {
         if plan.wrong_size {
             self.out.pop();
             self.shared.update(|s| s.wrong_size += 1);
+        } else {
+            self.shared.update(|s| s.bad_status += bad);
         }
-        self.shared.update(|s| s.bad_status += bad);
         let Some(stream) = &mut self.stream else {
             return;
         };
@@ -599,7 +600,13 @@ impl Server {
             stream.held = Some(self.out.clone());
             return;
         }
-        let held = stream.held.take();
+        // A held datagram goes out after the next whole one, so that a reader sees a newer
+        // record before it (after a short one it would still be in order).
+        let held = if plan.wrong_size {
+            None
+        } else {
+            stream.held.take()
+        };
         self.send_to(&self.out, client);
         if let Some(held) = held {
             self.send_to(&held, client);
