@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod netft_cmd;
+
 /// Tactile manipulation with Soft Bubble sensors.
 #[derive(Parser)]
 #[command(name = "membrane", version, about)]
@@ -14,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print the version and the crates this build contains.
     Version,
+    /// Serve the ATI Net F/T RDT protocol on UDP, streaming a constant wrench.
+    NetftEmulator(netft_cmd::NetftEmulatorArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Version => println!("membrane {}", env!("CARGO_PKG_VERSION")),
+        Command::NetftEmulator(args) => netft_cmd::run(&args)?,
     }
     Ok(())
 }
