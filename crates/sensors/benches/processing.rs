@@ -18,7 +18,7 @@ fn frame(frame_id: &str, pressed: bool) -> DepthFrame {
     let data = (0..w * h)
         .map(|i| {
             let (u, v) = ((i % w) as f32, (i / w) as f32);
-            if (u as usize + 3 * v as usize) % 97 == 0 {
+            if (u as usize + 3 * v as usize).is_multiple_of(97) {
                 return f32::NAN;
             }
             let r2 = ((u - 112.0).powi(2) + (v - 85.0).powi(2)) / 900.0;

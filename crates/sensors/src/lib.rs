@@ -7,6 +7,10 @@
 //! [`Robot`], one per file, so a simulated backend, a replayed recording and a real driver are
 //! interchangeable.
 //!
+//! [`processing`] turns raw ToF frames into deformation maps and point clouds (crop, reference,
+//! deformation, pooling, bilinear upsampling, deprojection); [`netft`] is the ATI Net F/T driver
+//! (RDT over UDP) and an emulator that speaks the same bytes.
+//!
 //! Units are SI throughout (metres, newtons, newton metres, radians, nanoseconds for stamps);
 //! names carry frames and units (`x_world_grasp`, `depth_m`).
 //!

@@ -16,9 +16,11 @@ fn wrench() -> Wrench {
     )
 }
 
-/// Reads until the emulator has made all `total` records and nothing more arrives.
-fn drain(ft: &mut NetFt, emu: &NetFtEmulator, total: u64) -> (Vec<WrenchSample>, Vec<u32>) {
+/// Reads until the emulator's stream has ended and a whole read timeout after that brought
+/// nothing.
+fn drain(ft: &mut NetFt, emu: &NetFtEmulator) -> (Vec<WrenchSample>, Vec<u32>) {
     let (mut samples, mut statuses) = (Vec::new(), Vec::new());
+    let mut ended = false;
     loop {
         match ft.read() {
             Ok(s) => samples.push(s),
@@ -27,8 +29,8 @@ fn drain(ft: &mut NetFt, emu: &NetFtEmulator, total: u64) -> (Vec<WrenchSample>,
                 latched: false,
                 ..
             }) => statuses.push(status),
-            Err(Error::Timeout { .. }) if emu.stats().records >= total => break,
-            Err(Error::Timeout { .. }) => {}
+            Err(Error::Timeout { .. }) if ended => break,
+            Err(Error::Timeout { .. }) => ended = emu.stats().streams_ended > 0,
             Err(e) => panic!("unexpected error {e}"),
         }
     }
@@ -63,7 +65,7 @@ fn loss_reordering_short_datagrams_and_bad_status_are_counted_exactly() {
         ..NetFtConfig::new(emu.local_addr())
     })
     .unwrap();
-    let (samples, statuses) = drain(&mut ft, &emu, u64::from(TOTAL));
+    let (samples, statuses) = drain(&mut ft, &emu);
     let es = emu.stats();
     let st = ft.stats();
 

@@ -204,7 +204,7 @@ impl RdtRecord {
 /// [`MAX_RECORDS_PER_DATAGRAM`] records.
 pub fn decode_datagram(bytes: &[u8]) -> Result<impl ExactSizeIterator<Item = RdtRecord> + '_> {
     if bytes.is_empty()
-        || bytes.len() % RECORD_LEN != 0
+        || !bytes.len().is_multiple_of(RECORD_LEN)
         || bytes.len() > RECORD_LEN * MAX_RECORDS_PER_DATAGRAM
     {
         let n = bytes

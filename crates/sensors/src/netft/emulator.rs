@@ -212,6 +212,8 @@ pub struct EmulatorStats {
     pub bad_requests: u64,
     /// Streams started.
     pub streams: u64,
+    /// Streams ended (all records sent, stopped, or taken over), everything of them sent.
+    pub streams_ended: u64,
     /// Records made (sent or not).
     pub records: u64,
     /// Datagrams sent, including short and late ones.
@@ -493,10 +495,11 @@ impl Server {
 
     /// Ends the stream, sending a held-back datagram first (it is then in order).
     fn end_stream(&mut self) {
-        if let Some(mut s) = self.stream.take()
-            && let Some(held) = s.held.take()
-        {
-            self.send_to(&held, s.client);
+        if let Some(mut s) = self.stream.take() {
+            if let Some(held) = s.held.take() {
+                self.send_to(&held, s.client);
+            }
+            self.shared.update(|s| s.streams_ended += 1);
         }
     }
 

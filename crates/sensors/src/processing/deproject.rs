@@ -200,9 +200,12 @@ struct Intrinsics {
 impl Intrinsics {
     fn new(camera: &CameraInfo) -> Result<Self> {
         let (fx, fy) = (camera.fx(), camera.fy());
-        if !(fx.is_finite() && fy.is_finite() && fx != 0.0 && fy != 0.0)
-            || !(camera.cx().is_finite() && camera.cy().is_finite())
-        {
+        let usable = [fx, fy, camera.cx(), camera.cy()]
+            .iter()
+            .all(|v| v.is_finite())
+            && fx != 0.0
+            && fy != 0.0;
+        if !usable {
             return Err(Error::InvalidParameter {
                 field: format!("intrinsics of {}", camera.frame_id),
                 reason: format!("unusable K {:?}", camera.k),

@@ -25,7 +25,7 @@ pub fn avg_pool(map: &DeformationMap, k: usize) -> Result<DeformationMap> {
 /// [`avg_pool`] into an existing map, reusing its buffer.
 pub fn avg_pool_into(map: &DeformationMap, k: usize, out: &mut DeformationMap) -> Result<()> {
     check_map(map, "pooled deformation map")?;
-    if k == 0 || map.width % k != 0 || map.height % k != 0 {
+    if k == 0 || !map.width.is_multiple_of(k) || !map.height.is_multiple_of(k) {
         return Err(Error::InvalidParameter {
             field: "pooling kernel".to_owned(),
             reason: format!("{k} does not divide the {}x{} map", map.width, map.height),

@@ -38,7 +38,7 @@ impl TryFrom<RawReference> for Reference {
     type Error = Error;
 
     fn try_from(raw: RawReference) -> Result<Self> {
-        let expected = raw.width.checked_mul(raw.height).unwrap_or(usize::MAX);
+        let expected = raw.width.saturating_mul(raw.height);
         for (what, got) in [
             ("reference depth", raw.depth_m.len()),
             ("reference valid counts", raw.valid_count.len()),
