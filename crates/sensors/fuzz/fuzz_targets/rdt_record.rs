@@ -14,7 +14,12 @@ fuzz_target!(|data: &[u8]| {
             assert_eq!(data.len(), RECORD_LEN);
             assert_eq!(&r.encode()[..], data);
             let w = r.wrench(&Calibration::default());
-            assert!(w.force_n.iter().chain(w.torque_nm.iter()).all(|v| v.is_finite()));
+            assert!(
+                w.force_n
+                    .iter()
+                    .chain(w.torque_nm.iter())
+                    .all(|v| v.is_finite())
+            );
         }
         Err(_) => assert_ne!(data.len(), RECORD_LEN),
     }

@@ -3,7 +3,7 @@
 use super::check_map;
 use crate::error::{Error, Result};
 use crate::frame::{CameraInfo, DeformationMap};
-use crate::math::{Point3, Pose3};
+use crate::math::{Point3, Pose3, Vector3};
 
 /// A point cloud from [`deproject_into`], with the pixel each point came from.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -173,24 +173,38 @@ fn fill(
     out: &mut DeprojectedCloud,
     ray: impl Fn(usize, usize) -> [f64; 2],
 ) {
+    // A matrix once instead of a quaternion rotation per point.
+    let r = x_frame_camera.rotation.to_rotation_matrix().into_inner();
+    let t = x_frame_camera.translation.vector;
     let w = map.width;
-    for (i, (&d, &r)) in map.data_m.iter().zip(reference_depth_m).enumerate() {
-        let z = f64::from(r) - f64::from(d);
-        // NaN in either input makes z NaN, which fails this test too.
-        if !(z > 0.0 && z.is_finite()) {
-            continue;
+    if w == 0 {
+        return;
+    }
+    out.points.reserve(map.data_m.len());
+    out.pixels.reserve(map.data_m.len());
+    let rows = map
+        .data_m
+        .chunks_exact(w)
+        .zip(reference_depth_m.chunks_exact(w));
+    for (v, (d_row, r_row)) in rows.enumerate() {
+        for (u, (&d, &r_m)) in d_row.iter().zip(r_row).enumerate() {
+            let z = f64::from(r_m) - f64::from(d);
+            // NaN in either input makes z NaN, which fails this test too.
+            if !(z > 0.0 && z.is_finite()) {
+                continue;
+            }
+            let [x, y] = ray(u, v);
+            out.points
+                .push(Point3::from(r * Vector3::new(x * z, y * z, z) + t));
+            out.pixels.push(v * w + u);
         }
-        let [x, y] = ray(i % w, i / w);
-        out.points
-            .push(x_frame_camera * Point3::new(x * z, y * z, z));
-        out.pixels.push(i);
     }
 }
 
 /// Intrinsics checked once per call.
 struct Intrinsics {
-    fx: f64,
-    fy: f64,
+    inv_fx: f64,
+    inv_fy: f64,
     cx: f64,
     cy: f64,
     /// `[k1, k2, p1, p2, k3]`, `None` when all zero.
@@ -235,8 +249,8 @@ impl Intrinsics {
             });
         };
         Ok(Self {
-            fx,
-            fy,
+            inv_fx: 1.0 / fx,
+            inv_fy: 1.0 / fy,
             cx: camera.cx(),
             cy: camera.cy(),
             distortion,
@@ -245,8 +259,8 @@ impl Intrinsics {
 
     #[inline]
     fn ray(&self, u: usize, v: usize) -> [f64; 2] {
-        let xd = (u as f64 - self.cx) / self.fx;
-        let yd = (v as f64 - self.cy) / self.fy;
+        let xd = (u as f64 - self.cx) * self.inv_fx;
+        let yd = (v as f64 - self.cy) * self.inv_fy;
         match &self.distortion {
             None => [xd, yd],
             Some(d) => undistort(d, xd, yd),
@@ -341,6 +355,15 @@ mod tests {
         for (c, g) in in_camera.iter().zip(&in_grasp) {
             assert!((x_grasp_camera * c - g).norm() < 1e-12);
         }
+    }
+
+    #[test]
+    fn empty_map_gives_empty_cloud() {
+        let cam = CameraInfo::pinhole("cam", 0, 0, 100.0);
+        let mut cloud = DeprojectedCloud::default();
+        let map = DeformationMap::zeros(0, 0);
+        deproject_into(&map, &[], &cam, &Pose3::identity(), &mut cloud).unwrap();
+        assert!(cloud.is_empty());
     }
 
     #[test]
