@@ -7,10 +7,11 @@ use crate::wrench::WrenchSample;
 ///
 /// Contract:
 /// - [`WrenchSensor::read`] blocks until the next sample (at most the driver's read timeout, then
-///   [`crate::Error::Device`]) and returns the wrench the hand exerts on the wrist, in newtons and
+///   [`crate::Error::Timeout`], or [`crate::Error::Device`] for a backend without one) and returns the wrench the hand exerts on the wrist, in newtons and
 ///   newton metres, in the frame named by [`WrenchSensor::frame_id`] (`ft_sensor`), with the bias
 ///   captured by the last [`WrenchSensor::bias`] removed.
-/// - A sample the device flags as faulty is reported as an error, never returned.
+/// - A sample the device flags as faulty is reported as an error ([`crate::Error::DeviceStatus`]
+///   for a status word), never returned.
 pub trait WrenchSensor: Send {
     /// The frame the wrenches are expressed in.
     fn frame_id(&self) -> &str;
