@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod inspect_cmd;
+mod netft_cmd;
 
 /// Tactile manipulation with Soft Bubble sensors.
 #[derive(Parser)]
@@ -18,6 +19,8 @@ enum Command {
     Version,
     /// Summarise an MCAP recording: channels, counts, time range, depth and wrench statistics.
     Inspect(inspect_cmd::InspectArgs),
+    /// Serve the ATI Net F/T RDT protocol on UDP, streaming a constant wrench.
+    NetftEmulator(netft_cmd::NetftEmulatorArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -25,6 +28,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Version => println!("membrane {}", env!("CARGO_PKG_VERSION")),
         Command::Inspect(args) => inspect_cmd::run(&args)?,
+        Command::NetftEmulator(args) => netft_cmd::run(&args)?,
     }
     Ok(())
 }

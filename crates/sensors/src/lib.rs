@@ -7,6 +7,11 @@
 //! [`Robot`], one per file, so a simulated backend, a replayed recording and a real driver are
 //! interchangeable.
 //!
+//! [`processing`] turns raw ToF frames into deformation maps and point clouds (crop, reference,
+//! deformation, pooling, bilinear upsampling, deprojection); [`netft`] is the ATI Net F/T driver
+//! (RDT over UDP) and an emulator that speaks the same bytes; [`record`] writes and reads MCAP
+//! datasets and episode logs (Foxglove schemas, ROS 2 bags) and replays them through the traits.
+//!
 //! Units are SI throughout (metres, newtons, newton metres, radians, nanoseconds for stamps);
 //! names carry frames and units (`x_world_grasp`, `depth_m`).
 //!
@@ -24,6 +29,8 @@ pub mod camera;
 pub mod error;
 pub mod frame;
 pub mod math;
+pub mod netft;
+pub mod processing;
 pub mod record;
 pub mod robot;
 pub mod state;
