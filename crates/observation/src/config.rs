@@ -1,0 +1,263 @@
+//! Parameters of the observation model, with the paper's defaults.
+//!
+//! Every struct is `serde` with `#[serde(default)]`, so a per-tool TOML table only needs the
+//! fields it changes.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which pose parameters ICP estimates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum IcpVariant {
+    /// Rotation about the grasp x axis and translation in the grasp y-z plane (the tasks are
+    /// planar); the tool origin stays on the grasp plane `x = 0`.
+    #[default]
+    Planar,
+    /// A full rigid transform.
+    Se3,
+}
+
+/// Imprint extraction: which membrane pixels are taken to lie on the tool.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ImprintConfig {
+    /// A pixel is a candidate when its inward deformation is at least this, metres (paper: 3 mm).
+    pub min_deformation_m: f64,
+    /// Fraction of the candidates kept, the most deformed first (paper: the top 10 %).
+    pub top_fraction: f64,
+    /// Points farther than this from the imprint cluster are dropped as noise, metres (paper:
+    /// 15 mm). Distances are measured in the grasp y-z plane, so the two membranes' imprints,
+    /// a tool width apart along the grasp axis, form one cluster.
+    pub cluster_radius_m: f64,
+    /// Upper bound on the points handed to ICP; the selected pixels are subsampled evenly in
+    /// pixel order beyond it (a departure from the paper, for speed; 0 keeps all).
+    pub max_points: usize,
+    /// Fewest points a registration may run on.
+    pub min_points: usize,
+}
+
+impl Default for ImprintConfig {
+    fn default() -> Self {
+        Self {
+            min_deformation_m: 0.003,
+            top_fraction: 0.10,
+            cluster_radius_m: 0.015,
+            max_points: 96,
+            min_points: 6,
+        }
+    }
+}
+
+/// Point-to-point ICP.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct IcpConfig {
+    /// Planar or full SE(3).
+    pub variant: IcpVariant,
+    /// Iterations (paper: 20). Fewer run when an update falls below the tolerances.
+    pub iterations: usize,
+    /// Half-width of the uniform random perturbation of the initial orientation about the
+    /// imprint's main axis, radians (paper: 20 deg). Seeded per estimate.
+    pub init_jitter_rad: f64,
+    /// Depth of the Anderson acceleration of the iterates (0: plain ICP, at most 2).
+    pub anderson_depth: usize,
+    /// Stop when an update moves the tool by less than this, metres...
+    pub tolerance_translation_m: f64,
+    /// ... and rotates it by less than this, radians.
+    pub tolerance_rotation_rad: f64,
+    /// Correspondences farther apart than this are left out of the update (`None`: all count).
+    pub max_correspondence_m: Option<f64>,
+    /// Start from the caller's last estimate instead of the imprint when one is given.
+    pub warm_start: bool,
+    /// Direction in the grasp frame the tool axis (tool z, towards its working end) is assumed
+    /// to point along when the imprint alone cannot tell (its main axis is sign-free).
+    pub axis_prior_grasp: [f64; 3],
+}
+
+impl Default for IcpConfig {
+    fn default() -> Self {
+        Self {
+            variant: IcpVariant::Planar,
+            iterations: 20,
+            init_jitter_rad: 20f64.to_radians(),
+            anderson_depth: 2,
+            tolerance_translation_m: 1e-7,
+            tolerance_rotation_rad: 1e-6,
+            max_correspondence_m: None,
+            warm_start: true,
+            axis_prior_grasp: [0.0, 0.0, 1.0],
+        }
+    }
+}
+
+/// Contact detection and projection onto the contact manifold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ContactConfig {
+    /// Contact is assumed when the wrench's force component along the environment normal
+    /// exceeds this in magnitude, newtons (paper: 1.5 N).
+    pub force_threshold_n: f64,
+    /// Whether to project onto the contact manifold at all.
+    pub enabled: bool,
+}
+
+impl Default for ContactConfig {
+    fn default() -> Self {
+        Self {
+            force_threshold_n: 1.5,
+            enabled: true,
+        }
+    }
+}
+
+/// Mesh and point-cloud tool surfaces are searched through a kd-tree of surface samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SurfaceConfig {
+    /// Spacing of the samples drawn on triangle meshes, metres.
+    pub mesh_sample_spacing_m: f64,
+    /// Seed of the mesh sampling.
+    pub mesh_sample_seed: u64,
+}
+
+impl Default for SurfaceConfig {
+    fn default() -> Self {
+        Self {
+            mesh_sample_spacing_m: 0.0005,
+            mesh_sample_seed: 0,
+        }
+    }
+}
+
+/// All parameters of the observation model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ObservationConfig {
+    /// Imprint extraction.
+    pub imprint: ImprintConfig,
+    /// Registration.
+    pub icp: IcpConfig,
+    /// Contact projection.
+    pub contact: ContactConfig,
+    /// Tool surface sampling.
+    pub surface: SurfaceConfig,
+    /// Width of the pooled maps the controller predicts (paper: 25).
+    pub pooled_width: usize,
+    /// Height of the pooled maps the controller predicts (paper: 20).
+    pub pooled_height: usize,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self {
+            imprint: ImprintConfig::default(),
+            icp: IcpConfig::default(),
+            contact: ContactConfig::default(),
+            surface: SurfaceConfig::default(),
+            pooled_width: 25,
+            pooled_height: 20,
+        }
+    }
+}
+
+fn invalid(field: &str, reason: impl Into<String>) -> Error {
+    Error::InvalidParameter {
+        field: field.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite and positive, got {v}")))
+    }
+}
+
+impl ObservationConfig {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<()> {
+        let i = &self.imprint;
+        positive("imprint.min_deformation_m", i.min_deformation_m)?;
+        if !(i.top_fraction > 0.0 && i.top_fraction <= 1.0) {
+            return Err(invalid(
+                "imprint.top_fraction",
+                format!("must be in (0, 1], got {}", i.top_fraction),
+            ));
+        }
+        positive("imprint.cluster_radius_m", i.cluster_radius_m)?;
+        if i.min_points < 3 {
+            return Err(invalid(
+                "imprint.min_points",
+                format!("must be at least 3, got {}", i.min_points),
+            ));
+        }
+        if i.max_points != 0 && i.max_points < i.min_points {
+            return Err(invalid(
+                "imprint.max_points",
+                format!("must be 0 or at least min_points, got {}", i.max_points),
+            ));
+        }
+        let c = &self.icp;
+        if c.iterations == 0 {
+            return Err(invalid("icp.iterations", "must be at least 1"));
+        }
+        if !(c.init_jitter_rad.is_finite() && c.init_jitter_rad >= 0.0) {
+            return Err(invalid("icp.init_jitter_rad", "must be finite and >= 0"));
+        }
+        if !(c.tolerance_translation_m >= 0.0 && c.tolerance_rotation_rad >= 0.0) {
+            return Err(invalid("icp.tolerance", "must be >= 0"));
+        }
+        if let Some(d) = c.max_correspondence_m {
+            positive("icp.max_correspondence_m", d)?;
+        }
+        let a = c.axis_prior_grasp;
+        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        if !(n.is_finite() && n > 0.0) {
+            return Err(invalid("icp.axis_prior_grasp", "must be a finite non-zero vector"));
+        }
+        if !(self.contact.force_threshold_n.is_finite() && self.contact.force_threshold_n >= 0.0) {
+            return Err(invalid("contact.force_threshold_n", "must be finite and >= 0"));
+        }
+        positive(
+            "surface.mesh_sample_spacing_m",
+            self.surface.mesh_sample_spacing_m,
+        )?;
+        if self.pooled_width < 2 || self.pooled_height < 2 {
+            return Err(invalid("pooled_width/pooled_height", "must be at least 2"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_and_valid() {
+        let c = ObservationConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.imprint.min_deformation_m, 0.003);
+        assert_eq!(c.imprint.top_fraction, 0.10);
+        assert_eq!(c.imprint.cluster_radius_m, 0.015);
+        assert_eq!(c.icp.iterations, 20);
+        assert!((c.icp.init_jitter_rad.to_degrees() - 20.0).abs() < 1e-12);
+        assert_eq!(c.contact.force_threshold_n, 1.5);
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        let mut c = ObservationConfig::default();
+        c.imprint.top_fraction = 0.0;
+        assert!(matches!(c.validate(), Err(Error::InvalidParameter { .. })));
+        let mut c = ObservationConfig::default();
+        c.icp.iterations = 0;
+        assert!(c.validate().is_err());
+        let mut c = ObservationConfig::default();
+        c.imprint.min_deformation_m = f64::NAN;
+        assert!(c.validate().is_err());
+    }
+}

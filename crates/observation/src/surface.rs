@@ -1,0 +1,408 @@
+//! Closest-point queries on a tool's surface: analytic on parry primitives, a kd-tree on
+//! meshes and point clouds.
+//!
+//! ICP needs, for a point in the tool frame, the nearest point *on the surface* (also from the
+//! inside: an imprint point that the current estimate puts inside the tool must be pulled out to
+//! the skin, so parry's projections are called with `solid = false`). Primitive shapes (ball,
+//! cuboid, capsule, cylinder, cone, convex polyhedra, round shapes) use parry's closed-form
+//! projections; triangle meshes are sampled evenly (area-weighted, seeded) and searched with a
+//! `kiddo` kd-tree, as are bare point clouds.
+
+use crate::config::SurfaceConfig;
+use crate::error::{Error, Result};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use membrane_scene::ToolModel;
+use membrane_sensors::math::{Point3, Pose3, Vector3};
+use parry3d_f64::query::PointQuery;
+use parry3d_f64::shape::{Shape, SharedShape, ShapeType};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Something ICP can register points against.
+pub trait ClosestPoint: Sync {
+    /// The point of the surface nearest to `p`, both in the surface's frame.
+    fn closest_point(&self, p: &Point3) -> Point3;
+}
+
+/// A kd-tree over a point set.
+pub struct PointCloudSurface {
+    points: Vec<[f64; 3]>,
+    tree: ImmutableKdTree<f64, 3>,
+}
+
+impl std::fmt::Debug for PointCloudSurface {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PointCloudSurface")
+            .field("points", &self.points.len())
+            .finish()
+    }
+}
+
+impl PointCloudSurface {
+    /// Builds the tree; non-finite points are rejected.
+    pub fn new(points: &[Point3]) -> Result<Self> {
+        if points.is_empty() {
+            return Err(Error::Empty {
+                what: "point cloud",
+            });
+        }
+        if points.iter().any(|p| !p.coords.iter().all(|c| c.is_finite())) {
+            return Err(Error::InvalidInput {
+                field: "point cloud",
+                reason: "contains a non-finite coordinate",
+            });
+        }
+        let points: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let tree =
+            ImmutableKdTree::new_from_slice(&points).map_err(|e| Error::InvalidParameter {
+                field: "point cloud".to_owned(),
+                reason: format!("kd-tree construction failed: {e:?}"),
+            })?;
+        Ok(Self { points, tree })
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether the cloud is empty (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The points.
+    pub fn points(&self) -> impl Iterator<Item = Point3> + '_ {
+        self.points.iter().map(|p| Point3::new(p[0], p[1], p[2]))
+    }
+
+    fn nearest(&self, p: &Point3) -> (f64, Point3) {
+        let nn = self
+            .tree
+            .query(&[p.x, p.y, p.z])
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute();
+        let q = self.points[nn.item as usize];
+        (nn.distance, Point3::new(q[0], q[1], q[2]))
+    }
+}
+
+impl ClosestPoint for PointCloudSurface {
+    fn closest_point(&self, p: &Point3) -> Point3 {
+        self.nearest(p).1
+    }
+}
+
+enum PartKind {
+    /// A parry shape with a closed-form projection and support map.
+    Primitive(SharedShape),
+    /// Samples of a mesh (or a bare point cloud); `support` holds the points used for
+    /// support queries (the mesh vertices, or the cloud itself).
+    Sampled {
+        cloud: PointCloudSurface,
+        support: Vec<Point3>,
+    },
+}
+
+struct Part {
+    x_tool_part: Pose3,
+    x_part_tool: Pose3,
+    kind: PartKind,
+}
+
+/// The surface of a tool, in the tool frame.
+pub struct ToolSurface {
+    name: String,
+    parts: Vec<Part>,
+}
+
+impl std::fmt::Debug for ToolSurface {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let kinds: Vec<&str> = self
+            .parts
+            .iter()
+            .map(|p| match &p.kind {
+                PartKind::Primitive(_) => "primitive",
+                PartKind::Sampled { .. } => "sampled",
+            })
+            .collect();
+        f.debug_struct("ToolSurface")
+            .field("name", &self.name)
+            .field("parts", &kinds)
+            .finish()
+    }
+}
+
+fn is_primitive(t: ShapeType) -> bool {
+    matches!(
+        t,
+        ShapeType::Ball
+            | ShapeType::Cuboid
+            | ShapeType::Capsule
+            | ShapeType::Cylinder
+            | ShapeType::Cone
+            | ShapeType::ConvexPolyhedron
+            | ShapeType::RoundCuboid
+            | ShapeType::RoundCylinder
+            | ShapeType::RoundCone
+            | ShapeType::RoundConvexPolyhedron
+            | ShapeType::Segment
+            | ShapeType::Triangle
+            | ShapeType::RoundTriangle
+    )
+}
+
+impl ToolSurface {
+    /// The surface of a tool model: its collision shapes, or its point cloud when it has none.
+    pub fn from_tool(tool: &ToolModel, config: &SurfaceConfig) -> Result<Self> {
+        let mut parts = Vec::new();
+        for s in &tool.shapes {
+            push_shape(&tool.name, s.x_tool_shape, &s.shape, config, &mut parts)?;
+        }
+        if parts.is_empty() && !tool.points_tool.is_empty() {
+            let cloud = PointCloudSurface::new(&tool.points_tool)?;
+            parts.push(Part {
+                x_tool_part: Pose3::identity(),
+                x_part_tool: Pose3::identity(),
+                kind: PartKind::Sampled {
+                    cloud,
+                    support: tool.points_tool.clone(),
+                },
+            });
+        }
+        if parts.is_empty() {
+            return Err(Error::Empty {
+                what: "tool model (no shapes and no points)",
+            });
+        }
+        Ok(Self {
+            name: tool.name.clone(),
+            parts,
+        })
+    }
+
+    /// The tool's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The closest surface point to `p_tool` and its squared distance.
+    pub fn closest(&self, p_tool: &Point3) -> (f64, Point3) {
+        let mut best = (f64::INFINITY, *p_tool);
+        for part in &self.parts {
+            let (d2, c) = match &part.kind {
+                PartKind::Primitive(shape) => {
+                    let local = part.x_part_tool * p_tool;
+                    let proj = project_primitive(shape.as_ref(), &local);
+                    let c = part.x_tool_part * proj;
+                    ((c - p_tool).norm_squared(), c)
+                }
+                PartKind::Sampled { cloud, .. } => {
+                    let local = part.x_part_tool * p_tool;
+                    let (d2, c) = cloud.nearest(&local);
+                    (d2, part.x_tool_part * c)
+                }
+            };
+            if d2 < best.0 {
+                best = (d2, c);
+            }
+        }
+        best
+    }
+
+    /// The smallest value of `direction_tool . x` over the tool's points `x` (tool frame).
+    ///
+    /// Used for the contact projection: with `direction` the environment normal, this is the
+    /// tool's lowest point along it.
+    pub fn min_along(&self, direction_tool: &Vector3) -> f64 {
+        let mut best = f64::INFINITY;
+        for part in &self.parts {
+            let v = match &part.kind {
+                PartKind::Primitive(shape) => {
+                    let d_local = part.x_part_tool.rotation * (-direction_tool);
+                    match shape.as_support_map() {
+                        Some(sm) => {
+                            let s = part.x_tool_part * sm.local_support_point(&d_local);
+                            direction_tool.dot(&s.coords)
+                        }
+                        None => f64::INFINITY,
+                    }
+                }
+                PartKind::Sampled { support, .. } => support
+                    .iter()
+                    .map(|s| direction_tool.dot(&(part.x_tool_part * s).coords))
+                    .fold(f64::INFINITY, f64::min),
+            };
+            best = best.min(v);
+        }
+        best
+    }
+}
+
+impl ClosestPoint for ToolSurface {
+    fn closest_point(&self, p: &Point3) -> Point3 {
+        self.closest(p).1
+    }
+}
+
+#[inline]
+fn project_primitive(shape: &dyn Shape, p: &Point3) -> Point3 {
+    // Static dispatch for the common primitives; all are parry's closed-form projections.
+    if let Some(c) = shape.as_cylinder() {
+        c.project_local_point(p, false).point
+    } else if let Some(c) = shape.as_capsule() {
+        c.project_local_point(p, false).point
+    } else if let Some(b) = shape.as_cuboid() {
+        b.project_local_point(p, false).point
+    } else if let Some(b) = shape.as_ball() {
+        b.project_local_point(p, false).point
+    } else {
+        shape.project_local_point(p, false).point
+    }
+}
+
+fn push_shape(
+    tool: &str,
+    x_tool_shape: Pose3,
+    shape: &SharedShape,
+    config: &SurfaceConfig,
+    parts: &mut Vec<Part>,
+) -> Result<()> {
+    let t = shape.shape_type();
+    if let Some(compound) = shape.as_compound() {
+        for (x_shape_sub, sub) in compound.shapes() {
+            push_shape(tool, x_tool_shape * x_shape_sub, sub, config, parts)?;
+        }
+        return Ok(());
+    }
+    let kind = if is_primitive(t) {
+        PartKind::Primitive(shape.clone())
+    } else if let Some(mesh) = shape.as_trimesh() {
+        let samples = sample_mesh(mesh.vertices(), mesh.indices(), config);
+        let cloud = PointCloudSurface::new(&samples)?;
+        PartKind::Sampled {
+            cloud,
+            support: mesh.vertices().to_vec(),
+        }
+    } else {
+        return Err(Error::UnsupportedShape {
+            tool: tool.to_owned(),
+            shape_type: format!("{t:?}"),
+        });
+    };
+    parts.push(Part {
+        x_tool_part: x_tool_shape,
+        x_part_tool: x_tool_shape.inverse(),
+        kind,
+    });
+    Ok(())
+}
+
+/// Area-weighted samples of a triangle mesh at about `spacing` apart, plus its vertices.
+fn sample_mesh(vertices: &[Point3], indices: &[[u32; 3]], config: &SurfaceConfig) -> Vec<Point3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(config.mesh_sample_seed);
+    let spacing2 = config.mesh_sample_spacing_m * config.mesh_sample_spacing_m;
+    let mut out: Vec<Point3> = vertices.to_vec();
+    for tri in indices {
+        let [a, b, c] = tri.map(|i| vertices.get(i as usize).copied());
+        let (Some(a), Some(b), Some(c)) = (a, b, c) else {
+            continue;
+        };
+        let area = 0.5 * (b - a).cross(&(c - a)).norm();
+        if !area.is_finite() {
+            continue;
+        }
+        // Expected count area / spacing^2, the fractional part drawn at random.
+        let expected = area / spacing2;
+        let mut n = expected.floor() as usize;
+        if rng.random::<f64>() < expected - expected.floor() {
+            n += 1;
+        }
+        for _ in 0..n {
+            let (mut r1, mut r2) = (rng.random::<f64>(), rng.random::<f64>());
+            if r1 + r2 > 1.0 {
+                r1 = 1.0 - r1;
+                r2 = 1.0 - r2;
+            }
+            out.push(a + (b - a) * r1 + (c - a) * r2);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use membrane_scene::{Split, ToolKind, ToolShape};
+
+    pub(crate) fn tool_with(shape: SharedShape, x_tool_shape: Pose3) -> ToolModel {
+        ToolModel {
+            name: "test".to_owned(),
+            kind: ToolKind::Pivot,
+            split: Split::Train,
+            shapes: vec![ToolShape {
+                x_tool_shape,
+                shape,
+            }],
+            mass_kg: 0.05,
+            com_tool: Point3::origin(),
+            friction_membrane: 0.8,
+            friction_environment: 0.5,
+            length_m: 0.1,
+            radius_m: 0.01,
+            marker: None,
+            points_tool: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn cylinder_projection_from_inside_and_outside() {
+        // Axis along tool z: parry's cylinder axis is its local y, rotate it onto z.
+        let x = Pose3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2);
+        let tool = tool_with(SharedShape::cylinder(0.05, 0.01), x);
+        let s = ToolSurface::from_tool(&tool, &SurfaceConfig::default()).unwrap();
+        let (d2, c) = s.closest(&Point3::new(0.02, 0.0, 0.01));
+        assert!((d2.sqrt() - 0.01).abs() < 1e-12);
+        assert!((c - Point3::new(0.01, 0.0, 0.01)).norm() < 1e-12);
+        // Inside: pulled out to the nearest skin.
+        let (d2, c) = s.closest(&Point3::new(0.0, 0.008, 0.0));
+        assert!((d2.sqrt() - 0.002).abs() < 1e-12);
+        assert!((c.y - 0.01).abs() < 1e-12);
+        // Support along -z: the bottom cap.
+        assert!((s.min_along(&Vector3::z()) + 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn mesh_is_sampled_into_a_kd_tree() {
+        let b = parry3d_f64::shape::Cuboid::new(Vector3::new(0.01, 0.02, 0.03));
+        let (v, i) = b.to_trimesh();
+        let mesh = SharedShape::trimesh(v, i).unwrap();
+        let tool = tool_with(mesh, Pose3::identity());
+        let s = ToolSurface::from_tool(&tool, &SurfaceConfig::default()).unwrap();
+        let (d2, c) = s.closest(&Point3::new(0.015, 0.0, 0.0));
+        // Nearest sample lies on the +x face within about a sample spacing.
+        assert!((c.x - 0.01).abs() < 1e-9);
+        assert!(d2.sqrt() < 0.005 + 0.001);
+        assert!((s.min_along(&Vector3::y()) + 0.02).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unsupported_and_empty_are_errors() {
+        let hs = SharedShape::halfspace(Vector3::z_axis());
+        let tool = tool_with(hs, Pose3::identity());
+        assert!(matches!(
+            ToolSurface::from_tool(&tool, &SurfaceConfig::default()),
+            Err(Error::UnsupportedShape { .. })
+        ));
+        let mut tool = tool_with(SharedShape::ball(0.01), Pose3::identity());
+        tool.shapes.clear();
+        assert!(matches!(
+            ToolSurface::from_tool(&tool, &SurfaceConfig::default()),
+            Err(Error::Empty { .. })
+        ));
+        assert!(matches!(
+            PointCloudSurface::new(&[]),
+            Err(Error::Empty { .. })
+        ));
+    }
+}
