@@ -225,8 +225,11 @@ impl ObservationConfig {
             "surface.mesh_sample_spacing_m",
             self.surface.mesh_sample_spacing_m,
         )?;
-        if self.pooled_width < 2 || self.pooled_height < 2 {
-            return Err(invalid("pooled_width/pooled_height", "must be at least 2"));
+        if self.pooled_width < 2 || self.pooled_height < 2 || self.pooled_width > 256 {
+            return Err(invalid(
+                "pooled_width/pooled_height",
+                "must be at least 2 (width at most 256)",
+            ));
         }
         Ok(())
     }

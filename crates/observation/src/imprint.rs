@@ -198,6 +198,9 @@ pub struct LazyUpsampler {
 
 impl LazyUpsampler {
     /// An upsampler from `src_width x src_height` to `dst_width x dst_height`.
+    ///
+    /// Source widths above 256 samples are not supported by the block mask (pixels beyond it
+    /// are never reported); the pooled maps are 25 wide.
     pub fn new(src_width: usize, src_height: usize, dst_width: usize, dst_height: usize) -> Self {
         Self {
             src_width,
@@ -218,7 +221,8 @@ impl LazyUpsampler {
     }
 
     /// Calls `f(output_index, value)` for every output pixel whose value is at least
-    /// `threshold`; blocks with a `NaN` corner are invalid and skipped.
+    /// `threshold`, in row-major order; blocks with a `NaN` corner are invalid and skipped.
+    /// Returns the largest finite source sample that is part of a valid block.
     pub fn for_each_at_least(
         &self,
         src: &[f32],
@@ -229,7 +233,11 @@ impl LazyUpsampler {
         let dw = self.cols.weight.len();
         let mut max: Option<f32> = None;
         for &(v_start, v_end, j0, j1) in &self.rows.runs {
-            for &(u_start, u_end, i0, i1) in &self.cols.runs {
+            // Which column runs of this row run can hold a value >= threshold (at most 64 runs
+            // per word; wider maps fall back to checking every run).
+            let mut live = [0u64; 4];
+            let mut any = false;
+            for (k, &(_, _, i0, i1)) in self.cols.runs.iter().enumerate() {
                 let a = src[j0 * sw + i0];
                 let b = src[j0 * sw + i1];
                 let c = src[j1 * sw + i0];
@@ -239,11 +247,24 @@ impl LazyUpsampler {
                 }
                 let m = a.max(b).max(c).max(d);
                 max = Some(max.map_or(m, |x: f32| x.max(m)));
-                if m < threshold {
-                    continue;
+                if m >= threshold && k < 256 {
+                    live[k / 64] |= 1 << (k % 64);
+                    any = true;
                 }
-                for v in v_start..v_end {
-                    let wv = self.rows.weight[v];
+            }
+            if !any {
+                continue;
+            }
+            for v in v_start..v_end {
+                let wv = self.rows.weight[v];
+                for (k, &(u_start, u_end, i0, i1)) in self.cols.runs.iter().enumerate() {
+                    if k >= 256 || live[k / 64] & (1 << (k % 64)) == 0 {
+                        continue;
+                    }
+                    let a = src[j0 * sw + i0];
+                    let b = src[j0 * sw + i1];
+                    let c = src[j1 * sw + i0];
+                    let d = src[j1 * sw + i1];
                     for u in u_start..u_end {
                         let wu = self.cols.weight[u];
                         let top = a + (b - a) * wu;
