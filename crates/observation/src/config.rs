@@ -43,7 +43,7 @@ impl Default for ImprintConfig {
             min_deformation_m: 0.003,
             top_fraction: 0.10,
             cluster_radius_m: 0.015,
-            max_points: 96,
+            max_points: 48,
             min_points: 6,
         }
     }
@@ -58,7 +58,10 @@ pub struct IcpConfig {
     /// Iterations (paper: 20). Fewer run when an update falls below the tolerances.
     pub iterations: usize,
     /// Half-width of the uniform random perturbation of the initial orientation about the
-    /// imprint's main axis, radians (paper: 20 deg). Seeded per estimate.
+    /// imprint's main axis, radians, seeded per estimate. The paper draws it within 20 deg
+    /// ([`ObservationConfig::paper`]); the default is 0 because the in-plane rotation is weakly
+    /// constrained by a small imprint and the perturbation survives 20 iterations (see
+    /// `docs/observation.md`).
     pub init_jitter_rad: f64,
     /// Depth of the Anderson acceleration of the iterates (0: plain ICP, at most 2).
     pub anderson_depth: usize,
@@ -80,7 +83,7 @@ impl Default for IcpConfig {
         Self {
             variant: IcpVariant::Planar,
             iterations: 20,
-            init_jitter_rad: 20f64.to_radians(),
+            init_jitter_rad: 0.0,
             anderson_depth: 2,
             tolerance_translation_m: 1e-7,
             tolerance_rotation_rad: 1e-6,
@@ -172,11 +175,25 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be finite and positive, got {v}")))
+        Err(invalid(
+            field,
+            format!("must be finite and positive, got {v}"),
+        ))
     }
 }
 
 impl ObservationConfig {
+    /// The paper's settings where they differ from the defaults: the initial orientation drawn
+    /// within 20 deg of the imprint's main axis, plain (unaccelerated) ICP, no bound on the
+    /// imprint points.
+    pub fn paper() -> Self {
+        let mut c = Self::default();
+        c.icp.init_jitter_rad = 20f64.to_radians();
+        c.icp.anderson_depth = 0;
+        c.imprint.max_points = 0;
+        c
+    }
+
     /// Checks every field's range.
     pub fn validate(&self) -> Result<()> {
         let i = &self.imprint;
@@ -216,10 +233,16 @@ impl ObservationConfig {
         let a = c.axis_prior_grasp;
         let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
         if !(n.is_finite() && n > 0.0) {
-            return Err(invalid("icp.axis_prior_grasp", "must be a finite non-zero vector"));
+            return Err(invalid(
+                "icp.axis_prior_grasp",
+                "must be a finite non-zero vector",
+            ));
         }
         if !(self.contact.force_threshold_n.is_finite() && self.contact.force_threshold_n >= 0.0) {
-            return Err(invalid("contact.force_threshold_n", "must be finite and >= 0"));
+            return Err(invalid(
+                "contact.force_threshold_n",
+                "must be finite and >= 0",
+            ));
         }
         positive(
             "surface.mesh_sample_spacing_m",
@@ -247,7 +270,9 @@ mod tests {
         assert_eq!(c.imprint.top_fraction, 0.10);
         assert_eq!(c.imprint.cluster_radius_m, 0.015);
         assert_eq!(c.icp.iterations, 20);
-        assert!((c.icp.init_jitter_rad.to_degrees() - 20.0).abs() < 1e-12);
+        let p = ObservationConfig::paper();
+        p.validate().unwrap();
+        assert!((p.icp.init_jitter_rad.to_degrees() - 20.0).abs() < 1e-12);
         assert_eq!(c.contact.force_threshold_n, 1.5);
     }
 

@@ -64,7 +64,10 @@ pub fn clearance(tool: &ToolSurface, x_grasp_tool: &Pose3, plane: &Plane) -> f64
     let n_tool = x_grasp_tool.rotation.inverse() * plane.normal;
     let lowest_tool = tool.min_along(&n_tool);
     // n . (R x + t - p0) = (R^T n) . x + n . (t - p0)
-    lowest_tool + plane.normal.dot(&(x_grasp_tool.translation.vector - plane.point.coords))
+    lowest_tool
+        + plane
+            .normal
+            .dot(&(x_grasp_tool.translation.vector - plane.point.coords))
 }
 
 /// Translates `x_grasp_tool` along the plane normal so the tool touches the plane; returns the

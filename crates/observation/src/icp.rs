@@ -47,8 +47,10 @@ fn accumulate<S: ClosestPoint + ?Sized>(
     let mut s = Sums::default();
     let mut all = 0.0;
     let mut inl = 0.0;
+    let r = x.rotation.to_rotation_matrix().into_inner();
+    let t = x.translation.vector;
     for p in source {
-        let q = x * p;
+        let q = Point3::from(r * p.coords + t);
         let c = target.closest_point(&q);
         let d2 = (c - q).norm_squared();
         all += d2;

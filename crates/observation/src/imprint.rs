@@ -53,7 +53,13 @@ impl RestSurface {
         }
         let rest_depth_m = rest_depth_m
             .iter()
-            .map(|&d| if d.is_finite() && d > 0.0 { d } else { f32::NAN })
+            .map(|&d| {
+                if d.is_finite() && d > 0.0 {
+                    d
+                } else {
+                    f32::NAN
+                }
+            })
             .collect();
         Ok(Self {
             width: w,
@@ -176,7 +182,11 @@ impl Axis {
             let x = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
             let i0 = (x.floor() as usize).min(src - 1);
             let i1 = (i0 + 1).min(src - 1);
-            weight.push(if i1 == i0 { 0.0 } else { (x - i0 as f64) as f32 });
+            weight.push(if i1 == i0 {
+                0.0
+            } else {
+                (x - i0 as f64) as f32
+            });
             match runs.last_mut() {
                 Some(r) if r.2 == i0 && r.3 == i1 => r.1 = o + 1,
                 _ => runs.push((o, o + 1, i0, i1)),
@@ -423,10 +433,18 @@ impl ImprintExtractor {
 
     /// A scratch buffer sized for this extractor.
     pub fn scratch(&self) -> ImprintScratch {
-        ImprintScratch::with_capacity(self.rest[0].width * self.rest[0].height, self.config.max_points)
+        ImprintScratch::with_capacity(
+            self.rest[0].width * self.rest[0].height,
+            self.config.max_points,
+        )
     }
 
-    fn check(&self, map: &DeformationMap, expected: (usize, usize), what: &'static str) -> Result<()> {
+    fn check(
+        &self,
+        map: &DeformationMap,
+        expected: (usize, usize),
+        what: &'static str,
+    ) -> Result<()> {
         if (map.width, map.height) != expected || map.data_m.len() != expected.0 * expected.1 {
             return Err(Error::ShapeMismatch {
                 what,
@@ -660,7 +678,9 @@ mod tests {
         let src = DeformationMap::new(
             25,
             20,
-            (0..500).map(|i| (i % 25) as f32 + 100.0 * (i / 25) as f32).collect(),
+            (0..500)
+                .map(|i| (i % 25) as f32 + 100.0 * (i / 25) as f32)
+                .collect(),
         )
         .unwrap();
         let out = up.upsample(&src);

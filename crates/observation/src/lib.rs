@@ -55,7 +55,9 @@ pub mod model;
 pub mod surface;
 pub mod synthetic;
 
-pub use config::{ContactConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig, SurfaceConfig};
+pub use config::{
+    ContactConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig, SurfaceConfig,
+};
 pub use contact::Plane;
 pub use error::{Error, Result};
 pub use imprint::{Deformation, ImprintExtractor, ImprintStats, LazyUpsampler, RestSurface};

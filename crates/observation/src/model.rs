@@ -10,7 +10,9 @@ use crate::imprint::{
 };
 use crate::surface::ToolSurface;
 use membrane_scene::{GripperModel, Side, ToolModel};
-use membrane_sensors::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose, planar_pose};
+use membrane_sensors::math::{
+    Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose, planar_pose,
+};
 use membrane_sensors::state::{CROP_HEIGHT, CROP_WIDTH};
 use membrane_sensors::{CameraInfo, Wrench};
 use rand::{Rng, SeedableRng};
@@ -52,7 +54,10 @@ impl<'a> ObservationInput<'a> {
 
     /// The input of a [`membrane_sensors::MembraneState`] with full-resolution maps; `plane_world`
     /// is the environment surface in the world frame.
-    pub fn from_state(state: &'a membrane_sensors::MembraneState, plane_world: Option<&Plane>) -> Self {
+    pub fn from_state(
+        state: &'a membrane_sensors::MembraneState,
+        plane_world: Option<&Plane>,
+    ) -> Self {
         let x_grasp_world = state.x_world_grasp.inverse();
         Self {
             deformation: Deformation::Full([&state.deformation[0], &state.deformation[1]]),
@@ -225,7 +230,11 @@ impl ObservationModel {
             .unwrap_or_else(|| Vector3::from(icp.axis_prior_grasp));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let j = icp.init_jitter_rad;
-        let jitter = if j > 0.0 { rng.random_range(-j..=j) } else { 0.0 };
+        let jitter = if j > 0.0 {
+            rng.random_range(-j..=j)
+        } else {
+            0.0
+        };
         if planar {
             let (mean, axis) = principal_axis_yz(points, &prior);
             // Tool z = (0, -sin theta, cos theta) after a rotation theta about x.

@@ -12,9 +12,9 @@ use crate::config::SurfaceConfig;
 use crate::error::{Error, Result};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use membrane_scene::ToolModel;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_sensors::math::{Matrix3, Point3, Pose3, Vector3};
 use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::{Shape, SharedShape, ShapeType};
+use parry3d_f64::shape::{Shape, ShapeType, SharedShape};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -46,7 +46,10 @@ impl PointCloudSurface {
                 what: "point cloud",
             });
         }
-        if points.iter().any(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        if points
+            .iter()
+            .any(|p| !p.coords.iter().all(|c| c.is_finite()))
+        {
             return Err(Error::InvalidInput {
                 field: "point cloud",
                 reason: "contains a non-finite coordinate",
@@ -107,7 +110,48 @@ enum PartKind {
 struct Part {
     x_tool_part: Pose3,
     x_part_tool: Pose3,
+    /// `x_part_tool` as a matrix and translation (cheaper to apply than a quaternion).
+    r_part_tool: Matrix3,
+    t_part_tool: Vector3,
+    /// `x_tool_part` likewise.
+    r_tool_part: Matrix3,
+    t_tool_part: Vector3,
+    /// Bounding sphere in the tool frame, to skip parts that cannot hold the closest point.
+    centre_tool: Point3,
+    radius_m: f64,
     kind: PartKind,
+}
+
+impl Part {
+    fn new(x_tool_part: Pose3, kind: PartKind) -> Self {
+        let x_part_tool = x_tool_part.inverse();
+        let (centre_local, radius_m) = match &kind {
+            PartKind::Primitive(shape) => {
+                let bs = shape.compute_local_bounding_sphere();
+                (bs.center, bs.radius)
+            }
+            PartKind::Sampled { cloud, .. } => {
+                let n = cloud.len() as f64;
+                let c = cloud.points().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+                let r = cloud
+                    .points()
+                    .map(|p| (p.coords - c).norm())
+                    .fold(0.0, f64::max);
+                (Point3::from(c), r)
+            }
+        };
+        Self {
+            x_tool_part,
+            x_part_tool,
+            r_part_tool: x_part_tool.rotation.to_rotation_matrix().into_inner(),
+            t_part_tool: x_part_tool.translation.vector,
+            r_tool_part: x_tool_part.rotation.to_rotation_matrix().into_inner(),
+            t_tool_part: x_tool_part.translation.vector,
+            centre_tool: x_tool_part * centre_local,
+            radius_m,
+            kind,
+        }
+    }
 }
 
 /// The surface of a tool, in the tool frame.
@@ -161,14 +205,13 @@ impl ToolSurface {
         }
         if parts.is_empty() && !tool.points_tool.is_empty() {
             let cloud = PointCloudSurface::new(&tool.points_tool)?;
-            parts.push(Part {
-                x_tool_part: Pose3::identity(),
-                x_part_tool: Pose3::identity(),
-                kind: PartKind::Sampled {
+            parts.push(Part::new(
+                Pose3::identity(),
+                PartKind::Sampled {
                     cloud,
                     support: tool.points_tool.clone(),
                 },
-            });
+            ));
         }
         if parts.is_empty() {
             return Err(Error::Empty {
@@ -190,19 +233,20 @@ impl ToolSurface {
     pub fn closest(&self, p_tool: &Point3) -> (f64, Point3) {
         let mut best = (f64::INFINITY, *p_tool);
         for part in &self.parts {
-            let (d2, c) = match &part.kind {
-                PartKind::Primitive(shape) => {
-                    let local = part.x_part_tool * p_tool;
-                    let proj = project_primitive(shape.as_ref(), &local);
-                    let c = part.x_tool_part * proj;
-                    ((c - p_tool).norm_squared(), c)
+            if self.parts.len() > 1 {
+                // Every point of the part is at least this far away.
+                let gap = (p_tool - part.centre_tool).norm() - part.radius_m;
+                if gap > 0.0 && gap * gap >= best.0 {
+                    continue;
                 }
-                PartKind::Sampled { cloud, .. } => {
-                    let local = part.x_part_tool * p_tool;
-                    let (d2, c) = cloud.nearest(&local);
-                    (d2, part.x_tool_part * c)
-                }
+            }
+            let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
+            let c_local = match &part.kind {
+                PartKind::Primitive(shape) => project_primitive(shape.as_ref(), &local),
+                PartKind::Sampled { cloud, .. } => cloud.nearest(&local).1,
             };
+            let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
+            let d2 = (c - p_tool).norm_squared();
             if d2 < best.0 {
                 best = (d2, c);
             }
@@ -290,11 +334,7 @@ fn push_shape(
             shape_type: format!("{t:?}"),
         });
     };
-    parts.push(Part {
-        x_tool_part: x_tool_shape,
-        x_part_tool: x_tool_shape.inverse(),
-        kind,
-    });
+    parts.push(Part::new(x_tool_shape, kind));
     Ok(())
 }
 

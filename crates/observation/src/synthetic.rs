@@ -70,7 +70,11 @@ pub fn avg_pool(map: &DeformationMap, factor: usize) -> DeformationMap {
                     }
                 }
             }
-            out.data_m[j * w + i] = if n > 0 { (s / n as f64) as f32 } else { f32::NAN };
+            out.data_m[j * w + i] = if n > 0 {
+                (s / n as f64) as f32
+            } else {
+                f32::NAN
+            };
         }
     }
     out

@@ -85,7 +85,10 @@ fn rendered_imprints_give_the_pose_across_the_axis() {
         let truth = planar_pose(y, z, th);
         let maps = common::render(&m, &tool, &truth, 0.025);
         let e = m
-            .estimate(&ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025), i)
+            .estimate(
+                &ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025),
+                i,
+            )
             .unwrap();
         let (ey, ez, eth) = e.planar;
         theta_err.push(wrap_angle(eth - th).abs());
@@ -140,7 +143,10 @@ fn imprint_selection_follows_the_rules() {
             }
         }
     }
-    assert!(rest[1].rest_depth_m(spike.0, spike.1).is_some(), "spike must be on the membrane");
+    assert!(
+        rest[1].rest_depth_m(spike.0, spike.1).is_some(),
+        "spike must be on the membrane"
+    );
     cands.sort_by(|a, b| b.0.total_cmp(&a.0));
     let keep = (cands.len() as f64 * 0.1).ceil() as usize;
     let mut want: Vec<(usize, usize, usize)> =
@@ -191,10 +197,16 @@ fn pooled_maps_match_upsampling_everything() {
     let up = m.extractor().upsampler();
     let full = [up.upsample(&pooled[0]), up.upsample(&pooled[1])];
     let a = m
-        .estimate(&ObservationInput::new(Deformation::Pooled([&pooled[0], &pooled[1]]), 0.025), 5)
+        .estimate(
+            &ObservationInput::new(Deformation::Pooled([&pooled[0], &pooled[1]]), 0.025),
+            5,
+        )
         .unwrap();
     let b = m
-        .estimate(&ObservationInput::new(Deformation::Full([&full[0], &full[1]]), 0.025), 5)
+        .estimate(
+            &ObservationInput::new(Deformation::Full([&full[0], &full[1]]), 0.025),
+            5,
+        )
         .unwrap();
     assert_eq!(a, b);
 }
@@ -222,14 +234,21 @@ fn contact_projection_removes_penetration() {
     assert!(clearance(m.surface(), &touch.x_grasp_tool, &plane).abs() < 1e-9);
     assert_eq!(touch.x_grasp_tool.rotation, free.x_grasp_tool.rotation);
     let moved = touch.x_grasp_tool.translation.vector - free.x_grasp_tool.translation.vector;
-    assert!(moved.cross(&plane.normal).norm() < 1e-12, "moved along the normal only");
+    assert!(
+        moved.cross(&plane.normal).norm() < 1e-12,
+        "moved along the normal only"
+    );
     // A hovering estimate is brought down onto the surface as well.
     let high = Pose3::from_parts(Vector3::new(0.0, 0.0, -0.05).into(), UnitQuat::identity());
     let (p, shift) = project_to_contact(m.surface(), &high, &plane);
     assert!(shift < 0.0 && clearance(m.surface(), &p, &plane).abs() < 1e-12);
 }
 
-fn random_inputs(m: &ObservationModel, tool: &membrane_scene::ToolModel, n: usize) -> Vec<[DeformationMap; 2]> {
+fn random_inputs(
+    m: &ObservationModel,
+    tool: &membrane_scene::ToolModel,
+    n: usize,
+) -> Vec<[DeformationMap; 2]> {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     (0..n)
         .map(|_| {
@@ -247,7 +266,9 @@ fn random_inputs(m: &ObservationModel, tool: &membrane_scene::ToolModel, n: usiz
 #[test]
 fn batch_equals_one_by_one_and_repeats() {
     let tool = common::cylinder(0.008);
-    let m = model(&tool, ObservationConfig::default());
+    let mut cfg = ObservationConfig::default();
+    cfg.icp.init_jitter_rad = 20f64.to_radians();
+    let m = model(&tool, cfg);
     let maps = random_inputs(&m, &tool, 16);
     let zero = DeformationMap::zeros(25, 20);
     let mut inputs: Vec<ObservationInput<'_>> = maps
@@ -255,7 +276,10 @@ fn batch_equals_one_by_one_and_repeats() {
         .map(|p| ObservationInput::new(Deformation::Pooled([&p[0], &p[1]]), 0.025))
         .collect();
     // A degenerate state in the middle of the batch.
-    inputs.insert(5, ObservationInput::new(Deformation::Pooled([&zero, &zero]), 0.025));
+    inputs.insert(
+        5,
+        ObservationInput::new(Deformation::Pooled([&zero, &zero]), 0.025),
+    );
     let mut a = Vec::new();
     m.estimate_batch(&inputs, 42, &mut a);
     let one: Vec<_> = inputs
@@ -269,7 +293,7 @@ fn batch_equals_one_by_one_and_repeats() {
     let mut b = Vec::new();
     m.estimate_batch(&inputs, 42, &mut b);
     assert_eq!(a, b);
-    // Another seed changes the jittered starts, not the converged poses much.
+    // Another seed changes the jittered starts.
     m.estimate_batch(&inputs, 43, &mut b);
     assert_ne!(a, b);
 }
@@ -280,28 +304,73 @@ fn degenerate_inputs_give_typed_errors() {
     let m = model(&tool, ObservationConfig::default());
     let zero = DeformationMap::zeros(175, 140);
     let nan = DeformationMap::new(175, 140, vec![f32::NAN; 175 * 140]).unwrap();
-    let r = m.estimate(&ObservationInput::new(Deformation::Full([&zero, &zero]), 0.02), 0);
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Full([&zero, &zero]), 0.02),
+        0,
+    );
     assert!(matches!(
         r,
         Err(Error::NoImprint { max_deformation_m: Some(d), .. }) if d == 0.0
     ));
-    let r = m.estimate(&ObservationInput::new(Deformation::Full([&nan, &nan]), 0.02), 0);
-    assert!(matches!(r, Err(Error::NoImprint { max_deformation_m: None, .. })));
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Full([&nan, &nan]), 0.02),
+        0,
+    );
+    assert!(matches!(
+        r,
+        Err(Error::NoImprint {
+            max_deformation_m: None,
+            ..
+        })
+    ));
     let pn = DeformationMap::new(25, 20, vec![f32::NAN; 500]).unwrap();
-    let r = m.estimate(&ObservationInput::new(Deformation::Pooled([&pn, &pn]), 0.02), 0);
-    assert!(matches!(r, Err(Error::NoImprint { max_deformation_m: None, .. })));
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Pooled([&pn, &pn]), 0.02),
+        0,
+    );
+    assert!(matches!(
+        r,
+        Err(Error::NoImprint {
+            max_deformation_m: None,
+            ..
+        })
+    ));
     let small = DeformationMap::zeros(10, 10);
-    let r = m.estimate(&ObservationInput::new(Deformation::Full([&small, &zero]), 0.02), 0);
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Full([&small, &zero]), 0.02),
+        0,
+    );
     assert!(matches!(r, Err(Error::ShapeMismatch { got_width: 10, .. })));
-    let r = m.estimate(&ObservationInput::new(Deformation::Pooled([&zero, &zero]), 0.02), 0);
-    assert!(matches!(r, Err(Error::ShapeMismatch { expected_width: 25, .. })));
-    let r = m.estimate(&ObservationInput::new(Deformation::Full([&zero, &zero]), f64::NAN), 0);
-    assert!(matches!(r, Err(Error::InvalidInput { field: "grasp_width_m", .. })));
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Pooled([&zero, &zero]), 0.02),
+        0,
+    );
+    assert!(matches!(
+        r,
+        Err(Error::ShapeMismatch {
+            expected_width: 25,
+            ..
+        })
+    ));
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Full([&zero, &zero]), f64::NAN),
+        0,
+    );
+    assert!(matches!(
+        r,
+        Err(Error::InvalidInput {
+            field: "grasp_width_m",
+            ..
+        })
+    ));
     // Two deformed pixels: an imprint of one point (the top 10 %), too small to register.
     let mut two = DeformationMap::zeros(175, 140);
     two.data_m[70 * 175 + 87] = 0.005;
     two.data_m[70 * 175 + 88] = 0.005;
-    let r = m.estimate(&ObservationInput::new(Deformation::Full([&two, &zero]), 0.02), 0);
+    let r = m.estimate(
+        &ObservationInput::new(Deformation::Full([&two, &zero]), 0.02),
+        0,
+    );
     assert!(matches!(r, Err(Error::TooFewPoints { got: 1, .. })));
     // NaN pixels inside a real imprint are skipped, the estimate stays finite.
     let truth = planar_pose(0.0, 0.0, 0.2);
@@ -310,14 +379,23 @@ fn degenerate_inputs_give_typed_errors() {
         maps[0].data_m[i] = f32::NAN;
     }
     let e = m
-        .estimate(&ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025), 0)
+        .estimate(
+            &ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025),
+            0,
+        )
         .unwrap();
     assert!(e.planar.0.is_finite() && e.planar.2.is_finite());
     // NaN wrench with an environment: typed, not a NaN pose.
     let mut input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025);
     input.plane_grasp = Some(Plane::new(Point3::new(0.0, 0.0, 0.1), -Vector3::z()).unwrap());
     input.wrench_ft = Wrench::new(Vector3::new(f64::NAN, 0.0, 0.0), Vector3::zeros());
-    assert!(matches!(m.estimate(&input, 0), Err(Error::InvalidInput { field: "wrench_ft", .. })));
+    assert!(matches!(
+        m.estimate(&input, 0),
+        Err(Error::InvalidInput {
+            field: "wrench_ft",
+            ..
+        })
+    ));
     assert!(Plane::new(Point3::origin(), Vector3::zeros()).is_err());
     let _ = Side::Left;
 }

@@ -1,8 +1,8 @@
 //! Shared fixtures: tools built in code and rendered imprints.
 #![allow(dead_code)]
 
-use membrane_observation::synthetic::render_deformation;
 use membrane_observation::ObservationModel;
+use membrane_observation::synthetic::render_deformation;
 use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
 use membrane_sensors::DeformationMap;
 use membrane_sensors::math::{Point3, Pose3, Vector3};
@@ -70,7 +70,12 @@ pub fn marker() -> ToolModel {
     )
 }
 
-pub fn render(model: &ObservationModel, tool: &ToolModel, x_grasp_tool: &Pose3, width_m: f64) -> [DeformationMap; 2] {
+pub fn render(
+    model: &ObservationModel,
+    tool: &ToolModel,
+    x_grasp_tool: &Pose3,
+    width_m: f64,
+) -> [DeformationMap; 2] {
     let g: &GripperModel = model.gripper();
     Side::BOTH.map(|s| {
         render_deformation(

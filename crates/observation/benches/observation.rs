@@ -1,0 +1,225 @@
+//! Speed of the observation model: 200 estimates from 25x20 pooled maps (the controller's
+//! K = 100, T = 2 step), the per-estimate breakdown, and the growth with imprint points.
+//!
+//! `cargo bench -p membrane-observation --bench observation`
+
+// criterion_group! generates undocumented functions.
+#![allow(missing_docs)]
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use membrane_observation::contact::project_to_contact;
+use membrane_observation::icp::register;
+use membrane_observation::imprint::camera_poses;
+use membrane_observation::synthetic::{avg_pool, render_deformation};
+use membrane_observation::*;
+use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
+use membrane_sensors::DeformationMap;
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+use parry3d_f64::shape::SharedShape;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+fn marker() -> ToolModel {
+    let y_to_z = Pose3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2);
+    ToolModel {
+        name: "marker".into(),
+        kind: ToolKind::Marker,
+        split: Split::Train,
+        shapes: vec![
+            ToolShape {
+                x_tool_shape: y_to_z,
+                shape: SharedShape::cylinder(0.05, 0.0075),
+            },
+            ToolShape {
+                x_tool_shape: Pose3::translation(0.0, 0.0, 0.06) * y_to_z,
+                shape: SharedShape::cone(0.01, 0.0075),
+            },
+        ],
+        mass_kg: 0.02,
+        com_tool: Point3::origin(),
+        friction_membrane: 0.8,
+        friction_environment: 0.4,
+        length_m: 0.13,
+        radius_m: 0.0075,
+        marker: None,
+        points_tool: vec![],
+    }
+}
+
+struct Fixture {
+    tool: ToolModel,
+    maps: Vec<[DeformationMap; 2]>,
+    widths: Vec<f64>,
+}
+
+fn fixture(model: &ObservationModel, n: usize) -> Fixture {
+    let tool = marker();
+    let g = GripperModel::soft_bubble();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut maps = Vec::new();
+    let mut widths = Vec::new();
+    for _ in 0..n {
+        let w = rng.random_range(0.02..0.03);
+        let truth = planar_pose(
+            rng.random_range(-0.006..0.006),
+            rng.random_range(-0.006..0.006),
+            rng.random_range(-0.5..0.5),
+        );
+        let m = Side::BOTH.map(|s| {
+            let full = render_deformation(
+                &model.extractor().rest()[s.index()],
+                &tool,
+                &truth,
+                &g.x_grasp_camera(s, w),
+            );
+            avg_pool(&full, 7)
+        });
+        maps.push(m);
+        widths.push(w);
+    }
+    Fixture { tool, maps, widths }
+}
+
+fn inputs(f: &Fixture) -> Vec<ObservationInput<'_>> {
+    f.maps
+        .iter()
+        .zip(&f.widths)
+        .map(|(m, &w)| ObservationInput::new(Deformation::Pooled([&m[0], &m[1]]), w))
+        .collect()
+}
+
+fn benches(c: &mut Criterion) {
+    let g = GripperModel::soft_bubble();
+    let config = ObservationConfig::default();
+    let model = ObservationModel::with_nominal_rest(&marker(), g.clone(), config).unwrap();
+    let f = fixture(&model, 200);
+    let ins = inputs(&f);
+    let ok = ins
+        .iter()
+        .enumerate()
+        .filter(|(i, x)| model.estimate(x, *i as u64).is_ok())
+        .count();
+    eprintln!(
+        "fixture: {ok} of {} states give an imprint; rayon threads {}",
+        ins.len(),
+        rayon::current_num_threads()
+    );
+
+    let mut out = Vec::with_capacity(ins.len());
+    c.bench_function("batch_200_pooled_estimates", |b| {
+        b.iter(|| {
+            model.estimate_batch(black_box(&ins), 1, &mut out);
+            black_box(&out);
+        })
+    });
+
+    // Per-estimate breakdown on one thread, cycling through the states.
+    let mut grp = c.benchmark_group("per_estimate");
+    let up = model.extractor().upsampler();
+    let thr = config.imprint.min_deformation_m as f32;
+    let mut i = 0usize;
+    grp.bench_function("upsample_naive_2maps", |b| {
+        let mut buf = vec![0f32; 175 * 140];
+        b.iter(|| {
+            i = (i + 1) % ins.len();
+            for m in &f.maps[i] {
+                up.for_each_at_least(&m.data_m, f32::NEG_INFINITY, |k, v| buf[k] = v);
+            }
+            black_box(&buf);
+        })
+    });
+    grp.bench_function("upsample_lazy_2maps", |b| {
+        b.iter(|| {
+            i = (i + 1) % ins.len();
+            let mut n = 0usize;
+            for m in &f.maps[i] {
+                up.for_each_at_least(&m.data_m, thr, |_, _| n += 1);
+            }
+            black_box(n)
+        })
+    });
+    let mut scratch = model.scratch();
+    grp.bench_function("imprint_with_upsample", |b| {
+        b.iter(|| {
+            i = (i + 1) % ins.len();
+            let cams = camera_poses(&g, f.widths[i]);
+            black_box(
+                model
+                    .extractor()
+                    .extract(ins[i].deformation, &cams, &mut scratch.imprint)
+                    .ok(),
+            )
+        })
+    });
+    // ICP on precomputed imprints.
+    let imprints: Vec<(Vec<Point3>, Pose3)> = ins
+        .iter()
+        .enumerate()
+        .filter_map(|(k, x)| {
+            let cams = camera_poses(&g, x.grasp_width_m);
+            model
+                .extractor()
+                .extract(x.deformation, &cams, &mut scratch.imprint)
+                .ok()?;
+            let p = scratch.imprint.points().to_vec();
+            let x0 = model.initial_pose(&p, None, k as u64);
+            Some((p, x0))
+        })
+        .collect();
+    grp.bench_function("icp", |b| {
+        b.iter(|| {
+            i = (i + 1) % imprints.len();
+            let (p, x0) = &imprints[i];
+            black_box(register(p, model.surface(), x0.inverse(), &config.icp).ok())
+        })
+    });
+    let plane = Plane::new(Point3::new(0.0, 0.0, 0.08), -Vector3::z()).unwrap();
+    grp.bench_function("contact_projection", |b| {
+        b.iter(|| {
+            i = (i + 1) % imprints.len();
+            black_box(project_to_contact(model.surface(), &imprints[i].1, &plane))
+        })
+    });
+    grp.bench_function("estimate_single_thread", |b| {
+        b.iter(|| {
+            i = (i + 1) % ins.len();
+            black_box(model.estimate_with(&ins[i], i as u64, &mut scratch).ok())
+        })
+    });
+    grp.finish();
+
+    // Growth with the number of imprint points handed to ICP.
+    let mut grp = c.benchmark_group("estimate_vs_max_points");
+    for max_points in [24usize, 48, 96, 192, 384, 0] {
+        let mut cfg = config;
+        cfg.imprint.max_points = max_points;
+        let m = ObservationModel::with_nominal_rest(&f.tool, g.clone(), cfg).unwrap();
+        let mut s = m.scratch();
+        let pts: usize = ins
+            .iter()
+            .filter_map(|x| m.estimate_with(x, 0, &mut s).ok())
+            .map(|e| e.imprint.points)
+            .sum::<usize>()
+            / ok.max(1);
+        eprintln!("max_points {max_points}: mean imprint points {pts}");
+        grp.bench_with_input(
+            BenchmarkId::from_parameter(max_points),
+            &max_points,
+            |b, _| {
+                b.iter(|| {
+                    i = (i + 1) % ins.len();
+                    black_box(m.estimate_with(&ins[i], i as u64, &mut s).ok())
+                })
+            },
+        );
+    }
+    grp.finish();
+}
+
+criterion_group! {
+    name = observation;
+    config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = benches
+}
+criterion_main!(observation);
