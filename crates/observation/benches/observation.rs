@@ -10,11 +10,12 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use membrane_observation::contact::project_to_contact;
 use membrane_observation::icp::register;
 use membrane_observation::imprint::camera_poses;
-use membrane_observation::synthetic::{avg_pool, render_deformation};
+use membrane_observation::synthetic::render_deformation;
 use membrane_observation::*;
 use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
 use membrane_sensors::DeformationMap;
 use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_sensors::processing::avg_pool;
 use parry3d_f64::shape::SharedShape;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -73,7 +74,7 @@ fn fixture(model: &ObservationModel, n: usize) -> Fixture {
                 &truth,
                 &g.x_grasp_camera(s, w),
             );
-            avg_pool(&full, 7)
+            avg_pool(&full, 7).unwrap()
         });
         maps.push(m);
         widths.push(w);

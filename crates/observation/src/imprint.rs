@@ -173,14 +173,15 @@ struct Axis {
 }
 
 impl Axis {
-    /// PyTorch `interpolate(mode="bilinear", align_corners=False)` source coordinates.
+    /// Source coordinates of `membrane_sensors::processing::upsample_bilinear` (PyTorch's
+    /// `align_corners=False`), computed the same way so the values agree bit for bit.
     fn new(src: usize, dst: usize) -> Self {
-        let scale = src as f64 / dst as f64;
         let mut runs: Vec<(usize, usize, usize, usize)> = Vec::new();
         let mut weight = Vec::with_capacity(dst);
         for o in 0..dst {
-            let x = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
-            let i0 = (x.floor() as usize).min(src - 1);
+            let num = (2 * o + 1) as f64 * src as f64 - dst as f64;
+            let x = (num / (2 * dst) as f64).max(0.0);
+            let i0 = (x as usize).min(src - 1);
             let i1 = (i0 + 1).min(src - 1);
             weight.push(if i1 == i0 {
                 0.0
@@ -194,6 +195,33 @@ impl Axis {
         }
         Self { runs, weight }
     }
+}
+
+/// The value of the NaN-aware bilinear blend at weights `(wx, wy)` of corners
+/// `a = (x0, y0)`, `b = (x1, y0)`, `c = (x0, y1)`, `d = (x1, y1)`, in the processing chain's
+/// order of operations; with a `NaN` corner the finite corners' weights are renormalised.
+#[inline]
+fn blend(a: f32, b: f32, c: f32, d: f32, wx: f32, wy: f32) -> f32 {
+    let top = a + wy * (c - a);
+    let bottom = b + wy * (d - b);
+    let v = top + wx * (bottom - top);
+    if !v.is_nan() {
+        return v;
+    }
+    let taps = [
+        (a, (1.0 - wx) * (1.0 - wy)),
+        (b, wx * (1.0 - wy)),
+        (c, (1.0 - wx) * wy),
+        (d, wx * wy),
+    ];
+    let (mut sum, mut weight) = (0.0f32, 0.0f32);
+    for (v, wt) in taps {
+        if v.is_finite() && wt > 0.0 {
+            sum += v * wt;
+            weight += wt;
+        }
+    }
+    if weight > 0.0 { sum / weight } else { f32::NAN }
 }
 
 /// Bilinear upsampling from the pooled size to the full map size, evaluated only where a
@@ -230,9 +258,12 @@ impl LazyUpsampler {
         (self.cols.weight.len(), self.rows.weight.len())
     }
 
-    /// Calls `f(output_index, value)` for every output pixel whose value is at least
-    /// `threshold`, in row-major order; blocks with a `NaN` corner are invalid and skipped.
-    /// Returns the largest finite source sample that is part of a valid block.
+    /// Calls `f(output_index, value)` for every output pixel whose bilinear value (exactly
+    /// that of `membrane_sensors::processing::upsample_bilinear`) is at least `threshold`, in
+    /// row-major order. Returns the largest finite source sample.
+    ///
+    /// A block of output pixels between four source samples is skipped when its finite
+    /// corners are all below the threshold: every value in it is a convex combination of them.
     pub fn for_each_at_least(
         &self,
         src: &[f32],
@@ -243,19 +274,21 @@ impl LazyUpsampler {
         let dw = self.cols.weight.len();
         let mut max: Option<f32> = None;
         for &(v_start, v_end, j0, j1) in &self.rows.runs {
-            // Which column runs of this row run can hold a value >= threshold (at most 64 runs
-            // per word; wider maps fall back to checking every run).
+            // Which column runs of this row run can hold a value >= threshold.
             let mut live = [0u64; 4];
             let mut any = false;
             for (k, &(_, _, i0, i1)) in self.cols.runs.iter().enumerate() {
-                let a = src[j0 * sw + i0];
-                let b = src[j0 * sw + i1];
-                let c = src[j1 * sw + i0];
-                let d = src[j1 * sw + i1];
-                if a.is_nan() || b.is_nan() || c.is_nan() || d.is_nan() {
-                    continue;
-                }
-                let m = a.max(b).max(c).max(d);
+                let corners = [
+                    src[j0 * sw + i0],
+                    src[j0 * sw + i1],
+                    src[j1 * sw + i0],
+                    src[j1 * sw + i1],
+                ];
+                let m = corners
+                    .into_iter()
+                    .filter(|v| v.is_finite())
+                    .reduce(f32::max);
+                let Some(m) = m else { continue };
                 max = Some(max.map_or(m, |x: f32| x.max(m)));
                 if m >= threshold && k < 256 {
                     live[k / 64] |= 1 << (k % 64);
@@ -276,10 +309,7 @@ impl LazyUpsampler {
                     let c = src[j1 * sw + i0];
                     let d = src[j1 * sw + i1];
                     for u in u_start..u_end {
-                        let wu = self.cols.weight[u];
-                        let top = a + (b - a) * wu;
-                        let bottom = c + (d - c) * wu;
-                        let val = top + (bottom - top) * wv;
+                        let val = blend(a, b, c, d, self.cols.weight[u], wv);
                         if val >= threshold {
                             f(v * dw + u, val);
                         }
@@ -288,18 +318,6 @@ impl LazyUpsampler {
             }
         }
         max
-    }
-
-    /// Upsamples every pixel (for tests and comparisons; allocates).
-    pub fn upsample(&self, src: &DeformationMap) -> DeformationMap {
-        let (dw, dh) = self.dst_size();
-        let mut out = DeformationMap {
-            width: dw,
-            height: dh,
-            data_m: vec![f32::NAN; dw * dh],
-        };
-        self.for_each_at_least(&src.data_m, f32::NEG_INFINITY, |i, v| out.data_m[i] = v);
-        out
     }
 }
 
@@ -672,25 +690,39 @@ mod tests {
     use super::*;
 
     #[test]
-    fn upsampler_matches_half_pixel_bilinear() {
+    fn lazy_upsampling_matches_the_processing_chain() {
+        use membrane_sensors::processing::upsample_bilinear;
         let up = LazyUpsampler::new(25, 20, 175, 140);
         assert_eq!(up.dst_size(), (175, 140));
-        let src = DeformationMap::new(
-            25,
-            20,
-            (0..500)
-                .map(|i| (i % 25) as f32 + 100.0 * (i / 25) as f32)
-                .collect(),
-        )
-        .unwrap();
-        let out = up.upsample(&src);
-        // A linear ramp stays linear inside, and clamps at the borders.
-        let x = |u: usize| ((u as f32 + 0.5) / 7.0 - 0.5).clamp(0.0, 24.0);
-        let y = |v: usize| ((v as f32 + 0.5) / 7.0 - 0.5).clamp(0.0, 19.0);
-        for (u, v) in [(0, 0), (3, 3), (10, 50), (174, 139), (88, 70)] {
-            let want = x(u) + 100.0 * y(v);
-            let got = out.get(u, v).unwrap();
-            assert!((got - want).abs() < 1e-3, "({u},{v}): {got} vs {want}");
+        let mut state = 12345u32;
+        let mut next = move || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for round in 0..20 {
+            let data: Vec<f32> = (0..500)
+                .map(|_| {
+                    let r = next();
+                    if round % 2 == 1 && r < 0.1 {
+                        f32::NAN
+                    } else {
+                        0.008 * next()
+                    }
+                })
+                .collect();
+            let src = DeformationMap::new(25, 20, data).unwrap();
+            let full = upsample_bilinear(&src, 175, 140);
+            let thr = 0.003f32;
+            let mut got = Vec::new();
+            up.for_each_at_least(&src.data_m, thr, |i, v| got.push((i, v)));
+            let want: Vec<(usize, f32)> = full
+                .data_m
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| **v >= thr)
+                .map(|(i, v)| (i, *v))
+                .collect();
+            assert_eq!(got, want, "round {round}");
         }
     }
 

@@ -52,30 +52,3 @@ pub fn render_deformation(
     }
     map
 }
-
-/// Average-pools a map by `factor` (blocks of `factor x factor`; `NaN` pixels are skipped, a
-/// block of only `NaN`s stays `NaN`), as the processing chain does before the encoder.
-pub fn avg_pool(map: &DeformationMap, factor: usize) -> DeformationMap {
-    let (w, h) = (map.width / factor, map.height / factor);
-    let mut out = DeformationMap::zeros(w, h);
-    for j in 0..h {
-        for i in 0..w {
-            let (mut s, mut n) = (0.0f64, 0usize);
-            for v in j * factor..(j + 1) * factor {
-                for u in i * factor..(i + 1) * factor {
-                    let d = map.data_m[v * map.width + u];
-                    if d.is_finite() {
-                        s += f64::from(d);
-                        n += 1;
-                    }
-                }
-            }
-            out.data_m[j * w + i] = if n > 0 {
-                (s / n as f64) as f32
-            } else {
-                f32::NAN
-            };
-        }
-    }
-    out
-}

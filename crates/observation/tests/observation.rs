@@ -4,10 +4,10 @@ mod common;
 
 use membrane_observation::contact::{clearance, project_to_contact};
 use membrane_observation::icp::register;
-use membrane_observation::synthetic::avg_pool;
 use membrane_observation::*;
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::math::{Point3, Pose3, UnitQuat, Vector3, planar_pose, wrap_angle};
+use membrane_sensors::processing::{avg_pool, upsample_bilinear};
 use membrane_sensors::{DeformationMap, Wrench};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -192,10 +192,12 @@ fn pooled_maps_match_upsampling_everything() {
     let m = model(&tool, ObservationConfig::default());
     let truth = planar_pose(0.002, 0.001, -0.2);
     let maps = common::render(&m, &tool, &truth, 0.025);
-    let pooled = [avg_pool(&maps[0], 7), avg_pool(&maps[1], 7)];
+    let pooled = [
+        avg_pool(&maps[0], 7).unwrap(),
+        avg_pool(&maps[1], 7).unwrap(),
+    ];
     assert_eq!((pooled[0].width, pooled[0].height), (25, 20));
-    let up = m.extractor().upsampler();
-    let full = [up.upsample(&pooled[0]), up.upsample(&pooled[1])];
+    let full = pooled.each_ref().map(|p| upsample_bilinear(p, 175, 140));
     let a = m
         .estimate(
             &ObservationInput::new(Deformation::Pooled([&pooled[0], &pooled[1]]), 0.025),
@@ -258,7 +260,10 @@ fn random_inputs(
                 rng.random_range(-0.4..0.4),
             );
             let maps = common::render(m, tool, &truth, 0.025);
-            [avg_pool(&maps[0], 7), avg_pool(&maps[1], 7)]
+            [
+                avg_pool(&maps[0], 7).unwrap(),
+                avg_pool(&maps[1], 7).unwrap(),
+            ]
         })
         .collect()
 }
