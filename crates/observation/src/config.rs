@@ -69,6 +69,9 @@ pub struct IcpConfig {
     pub tolerance_translation_m: f64,
     /// ... and rotates it by less than this, radians.
     pub tolerance_rotation_rad: f64,
+    /// Also stop when a plain (unaccelerated) step lowers the squared error by less than this
+    /// fraction (0: never).
+    pub relative_tolerance: f64,
     /// Correspondences farther apart than this are left out of the update (`None`: all count).
     pub max_correspondence_m: Option<f64>,
     /// Start from the caller's last estimate instead of the imprint when one is given.
@@ -85,8 +88,9 @@ impl Default for IcpConfig {
             iterations: 20,
             init_jitter_rad: 0.0,
             anderson_depth: 2,
-            tolerance_translation_m: 1e-7,
-            tolerance_rotation_rad: 1e-6,
+            tolerance_translation_m: 1e-6,
+            tolerance_rotation_rad: 1e-5,
+            relative_tolerance: 1e-3,
             max_correspondence_m: None,
             warm_start: true,
             axis_prior_grasp: [0.0, 0.0, 1.0],
@@ -224,7 +228,10 @@ impl ObservationConfig {
         if !(c.init_jitter_rad.is_finite() && c.init_jitter_rad >= 0.0) {
             return Err(invalid("icp.init_jitter_rad", "must be finite and >= 0"));
         }
-        if !(c.tolerance_translation_m >= 0.0 && c.tolerance_rotation_rad >= 0.0) {
+        if !(c.tolerance_translation_m >= 0.0
+            && c.tolerance_rotation_rad >= 0.0
+            && c.relative_tolerance >= 0.0)
+        {
             return Err(invalid("icp.tolerance", "must be >= 0"));
         }
         if let Some(d) = c.max_correspondence_m {

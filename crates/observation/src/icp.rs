@@ -231,7 +231,11 @@ pub fn register<S: ClosestPoint + ?Sized>(
             x = from_params(&u, variant);
             (sums, err, _, _) = accumulate(source, target, &x, max_d2);
         }
+        let stalled = !accelerated && err >= e_prev * (1.0 - config.relative_tolerance);
         e_prev = err;
+        if stalled && iterations > 0 {
+            break;
+        }
         let Some(delta) = solve(&sums, variant) else {
             break;
         };

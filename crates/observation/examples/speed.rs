@@ -1,0 +1,107 @@
+//! Wall and CPU time of 200 batched estimates from pooled maps (the controller's step).
+//!
+//! ```text
+//! cargo run --release -p membrane-observation --example speed -- [--batches 50] [--tool NAME]
+//! ```
+//!
+//! The criterion bench (`benches/observation.rs`) measures wall time, which on a machine shared
+//! with other jobs includes their time slices. This tool also reads the process's CPU time
+//! (Linux `/proc/self/stat`, 10 ms ticks) over many batches: CPU time per batch divided by the
+//! worker count is what the batch takes on otherwise idle cores.
+
+use anyhow::Context;
+use clap::Parser;
+use membrane_observation::synthetic::render_deformation;
+use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
+use membrane_scene::{Catalogue, GripperModel, Side};
+use membrane_sensors::math::planar_pose;
+use membrane_sensors::processing::avg_pool;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+#[derive(Parser)]
+struct Args {
+    /// Batches of 200 to time.
+    #[arg(long, default_value_t = 50)]
+    batches: usize,
+    /// Tool of the catalogue.
+    #[arg(long, default_value = "bullet_marker")]
+    tool: String,
+}
+
+/// User plus system CPU time of this process, seconds.
+fn cpu_s() -> anyhow::Result<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").context("reading /proc/self/stat")?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = stat
+        .rsplit_once(')')
+        .context("malformed /proc/self/stat")?
+        .1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11).context("no utime")?.parse()?;
+    let stime: f64 = f.get(12).context("no stime")?.parse()?;
+    Ok((utime + stime) / 100.0)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let catalogue = Catalogue::load_default()?;
+    let tool = catalogue.tool(&args.tool)?;
+    let gripper = GripperModel::soft_bubble();
+    let model =
+        ObservationModel::with_nominal_rest(tool, gripper.clone(), ObservationConfig::default())?;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut maps = Vec::new();
+    for _ in 0..200 {
+        let w = rng.random_range(0.02..0.03);
+        let truth = planar_pose(
+            rng.random_range(-0.006..0.006),
+            rng.random_range(-0.006..0.006),
+            rng.random_range(-0.5..0.5),
+        );
+        let m = Side::BOTH.map(|s| {
+            render_deformation(
+                &model.extractor().rest()[s.index()],
+                tool,
+                &truth,
+                &gripper.x_grasp_camera(s, w),
+            )
+        });
+        maps.push(([avg_pool(&m[0], 7)?, avg_pool(&m[1], 7)?], w));
+    }
+    let inputs: Vec<ObservationInput<'_>> = maps
+        .iter()
+        .map(|(m, w)| ObservationInput::new(Deformation::Pooled([&m[0], &m[1]]), *w))
+        .collect();
+    let mut out = Vec::with_capacity(inputs.len());
+    for _ in 0..5 {
+        model.estimate_batch(&inputs, 0, &mut out);
+    }
+    let ok: Vec<_> = out
+        .iter()
+        .filter_map(|r| r.as_ref().ok().copied())
+        .collect();
+    let iters = ok.iter().map(|e| e.iterations).sum::<usize>() as f64 / ok.len().max(1) as f64;
+    let points = ok.iter().map(|e| e.imprint.points).sum::<usize>() as f64 / ok.len().max(1) as f64;
+    let threads = rayon::current_num_threads();
+    let (c0, t0) = (cpu_s()?, Instant::now());
+    for b in 0..args.batches {
+        model.estimate_batch(&inputs, b as u64, &mut out);
+    }
+    let wall = t0.elapsed().as_secs_f64() / args.batches as f64;
+    let cpu = (cpu_s()? - c0) / args.batches as f64;
+    println!(
+        "tool {}: {} of 200 estimates ok, {iters:.1} ICP iterations and {points:.0} points on average",
+        tool.name,
+        ok.len()
+    );
+    println!(
+        "200 estimates: wall {:.2} ms, cpu {:.2} ms, cpu / {threads} threads {:.2} ms, {:.1} us cpu per estimate",
+        wall * 1e3,
+        cpu * 1e3,
+        cpu * 1e3 / threads as f64,
+        cpu * 1e6 / 200.0
+    );
+    Ok(())
+}
