@@ -1,2 +1,46 @@
 //! The simulated Soft Bubble world, implementing the `membrane-sensors` traits.
+//!
+//! A quasi-static, seeded simulator of a parallel gripper with two pressurised membranes
+//! (or stiff gel pads) holding a rigid tool against a planar environment:
+//!
+//! - [`membrane`]: the obstacle problem per bubble (tension, gas, contact pressure, patch);
+//! - [`mechanics`]: elasto-plastic in-hand grasp, environment stick/slide, gravity and
+//!   Cartesian impedance, solved per substep;
+//! - [`render`]: ToF depth images of the deformed membranes;
+//! - [`world`]: the state and its ground truth (tool pose, forces, ink);
+//! - [`backend`]: [`SimCamera`], [`SimWrenchSensor`] and [`SimRobot`] over one shared world;
+//! - [`experiments`]: the paper's sensor comparison.
+//!
+//! Model, parameters and calibration: `docs/simulator.md`.
+//!
+//! ```
+//! use membrane_scene::{GripperModel, Side};
+//! use membrane_sim::{tools, InHandPose, SimConfig, World};
+//!
+//! let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 7).unwrap();
+//! let marker = tools::cylinder_tool("marker", 0.12, 0.007, 0.015);
+//! world.grasp(marker, membrane_sensors::math::Pose3::identity(), 0.03, InHandPose::default())
+//!     .unwrap();
+//! let truth = world.ground_truth();
+//! assert!(truth.grip_n[0] > 1.0 && !truth.dropped);
+//! let frame = world.render(Side::Left, false);
+//! assert_eq!((frame.width, frame.height), (224, 171));
+//! ```
 #![warn(missing_docs)]
+
+pub mod backend;
+pub mod config;
+pub mod error;
+pub mod experiments;
+pub mod geometry;
+pub mod mechanics;
+pub mod membrane;
+pub mod render;
+pub mod tools;
+pub mod world;
+
+pub use backend::{SimBackend, SimCamera, SimRobot, SimWrenchSensor};
+pub use config::SimConfig;
+pub use error::{Error, Result};
+pub use membrane::ContactStats;
+pub use world::{GroundTruth, InHandPose, InkMask, Surface, World};

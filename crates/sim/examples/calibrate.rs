@@ -1,0 +1,39 @@
+//! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
+use membrane_scene::{GripperModel, Side};
+use membrane_sim::{InHandPose, SimConfig, World, tools};
+
+fn main() -> anyhow::Result<()> {
+    let mut cfg = SimConfig::soft_bubble();
+    if let Some(h) = std::env::args().nth(1) {
+        cfg.membrane.grid_spacing_m = h.parse()?;
+    }
+    let gripper = GripperModel::soft_bubble();
+    for theta in [0.0, std::f64::consts::FRAC_PI_2] {
+        println!("theta {theta}");
+        for squeeze in [0.004, 0.008, 0.012] {
+            let mut world = World::new(cfg.clone(), gripper.clone(), 1)?;
+            let r = 0.007;
+            let gap = 2.0 * r - 2.0 * squeeze;
+            let width = (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width;
+            let t0 = std::time::Instant::now();
+            world.place_tool(
+                tools::cylinder_tool("m", 0.2, r, 0.02),
+                width,
+                InHandPose::new(0.0, 0.0, theta),
+            );
+            let s = world.membrane(Side::Left).stats();
+            println!(
+                "squeeze {:.0} mm: in {:.2} mm bulge {:.2} mm grip {:.2} N gas {:.2} kPa patch {:.2} cm2 sweeps {} ({:?})",
+                squeeze * 1e3,
+                s.max_inward_m * 1e3,
+                s.max_bulge_m * 1e3,
+                s.grip_n,
+                s.gas_rise_pa / 1e3,
+                s.patch_area_m2 * 1e4,
+                s.sweeps,
+                t0.elapsed()
+            );
+        }
+    }
+    Ok(())
+}

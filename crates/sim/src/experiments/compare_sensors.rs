@@ -1,0 +1,1 @@
+//! The paper's Sec. 4.1 sensor comparison.

@@ -1,0 +1,3 @@
+//! Experiments run in the simulated world.
+
+pub mod compare_sensors;

@@ -1,0 +1,294 @@
+//! Quasi-static planar mechanics of the grasped tool: elasto-plastic grasp, environment contact
+//! with stick/slide, gravity and the robot's Cartesian impedance, solved by damped Newton.
+//!
+//! Everything is expressed in the *commanded* grasp frame `C`'s y-z plane. Unknowns are the
+//! tool's in-hand pose `q = (y, z, theta)` (in the actual grasp frame `G`) and the impedance lag
+//! `delta = (dy, dz, dphi)` of `G` in `C`. Equations: force and torque balance on the tool
+//! (membrane + environment + gravity) and on the hand (membrane reaction + impedance).
+//! Slip enters as a return mapping: trial elastic forces are clipped to their Coulomb limits.
+
+use crate::geometry::support_point;
+use membrane_scene::ToolModel;
+use membrane_sensors::math::{Point3, Pose3, Vector3};
+use nalgebra::{Matrix6, Vector2, Vector6};
+
+/// Rotates a y-z vector by `theta` about x.
+pub fn rot2(theta: f64, v: Vector2<f64>) -> Vector2<f64> {
+    let (s, c) = theta.sin_cos();
+    Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
+}
+
+/// Planar cross product (torque about +x of force `f` at `r`).
+pub fn cross2(r: Vector2<f64>, f: Vector2<f64>) -> f64 {
+    r.x * f.y - r.y * f.x
+}
+
+/// A 3D pose from a planar one.
+pub fn pose_of(p: Vector2<f64>, theta: f64) -> Pose3 {
+    membrane_sensors::math::planar_pose(p.x, p.y, theta)
+}
+
+/// The grasp's elasto-plastic state: where the membranes hold the tool.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspAnchor {
+    /// The tool-frame point (y, z) the membranes stick to.
+    pub material_tool: Vector2<f64>,
+    /// Tool angle at which the torsional spring is relaxed, radians.
+    pub theta_rad: f64,
+}
+
+/// The environment contact's stick state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EnvAnchor {
+    /// Elastic tangential displacement carried over from earlier substeps, metres.
+    pub elastic_m: f64,
+    /// Tool-frame point at the contact at the start of the substep (y, z).
+    pub material_tool: Vector2<f64>,
+    /// That point's position at the start of the substep, world frame.
+    pub start_world: Point3,
+    /// Whether there was contact at the end of the last substep.
+    pub in_contact: bool,
+}
+
+/// A planar environment surface seen from the commanded grasp frame.
+#[derive(Debug, Clone, Copy)]
+pub struct PlaneInC {
+    /// A point of the plane (y, z).
+    pub point: Vector2<f64>,
+    /// Unit normal out of the surface (y, z).
+    pub normal: Vector2<f64>,
+    /// The plane's full 3D normal in C, for support queries.
+    pub normal3: Vector3,
+}
+
+/// Inputs of one substep's equilibrium solve.
+#[derive(Debug, Clone)]
+pub struct SubstepProblem<'a> {
+    /// The tool.
+    pub tool: &'a ToolModel,
+    /// Total grip force of both membranes, N.
+    pub grip_n: f64,
+    /// Torsional friction radius, metres.
+    pub r_eff_m: f64,
+    /// Membrane friction coefficient.
+    pub mu_membrane: f64,
+    /// Environment friction coefficient.
+    pub mu_env: f64,
+    /// Shear stiffness, N/m.
+    pub k_shear: f64,
+    /// Torsional stiffness, N m/rad.
+    pub k_torsion: f64,
+    /// Impedance stiffness (y N/m, z N/m, phi N m/rad).
+    pub k_robot: [f64; 3],
+    /// Environment penalty stiffness (normal, tangential), N/m.
+    pub k_env: [f64; 2],
+    /// Gravity on the tool in C (y, z), N (mass times g).
+    pub weight_c: Vector2<f64>,
+    /// The environment, if any.
+    pub plane: Option<PlaneInC>,
+    /// The previous grasp anchor.
+    pub anchor: GraspAnchor,
+    /// The previous environment anchor, in C coordinates at this substep.
+    pub env_start_c: Option<(Vector2<f64>, Vector2<f64>, f64)>,
+}
+
+/// Forces found at an evaluation point.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Forces {
+    /// Membrane force on the tool, in C (y, z), N.
+    pub membrane_c: Vector2<f64>,
+    /// Where it acts (the held material point), in C.
+    pub membrane_point_c: Vector2<f64>,
+    /// Membrane torque on the tool about x, N m.
+    pub membrane_torque_nm: f64,
+    /// Environment force on the tool, in C (y, z), N.
+    pub env_c: Vector2<f64>,
+    /// Environment normal force magnitude, N.
+    pub env_normal_n: f64,
+    /// Centre of pressure of the environment contact, in C.
+    pub env_point_c: Vector2<f64>,
+    /// Trial tangential displacement at the environment this substep, metres.
+    pub env_slide_m: f64,
+    /// Whether the translational grasp limit is active.
+    pub slip_translation: bool,
+    /// Whether the torsional grasp limit is active.
+    pub slip_rotation: bool,
+    /// Whether the environment contact slides.
+    pub env_sliding: bool,
+    /// The tool point at the contact, tool frame (y, z).
+    pub env_material_tool: Vector2<f64>,
+}
+
+/// Reference lever arm that scales torques into forces in the residual, metres.
+const LEVER_M: f64 = 0.05;
+
+impl SubstepProblem<'_> {
+    /// Tool pose in C for unknowns `x = [q_y, q_z, q_theta, d_y, d_z, d_phi]`.
+    pub fn tool_in_c(x: &Vector6<f64>) -> (Vector2<f64>, f64) {
+        let d = Vector2::new(x[3], x[4]);
+        (d + rot2(x[5], Vector2::new(x[0], x[1])), x[5] + x[2])
+    }
+
+    /// Evaluates all forces at `x`.
+    pub fn forces(&self, x: &Vector6<f64>) -> Forces {
+        let mut out = Forces::default();
+        let (p_c, th_c) = Self::tool_in_c(x);
+        let q_p = Vector2::new(x[0], x[1]);
+        let q_th = x[2];
+        let d_p = Vector2::new(x[3], x[4]);
+        let d_phi = x[5];
+        // Membrane: material point vs the patch centre (the grasp origin).
+        let m_g = q_p + rot2(q_th, self.anchor.material_tool);
+        let mut f_g = -self.k_shear * m_g;
+        let cap_t = self.mu_membrane * self.grip_n;
+        if f_g.norm() > cap_t {
+            f_g *= cap_t / f_g.norm();
+            out.slip_translation = true;
+        }
+        let mut tau = -self.k_torsion * (q_th - self.anchor.theta_rad);
+        let cap_r = self.mu_membrane * self.grip_n * self.r_eff_m;
+        if tau.abs() > cap_r {
+            tau = cap_r * tau.signum();
+            out.slip_rotation = true;
+        }
+        out.membrane_c = rot2(d_phi, f_g);
+        out.membrane_point_c = d_p + rot2(d_phi, m_g);
+        out.membrane_torque_nm = tau;
+        // Environment.
+        if let Some(plane) = &self.plane {
+            let pose = pose_of(p_c, th_c);
+            let n = plane.normal;
+            let eps = 3.0f64.to_radians();
+            let mut total_n = 0.0;
+            let mut cop = Vector2::zeros();
+            for s in [-eps, eps] {
+                let dir2 = rot2(s, -n);
+                let dir = Vector3::new(0.0, dir2.x, dir2.y);
+                let p = support_point(self.tool, &pose, &dir);
+                let p2 = Vector2::new(p.y, p.z);
+                let gap = n.dot(&(p2 - plane.point));
+                if gap < 0.0 {
+                    let f = 0.5 * self.k_env[0] * (-gap);
+                    total_n += f;
+                    cop += f * p2;
+                }
+            }
+            if total_n > 0.0 {
+                cop /= total_n;
+                let t = Vector2::new(-n.y, n.x);
+                let mut f_t = 0.0;
+                if let Some((m_tool, start_c, elastic)) = self.env_start_c {
+                    let now = p_c + rot2(th_c, m_tool);
+                    let slide = t.dot(&(now - start_c));
+                    out.env_slide_m = slide;
+                    f_t = -self.k_env[1] * (elastic + slide);
+                }
+                let cap = self.mu_env * total_n;
+                if f_t.abs() > cap {
+                    f_t = cap * f_t.signum();
+                    out.env_sliding = true;
+                }
+                out.env_normal_n = total_n;
+                out.env_c = total_n * n + f_t * t;
+                out.env_point_c = cop;
+                out.env_material_tool = rot2(-th_c, cop - p_c);
+            }
+        }
+        out
+    }
+
+    /// The balance residual at `x` (forces in N, torques divided by [`LEVER_M`]).
+    pub fn residual(&self, x: &Vector6<f64>) -> Vector6<f64> {
+        let f = self.forces(x);
+        let (p_c, th_c) = Self::tool_in_c(x);
+        let com = p_c
+            + rot2(
+                th_c,
+                Vector2::new(self.tool.com_tool.y, self.tool.com_tool.z),
+            );
+        let d_p = Vector2::new(x[3], x[4]);
+        let tool_f = f.membrane_c + f.env_c + self.weight_c;
+        let tool_t = cross2(f.membrane_point_c, f.membrane_c)
+            + f.membrane_torque_nm
+            + cross2(f.env_point_c, f.env_c)
+            + cross2(com, self.weight_c);
+        let hand_f = -f.membrane_c - Vector2::new(self.k_robot[0] * x[3], self.k_robot[1] * x[4]);
+        let hand_t = cross2(f.membrane_point_c - d_p, -f.membrane_c)
+            - f.membrane_torque_nm
+            - self.k_robot[2] * x[5];
+        Vector6::new(
+            tool_f.x,
+            tool_f.y,
+            tool_t / LEVER_M,
+            hand_f.x,
+            hand_f.y,
+            hand_t / LEVER_M,
+        )
+    }
+
+    /// Damped Newton from `x0`; returns the best point found and whether it converged.
+    pub fn solve(&self, x0: Vector6<f64>, tol_n: f64, max_iter: usize) -> (Vector6<f64>, bool) {
+        let mut x = x0;
+        let mut r = self.residual(&x);
+        let mut rn = r.norm();
+        let steps = [1e-7, 1e-7, 1e-6, 1e-7, 1e-7, 1e-6];
+        let limits = [0.002, 0.002, 0.05, 0.002, 0.002, 0.05];
+        for _ in 0..max_iter {
+            if rn < tol_n {
+                return (x, true);
+            }
+            let mut jac = Matrix6::zeros();
+            for i in 0..6 {
+                let mut xp = x;
+                xp[i] += steps[i];
+                let col = (self.residual(&xp) - r) / steps[i];
+                jac.set_column(i, &col);
+            }
+            let dx = match jac.lu().solve(&(-r)) {
+                Some(dx) if dx.iter().all(|v| v.is_finite()) => dx,
+                _ => {
+                    // Singular: Levenberg-Marquardt step.
+                    let jt = jac.transpose();
+                    let a = jt * jac + Matrix6::identity() * 1e-6 * (jt * jac).trace().max(1.0);
+                    match a.lu().solve(&(-(jt * r))) {
+                        Some(dx) => dx,
+                        None => return (x, false),
+                    }
+                }
+            };
+            // Clamp the step to a trust region.
+            let mut scale: f64 = 1.0;
+            for i in 0..6 {
+                if dx[i].abs() > limits[i] {
+                    scale = scale.min(limits[i] / dx[i].abs());
+                }
+            }
+            let dx = dx * scale;
+            let mut alpha = 1.0;
+            let mut accepted = false;
+            for _ in 0..12 {
+                let xt = x + dx * alpha;
+                let rt = self.residual(&xt);
+                let rtn = rt.norm();
+                if rtn < rn * (1.0 - 1e-4 * alpha) {
+                    x = xt;
+                    r = rt;
+                    rn = rtn;
+                    accepted = true;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            if !accepted {
+                return (x, rn < tol_n);
+            }
+        }
+        (x, rn < tol_n)
+    }
+}
+
+/// Centre of a tool's point in C given its tool-frame coordinates.
+pub fn tool_point_c(x: &Vector6<f64>, m_tool: Vector2<f64>) -> Vector2<f64> {
+    let (p, th) = SubstepProblem::tool_in_c(x);
+    p + rot2(th, m_tool)
+}

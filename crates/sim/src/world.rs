@@ -1,0 +1,746 @@
+//! The simulated world: gripper, two membranes, the grasped tool, an environment surface, the
+//! impedance robot and the sensors' noise. [`crate::backend`] wraps it in the sensor traits.
+
+use crate::config::SimConfig;
+use crate::error::{Error, Result};
+use crate::geometry::ray_entry;
+use crate::mechanics::{EnvAnchor, Forces, GraspAnchor, PlaneInC, SubstepProblem, rot2};
+use crate::membrane::{ContactStats, Membrane};
+use crate::render::MembraneRenderer;
+use membrane_scene::{GripperModel, Side, ToolKind, ToolModel};
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_sensors::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
+use nalgebra::{Vector2, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+/// Standard gravity, m/s^2.
+pub const GRAVITY_M_PER_S2: f64 = 9.81;
+
+/// The tool's pose in the grasp frame's y-z plane.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InHandPose {
+    /// Translation along grasp y, metres.
+    pub y_m: f64,
+    /// Translation along grasp z, metres.
+    pub z_m: f64,
+    /// Angle from grasp z to the tool axis about grasp x, radians.
+    pub theta_rad: f64,
+}
+
+impl InHandPose {
+    /// A pose from its components.
+    pub fn new(y_m: f64, z_m: f64, theta_rad: f64) -> Self {
+        Self {
+            y_m,
+            z_m,
+            theta_rad,
+        }
+    }
+
+    /// The 3D pose `x_grasp_tool`.
+    pub fn to_pose(&self) -> Pose3 {
+        planar_pose(self.y_m, self.z_m, self.theta_rad)
+    }
+}
+
+/// A binary ink mask over a surface at a fixed resolution, row-major, rows along the surface's
+/// y axis and columns along its x axis, pixel (0, 0) at the surface's (-x, -y) corner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InkMask {
+    /// Columns.
+    pub width_px: usize,
+    /// Rows.
+    pub height_px: usize,
+    /// Pixel size, metres (0.001: 1 px/mm).
+    pub resolution_m: f64,
+    /// `true` where ink was deposited.
+    pub data: Vec<bool>,
+}
+
+impl InkMask {
+    /// An empty mask covering `size_m` at `resolution_m`.
+    pub fn new(size_m: [f64; 2], resolution_m: f64) -> Self {
+        let width_px = (size_m[0] / resolution_m).round().max(1.0) as usize;
+        let height_px = (size_m[1] / resolution_m).round().max(1.0) as usize;
+        Self {
+            width_px,
+            height_px,
+            resolution_m,
+            data: vec![false; width_px * height_px],
+        }
+    }
+
+    /// Number of inked pixels.
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|d| **d).count()
+    }
+
+    /// Whether pixel `(col, row)` is inked; `false` outside.
+    pub fn get(&self, col: usize, row: usize) -> bool {
+        col < self.width_px && row < self.height_px && self.data[row * self.width_px + col]
+    }
+
+    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre).
+    fn stroke(&mut self, a: Vector2<f64>, b: Vector2<f64>, radius_m: f64) {
+        let half = Vector2::new(
+            0.5 * self.width_px as f64 * self.resolution_m,
+            0.5 * self.height_px as f64 * self.resolution_m,
+        );
+        let lo = a.inf(&b) - Vector2::repeat(radius_m) + half;
+        let hi = a.sup(&b) + Vector2::repeat(radius_m) + half;
+        let res = self.resolution_m;
+        let c0 = (lo.x / res).floor().max(0.0) as usize;
+        let r0 = (lo.y / res).floor().max(0.0) as usize;
+        let c1 = ((hi.x / res).ceil().max(0.0) as usize).min(self.width_px);
+        let r1 = ((hi.y / res).ceil().max(0.0) as usize).min(self.height_px);
+        let ab = b - a;
+        let len2 = ab.norm_squared();
+        for row in r0..r1 {
+            for col in c0..c1 {
+                let p = Vector2::new((col as f64 + 0.5) * res, (row as f64 + 0.5) * res) - half;
+                let t = if len2 > 0.0 {
+                    ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                if (p - (a + ab * t)).norm() <= radius_m {
+                    self.data[row * self.width_px + col] = true;
+                }
+            }
+        }
+    }
+}
+
+/// A planar environment surface: a rectangle in its own x-y plane, normal +z.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Surface {
+    /// Name (`whiteboard`, `table`).
+    pub name: String,
+    /// Pose of the surface frame (origin at the centre, z out of the surface) in the world.
+    pub x_world_surface: Pose3,
+    /// Size along the surface's x and y, metres.
+    pub size_m: [f64; 2],
+    /// The ink a marker left (1 px/mm).
+    pub ink: InkMask,
+}
+
+impl Surface {
+    /// A surface with an empty 1 px/mm ink mask.
+    pub fn new(name: &str, x_world_surface: Pose3, size_m: [f64; 2]) -> Self {
+        Self {
+            name: name.to_owned(),
+            x_world_surface,
+            size_m,
+            ink: InkMask::new(size_m, 0.001),
+        }
+    }
+
+    /// The paper's whiteboard, 0.56 x 0.86 m, lying at height `z_m` in the world.
+    pub fn whiteboard(z_m: f64) -> Self {
+        Self::new(
+            "whiteboard",
+            Pose3::translation(0.0, 0.0, z_m),
+            [0.56, 0.86],
+        )
+    }
+
+    /// A table top, 1 x 1 m, at height `z_m`.
+    pub fn table(z_m: f64) -> Self {
+        Self::new("table", Pose3::translation(0.0, 0.0, z_m), [1.0, 1.0])
+    }
+}
+
+/// The simulator's ground truth, for evaluation and tests only.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundTruth {
+    /// In-hand tool pose; `None` when no tool is held.
+    pub in_hand: Option<InHandPose>,
+    /// Tool pose in the world; `None` when no tool is held.
+    pub x_world_tool: Option<Pose3>,
+    /// Measured (lagging) grasp pose.
+    pub x_world_grasp: Pose3,
+    /// Commanded grasp pose.
+    pub x_world_grasp_command: Pose3,
+    /// Grip force per bubble (left, right), N.
+    pub grip_n: [f64; 2],
+    /// Contact statistics per bubble.
+    pub contact: [ContactStats; 2],
+    /// Force of the environment on the tool, world frame, N.
+    pub env_force_world_n: Vector3,
+    /// Environment contact point (centre of pressure), world frame.
+    pub env_contact_world: Option<Point3>,
+    /// The grasp's translational friction limit was active in the last substep.
+    pub slip_translation: bool,
+    /// The grasp's torsional friction limit was active in the last substep.
+    pub slip_rotation: bool,
+    /// The environment contact slid in the last substep.
+    pub env_sliding: bool,
+    /// The tool has left the hand.
+    pub dropped: bool,
+}
+
+/// Everything about the grasped tool.
+#[derive(Debug, Clone)]
+struct Held {
+    tool: ToolModel,
+    q: InHandPose,
+    anchor: GraspAnchor,
+    env: EnvAnchor,
+    forces: Forces,
+    last_ink: Option<Vector2<f64>>,
+}
+
+/// The simulated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    config: SimConfig,
+    gripper: GripperModel,
+    membranes: [Membrane; 2],
+    renderers: [MembraneRenderer; 2],
+    surface: Option<Surface>,
+    held: Option<Held>,
+    dropped: bool,
+    x_world_cmd: Pose3,
+    lag: Vector6<f64>,
+    width_m: f64,
+    rng: ChaCha8Rng,
+    time_ns: u64,
+    camera_seq: [u64; 2],
+    ft_seq: u64,
+    ft_drift: Vector6<f64>,
+    ft_bias: Vector6<f64>,
+}
+
+impl World {
+    /// A world with the gripper open at the world origin, no tool and no surface.
+    ///
+    /// The preset's `pad_geometry`, if any, replaces the gripper's bubbles.
+    pub fn new(config: SimConfig, mut gripper: GripperModel, seed: u64) -> Result<Self> {
+        config.validate()?;
+        if let Some(pad) = &config.pad_geometry {
+            gripper.bubble = pad.geometry;
+            gripper.apex_gap_at_zero_width_m = pad.apex_gap_at_zero_width_m;
+            gripper.apex_gap_per_width = pad.apex_gap_per_width;
+        }
+        let membrane = Membrane::new(&gripper.bubble, config.membrane);
+        let renderer = |side: Side| {
+            MembraneRenderer::new(
+                CameraInfo::pico_flexx(side.camera_frame_id()),
+                &membrane.grid.rest,
+                gripper.bubble.camera_depth_m,
+                config.camera,
+            )
+        };
+        let renderers = [renderer(Side::Left), renderer(Side::Right)];
+        Ok(Self {
+            membranes: [membrane.clone(), membrane],
+            renderers,
+            gripper,
+            surface: None,
+            held: None,
+            dropped: false,
+            x_world_cmd: Pose3::identity(),
+            lag: Vector6::zeros(),
+            width_m: 0.0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            time_ns: 0,
+            camera_seq: [0; 2],
+            ft_seq: 0,
+            ft_drift: Vector6::zeros(),
+            ft_bias: Vector6::zeros(),
+            config,
+        })
+    }
+
+    /// The preset in use.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The gripper model in use (with the preset's pad geometry applied).
+    pub fn gripper(&self) -> &GripperModel {
+        &self.gripper
+    }
+
+    /// Sets (or removes) the environment surface.
+    pub fn set_surface(&mut self, surface: Option<Surface>) {
+        self.surface = surface;
+    }
+
+    /// The environment surface and its ink.
+    pub fn surface(&self) -> Option<&Surface> {
+        self.surface.as_ref()
+    }
+
+    /// The ink mask of the surface, if there is one.
+    pub fn ink_mask(&self) -> Option<&InkMask> {
+        self.surface.as_ref().map(|s| &s.ink)
+    }
+
+    /// Current commanded grasp width, metres.
+    pub fn width_m(&self) -> f64 {
+        self.width_m
+    }
+
+    /// Simulated time, nanoseconds.
+    pub fn time_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    /// Measured grasp pose: the command displaced by the impedance lag.
+    pub fn x_world_grasp(&self) -> Pose3 {
+        self.x_world_cmd * planar_pose(self.lag[3], self.lag[4], self.lag[5])
+    }
+
+    /// Commanded grasp pose.
+    pub fn x_world_grasp_command(&self) -> Pose3 {
+        self.x_world_cmd
+    }
+
+    /// Moves the gripper (command and measured pose) to `x_world_grasp` instantly, with no
+    /// tool-environment interaction on the way (set-up between episodes).
+    pub fn teleport(&mut self, x_world_grasp: Pose3) {
+        self.x_world_cmd = x_world_grasp;
+        self.lag = Vector6::zeros();
+        if let Some(h) = &mut self.held {
+            h.env = EnvAnchor::default();
+        }
+    }
+
+    /// Grasps `tool` at in-hand pose `q` with width `width_m`, the gripper at `x_world_grasp`.
+    ///
+    /// The membranes stick to the tool where they touch it (no elastic stress). Fails if the
+    /// width does not squeeze the tool hard enough to hold it (`min_grip_n`).
+    pub fn grasp(
+        &mut self,
+        tool: ToolModel,
+        x_world_grasp: Pose3,
+        width_m: f64,
+        q: InHandPose,
+    ) -> Result<()> {
+        self.x_world_cmd = x_world_grasp;
+        self.lag = Vector6::zeros();
+        self.width_m = width_m;
+        self.dropped = false;
+        let p = Vector2::new(q.y_m, q.z_m);
+        self.held = Some(Held {
+            anchor: GraspAnchor {
+                material_tool: rot2(-q.theta_rad, -p),
+                theta_rad: q.theta_rad,
+            },
+            tool,
+            q,
+            env: EnvAnchor::default(),
+            forces: Forces::default(),
+            last_ink: None,
+        });
+        self.membranes.iter_mut().for_each(Membrane::reset);
+        let grip = self.update_membranes();
+        if grip < self.config.grasp.min_grip_n {
+            self.held = None;
+            self.membranes.iter_mut().for_each(Membrane::reset);
+            return Err(Error::State {
+                operation: "grasp".to_owned(),
+                reason: format!(
+                    "width {width_m} m gives a grip of {grip:.3} N, below the {} N needed",
+                    self.config.grasp.min_grip_n
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Places a tool at in-hand pose `q` with width `width_m` and solves the membranes, with
+    /// no mechanics (the observation model's accuracy check). A width that does not touch the
+    /// tool leaves the membranes at rest; the tool is then not considered held.
+    pub fn place_tool(&mut self, tool: ToolModel, width_m: f64, q: InHandPose) -> ContactStats {
+        let x = self.x_world_grasp();
+        let _ = self.grasp(tool, x, width_m, q);
+        self.membranes[0].stats()
+    }
+
+    /// Removes the tool from the hand and relaxes the membranes.
+    pub fn release(&mut self) {
+        self.held = None;
+        self.membranes.iter_mut().for_each(Membrane::reset);
+    }
+
+    /// The held tool, if any.
+    pub fn tool(&self) -> Option<&ToolModel> {
+        self.held.as_ref().map(|h| &h.tool)
+    }
+
+    /// Whether the tool has dropped out of the hand since the last grasp.
+    pub fn dropped(&self) -> bool {
+        self.dropped
+    }
+
+    /// A membrane (0 left, 1 right).
+    pub fn membrane(&self, side: Side) -> &Membrane {
+        &self.membranes[side.index()]
+    }
+
+    /// A bubble's renderer.
+    pub fn renderer(&self, side: Side) -> &MembraneRenderer {
+        &self.renderers[side.index()]
+    }
+
+    /// Solves both membranes for the current tool pose and width; returns the total grip.
+    fn update_membranes(&mut self) -> f64 {
+        let Some(held) = &self.held else {
+            return 0.0;
+        };
+        let x_grasp_tool = held.q.to_pose();
+        let tool = &held.tool;
+        let gripper = &self.gripper;
+        let width = self.width_m;
+        let [left, right] = &mut self.membranes;
+        let solve = |m: &mut Membrane, side: Side| {
+            let x_fp_tool = gripper.x_grasp_footprint(side, width).inverse() * x_grasp_tool;
+            set_obstacle(m, tool, &x_fp_tool);
+            m.solve()
+        };
+        let (a, b) = rayon::join(|| solve(left, Side::Left), || solve(right, Side::Right));
+        a.grip_n + b.grip_n
+    }
+
+    /// Executes one action in substeps (see `membrane_sensors::Robot::execute`): the grasp
+    /// frame moves by `(dy, dz)` and turns by `dphi` in its own frame at the start, the width
+    /// goes to `grasp_width_m`.
+    pub fn execute(&mut self, action: GripperAction) -> Result<()> {
+        let r = &self.config.robot;
+        let dist = action.dy_m.hypot(action.dz_m);
+        let dw = action.grasp_width_m - self.width_m;
+        let n = [
+            dist / r.substep_m,
+            action.dphi_rad.abs() / r.substep_rad,
+            dw.abs() / r.substep_width_m,
+            1.0,
+        ]
+        .into_iter()
+        .fold(0.0f64, f64::max)
+        .ceil() as usize;
+        let start = self.x_world_cmd;
+        let w0 = self.width_m;
+        for i in 1..=n {
+            let s = i as f64 / n as f64;
+            let cmd = start * planar_pose(s * action.dy_m, s * action.dz_m, s * action.dphi_rad);
+            self.substep(cmd, w0 + s * dw);
+        }
+        // Final solve at the settled pose, for rendering.
+        self.update_membranes();
+        Ok(())
+    }
+
+    /// Moves the command to `cmd` with width `width_m` and finds the new equilibrium.
+    pub fn substep(&mut self, cmd: Pose3, width_m: f64) {
+        self.x_world_cmd = cmd;
+        self.width_m = width_m;
+        self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
+        if self.held.is_none() {
+            self.lag = Vector6::zeros();
+            return;
+        }
+        let grip = self.update_membranes();
+        if grip < self.config.grasp.min_grip_n {
+            self.drop_tool();
+            return;
+        }
+        let stats = [self.membranes[0].stats(), self.membranes[1].stats()];
+        let cfg = &self.config;
+        let Some(held) = self.held.as_mut() else {
+            return;
+        };
+        let tool = &held.tool;
+        let mu = tool.friction_membrane * cfg.grasp.friction_scale;
+        let r_eff = cfg.grasp.torsion_radius_factor
+            * 0.5
+            * (stats[0].patch_radius_m + stats[1].patch_radius_m);
+        let k_shear = mu * grip / cfg.grasp.shear_at_slip_m;
+        let k_torsion = mu * grip * r_eff / cfg.grasp.torsion_at_slip_rad;
+        let rot_cw = cmd.rotation.inverse();
+        let g_c = rot_cw * Vector3::new(0.0, 0.0, -tool.mass_kg * GRAVITY_M_PER_S2);
+        let plane = self.surface.as_ref().map(|s| {
+            let n_w = s.x_world_surface.rotation * Vector3::z();
+            let n_c = rot_cw * n_w;
+            let o_c =
+                cmd.inverse_transform_point(&Point3::from(s.x_world_surface.translation.vector));
+            let n2 = Vector2::new(n_c.y, n_c.z);
+            let n2 = if n2.norm() > 1e-9 {
+                n2.normalize()
+            } else {
+                Vector2::new(0.0, 1.0)
+            };
+            PlaneInC {
+                point: Vector2::new(o_c.y, o_c.z),
+                normal: n2,
+                normal3: n_c,
+            }
+        });
+        let env_start_c = held.env.in_contact.then(|| {
+            let s = cmd.inverse_transform_point(&held.env.start_world);
+            (
+                held.env.material_tool,
+                Vector2::new(s.y, s.z),
+                held.env.elastic_m,
+            )
+        });
+        let problem = SubstepProblem {
+            tool,
+            grip_n: grip,
+            r_eff_m: r_eff,
+            mu_membrane: mu,
+            mu_env: tool.friction_environment,
+            k_shear,
+            k_torsion,
+            k_robot: [
+                cfg.robot.stiffness_y_n_per_m,
+                cfg.robot.stiffness_z_n_per_m,
+                cfg.robot.stiffness_phi_nm_per_rad,
+            ],
+            k_env: [
+                cfg.environment.normal_stiffness_n_per_m,
+                cfg.environment.tangential_stiffness_n_per_m,
+            ],
+            weight_c: Vector2::new(g_c.y, g_c.z),
+            plane,
+            anchor: held.anchor,
+            env_start_c,
+        };
+        // The lag is re-expressed in the new command frame: keep the measured pose.
+        let x0 = Vector6::new(
+            held.q.y_m,
+            held.q.z_m,
+            held.q.theta_rad,
+            self.lag[3],
+            self.lag[4],
+            self.lag[5],
+        );
+        let (x, converged) = problem.solve(x0, 1e-6, 40);
+        let forces = problem.forces(&x);
+        if !converged && forces.slip_translation && forces.env_normal_n == 0.0 {
+            self.drop_tool();
+            return;
+        }
+        // Return mapping: the anchors move so that the elastic forces equal the clipped ones.
+        let q_p = Vector2::new(x[0], x[1]);
+        let f_g = rot2(-x[5], forces.membrane_c);
+        let e = -f_g / k_shear;
+        held.anchor.material_tool = rot2(-x[2], e - q_p);
+        held.anchor.theta_rad = x[2] + forces.membrane_torque_nm / k_torsion;
+        if forces.env_normal_n > 0.0 {
+            let n = problem.plane.map_or(Vector2::new(0.0, 1.0), |p| p.normal);
+            let t = Vector2::new(-n.y, n.x);
+            held.env = EnvAnchor {
+                elastic_m: -t.dot(&forces.env_c) / cfg.environment.tangential_stiffness_n_per_m,
+                material_tool: forces.env_material_tool,
+                start_world: cmd * Point3::new(0.0, forces.env_point_c.x, forces.env_point_c.y),
+                in_contact: true,
+            };
+        } else {
+            held.env = EnvAnchor::default();
+        }
+        held.q = InHandPose::new(x[0], x[1], x[2]);
+        held.forces = forces;
+        self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
+        self.deposit_ink();
+    }
+
+    fn drop_tool(&mut self) {
+        self.held = None;
+        self.dropped = true;
+        self.lag = Vector6::zeros();
+        self.membranes.iter_mut().for_each(Membrane::reset);
+    }
+
+    fn deposit_ink(&mut self) {
+        let x_world_grasp = self.x_world_grasp();
+        let (Some(held), Some(surface)) = (self.held.as_mut(), self.surface.as_mut()) else {
+            return;
+        };
+        let (ToolKind::Marker, Some(tip)) = (held.tool.kind, held.tool.marker) else {
+            return;
+        };
+        let threshold = self.config.environment.ink_force_threshold_n;
+        let tip_w = x_world_grasp * held.q.to_pose() * tip.tip_tool;
+        let tip_s = surface.x_world_surface.inverse_transform_point(&tip_w);
+        let touching = held.forces.env_normal_n > threshold && tip_s.z < 1e-3;
+        if !touching {
+            held.last_ink = None;
+            return;
+        }
+        let p = Vector2::new(tip_s.x, tip_s.y);
+        let a = held.last_ink.unwrap_or(p);
+        surface.ink.stroke(a, p, 0.5 * tip.ink_width_m);
+        held.last_ink = Some(p);
+    }
+
+    /// The simulator's ground truth.
+    pub fn ground_truth(&self) -> GroundTruth {
+        let x_world_grasp = self.x_world_grasp();
+        let contact = [self.membranes[0].stats(), self.membranes[1].stats()];
+        let mut gt = GroundTruth {
+            in_hand: None,
+            x_world_tool: None,
+            x_world_grasp,
+            x_world_grasp_command: self.x_world_cmd,
+            grip_n: [contact[0].grip_n, contact[1].grip_n],
+            contact,
+            env_force_world_n: Vector3::zeros(),
+            env_contact_world: None,
+            slip_translation: false,
+            slip_rotation: false,
+            env_sliding: false,
+            dropped: self.dropped,
+        };
+        if let Some(h) = &self.held {
+            gt.in_hand = Some(h.q);
+            gt.x_world_tool = Some(x_world_grasp * h.q.to_pose());
+            let f = &h.forces;
+            gt.env_force_world_n =
+                self.x_world_cmd.rotation * Vector3::new(0.0, f.env_c.x, f.env_c.y);
+            if f.env_normal_n > 0.0 {
+                gt.env_contact_world =
+                    Some(self.x_world_cmd * Point3::new(0.0, f.env_point_c.x, f.env_point_c.y));
+            }
+            gt.slip_translation = f.slip_translation;
+            gt.slip_rotation = f.slip_rotation;
+            gt.env_sliding = f.env_sliding;
+        }
+        gt
+    }
+
+    /// The noise-free wrench the hand exerts on the wrist, in the `ft_sensor` frame.
+    pub fn true_wrench(&self) -> Wrench {
+        let x_world_ft = self.x_world_grasp() * self.gripper.x_grasp_ft;
+        let x_world_grasp = self.x_world_grasp();
+        let hand_w = Vector3::new(0.0, 0.0, -self.config.ft.hand_mass_kg * GRAVITY_M_PER_S2);
+        let mut force_w = hand_w;
+        let mut torque_w =
+            (x_world_grasp.translation.vector - x_world_ft.translation.vector).cross(&hand_w);
+        if let Some(h) = &self.held {
+            let f = &h.forces;
+            let rot = self.x_world_cmd.rotation;
+            let f_w = rot * Vector3::new(0.0, -f.membrane_c.x, -f.membrane_c.y);
+            let p_w =
+                self.x_world_cmd * Point3::new(0.0, f.membrane_point_c.x, f.membrane_point_c.y);
+            let t_w = rot * Vector3::new(-f.membrane_torque_nm, 0.0, 0.0);
+            force_w += f_w;
+            torque_w += t_w + (p_w.coords - x_world_ft.translation.vector).cross(&f_w);
+        }
+        let r = x_world_ft.rotation.inverse();
+        Wrench::new(r * force_w, r * torque_w)
+    }
+
+    /// One F/T sample: the true wrench plus drifting bias and white noise, minus the bias
+    /// captured by [`World::bias_ft`].
+    pub fn read_ft(&mut self) -> WrenchSample {
+        let ft = self.config.ft;
+        let scale = [
+            ft.force_drift_n,
+            ft.force_drift_n,
+            ft.force_drift_n,
+            ft.torque_drift_nm,
+            ft.torque_drift_nm,
+            ft.torque_drift_nm,
+        ];
+        for (i, s) in scale.iter().enumerate() {
+            let n: f64 = self.rng.sample(StandardNormal);
+            self.ft_drift[i] += s * n;
+        }
+        let noise = [
+            ft.force_noise_n,
+            ft.force_noise_n,
+            ft.force_noise_n,
+            ft.torque_noise_nm,
+            ft.torque_noise_nm,
+            ft.torque_noise_nm,
+        ];
+        let mut v = self.true_wrench().to_vector6() + self.ft_drift - self.ft_bias;
+        for (i, s) in noise.iter().enumerate() {
+            let n: f64 = self.rng.sample(StandardNormal);
+            v[i] += s * n;
+        }
+        self.ft_seq += 1;
+        WrenchSample {
+            frame_id: "ft_sensor".to_owned(),
+            seq: self.ft_seq,
+            stamp_sensor_ns: self.time_ns,
+            stamp_host_ns: self.time_ns,
+            wrench: Wrench::from_vector6(&v),
+        }
+    }
+
+    /// Zeroes the F/T sensor at the current load and drift.
+    pub fn bias_ft(&mut self) {
+        self.ft_bias = self.true_wrench().to_vector6() + self.ft_drift;
+    }
+
+    /// Renders one bubble's camera: noisy when `noisy`, else the exact deformed surface.
+    pub fn render(&mut self, side: Side, noisy: bool) -> DepthFrame {
+        let i = side.index();
+        let depth = if noisy {
+            self.renderers[i].render(&self.membranes[i], Some(&mut self.rng))
+        } else {
+            self.renderers[i].render::<ChaCha8Rng>(&self.membranes[i], None)
+        };
+        self.frame(side, depth)
+    }
+
+    /// Renders both cameras (left, right), noisy; the two renders run in parallel with
+    /// independent seeded noise streams.
+    pub fn render_both(&mut self) -> [DepthFrame; 2] {
+        let seeds: [u64; 2] = [self.rng.random(), self.rng.random()];
+        let [ml, mr] = &self.membranes;
+        let [rl, rr] = &self.renderers;
+        let (dl, dr) = rayon::join(
+            || rl.render(ml, Some(&mut ChaCha8Rng::seed_from_u64(seeds[0]))),
+            || rr.render(mr, Some(&mut ChaCha8Rng::seed_from_u64(seeds[1]))),
+        );
+        [self.frame(Side::Left, dl), self.frame(Side::Right, dr)]
+    }
+
+    fn frame(&mut self, side: Side, depth: Vec<f32>) -> DepthFrame {
+        let i = side.index();
+        let info = &self.renderers[i].info;
+        self.camera_seq[i] += 1;
+        DepthFrame {
+            frame_id: info.frame_id.clone(),
+            seq: self.camera_seq[i],
+            stamp_sensor_ns: self.time_ns,
+            stamp_host_ns: self.time_ns,
+            width: info.width,
+            height: info.height,
+            depth_m: depth,
+            noise_m: None,
+        }
+    }
+}
+
+/// Sets a membrane's obstacle from the tool posed at `x_fp_tool` in the footprint frame:
+/// for each node, the lowest point of the tool on the vertical line above it.
+pub fn set_obstacle(m: &mut Membrane, tool: &ToolModel, x_fp_tool: &Pose3) {
+    let start_z = -0.01;
+    let dir = Vector3::z();
+    // Nodes outside every shape's footprint-frame AABB cannot be under the tool.
+    let boxes: Vec<_> = tool
+        .shapes
+        .iter()
+        .map(|s| s.shape.compute_aabb(&(x_fp_tool * s.x_tool_shape)))
+        .collect();
+    let grid = &m.grid;
+    for &k in &grid.interior {
+        let (x, y) = grid.node_xy(k);
+        let hit = boxes
+            .iter()
+            .any(|b| x >= b.mins.x && x <= b.maxs.x && y >= b.mins.y && y <= b.maxs.y)
+            .then(|| ray_entry(tool, x_fp_tool, &Point3::new(x, y, start_z), &dir, 0.2))
+            .flatten();
+        m.obstacle_m[k] = match hit {
+            Some(t) => grid.rest_height_m[k] - (start_z + t),
+            None => f64::NAN,
+        };
+    }
+}
