@@ -78,7 +78,9 @@ pub struct GraspParams {
     /// Elastic rotation at the torsional friction limit, radians (the torsional stiffness is
     /// `mu N r_eff / this`).
     pub torsion_at_slip_rad: f64,
-    /// `r_eff / r_c`: torsional friction radius over patch radius (2/3 for uniform pressure).
+    /// Scale on the torsional friction radius computed from the pressure distribution
+    /// (the pressure-weighted mean distance from the patch centre, `2/3 r_c` for a uniformly
+    /// loaded disc); 1 uses it as is.
     pub torsion_radius_factor: f64,
     /// Below this total grip force the tool is dropped, N.
     pub min_grip_n: f64,

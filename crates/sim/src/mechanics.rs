@@ -9,7 +9,7 @@
 
 use crate::geometry::support_point;
 use membrane_scene::ToolModel;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_sensors::math::{Pose3, Vector3};
 use nalgebra::{Matrix6, Vector2, Vector6};
 
 /// Rotates a y-z vector by `theta` about x.
@@ -42,10 +42,9 @@ pub struct GraspAnchor {
 pub struct EnvAnchor {
     /// Elastic tangential displacement carried over from earlier substeps, metres.
     pub elastic_m: f64,
-    /// Tool-frame point at the contact at the start of the substep (y, z).
-    pub material_tool: Vector2<f64>,
-    /// That point's position at the start of the substep, world frame.
-    pub start_world: Point3,
+    /// The tool's pose at the end of the last substep, world frame: sliding is the motion of
+    /// the material point now at the contact since then (so rolling and rocking do not count).
+    pub tool_start_world: Pose3,
     /// Whether there was contact at the end of the last substep.
     pub in_contact: bool,
 }
@@ -88,8 +87,9 @@ pub struct SubstepProblem<'a> {
     pub plane: Option<PlaneInC>,
     /// The previous grasp anchor.
     pub anchor: GraspAnchor,
-    /// The previous environment anchor, in C coordinates at this substep.
-    pub env_start_c: Option<(Vector2<f64>, Vector2<f64>, f64)>,
+    /// The previous environment anchor in C at this substep: the tool's start position and
+    /// angle, and the carried elastic displacement.
+    pub env_start_c: Option<(Vector2<f64>, f64, f64)>,
 }
 
 /// Forces found at an evaluation point.
@@ -177,9 +177,10 @@ impl SubstepProblem<'_> {
                 cop /= total_n;
                 let t = Vector2::new(-n.y, n.x);
                 let mut f_t = 0.0;
-                if let Some((m_tool, start_c, elastic)) = self.env_start_c {
-                    let now = p_c + rot2(th_c, m_tool);
-                    let slide = t.dot(&(now - start_c));
+                if let Some((p_start, th_start, elastic)) = self.env_start_c {
+                    let m_now = rot2(-th_c, cop - p_c);
+                    let was = p_start + rot2(th_start, m_now);
+                    let slide = t.dot(&(cop - was));
                     out.env_slide_m = slide;
                     f_t = -self.k_env[1] * (elastic + slide);
                 }
@@ -226,13 +227,15 @@ impl SubstepProblem<'_> {
         )
     }
 
-    /// Damped Newton from `x0`; returns the best point found and whether it converged.
+    /// Levenberg-Marquardt from `x0` (a plain Newton step first, more damping when it fails);
+    /// returns the best point found and whether its residual is below `tol_n`.
     pub fn solve(&self, x0: Vector6<f64>, tol_n: f64, max_iter: usize) -> (Vector6<f64>, bool) {
         let mut x = x0;
         let mut r = self.residual(&x);
         let mut rn = r.norm();
-        let steps = [1e-7, 1e-7, 1e-6, 1e-7, 1e-7, 1e-6];
+        let steps = [1e-8, 1e-8, 1e-7, 1e-8, 1e-8, 1e-7];
         let limits = [0.002, 0.002, 0.05, 0.002, 0.002, 0.05];
+        let mut lambda = 0.0;
         for _ in 0..max_iter {
             if rn < tol_n {
                 return (x, true);
@@ -244,43 +247,42 @@ impl SubstepProblem<'_> {
                 let col = (self.residual(&xp) - r) / steps[i];
                 jac.set_column(i, &col);
             }
-            let dx = match jac.lu().solve(&(-r)) {
-                Some(dx) if dx.iter().all(|v| v.is_finite()) => dx,
-                _ => {
-                    // Singular: Levenberg-Marquardt step.
-                    let jt = jac.transpose();
-                    let a = jt * jac + Matrix6::identity() * 1e-6 * (jt * jac).trace().max(1.0);
-                    match a.lu().solve(&(-(jt * r))) {
-                        Some(dx) => dx,
-                        None => return (x, false),
+            let jtj = jac.transpose() * jac;
+            let jtr = jac.transpose() * r;
+            let mut accepted = false;
+            for _ in 0..16 {
+                let mut a = jtj;
+                for i in 0..6 {
+                    a[(i, i)] += lambda * jtj[(i, i)] + 1e-12;
+                }
+                let Some(dx) = a.lu().solve(&(-jtr)) else {
+                    lambda = (lambda * 10.0).max(1e-6);
+                    continue;
+                };
+                let mut scale: f64 = 1.0;
+                for i in 0..6 {
+                    if dx[i].abs() > limits[i] {
+                        scale = scale.min(limits[i] / dx[i].abs());
                     }
                 }
-            };
-            // Clamp the step to a trust region.
-            let mut scale: f64 = 1.0;
-            for i in 0..6 {
-                if dx[i].abs() > limits[i] {
-                    scale = scale.min(limits[i] / dx[i].abs());
-                }
-            }
-            let dx = dx * scale;
-            let mut alpha = 1.0;
-            let mut accepted = false;
-            for _ in 0..12 {
-                let xt = x + dx * alpha;
+                let xt = x + dx * scale;
                 let rt = self.residual(&xt);
                 let rtn = rt.norm();
-                if rtn < rn * (1.0 - 1e-4 * alpha) {
+                if rtn.is_finite() && rtn < rn {
                     x = xt;
                     r = rt;
                     rn = rtn;
+                    lambda *= 0.2;
+                    if lambda < 1e-9 {
+                        lambda = 0.0;
+                    }
                     accepted = true;
                     break;
                 }
-                alpha *= 0.5;
+                lambda = (lambda * 8.0).max(1e-4);
             }
             if !accepted {
-                return (x, rn < tol_n);
+                break;
             }
         }
         (x, rn < tol_n)

@@ -191,6 +191,10 @@ pub struct ContactStats {
     pub patch_radius_m: f64,
     /// Pressure-weighted patch centre in footprint coordinates `(x, y)`, metres.
     pub patch_centre_m: (f64, f64),
+    /// Torsional friction radius: the pressure-weighted mean distance of the patch from its
+    /// centre, metres (`2/3 r_c` for a uniformly loaded disc). Torsional capacity is
+    /// `mu N` times this.
+    pub torsion_radius_m: f64,
     /// Rise of the gas pressure over its rest value, Pa.
     pub gas_rise_pa: f64,
     /// Largest inward deflection, metres.
@@ -345,7 +349,17 @@ impl Membrane {
             }
         }
         if stats.grip_n > 0.0 {
-            stats.patch_centre_m = (cx / stats.grip_n, cy / stats.grip_n);
+            let c = (cx / stats.grip_n, cy / stats.grip_n);
+            stats.patch_centre_m = c;
+            let mut moment = 0.0;
+            for &k in &self.grid.interior {
+                let f = self.contact_force_n[k];
+                if f > 0.0 {
+                    let (x, y) = self.grid.node_xy(k);
+                    moment += f * (x - c.0).hypot(y - c.1);
+                }
+            }
+            stats.torsion_radius_m = moment / stats.grip_n;
         }
         stats.patch_radius_m = (stats.patch_area_m2 / std::f64::consts::PI).sqrt();
         self.stats = stats;

@@ -77,3 +77,18 @@ pub fn marker(name: &str, length_m: f64, radius_m: f64, tip_length_m: f64) -> To
     tool.friction_environment = 0.3;
     tool
 }
+
+/// A capsule tool (a probe with hemispherical ends): `length_m` long overall, `radius_m`.
+pub fn capsule_tool(name: &str, length_m: f64, radius_m: f64, mass_kg: f64) -> ToolModel {
+    let mut tool = cylinder_tool(name, length_m, radius_m, mass_kg);
+    let half = 0.5 * length_m - radius_m;
+    tool.shapes = vec![ToolShape {
+        x_tool_shape: Pose3::identity(),
+        shape: SharedShape::capsule(
+            Point3::new(0.0, 0.0, -half),
+            Point3::new(0.0, 0.0, half),
+            radius_m,
+        ),
+    }];
+    tool
+}

@@ -8,7 +8,7 @@ use crate::mechanics::{EnvAnchor, Forces, GraspAnchor, PlaneInC, SubstepProblem,
 use crate::membrane::{ContactStats, Membrane};
 use crate::render::MembraneRenderer;
 use membrane_scene::{GripperModel, Side, ToolKind, ToolModel};
-use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_from_pose, planar_pose};
 use membrane_sensors::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
 use nalgebra::{Vector2, Vector6};
 use rand::{Rng, SeedableRng};
@@ -355,10 +355,17 @@ impl World {
     /// Places a tool at in-hand pose `q` with width `width_m` and solves the membranes, with
     /// no mechanics (the observation model's accuracy check). A width that does not touch the
     /// tool leaves the membranes at rest; the tool is then not considered held.
-    pub fn place_tool(&mut self, tool: ToolModel, width_m: f64, q: InHandPose) -> ContactStats {
+    pub fn place_tool(
+        &mut self,
+        tool: ToolModel,
+        width_m: f64,
+        q: InHandPose,
+    ) -> [ContactStats; 2] {
         let x = self.x_world_grasp();
-        let _ = self.grasp(tool, x, width_m, q);
-        self.membranes[0].stats()
+        if self.grasp(tool, x, width_m, q).is_err() {
+            return [ContactStats::default(); 2];
+        }
+        [self.membranes[0].stats(), self.membranes[1].stats()]
     }
 
     /// Removes the tool from the hand and relaxes the membranes.
@@ -480,12 +487,8 @@ impl World {
             }
         });
         let env_start_c = held.env.in_contact.then(|| {
-            let s = cmd.inverse_transform_point(&held.env.start_world);
-            (
-                held.env.material_tool,
-                Vector2::new(s.y, s.z),
-                held.env.elastic_m,
-            )
+            let (y, z, th) = planar_from_pose(&(cmd.inverse() * held.env.tool_start_world));
+            (Vector2::new(y, z), th, held.env.elastic_m)
         });
         let problem = SubstepProblem {
             tool,
@@ -530,13 +533,13 @@ impl World {
         let e = -f_g / k_shear;
         held.anchor.material_tool = rot2(-x[2], e - q_p);
         held.anchor.theta_rad = x[2] + forces.membrane_torque_nm / k_torsion;
+        let tool_c = SubstepProblem::tool_in_c(&x);
         if forces.env_normal_n > 0.0 {
             let n = problem.plane.map_or(Vector2::new(0.0, 1.0), |p| p.normal);
             let t = Vector2::new(-n.y, n.x);
             held.env = EnvAnchor {
                 elastic_m: -t.dot(&forces.env_c) / cfg.environment.tangential_stiffness_n_per_m,
-                material_tool: forces.env_material_tool,
-                start_world: cmd * Point3::new(0.0, forces.env_point_c.x, forces.env_point_c.y),
+                tool_start_world: cmd * crate::mechanics::pose_of(tool_c.0, tool_c.1),
                 in_contact: true,
             };
         } else {
