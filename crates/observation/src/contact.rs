@@ -24,7 +24,7 @@ impl Plane {
     /// A plane through `point` with normal `normal` (normalised here).
     pub fn new(point: Point3, normal: Vector3) -> Result<Self> {
         let n = normal.norm();
-        if !(n.is_finite() && n > 1e-12) || !point.coords.iter().all(|c| c.is_finite()) {
+        if !(n.is_finite() && n > 1e-12 && point.coords.iter().all(|c| c.is_finite())) {
             return Err(Error::InvalidInput {
                 field: "plane",
                 reason: "normal must be finite and non-zero, point finite",

@@ -20,6 +20,7 @@ use crate::config::ImprintConfig;
 use crate::error::{Error, Result};
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_sensors::processing::Reference;
 use membrane_sensors::{CameraInfo, DeformationMap, DepthFrame};
 
 /// The undeformed membrane seen by one camera: per pixel, its ray and rest depth.
@@ -67,6 +68,24 @@ impl RestSurface {
             rays,
             rest_depth_m,
         })
+    }
+
+    /// From the processing chain's [`Reference`] of cropped frames and the matching cropped
+    /// camera model (`CropWindow::camera_info`).
+    pub fn from_reference(camera: &CameraInfo, reference: &Reference) -> Result<Self> {
+        if (reference.width(), reference.height()) != (camera.width, camera.height) {
+            return Err(Error::InvalidParameter {
+                field: "reference".to_owned(),
+                reason: format!(
+                    "reference {}x{} does not match camera {}x{}",
+                    reference.width(),
+                    reference.height(),
+                    camera.width,
+                    camera.height
+                ),
+            });
+        }
+        Self::new(camera, reference.depth_m())
     }
 
     /// From a full reference frame and its camera, cropped to `width x height` at `(u0, v0)`
