@@ -42,7 +42,7 @@ struct Args {
     /// Estimate from pooled 25x20 maps.
     #[arg(long)]
     pooled: bool,
-    /// Override `imprint.max_points` (0: all selected pixels).
+    /// Override `imprint.max_points` and `imprint.max_points_full` (0: all selected pixels).
     #[arg(long)]
     max_points: Option<usize>,
     /// Use the rigid-imprint model instead of the simulator.
@@ -68,6 +68,7 @@ fn main() -> anyhow::Result<()> {
     let mut config = ObservationConfig::default();
     if let Some(m) = args.max_points {
         config.imprint.max_points = m;
+        config.imprint.max_points_full = m;
     }
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());

@@ -30,9 +30,13 @@ pub struct ImprintConfig {
     /// 15 mm). Distances are measured in the grasp y-z plane, so the two membranes' imprints,
     /// a tool width apart along the grasp axis, form one cluster.
     pub cluster_radius_m: f64,
-    /// Upper bound on the points handed to ICP; the selected pixels are subsampled evenly in
-    /// pixel order beyond it (a departure from the paper, for speed; 0 keeps all).
+    /// Upper bound on the points handed to ICP from *pooled* maps (the controller's 200
+    /// predictions a step); the selected pixels are subsampled evenly in pixel order beyond it
+    /// (a departure from the paper, for speed; 0 keeps all).
     pub max_points: usize,
+    /// The same bound for full-resolution maps (the measured state, once a step), where more
+    /// points average the ToF noise (0 keeps all).
+    pub max_points_full: usize,
     /// Fewest points a registration may run on.
     pub min_points: usize,
 }
@@ -44,6 +48,7 @@ impl Default for ImprintConfig {
             top_fraction: 0.10,
             cluster_radius_m: 0.015,
             max_points: 48,
+            max_points_full: 0,
             min_points: 6,
         }
     }
@@ -195,6 +200,7 @@ impl ObservationConfig {
         c.icp.init_jitter_rad = 20f64.to_radians();
         c.icp.anderson_depth = 0;
         c.imprint.max_points = 0;
+        c.imprint.max_points_full = 0;
         c
     }
 
@@ -215,11 +221,16 @@ impl ObservationConfig {
                 format!("must be at least 3, got {}", i.min_points),
             ));
         }
-        if i.max_points != 0 && i.max_points < i.min_points {
-            return Err(invalid(
-                "imprint.max_points",
-                format!("must be 0 or at least min_points, got {}", i.max_points),
-            ));
+        for (name, m) in [
+            ("imprint.max_points", i.max_points),
+            ("imprint.max_points_full", i.max_points_full),
+        ] {
+            if m != 0 && m < i.min_points {
+                return Err(invalid(
+                    name,
+                    format!("must be 0 or at least min_points, got {m}"),
+                ));
+            }
         }
         let c = &self.icp;
         if c.iterations == 0 {

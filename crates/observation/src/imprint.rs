@@ -470,10 +470,12 @@ impl ImprintExtractor {
 
     /// A scratch buffer sized for this extractor.
     pub fn scratch(&self) -> ImprintScratch {
-        ImprintScratch::with_capacity(
-            self.rest[0].width * self.rest[0].height,
-            self.config.max_points,
-        )
+        let cap = if self.config.max_points == 0 || self.config.max_points_full == 0 {
+            0
+        } else {
+            self.config.max_points.max(self.config.max_points_full)
+        };
+        ImprintScratch::with_capacity(self.rest[0].width * self.rest[0].height, cap)
     }
 
     fn check(
@@ -587,8 +589,12 @@ impl ImprintExtractor {
         let top = scratch.selected.len();
 
         // Even subsampling in pixel order.
-        if cfg.max_points != 0 && top > cfg.max_points {
-            let m = cfg.max_points;
+        let cap = match maps {
+            Deformation::Full(_) => cfg.max_points_full,
+            Deformation::Pooled(_) => cfg.max_points,
+        };
+        if cap != 0 && top > cap {
+            let m = cap;
             for j in 0..m {
                 let src = j * top / m;
                 scratch.selected[j] = scratch.selected[src];

@@ -107,7 +107,7 @@ fn rendered_imprints_give_the_pose_across_the_axis() {
 fn imprint_selection_follows_the_rules() {
     let tool = common::cylinder(0.007);
     let mut cfg = ObservationConfig::default();
-    cfg.imprint.max_points = 0;
+    cfg.imprint.max_points_full = 0;
     let m = model(&tool, cfg);
     let (w, h) = (175, 140);
     let mut left = DeformationMap::zeros(w, h);
@@ -177,7 +177,9 @@ fn imprint_selection_follows_the_rules() {
     assert!((cams[s.index()] * p_cam - p).norm() < 1e-12);
 
     // Subsampling bounds the count and keeps the cluster.
-    let m2 = model(&tool, ObservationConfig::default());
+    let mut cfg = ObservationConfig::default();
+    cfg.imprint.max_points_full = 96;
+    let m2 = model(&tool, cfg);
     let mut scratch = m2.extractor().scratch();
     let stats = m2
         .extractor()
@@ -189,7 +191,10 @@ fn imprint_selection_follows_the_rules() {
 #[test]
 fn pooled_maps_match_upsampling_everything() {
     let tool = common::marker();
-    let m = model(&tool, ObservationConfig::default());
+    // The same point bound on both paths, so only the upsampling differs.
+    let mut cfg = ObservationConfig::default();
+    cfg.imprint.max_points_full = cfg.imprint.max_points;
+    let m = model(&tool, cfg);
     let truth = planar_pose(0.002, 0.001, -0.2);
     let maps = common::render(&m, &tool, &truth, 0.025);
     let pooled = [
