@@ -294,3 +294,66 @@ pub fn tool_point_c(x: &Vector6<f64>, m_tool: Vector2<f64>) -> Vector2<f64> {
     let (p, th) = SubstepProblem::tool_in_c(x);
     p + rot2(th, m_tool)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tools::cylinder_tool;
+
+    fn problem(tool: &ToolModel) -> SubstepProblem<'_> {
+        SubstepProblem {
+            tool,
+            grip_n: 10.0,
+            r_eff_m: 0.01,
+            mu_membrane: 0.8,
+            mu_env: 0.5,
+            k_shear: 1000.0,
+            k_torsion: 0.5,
+            k_robot: [4000.0, 2000.0, 200.0],
+            k_env: [1e5, 1e5],
+            weight_c: Vector2::zeros(),
+            plane: None,
+            anchor: GraspAnchor {
+                material_tool: Vector2::zeros(),
+                theta_rad: 0.0,
+            },
+            env_start_c: None,
+        }
+    }
+
+    #[test]
+    fn torsional_slip_exactly_at_the_patch_capacity() {
+        let tool = cylinder_tool("t", 0.1, 0.007, 0.02);
+        let p = problem(&tool);
+        let cap = 0.8 * 10.0 * 0.01;
+        let theta_at_cap = cap / 0.5;
+        for (factor, slips) in [(0.999, false), (1.001, true)] {
+            let x = Vector6::new(0.0, 0.0, factor * theta_at_cap, 0.0, 0.0, 0.0);
+            let f = p.forces(&x);
+            assert_eq!(f.slip_rotation, slips, "{factor}");
+            assert!(f.membrane_torque_nm.abs() <= cap + 1e-12);
+            assert!(!f.slip_translation);
+        }
+        // Translational: the same rule with mu N.
+        let e_at_cap = 0.8 * 10.0 / 1000.0;
+        for (factor, slips) in [(0.999, false), (1.001, true)] {
+            let x = Vector6::new(factor * e_at_cap, 0.0, 0.0, 0.0, 0.0, 0.0);
+            let f = p.forces(&x);
+            assert_eq!(f.slip_translation, slips, "{factor}");
+            assert!(f.membrane_c.norm() <= 8.0 + 1e-9);
+        }
+    }
+
+    #[test]
+    fn equilibrium_balances_gravity() {
+        let tool = cylinder_tool("t", 0.1, 0.007, 0.1);
+        let mut p = problem(&tool);
+        p.weight_c = Vector2::new(0.0, -0.981);
+        let (x, ok) = p.solve(Vector6::zeros(), 1e-9, 40);
+        assert!(ok);
+        assert!(p.residual(&x).norm() < 1e-9);
+        // The tool sags by weight / shear stiffness, the hand by weight / impedance.
+        assert!((x[1] + 0.981 / 1000.0).abs() < 1e-6, "{x}");
+        assert!((x[4] + 0.981 / 2000.0).abs() < 1e-6, "{x}");
+    }
+}

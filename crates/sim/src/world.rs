@@ -15,6 +15,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+/// How often a non-converging substep is halved before its best point is accepted.
+pub const MAX_SPLITS: usize = 4;
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -179,6 +182,8 @@ pub struct GroundTruth {
     pub env_sliding: bool,
     /// The tool has left the hand.
     pub dropped: bool,
+    /// The last substep's equilibrium solve converged (otherwise its best point was kept).
+    pub converged: bool,
 }
 
 /// Everything about the grasped tool.
@@ -202,6 +207,7 @@ pub struct World {
     surface: Option<Surface>,
     held: Option<Held>,
     dropped: bool,
+    converged: bool,
     x_world_cmd: Pose3,
     lag: Vector6<f64>,
     width_m: f64,
@@ -241,6 +247,7 @@ impl World {
             surface: None,
             held: None,
             dropped: false,
+            converged: true,
             x_world_cmd: Pose3::identity(),
             lag: Vector6::zeros(),
             width_m: 0.0,
@@ -442,23 +449,46 @@ impl World {
     }
 
     /// Moves the command to `cmd` with width `width_m` and finds the new equilibrium.
+    ///
+    /// A substep whose equilibrium solve does not converge is split in halves (up to
+    /// [`MAX_SPLITS`] times) before its best point is accepted.
     pub fn substep(&mut self, cmd: Pose3, width_m: f64) {
+        let from = self.x_world_cmd;
+        let w_from = self.width_m;
+        self.substep_split(from, cmd, w_from, width_m, 0);
+    }
+
+    fn substep_split(&mut self, from: Pose3, to: Pose3, w_from: f64, w_to: f64, depth: usize) {
+        if self.try_substep(to, w_to, depth >= MAX_SPLITS) {
+            return;
+        }
+        self.x_world_cmd = from;
+        self.width_m = w_from;
+        let mid = from.lerp_slerp(&to, 0.5);
+        let w_mid = 0.5 * (w_from + w_to);
+        self.substep_split(from, mid, w_from, w_mid, depth + 1);
+        self.substep_split(mid, to, w_mid, w_to, depth + 1);
+    }
+
+    /// One equilibrium solve at `cmd`; returns `false` (and leaves the tool state alone) if it
+    /// did not converge and `force` is not set.
+    fn try_substep(&mut self, cmd: Pose3, width_m: f64, force: bool) -> bool {
         self.x_world_cmd = cmd;
         self.width_m = width_m;
-        self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
         if self.held.is_none() {
             self.lag = Vector6::zeros();
-            return;
+            self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
+            return true;
         }
         let grip = self.update_membranes();
         if grip < self.config.grasp.min_grip_n {
             self.drop_tool();
-            return;
+            return true;
         }
         let stats = [self.membranes[0].stats(), self.membranes[1].stats()];
         let cfg = &self.config;
         let Some(held) = self.held.as_mut() else {
-            return;
+            return true;
         };
         let tool = &held.tool;
         let mu = tool.friction_membrane * cfg.grasp.friction_scale;
@@ -523,9 +553,13 @@ impl World {
         );
         let (x, converged) = problem.solve(x0, 1e-6, 40);
         let forces = problem.forces(&x);
+        if !converged && !force {
+            return false;
+        }
+        self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
         if !converged && forces.slip_translation && forces.env_normal_n == 0.0 {
             self.drop_tool();
-            return;
+            return true;
         }
         // Return mapping: the anchors move so that the elastic forces equal the clipped ones.
         let q_p = Vector2::new(x[0], x[1]);
@@ -548,7 +582,9 @@ impl World {
         held.q = InHandPose::new(x[0], x[1], x[2]);
         held.forces = forces;
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
+        self.converged = converged;
         self.deposit_ink();
+        true
     }
 
     fn drop_tool(&mut self) {
@@ -597,6 +633,7 @@ impl World {
             slip_rotation: false,
             env_sliding: false,
             dropped: self.dropped,
+            converged: self.converged,
         };
         if let Some(h) = &self.held {
             gt.in_hand = Some(h.q);

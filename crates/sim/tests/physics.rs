@@ -1,0 +1,318 @@
+//! Physics checks of the simulator (issue 3, "Done when").
+
+use membrane_scene::{GripperModel, Side};
+use membrane_sensors::math::{Pose3, Vector3};
+use membrane_sensors::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
+use membrane_sim::{InHandPose, SimBackend, SimConfig, Surface, World, tools};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+fn bubble_world(seed: u64) -> World {
+    World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), seed).unwrap()
+}
+
+/// Commanded width that squeezes a tool of radius `r` by `squeeze` per bubble.
+fn width_for_squeeze(r: f64, squeeze: f64) -> f64 {
+    let g = GripperModel::soft_bubble();
+    (2.0 * r - 2.0 * squeeze - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
+}
+
+fn fingertips_down(height: f64) -> Pose3 {
+    Pose3::translation(0.0, 0.0, height) * Pose3::rotation(Vector3::x() * PI)
+}
+
+#[test]
+fn calibration_table_of_simulator_md() {
+    // 14 mm marker pressed in along the footprint's short axis.
+    let reference = [
+        (0.004, -0.6e-3, 1.7, 0.8e3, 1.3e-4),
+        (0.008, -1.9e-3, 5.4, 2.3e3, 3.1e-4),
+        (0.012, -3.7e-3, 10.9, 4.4e3, 4.6e-4),
+    ];
+    for (squeeze, bulge, grip, gas, patch) in reference {
+        let mut world = bubble_world(1);
+        let tool = tools::cylinder_tool("marker", 0.2, 0.007, 0.02);
+        let s = world.place_tool(
+            tool,
+            width_for_squeeze(0.007, squeeze),
+            InHandPose::new(0.0, 0.0, FRAC_PI_2),
+        )[0];
+        let close = |got: f64, want: f64| ((got - want) / want).abs() < 0.25;
+        assert!((s.max_inward_m - squeeze).abs() < 1e-4, "{s:?}");
+        assert!(close(s.max_bulge_m, bulge), "bulge {s:?}");
+        assert!(close(s.grip_n, grip), "grip {s:?}");
+        assert!(close(s.gas_rise_pa, gas), "gas {s:?}");
+        assert!(close(s.patch_area_m2, patch), "patch {s:?}");
+    }
+}
+
+#[test]
+fn no_penetration_and_imprint_matches_squeeze() {
+    for squeeze in [0.004, 0.010] {
+        let mut world = bubble_world(2);
+        let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+        let stats = world.place_tool(
+            tool,
+            width_for_squeeze(0.007, squeeze),
+            InHandPose::default(),
+        );
+        for s in stats {
+            assert!(s.max_penetration_m < 1e-6, "{s:?}");
+            assert!((s.max_inward_m - squeeze).abs() < 1e-4, "{s:?}");
+        }
+        // The rendered imprint (rest depth minus depth) peaks at the squeeze too.
+        for side in Side::BOTH {
+            let rest = world.renderer(side).rest_depth();
+            let frame = world.render(side, false);
+            let max = rest
+                .iter()
+                .zip(&frame.depth_m)
+                .filter(|(a, b)| a.is_finite() && b.is_finite())
+                .map(|(a, b)| f64::from(a - b))
+                .fold(0.0, f64::max);
+            assert!((max - squeeze).abs() < 5e-4, "{side:?} imprint {max}");
+        }
+    }
+}
+
+#[test]
+fn undeformed_rendering_is_the_rest_shape() {
+    let mut world = bubble_world(3);
+    let g = world.gripper().bubble;
+    for side in Side::BOTH {
+        let frame = world.render(side, false);
+        assert_eq!(frame.frame_id, side.camera_frame_id());
+        let rest = world.renderer(side).rest_depth();
+        for (a, b) in frame.depth_m.iter().zip(&rest) {
+            assert!(a.is_nan() && b.is_nan() || (a - b).abs() < 1e-7);
+        }
+        // The principal point sees the apex.
+        let c = frame.get(112, 85).unwrap();
+        assert!(
+            (f64::from(c) - (g.camera_depth_m + g.apex_height_m)).abs() < 2e-4,
+            "{c}"
+        );
+        // Corners are outside the footprint: invalid.
+        assert!(frame.get(0, 0).unwrap().is_nan());
+        let valid = frame.valid_count();
+        assert!(valid > 10_000 && valid < 224 * 171, "{valid}");
+    }
+}
+
+#[test]
+fn force_balance_at_equilibrium() {
+    let mut world = bubble_world(4);
+    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
+    world.set_surface(Some(Surface::table(0.0)));
+    world
+        .grasp(
+            tool,
+            fingertips_down(0.0605),
+            0.03,
+            InHandPose::new(0.0, -0.01, 0.0),
+        )
+        .unwrap();
+    // Press into the table and drag sideways.
+    for a in [(0.0, 0.004), (0.003, 0.0), (0.003, 0.0)] {
+        world
+            .execute(GripperAction::new(0.03, a.0, a.1, 0.0))
+            .unwrap();
+    }
+    let gt = world.ground_truth();
+    assert!(gt.env_force_world_n.z > 0.5, "{gt:?}");
+    // The load the tool passes to the hand (F/T minus the hand's weight) is the table's
+    // reaction plus the tool's weight.
+    let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
+    let w = world.true_wrench();
+    let hand = Vector3::new(0.0, 0.0, -world.config().ft.hand_mass_kg * 9.81);
+    let load_w = x_world_ft.rotation * w.force_n - hand;
+    let expected = gt.env_force_world_n + Vector3::new(0.0, 0.0, -0.05 * 9.81);
+    assert!(
+        (load_w - expected).norm() < 1e-4,
+        "{:?} vs {:?}",
+        load_w.as_slice(),
+        expected.as_slice()
+    );
+    // The impedance carries that load: lag times stiffness.
+    let lag = gt.x_world_grasp_command.inverse() * gt.x_world_grasp;
+    let load_c = gt.x_world_grasp_command.rotation.inverse() * load_w;
+    let k = world.config().robot;
+    assert!((lag.translation.vector.z * k.stiffness_z_n_per_m - load_c.z).abs() < 1e-3);
+    assert!((lag.translation.vector.y * k.stiffness_y_n_per_m - load_c.y).abs() < 1e-3);
+    // The table is not penetrated beyond the penalty's compliance.
+    let tool_w = gt.x_world_tool.unwrap();
+    let tip = tool_w * membrane_sensors::math::Point3::new(0.0, 0.0, 0.07);
+    assert!(
+        tip.z > -gt.env_force_world_n.z / 1.0e5 * 2.0 - 1e-5,
+        "{tip}"
+    );
+}
+
+/// A tool held horizontally whose weight twists it about the grasp axis.
+fn twist_world(mass_factor: f64) -> (World, f64) {
+    let mut cfg = SimConfig::soft_bubble();
+    cfg.grasp.torsion_at_slip_rad = 0.05;
+    let mut world = World::new(cfg, GripperModel::soft_bubble(), 5).unwrap();
+    let lever = 0.05;
+    // Grasp z horizontal (world -y), grasp y up.
+    let x = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * FRAC_PI_2);
+    let probe = tools::cylinder_tool("probe", 0.14, 0.007, 0.01);
+    let stats = world.place_tool(probe, 0.03, InHandPose::new(0.0, 0.0, 0.0));
+    let grip: f64 = stats.iter().map(|s| s.grip_n).sum();
+    let r_eff: f64 = stats
+        .iter()
+        .map(|s| s.torsion_radius_m * s.grip_n)
+        .sum::<f64>()
+        / grip;
+    let capacity = 0.8 * grip * r_eff;
+    let mass = mass_factor * capacity / (9.81 * lever);
+    let mut tool = tools::cylinder_tool("probe", 0.14, 0.007, mass);
+    tool.com_tool = membrane_sensors::math::Point3::new(0.0, 0.0, lever);
+    world
+        .grasp(tool, x, 0.03, InHandPose::new(0.0, 0.0, 0.0))
+        .unwrap();
+    (world, capacity)
+}
+
+#[test]
+fn torsional_slip_exactly_above_the_patch_capacity() {
+    // 5% below the capacity mu N r_eff: the tool twists elastically (torsion_at_slip = 0.05).
+    let (mut below, cap) = twist_world(0.95);
+    below
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    let gt = below.ground_truth();
+    assert!(!gt.slip_rotation && !gt.dropped, "{gt:?}");
+    let th = gt.in_hand.unwrap().theta_rad.abs();
+    assert!(
+        th < 0.05 && th > 0.03,
+        "elastic rotation {th} with capacity {cap}"
+    );
+
+    // Above: the patch slips and the tool pivots beyond the elastic range.
+    let (mut above, _) = twist_world(1.3);
+    above
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    let gt = above.ground_truth();
+    let th = gt.in_hand.unwrap().theta_rad.abs();
+    assert!(gt.slip_rotation || th > 0.05, "{gt:?}");
+    assert!(th > 0.05, "theta {th}");
+    assert!(!gt.slip_translation);
+}
+
+#[test]
+fn tool_drops_when_the_grip_is_lost() {
+    let mut world = bubble_world(6);
+    let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+    world
+        .grasp(
+            tool.clone(),
+            fingertips_down(0.3),
+            0.03,
+            InHandPose::default(),
+        )
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(!world.dropped());
+    // Opening the gripper releases it.
+    world
+        .execute(GripperAction::new(0.0, 0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(world.dropped() && world.ground_truth().in_hand.is_none());
+    assert_eq!(world.ground_truth().grip_n, [0.0, 0.0]);
+    // A tool heavier than the friction capacity slides out.
+    let mut heavy = tool;
+    heavy.mass_kg = 5.0;
+    world
+        .grasp(heavy, fingertips_down(0.3), 0.02, InHandPose::default())
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.02, 0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(world.dropped());
+    // Too wide to touch the tool at all is an error, not a grasp.
+    let err = world.grasp(
+        tools::cylinder_tool("thin", 0.1, 0.002, 0.01),
+        Pose3::identity(),
+        0.0,
+        InHandPose::default(),
+    );
+    assert!(err.is_err());
+}
+
+#[test]
+fn same_seed_same_run_and_backend_handles() {
+    let run_once = |seed: u64| {
+        let mut world = bubble_world(seed);
+        world.set_surface(Some(Surface::whiteboard(0.0)));
+        let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+        world
+            .grasp(
+                marker,
+                fingertips_down(0.066),
+                0.025,
+                InHandPose::new(0.0, 0.0, 0.0),
+            )
+            .unwrap();
+        let backend = SimBackend::new(world);
+        let mut robot = backend.robot(ActionBounds::drawing());
+        let mut left = backend.camera(Side::Left).unwrap();
+        let mut right = backend.camera(Side::Right).unwrap();
+        let mut ft = backend.wrench_sensor();
+        ft.bias().unwrap();
+        let mut frames = Vec::new();
+        let mut wrenches = Vec::new();
+        for _ in 0..3 {
+            robot
+                .act(GripperAction::new(0.025, 0.004, 0.002, 0.0))
+                .unwrap();
+            frames.push(left.capture().unwrap());
+            frames.push(right.capture().unwrap());
+            wrenches.push(ft.read().unwrap());
+        }
+        assert_eq!(left.camera_info().frame_id, "pico_flexx_left_optical_frame");
+        assert_eq!(frames[1].frame_id, "pico_flexx_right_optical_frame");
+        assert_eq!(wrenches[0].frame_id, "ft_sensor");
+        let ink = backend.world().unwrap().ink_mask().unwrap().count();
+        (frames, wrenches, ink)
+    };
+    let (fa, wa, ink_a) = run_once(11);
+    let (fb, wb, ink_b) = run_once(11);
+    let (fc, _, _) = run_once(12);
+    let bits = |f: &[membrane_sensors::DepthFrame]| -> Vec<u32> {
+        f.iter()
+            .flat_map(|f| f.depth_m.iter().map(|d| d.to_bits()))
+            .collect()
+    };
+    assert!(bits(&fa) == bits(&fb), "same seed, different frames");
+    assert!(wa == wb, "same seed, different wrenches");
+    assert_eq!(ink_a, ink_b);
+    assert!(bits(&fa) != bits(&fc), "different seeds, same frames");
+    // The marker pressed on the board and drew.
+    assert!(ink_a > 5, "ink {ink_a}");
+    // Noise is about 1% of the distance.
+    let d = fa[0].get(112, 85).unwrap();
+    assert!(d.is_finite() && d > 0.05 && d < 0.15, "{d}");
+}
+
+#[test]
+fn sensor_comparison_observations_hold() {
+    let report = run(&CompareConfig::reduced()).unwrap();
+    for (claim, ok) in report.observations() {
+        assert!(ok, "{claim}");
+    }
+    let json = serde_json::to_value(report.summary()).unwrap();
+    for key in ["soft-bubble", "gelslim"] {
+        for field in [
+            "max_deformation_m",
+            "tool_rotation_deg",
+            "slip_onset_m",
+            "force_slope_n_per_m",
+        ] {
+            assert!(json[key][field].is_number(), "{key}.{field}");
+        }
+    }
+}
