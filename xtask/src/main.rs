@@ -2,6 +2,7 @@
 //! arguments and calls them.
 
 mod bench;
+mod compare_sensors;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -22,6 +23,12 @@ enum Command {
         #[arg(long, short)]
         package: Option<String>,
     },
+    /// Re-run the paper's Sec. 4.1 sensor comparison (Soft Bubble vs GelSlim) in the simulator.
+    CompareSensors {
+        /// Output directory (default `out/compare-sensors` under the workspace root).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 /// The workspace root, from this crate's manifest directory.
@@ -33,5 +40,8 @@ pub fn project_root() -> PathBuf {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench { package } => bench::run(package.as_deref()),
+        Command::CompareSensors { out } => compare_sensors::run(
+            out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
+        ),
     }
 }

@@ -186,9 +186,9 @@ impl SubstepProblem<'_> {
                 }
                 let cap = self.mu_env * total_n;
                 if f_t.abs() > cap {
-                    f_t = cap * f_t.signum();
                     out.env_sliding = true;
                 }
+                f_t = smooth_clip(f_t, cap);
                 out.env_normal_n = total_n;
                 out.env_c = total_n * n + f_t * t;
                 out.env_point_c = cop;
@@ -287,6 +287,23 @@ impl SubstepProblem<'_> {
         }
         (x, rn < tol_n)
     }
+}
+
+/// Coulomb saturation of a trial friction force at `cap`, C1-smooth: linear up to 80% of the
+/// limit, then a tanh knee reaching it asymptotically. The smooth knee keeps the equilibrium
+/// solve's Jacobian meaningful while the contact slides.
+pub fn smooth_clip(f: f64, cap: f64) -> f64 {
+    if cap <= 0.0 {
+        return 0.0;
+    }
+    let a = 0.8;
+    let u = f.abs() / cap;
+    let s = if u <= a {
+        u
+    } else {
+        a + (1.0 - a) * ((u - a) / (1.0 - a)).tanh()
+    };
+    cap * s * f.signum()
 }
 
 /// Centre of a tool's point in C given its tool-frame coordinates.

@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 /// How often a non-converging substep is halved before its best point is accepted.
-pub const MAX_SPLITS: usize = 4;
+pub const MAX_SPLITS: usize = 2;
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
@@ -197,6 +197,17 @@ struct Held {
     last_ink: Option<Vector2<f64>>,
 }
 
+/// Running counts of the equilibrium solves, for diagnostics and benches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SolverCounters {
+    /// Equilibrium solves attempted.
+    pub solves: u64,
+    /// Substeps halved because their solve did not converge.
+    pub splits: u64,
+    /// Substeps whose best, non-converged point was kept.
+    pub unconverged: u64,
+}
+
 /// The simulated world.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -208,6 +219,7 @@ pub struct World {
     held: Option<Held>,
     dropped: bool,
     converged: bool,
+    counters: SolverCounters,
     x_world_cmd: Pose3,
     lag: Vector6<f64>,
     width_m: f64,
@@ -248,6 +260,7 @@ impl World {
             held: None,
             dropped: false,
             converged: true,
+            counters: SolverCounters::default(),
             x_world_cmd: Pose3::identity(),
             lag: Vector6::zeros(),
             width_m: 0.0,
@@ -259,6 +272,11 @@ impl World {
             ft_bias: Vector6::zeros(),
             config,
         })
+    }
+
+    /// Counts of equilibrium solves, splits and non-converged substeps so far.
+    pub fn solver_counters(&self) -> SolverCounters {
+        self.counters
     }
 
     /// The preset in use.
@@ -462,6 +480,7 @@ impl World {
         if self.try_substep(to, w_to, depth >= MAX_SPLITS) {
             return;
         }
+        self.counters.splits += 1;
         self.x_world_cmd = from;
         self.width_m = w_from;
         let mid = from.lerp_slerp(&to, 0.5);
@@ -552,6 +571,10 @@ impl World {
             self.lag[5],
         );
         let (x, converged) = problem.solve(x0, 1e-6, 40);
+        self.counters.solves += 1;
+        if !converged && force {
+            self.counters.unconverged += 1;
+        }
         let forces = problem.forces(&x);
         if !converged && !force {
             return false;

@@ -1,0 +1,79 @@
+//! One full transition of the simulated world: an action executed in substeps, then two ToF
+//! frames and one F/T sample; plus its parts (membrane solves, mechanics, rendering).
+
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use membrane_scene::{GripperModel, Side};
+use membrane_sensors::GripperAction;
+use membrane_sensors::math::{Pose3, Vector3};
+use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
+use std::hint::black_box;
+
+/// A marker grasped fingertips-down, pressed on the whiteboard.
+fn drawing_world() -> World {
+    let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1).unwrap();
+    world.set_surface(Some(Surface::whiteboard(0.0)));
+    let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+    let x =
+        Pose3::translation(0.0, 0.0, 0.066) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
+    world
+        .grasp(marker, x, 0.025, InHandPose::default())
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.025, 0.0, 0.003, 0.0))
+        .unwrap();
+    world
+}
+
+fn bench(c: &mut Criterion) {
+    let base = drawing_world();
+    // A drawing-sized action: 10 mm along the board, 2 mm down, 1 deg, width change 2 mm.
+    let action = GripperAction::new(0.027, 0.010, 0.002, 1.0f64.to_radians());
+    c.bench_function("transition", |b| {
+        b.iter_batched(
+            || base.clone(),
+            |mut w| {
+                w.execute(action).unwrap();
+                let frames = w.render_both();
+                let ft = w.read_ft();
+                black_box((frames, ft))
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("part/action_substeps", |b| {
+        b.iter_batched(
+            || base.clone(),
+            |mut w| {
+                w.execute(action).unwrap();
+                black_box(w.ground_truth())
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("part/membrane_solves_one_substep", |b| {
+        b.iter_batched(
+            || base.clone(),
+            |mut w| {
+                let tool = w.tool().unwrap().clone();
+                let q = w.ground_truth().in_hand.unwrap();
+                black_box(w.place_tool(tool, 0.026, q))
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("part/render_two_frames", |b| {
+        let mut w = base.clone();
+        b.iter(|| black_box(w.render_both()))
+    });
+    c.bench_function("part/render_one_frame", |b| {
+        let mut w = base.clone();
+        b.iter(|| black_box(w.render(Side::Left, true)))
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(benches);
