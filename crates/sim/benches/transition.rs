@@ -1,6 +1,9 @@
 //! One full transition of the simulated world: an action executed in substeps, then two ToF
 //! frames and one F/T sample; plus its parts (membrane solves, mechanics, rendering).
 
+// criterion_group! generates an undocumented public function.
+#![allow(missing_docs)]
+
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::GripperAction;
@@ -8,31 +11,47 @@ use membrane_sensors::math::{Pose3, Vector3};
 use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
 use std::hint::black_box;
 
-/// A marker grasped fingertips-down, pressed on the whiteboard.
-fn drawing_world() -> World {
+/// A marker grasped fingertips-down with `width_m`, pressed on the whiteboard.
+fn drawing_world(width_m: f64) -> World {
     let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1).unwrap();
     world.set_surface(Some(Surface::whiteboard(0.0)));
     let marker = tools::marker("marker", 0.13, 0.007, 0.01);
     let x =
         Pose3::translation(0.0, 0.0, 0.066) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
     world
-        .grasp(marker, x, 0.025, InHandPose::default())
+        .grasp(marker, x, width_m, InHandPose::default())
         .unwrap();
     world
-        .execute(GripperAction::new(0.025, 0.0, 0.003, 0.0))
+        .execute(GripperAction::new(width_m, 0.0, 0.003, 0.0))
         .unwrap();
     world
 }
 
 fn bench(c: &mut Criterion) {
-    let base = drawing_world();
     // A drawing-sized action: 10 mm along the board, 2 mm down, 1 deg, width change 2 mm.
-    let action = GripperAction::new(0.027, 0.010, 0.002, 1.0f64.to_radians());
+    let base = drawing_world(0.032);
+    let action = GripperAction::new(0.034, 0.010, 0.002, 1.0f64.to_radians());
     c.bench_function("transition", |b| {
         b.iter_batched(
             || base.clone(),
             |mut w| {
                 w.execute(action).unwrap();
+                let frames = w.render_both();
+                let ft = w.read_ft();
+                black_box((frames, ft))
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    // The hard case: a loose grasp (25 mm) where the pressed marker buckles over in the hand,
+    // so the equilibrium solves fail and substeps are split.
+    let loose = drawing_world(0.025);
+    let loose_action = GripperAction::new(0.027, 0.010, 0.002, 1.0f64.to_radians());
+    c.bench_function("transition_buckling", |b| {
+        b.iter_batched(
+            || loose.clone(),
+            |mut w| {
+                w.execute(loose_action).unwrap();
                 let frames = w.render_both();
                 let ft = w.read_ft();
                 black_box((frames, ft))

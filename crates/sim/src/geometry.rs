@@ -180,7 +180,6 @@ pub fn support_point(tool: &ToolModel, x_frame_tool: &Pose3, dir: &Vector3) -> P
 mod tests {
     use super::*;
     use crate::tools::cylinder_tool;
-    use parry3d_f64::query::RayCast;
     use parry3d_f64::shape::SharedShape;
 
     #[test]

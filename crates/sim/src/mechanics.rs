@@ -120,7 +120,7 @@ pub struct Forces {
 }
 
 /// Reference lever arm that scales torques into forces in the residual, metres.
-const LEVER_M: f64 = 0.05;
+pub const LEVER_M: f64 = 0.05;
 
 impl SubstepProblem<'_> {
     /// Tool pose in C for unknowns `x = [q_y, q_z, q_theta, d_y, d_z, d_phi]`.
