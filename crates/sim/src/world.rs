@@ -15,6 +15,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+/// How often a non-converging substep is halved before its best point is accepted.
+pub const MAX_SPLITS: usize = 2;
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -179,6 +182,8 @@ pub struct GroundTruth {
     pub env_sliding: bool,
     /// The tool has left the hand.
     pub dropped: bool,
+    /// The last substep's equilibrium solve converged (otherwise its best point was kept).
+    pub converged: bool,
 }
 
 /// Everything about the grasped tool.
@@ -192,6 +197,17 @@ struct Held {
     last_ink: Option<Vector2<f64>>,
 }
 
+/// Running counts of the equilibrium solves, for diagnostics and benches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SolverCounters {
+    /// Equilibrium solves attempted.
+    pub solves: u64,
+    /// Substeps halved because their solve did not converge.
+    pub splits: u64,
+    /// Substeps whose best, non-converged point was kept.
+    pub unconverged: u64,
+}
+
 /// The simulated world.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -202,6 +218,8 @@ pub struct World {
     surface: Option<Surface>,
     held: Option<Held>,
     dropped: bool,
+    converged: bool,
+    counters: SolverCounters,
     x_world_cmd: Pose3,
     lag: Vector6<f64>,
     width_m: f64,
@@ -241,6 +259,8 @@ impl World {
             surface: None,
             held: None,
             dropped: false,
+            converged: true,
+            counters: SolverCounters::default(),
             x_world_cmd: Pose3::identity(),
             lag: Vector6::zeros(),
             width_m: 0.0,
@@ -252,6 +272,11 @@ impl World {
             ft_bias: Vector6::zeros(),
             config,
         })
+    }
+
+    /// Counts of equilibrium solves, splits and non-converged substeps so far.
+    pub fn solver_counters(&self) -> SolverCounters {
+        self.counters
     }
 
     /// The preset in use.
@@ -442,23 +467,47 @@ impl World {
     }
 
     /// Moves the command to `cmd` with width `width_m` and finds the new equilibrium.
+    ///
+    /// A substep whose equilibrium solve does not converge is split in halves (up to
+    /// [`MAX_SPLITS`] times) before its best point is accepted.
     pub fn substep(&mut self, cmd: Pose3, width_m: f64) {
+        let from = self.x_world_cmd;
+        let w_from = self.width_m;
+        self.substep_split(from, cmd, w_from, width_m, 0);
+    }
+
+    fn substep_split(&mut self, from: Pose3, to: Pose3, w_from: f64, w_to: f64, depth: usize) {
+        if self.try_substep(to, w_to, depth >= MAX_SPLITS) {
+            return;
+        }
+        self.counters.splits += 1;
+        self.x_world_cmd = from;
+        self.width_m = w_from;
+        let mid = from.lerp_slerp(&to, 0.5);
+        let w_mid = 0.5 * (w_from + w_to);
+        self.substep_split(from, mid, w_from, w_mid, depth + 1);
+        self.substep_split(mid, to, w_mid, w_to, depth + 1);
+    }
+
+    /// One equilibrium solve at `cmd`; returns `false` (and leaves the tool state alone) if it
+    /// did not converge and `force` is not set.
+    fn try_substep(&mut self, cmd: Pose3, width_m: f64, force: bool) -> bool {
         self.x_world_cmd = cmd;
         self.width_m = width_m;
-        self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
         if self.held.is_none() {
             self.lag = Vector6::zeros();
-            return;
+            self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
+            return true;
         }
         let grip = self.update_membranes();
         if grip < self.config.grasp.min_grip_n {
             self.drop_tool();
-            return;
+            return true;
         }
         let stats = [self.membranes[0].stats(), self.membranes[1].stats()];
         let cfg = &self.config;
         let Some(held) = self.held.as_mut() else {
-            return;
+            return true;
         };
         let tool = &held.tool;
         let mu = tool.friction_membrane * cfg.grasp.friction_scale;
@@ -522,10 +571,18 @@ impl World {
             self.lag[5],
         );
         let (x, converged) = problem.solve(x0, 1e-6, 40);
+        self.counters.solves += 1;
+        if !converged && force {
+            self.counters.unconverged += 1;
+        }
         let forces = problem.forces(&x);
+        if !converged && !force {
+            return false;
+        }
+        self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
         if !converged && forces.slip_translation && forces.env_normal_n == 0.0 {
             self.drop_tool();
-            return;
+            return true;
         }
         // Return mapping: the anchors move so that the elastic forces equal the clipped ones.
         let q_p = Vector2::new(x[0], x[1]);
@@ -548,7 +605,9 @@ impl World {
         held.q = InHandPose::new(x[0], x[1], x[2]);
         held.forces = forces;
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
+        self.converged = converged;
         self.deposit_ink();
+        true
     }
 
     fn drop_tool(&mut self) {
@@ -597,6 +656,7 @@ impl World {
             slip_rotation: false,
             env_sliding: false,
             dropped: self.dropped,
+            converged: self.converged,
         };
         if let Some(h) = &self.held {
             gt.in_hand = Some(h.q);
