@@ -140,6 +140,13 @@ impl Surface {
         }
     }
 
+    /// The simulator's view of a surface described by the scene (loaded from its URDF), with an
+    /// empty ink mask. The environment friction comes from the tool
+    /// (`ToolModel::friction_environment`), not from the surface.
+    pub fn from_scene(surface: &membrane_scene::Surface) -> Self {
+        Self::new(&surface.name, surface.x_world_surface, surface.extent_m)
+    }
+
     /// The paper's whiteboard, 0.56 x 0.86 m, lying at height `z_m` in the world.
     pub fn whiteboard(z_m: f64) -> Self {
         Self::new(

@@ -38,3 +38,22 @@ fn every_catalogue_tool_can_be_grasped_held_and_rendered() {
         }
     }
 }
+
+#[test]
+fn scene_surfaces_convert_to_sim_surfaces() {
+    for name in ["whiteboard", "table"] {
+        let scene = membrane_scene::Surface::load(name).unwrap();
+        let sim = membrane_sim::Surface::from_scene(&scene);
+        assert_eq!(sim.name, scene.name);
+        assert_eq!(sim.size_m, scene.extent_m);
+        // The sim's plane is its frame's z = 0 with normal +z, the scene's likewise.
+        let normal = sim.x_world_surface.rotation * Vector3::z();
+        assert!((normal - scene.normal_world).norm() < 1e-12);
+        let p = sim.x_world_surface.translation.vector.into();
+        assert!(scene.height_m(&p).abs() < 1e-12);
+    }
+    let board = membrane_scene::Surface::load("whiteboard").unwrap();
+    let mut extent = board.extent_m;
+    extent.sort_by(f64::total_cmp);
+    assert_eq!(extent, [0.56, 0.86]);
+}
