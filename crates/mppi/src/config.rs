@@ -78,7 +78,7 @@ pub struct MppiConfig {
     pub noise_abs_cost: bool,
     /// `Some` selects the smooth variant (pytorch_mppi's `SMPPI`). Default `None`.
     pub smooth: Option<Smoothing>,
-    /// Seed of the controller's ChaCha8 generator: the same seed gives the same commands.
+    /// Seed of the controller's xoshiro256++ generator: the same seed gives the same commands.
     /// Default 0.
     pub seed: u64,
 }

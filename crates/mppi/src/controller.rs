@@ -1,8 +1,8 @@
 //! The MPPI controller.
 
 use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::batch::{Batch, BatchMut, Trajectories, TrajectoriesBuf};
 use crate::config::MppiConfig;
@@ -86,7 +86,7 @@ pub struct Mppi<D, C, F = NoTerminalCost> {
     config: MppiConfig,
     nx: usize,
     nu: usize,
-    rng: ChaCha8Rng,
+    rng: Xoshiro256PlusPlus,
     mu: Vec<f64>,
     u_init: Vec<f64>,
     dynamics: D,
@@ -138,7 +138,7 @@ impl<D: Dynamics, C: RunningCost> Mppi<D, C, NoTerminalCost> {
             .as_ref()
             .map(|b| b.as_slice().to_vec());
         let mut mppi = Self {
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            rng: Xoshiro256PlusPlus::seed_from_u64(config.seed),
             config,
             nx,
             nu,
