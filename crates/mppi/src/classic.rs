@@ -29,6 +29,19 @@ fn floor(y: f64) -> f64 {
     }
 }
 
+/// `theta_rad` wrapped into `[-pi, pi]` without branches, so that loops over it vectorise.
+///
+/// Equal to [`angle_normalize`] up to rounding, except that an odd multiple of pi may come
+/// out as `pi` rather than `-pi`; their squares agree. Exact for `|theta_rad| < 1e15`.
+#[inline]
+fn wrap_branchless(theta_rad: f64) -> f64 {
+    // k = round(theta / 2 pi) by the 1.5 * 2^52 trick, then theta - 2 pi k in two parts.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    const TAU_LO: f64 = 2.449_293_598_294_706_4e-16;
+    let k = (theta_rad * (1.0 / TAU) + SHIFT) - SHIFT;
+    (theta_rad - k * TAU) - k * TAU_LO
+}
+
 /// `sin(x)` within a few ulp of libm's for `|x| < 1e15`, without branches or libm calls, so
 /// that a loop over it vectorises (libm's `sin` is a scalar call: two thirds of a pendulum
 /// command at K = 1000 went there).
@@ -118,14 +131,37 @@ impl Dynamics for Pendulum {
         _t: usize,
         mut next_states: BatchMut<'_>,
     ) -> Result<()> {
-        // Fixed-size chunks rather than `rows()`, so the loop knows nx = 2.
-        let rows = states
-            .as_slice()
-            .chunks_exact(2)
-            .zip(actions.as_slice().iter().step_by(actions.dim()))
-            .zip(next_states.as_mut_slice().chunks_exact_mut(2));
-        for ((x, u), next) in rows {
-            next.copy_from_slice(&self.step_one(x, *u));
+        let (max_u, max_v) = (self.max_torque_n_m, self.max_speed_rad_s);
+        let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
+        // The per-step constants of `step_one`, with the same rounding.
+        let (gravity, inertia) = (-3.0 * g / (2.0 * l), 3.0 / (m * l * l));
+        let nu = actions.dim();
+        let (x, u, next) = (
+            states.as_slice(),
+            actions.as_slice(),
+            next_states.as_mut_slice(),
+        );
+        let n = (x.len() / 2).min(next.len() / 2);
+        // Fixed-length slices and the body written out, so that the bounds checks go and the
+        // loop vectorises across samples (the strided state reads become shuffles).
+        let (x, next) = (&x[..2 * n], &mut next[..2 * n]);
+        if nu == 1 {
+            let u = &u[..n];
+            for i in 0..n {
+                let (th, thdot) = (x[2 * i], x[2 * i + 1]);
+                let torque = u[i].max(-max_u).min(max_u);
+                let new_thdot = thdot + (gravity * sin_branchless(th + PI) + inertia * torque) * dt;
+                next[2 * i] = th + new_thdot * dt;
+                next[2 * i + 1] = new_thdot.max(-max_v).min(max_v);
+            }
+        } else {
+            let rows = x
+                .chunks_exact(2)
+                .zip(u.chunks_exact(nu))
+                .zip(next.chunks_exact_mut(2));
+            for ((x, u), next) in rows {
+                next.copy_from_slice(&self.step_one(x, u[0]));
+            }
         }
         Ok(())
     }
@@ -139,7 +175,8 @@ impl PendulumCost {
     /// The cost of one state `[theta_rad, theta_dot_rad_s]`.
     #[inline]
     pub fn of(state: &[f64]) -> f64 {
-        angle_normalize(state[0]).powi(2) + 0.1 * state[1].powi(2)
+        let angle = wrap_branchless(state[0]);
+        angle * angle + 0.1 * state[1] * state[1]
     }
 }
 
@@ -151,8 +188,12 @@ impl RunningCost for PendulumCost {
         _t: usize,
         costs: &mut [f64],
     ) -> Result<()> {
-        for (c, x) in costs.iter_mut().zip(states.as_slice().chunks_exact(2)) {
-            *c = Self::of(x);
+        let x = states.as_slice();
+        let n = costs.len().min(x.len() / 2);
+        let (costs, x) = (&mut costs[..n], &x[..2 * n]);
+        // Indexed, so that the loop vectorises across samples.
+        for i in 0..n {
+            costs[i] = Self::of(&x[2 * i..2 * i + 2]);
         }
         Ok(())
     }
@@ -175,6 +216,20 @@ mod tests {
         assert!(worst < 1e-15, "worst scaled error {worst}");
         for x in [0.0, PI, -PI, FRAC_PI_2, -FRAC_PI_2, 1e-300, 7.5, -1234.5] {
             assert!((sin_branchless(x) - x.sin()).abs() < 1e-13, "{x}");
+        }
+    }
+
+    #[test]
+    fn branchless_wrap_squares_like_angle_normalize() {
+        for i in -20_000..=20_000 {
+            let x = i as f64 * 1.7e-3;
+            let (a, b) = (wrap_branchless(x), angle_normalize(x));
+            assert!((a * a - b * b).abs() < 1e-12, "{x}: {a} vs {b}");
+            assert!((-PI..=PI).contains(&a), "{x}: {a}");
+        }
+        for k in -5..=5 {
+            let x = (2 * k + 1) as f64 * PI;
+            assert!((wrap_branchless(x).abs() - PI).abs() < 1e-12, "{x}");
         }
     }
 
