@@ -164,7 +164,7 @@ fn benches(c: &mut Criterion) {
                 .extract(x.deformation, &cams, &mut scratch.imprint)
                 .ok()?;
             let p = scratch.imprint.points().to_vec();
-            let x0 = model.initial_pose(&p, None, k as u64);
+            let x0 = model.initial_pose(&p, &[], None, k as u64);
             Some((p, x0))
         })
         .collect();

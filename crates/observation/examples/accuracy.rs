@@ -2,34 +2,88 @@
 //!
 //! ```text
 //! cargo run --release -p membrane-observation --example accuracy -- [--poses 30] [--seed 0]
-//!     [--pooled] [--json out.json]
+//!     [--pooled] [--free] [--synthetic] [--max-points N] [--json out.json]
 //! ```
 //!
-//! For every tool of `assets/urdf/tools/` it draws in-hand poses `q = (y, z, theta)` and grasp
-//! widths, places the tool in the simulator (`membrane-sim`, `World::place_tool`: membranes
-//! solved, no mechanics), renders both ToF frames with noise, runs the processing chain (crop,
-//! reference from the untouched membranes, deformation), estimates the pose with the planar
-//! variant and the default parameters, and prints per tool the median and 90th
-//! percentile of the orientation error, the position error across the tool axis (observable)
-//! and the full position error (its along-axis part is not observable for a tool of constant
-//! section inside the membrane), plus the states without an imprint. `--pooled` runs the
-//! controller's path instead: maps average-pooled to 25x20 and upsampled back. `--synthetic`
-//! renders with the rigid-imprint model of [`membrane_observation::synthetic`] instead of the
-//! simulator.
+//! For every tool of `assets/urdf/tools/` it draws in-hand poses `q = (y, z, theta)`, grasp
+//! widths and contact forces, grasps the tool in the simulator (`membrane-sim`) with the
+//! fingertips down and presses its end onto the table until the table pushes back with the
+//! drawn force (`World::press_onto_surface`; the tool turns and slides in the hand on the way,
+//! and the truth is where it ends), as in the drawing and pivoting tasks. It then renders both
+//! ToF frames with noise, runs the processing chain (crop, reference from the untouched
+//! membranes, deformation), reads the biased F/T sensor, estimates the pose with the planar
+//! variant and the default parameters (contact projection included), and prints per tool the
+//! median and 90th percentile of the orientation error, of the position error across the tool
+//! axis and of the full position error, plus the states without an imprint and those whose
+//! wrench did not show the contact (a tool that slid up a loose grasp).
+//!
+//! `--free` holds the tool in free air instead (`World::place_tool`: membranes solved, no
+//! mechanics, no contact): there the position along the axis of a tool whose section is
+//! constant inside the membrane is not observable. `--pooled` runs the controller's path:
+//! maps average-pooled to 25x20 and upsampled back. `--synthetic` renders with the
+//! rigid-imprint model of [`membrane_observation::synthetic`] instead of the simulator.
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_observation::Plane;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{
     Deformation, ObservationConfig, ObservationInput, ObservationModel, RestSurface,
 };
 use membrane_scene::{Catalogue, GripperModel, Side};
-use membrane_sensors::math::{planar_pose, wrap_angle};
+use membrane_sensors::Wrench;
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose, wrap_angle};
 use membrane_sensors::processing::avg_pool;
 use membrane_sensors::processing::{CropWindow, Reference, crop, deformation};
-use membrane_sim::{InHandPose, SimConfig, World};
+use membrane_sim::{InHandPose, SimConfig, Surface, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+/// Grasp frame pointing down (grasp z = world -z), as in the drawing and pivoting tasks.
+fn fingertips_down(height_m: f64) -> Pose3 {
+    Pose3::translation(0.0, 0.0, height_m) * Pose3::rotation(Vector3::x() * std::f64::consts::PI)
+}
+
+/// What one trial hands the observation model, with the truth to score it against.
+struct Trial {
+    truth: InHandPose,
+    width_m: f64,
+    wrench_ft: Wrench,
+    plane_grasp: Option<Plane>,
+}
+
+/// Grasps `tool` above the table at in-hand pose `q` and presses it onto the table until the
+/// table pushes back with `force_n` (`World::press_onto_surface`: 1 mm above, F/T biased, 1 mm
+/// steps, at most 25). The tool turns and slides in the hand on the way; the truth is where it
+/// ends. `None` if the width cannot hold the tool or it drops.
+fn press_onto_table(
+    world: &mut World,
+    tool: &membrane_scene::ToolModel,
+    width_m: f64,
+    q: InHandPose,
+    force_n: f64,
+) -> anyhow::Result<Option<Trial>> {
+    if world
+        .grasp(tool.clone(), fingertips_down(0.5), width_m, q)
+        .is_err()
+    {
+        return Ok(None);
+    }
+    if world.press_onto_surface(force_n, 0.001, 0.001, 25).is_err() && world.dropped() {
+        return Ok(None);
+    }
+    let gt = world.ground_truth();
+    let Some(truth) = gt.in_hand.filter(|_| !gt.dropped) else {
+        return Ok(None);
+    };
+    let table = Plane::new(Point3::origin(), Vector3::z())?;
+    Ok(Some(Trial {
+        truth,
+        width_m,
+        wrench_ft: world.read_ft().wrench,
+        plane_grasp: Some(table.transformed(&gt.x_world_grasp.inverse())),
+    }))
+}
 
 #[derive(Parser)]
 struct Args {
@@ -45,9 +99,12 @@ struct Args {
     /// Override `imprint.max_points` and `imprint.max_points_full` (0: all selected pixels).
     #[arg(long)]
     max_points: Option<usize>,
-    /// Use the rigid-imprint model instead of the simulator.
+    /// Use the rigid-imprint model instead of the simulator (implies `--free`).
     #[arg(long)]
     synthetic: bool,
+    /// Hold the tool in free air instead of pressing it onto the table.
+    #[arg(long)]
+    free: bool,
     /// Write the per-tool figures as JSON here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -73,9 +130,9 @@ fn main() -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());
     println!(
-        "| tool | n | no imprint | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
+        "| tool | n | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), args.seed)?;
     let window = CropWindow::default();
     // The reference: the untouched membranes, ten noisy frames averaged, as on the robot.
@@ -105,7 +162,7 @@ fn main() -> anyhow::Result<()> {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ tool.name.len() as u64);
         let (mut th, mut perp, mut pos) = (Vec::new(), Vec::new(), Vec::new());
-        let mut missing = 0;
+        let (mut missing, mut free) = (0, 0);
         for i in 0..args.poses {
             let (y, z, theta) = (
                 rng.random_range(-0.008..0.008),
@@ -113,18 +170,44 @@ fn main() -> anyhow::Result<()> {
                 rng.random_range(-0.5..0.5),
             );
             let width = rng.random_range(0.02..0.035);
-            let truth = planar_pose(y, z, theta);
-            let maps = if args.synthetic {
-                Side::BOTH.map(|s| {
+            let force_n = rng.random_range(2.5..6.0);
+            let q = InHandPose::new(y, z, theta);
+            let (trial, maps) = if args.synthetic {
+                let truth = planar_pose(y, z, theta);
+                let maps = Side::BOTH.map(|s| {
                     render_deformation(
                         &model.extractor().rest()[s.index()],
                         tool,
                         &truth,
                         &gripper.x_grasp_camera(s, width),
                     )
-                })
+                });
+                let trial = Trial {
+                    truth: q,
+                    width_m: width,
+                    wrench_ft: Wrench::default(),
+                    plane_grasp: None,
+                };
+                (trial, maps)
             } else {
-                world.place_tool(tool.clone(), width, InHandPose::new(y, z, theta));
+                let trial = if args.free {
+                    world.set_surface(None);
+                    world.place_tool(tool.clone(), width, q);
+                    Some(Trial {
+                        truth: q,
+                        width_m: width,
+                        wrench_ft: Wrench::default(),
+                        plane_grasp: None,
+                    })
+                } else {
+                    world.set_surface(Some(Surface::table(0.0)));
+                    press_onto_table(&mut world, tool, width, q, force_n)?
+                };
+                let Some(trial) = trial else {
+                    world.release();
+                    missing += 1;
+                    continue;
+                };
                 let mut m = Vec::new();
                 for side in Side::BOTH {
                     let frame = crop(&world.render(side, true), &window)?;
@@ -132,8 +215,9 @@ fn main() -> anyhow::Result<()> {
                 }
                 world.release();
                 let [l, r]: [_; 2] = m.try_into().map_err(|_| anyhow::anyhow!("two maps"))?;
-                [l, r]
+                (trial, [l, r])
             };
+            let (y, z, theta) = (trial.truth.y_m, trial.truth.z_m, trial.truth.theta_rad);
             let pooled = if args.pooled {
                 Some([avg_pool(&maps[0], 7)?, avg_pool(&maps[1], 7)?])
             } else {
@@ -143,9 +227,14 @@ fn main() -> anyhow::Result<()> {
                 Some(p) => Deformation::Pooled([&p[0], &p[1]]),
                 None => Deformation::Full([&maps[0], &maps[1]]),
             };
-            let input = ObservationInput::new(deformation, width);
+            let input = ObservationInput {
+                wrench_ft: trial.wrench_ft,
+                plane_grasp: trial.plane_grasp,
+                ..ObservationInput::new(deformation, trial.width_m)
+            };
             match model.estimate(&input, i as u64) {
                 Ok(e) => {
+                    free += usize::from(!e.in_contact);
                     let (ey, ez, eth) = e.planar;
                     th.push(wrap_angle(eth - theta).abs().to_degrees());
                     let (ay, az) = (-theta.sin(), theta.cos());
@@ -168,11 +257,11 @@ fn main() -> anyhow::Result<()> {
             quantile(&mut pos, 0.9),
         ];
         println!(
-            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            tool.name, args.poses, missing, r[0], r[1], r[2], r[3], r[4], r[5]
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            tool.name, args.poses, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
         );
         rows.push(serde_json::json!({
-            "tool": tool.name, "poses": args.poses, "no_imprint": missing,
+            "tool": tool.name, "poses": args.poses, "no_imprint": missing, "not_in_contact": free,
             "theta_deg": {"median": r[0], "p90": r[1]},
             "across_axis_mm": {"median": r[2], "p90": r[3]},
             "position_mm": {"median": r[4], "p90": r[5]},

@@ -39,6 +39,12 @@ pub struct ImprintConfig {
     pub max_points_full: usize,
     /// Fewest points a registration may run on.
     pub min_points: usize,
+    /// Up to this many of *all* candidate pixels (deformed at least `min_deformation_m`, not
+    /// only the top fraction), subsampled evenly, give the main axis of the ICP start (a
+    /// departure from the paper, which takes it from the imprint: the top 10 % are a patch round
+    /// the membrane apex whose shape follows the bubble more than the tool). 0 takes the axis
+    /// from the imprint, as the paper does.
+    pub axis_points: usize,
 }
 
 impl Default for ImprintConfig {
@@ -50,6 +56,7 @@ impl Default for ImprintConfig {
             max_points: 48,
             max_points_full: 0,
             min_points: 6,
+            axis_points: 512,
         }
     }
 }
@@ -112,6 +119,16 @@ pub struct ContactConfig {
     pub force_threshold_n: f64,
     /// Whether to project onto the contact manifold at all.
     pub enabled: bool,
+    /// Slide the estimate along the tool's own axis (tool z) to reach the surface, rather than
+    /// along the surface normal. Along the axis the fit to a tool of constant section does not
+    /// change (the paper: "translated to have a shared point with the environment without
+    /// compromising the ICP score"), and it is the direction the imprint cannot observe; along
+    /// the normal, a tilted tool's unobserved along-axis error would turn into an error across
+    /// its axis. Where the axis meets the surface at less than `min_axis_incidence_rad`, the
+    /// normal is used.
+    pub along_tool_axis: bool,
+    /// Smallest angle between the tool axis and the surface for sliding along the axis, rad.
+    pub min_axis_incidence_rad: f64,
 }
 
 impl Default for ContactConfig {
@@ -119,6 +136,8 @@ impl Default for ContactConfig {
         Self {
             force_threshold_n: 1.5,
             enabled: true,
+            along_tool_axis: true,
+            min_axis_incidence_rad: 15f64.to_radians(),
         }
     }
 }
@@ -198,6 +217,7 @@ impl ObservationConfig {
     pub fn paper() -> Self {
         let mut c = Self::default();
         c.icp.init_jitter_rad = 20f64.to_radians();
+        c.imprint.axis_points = 0;
         c.icp.anderson_depth = 0;
         c.imprint.max_points = 0;
         c.imprint.max_points_full = 0;

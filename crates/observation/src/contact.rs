@@ -79,3 +79,26 @@ pub fn project_to_contact(tool: &ToolSurface, x_grasp_tool: &Pose3, plane: &Plan
     out.translation.vector += plane.normal * shift;
     (out, shift)
 }
+
+/// Translates `x_grasp_tool` along the unit `direction` (grasp frame) so the tool touches the
+/// plane; returns the new pose and the signed shift along `direction`, metres. Falls back to
+/// [`project_to_contact`] (shift along the normal) when `direction` meets the plane at less
+/// than `min_incidence_rad`, where sliding along it would go far for little height.
+pub fn project_to_contact_along(
+    tool: &ToolSurface,
+    x_grasp_tool: &Pose3,
+    plane: &Plane,
+    direction: &Vector3,
+    min_incidence_rad: f64,
+) -> (Pose3, f64) {
+    // A translation t v moves the lowest point by t (n . v) along the normal.
+    let along = plane.normal.dot(direction);
+    if !(along.abs() >= min_incidence_rad.sin() && along.abs() > 1e-9) {
+        return project_to_contact(tool, x_grasp_tool, plane);
+    }
+    let d = clearance(tool, x_grasp_tool, plane);
+    let shift = -d / along;
+    let mut out = *x_grasp_tool;
+    out.translation.vector += direction * shift;
+    (out, shift)
+}

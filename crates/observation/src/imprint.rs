@@ -363,6 +363,7 @@ pub struct ImprintScratch {
     values: Vec<f32>,
     selected: Vec<Candidate>,
     points: Vec<Point3>,
+    axis_points: Vec<Point3>,
     parent: Vec<u32>,
     size: Vec<u32>,
 }
@@ -380,6 +381,7 @@ impl ImprintScratch {
             values: Vec::with_capacity(2 * pixels),
             selected: Vec::with_capacity(2 * pixels),
             points: Vec::with_capacity(p),
+            axis_points: Vec::with_capacity(2 * pixels),
             parent: Vec::with_capacity(p),
             size: Vec::with_capacity(p),
         }
@@ -388,6 +390,13 @@ impl ImprintScratch {
     /// The imprint points of the last extraction, grasp frame.
     pub fn points(&self) -> &[Point3] {
         &self.points
+    }
+
+    /// The points of the last extraction that give the ICP start's main axis (grasp frame):
+    /// candidates subsampled to `ImprintConfig::axis_points` and gated to the imprint cluster's
+    /// reach; empty when `axis_points` is 0.
+    pub fn axis_points(&self) -> &[Point3] {
+        &self.axis_points
     }
 
     /// The pixels of the last extraction's points: `(side, u, v, deformation_m)`, in the order
@@ -618,11 +627,44 @@ impl ImprintExtractor {
                 needed: cfg.min_points,
             });
         }
+        self.gather_axis_points(x_grasp_camera, scratch);
         Ok(ImprintStats {
             candidates: n,
             top,
             points,
         })
+    }
+
+    /// Deprojects up to `axis_points` candidates, evenly in pixel order, and keeps those within
+    /// the imprint cluster's reach (its farthest point from its mean, plus the cluster radius,
+    /// in the grasp y-z plane), so that noise far from the tool does not turn the axis.
+    fn gather_axis_points(&self, x_grasp_camera: &[Pose3; 2], scratch: &mut ImprintScratch) {
+        scratch.axis_points.clear();
+        let cap = self.config.axis_points;
+        let n = scratch.candidates.len();
+        if cap == 0 || n == 0 {
+            return;
+        }
+        let inv = 1.0 / scratch.points.len() as f64;
+        let (my, mz) = scratch
+            .points
+            .iter()
+            .fold((0.0, 0.0), |(y, z), p| (y + p.y * inv, z + p.z * inv));
+        let reach = scratch
+            .points
+            .iter()
+            .map(|p| (p.y - my).hypot(p.z - mz))
+            .fold(0.0, f64::max)
+            + self.config.cluster_radius_m;
+        let m = cap.min(n);
+        for j in 0..m {
+            let c = scratch.candidates[j * n / m];
+            let s = c.side as usize;
+            let p = x_grasp_camera[s] * self.rest[s].deproject(c.index as usize, c.deformation_m);
+            if (p.y - my).hypot(p.z - mz) <= reach {
+                scratch.axis_points.push(p);
+            }
+        }
     }
 
     /// Single-linkage clustering in the grasp y-z plane; keeps the largest cluster (the first

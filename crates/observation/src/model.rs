@@ -1,7 +1,7 @@
 //! The observation model `g`: imprint, ICP, contact projection, one state or a batch.
 
 use crate::config::{IcpVariant, ObservationConfig};
-use crate::contact::{Plane, in_contact, project_to_contact};
+use crate::contact::{Plane, in_contact, project_to_contact, project_to_contact_along};
 use crate::error::{Error, Result};
 use crate::icp::register;
 use crate::imprint::{
@@ -84,7 +84,8 @@ pub struct Estimate {
     pub imprint: ImprintStats,
     /// Whether contact with the environment was detected.
     pub in_contact: bool,
-    /// Shift applied along the environment normal by the contact projection, metres.
+    /// Signed shift of the contact projection, metres: along the tool axis, or along the
+    /// environment normal (see `ContactConfig::along_tool_axis`).
     pub contact_shift_m: f64,
 }
 
@@ -209,10 +210,17 @@ impl ObservationModel {
         }
     }
 
-    /// The ICP start `x_grasp_tool` for an imprint: translation at its mean, orientation along
-    /// its main axis (PCA) turned by a seeded uniform angle within `init_jitter_rad`; or the
-    /// warm start when given and enabled.
-    pub fn initial_pose(&self, points: &[Point3], warm_start: Option<&Pose3>, seed: u64) -> Pose3 {
+    /// The ICP start `x_grasp_tool` for an imprint: translation at the mean of `points`,
+    /// orientation along the main axis (PCA) of `axis_points` (of `points` when that is empty)
+    /// turned by a seeded uniform angle within `init_jitter_rad`; or the warm start when given
+    /// and enabled.
+    pub fn initial_pose(
+        &self,
+        points: &[Point3],
+        axis_points: &[Point3],
+        warm_start: Option<&Pose3>,
+        seed: u64,
+    ) -> Pose3 {
         let icp = &self.config.icp;
         let planar = icp.variant == IcpVariant::Planar;
         if icp.warm_start
@@ -235,17 +243,27 @@ impl ObservationModel {
         } else {
             0.0
         };
+        let n = points.len().max(1) as f64;
+        let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+        let axis_points = if axis_points.is_empty() {
+            points
+        } else {
+            axis_points
+        };
         if planar {
-            let (mean, axis) = principal_axis_yz(points, &prior);
+            let (_, axis) = principal_axis_yz(axis_points, &prior);
             // Tool z = (0, -sin theta, cos theta) after a rotation theta about x.
             let theta = (-axis.y).atan2(axis.z) + jitter;
             planar_pose(mean.y, mean.z, theta)
         } else {
-            let n = points.len().max(1) as f64;
-            let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+            let na = axis_points.len().max(1) as f64;
+            let axis_mean = axis_points
+                .iter()
+                .fold(Vector3::zeros(), |a, p| a + p.coords)
+                / na;
             let mut cov = Matrix3::zeros();
-            for p in points {
-                let d = p.coords - mean;
+            for p in axis_points {
+                let d = p.coords - axis_mean;
                 cov += d * d.transpose();
             }
             let eig = cov.symmetric_eigen();
@@ -288,7 +306,8 @@ impl ObservationModel {
             .extractor
             .extract(input.deformation, &cams, &mut scratch.imprint)?;
         let points = scratch.imprint.points();
-        let x0 = self.initial_pose(points, input.warm_start.as_ref(), seed);
+        let axis_points = scratch.imprint.axis_points();
+        let x0 = self.initial_pose(points, axis_points, input.warm_start.as_ref(), seed);
         let r = register(points, &self.surface, x0.inverse(), &self.config.icp)?;
         let mut x_grasp_tool = r.x_target_source.inverse();
         let mut contact = false;
@@ -310,7 +329,19 @@ impl ObservationModel {
                 self.config.contact.force_threshold_n,
             ) {
                 contact = true;
-                let (p, s) = project_to_contact(&self.surface, &x_grasp_tool, plane);
+                let cfg = &self.config.contact;
+                let (p, s) = if cfg.along_tool_axis {
+                    let axis = x_grasp_tool.rotation * Vector3::z();
+                    project_to_contact_along(
+                        &self.surface,
+                        &x_grasp_tool,
+                        plane,
+                        &axis,
+                        cfg.min_axis_incidence_rad,
+                    )
+                } else {
+                    project_to_contact(&self.surface, &x_grasp_tool, plane)
+                };
                 x_grasp_tool = p;
                 shift = s;
             }

@@ -2,7 +2,7 @@
 
 mod common;
 
-use membrane_observation::contact::{clearance, project_to_contact};
+use membrane_observation::contact::{clearance, project_to_contact, project_to_contact_along};
 use membrane_observation::icp::register;
 use membrane_observation::*;
 use membrane_scene::{GripperModel, Side};
@@ -240,11 +240,37 @@ fn contact_projection_removes_penetration() {
     assert!(touch.in_contact);
     assert!(clearance(m.surface(), &touch.x_grasp_tool, &plane).abs() < 1e-9);
     assert_eq!(touch.x_grasp_tool.rotation, free.x_grasp_tool.rotation);
+    // By default it slides along its own axis, where the fit does not change.
     let moved = touch.x_grasp_tool.translation.vector - free.x_grasp_tool.translation.vector;
+    let axis = free.x_grasp_tool.rotation * Vector3::z();
+    assert!(
+        moved.cross(&axis).norm() < 1e-12,
+        "moved along the tool axis only"
+    );
+    assert!((moved.norm() - touch.contact_shift_m.abs()).abs() < 1e-12);
+    // Configured to, it moves along the normal instead.
+    let mut config = ObservationConfig::default();
+    config.contact.along_tool_axis = false;
+    let normal_model = model(&tool, config);
+    let along_normal = normal_model.estimate(&input, 1).unwrap();
+    assert!(clearance(m.surface(), &along_normal.x_grasp_tool, &plane).abs() < 1e-9);
+    let moved = along_normal.x_grasp_tool.translation.vector - free.x_grasp_tool.translation.vector;
     assert!(
         moved.cross(&plane.normal).norm() < 1e-12,
         "moved along the normal only"
     );
+    // An axis nearly parallel to the surface falls back to the normal.
+    let flat = planar_pose(0.0, 0.0, 1.5);
+    let (p, _) = project_to_contact_along(
+        m.surface(),
+        &flat,
+        &plane,
+        &(flat.rotation * Vector3::z()),
+        15f64.to_radians(),
+    );
+    let moved = p.translation.vector - flat.translation.vector;
+    assert!(moved.cross(&plane.normal).norm() < 1e-12);
+    assert!(clearance(m.surface(), &p, &plane).abs() < 1e-9);
     // A hovering estimate is brought down onto the surface as well.
     let high = Pose3::from_parts(Vector3::new(0.0, 0.0, -0.05).into(), UnitQuat::identity());
     let (p, shift) = project_to_contact(m.surface(), &high, &plane);

@@ -400,6 +400,76 @@ impl World {
         [self.membranes[0].stats(), self.membranes[1].stats()]
     }
 
+    /// Brings the held tool onto the surface and presses until the surface pushes back with
+    /// `force_n` along its normal (set-up of an episode that starts in contact, and of the
+    /// observation model's in-contact accuracy check).
+    ///
+    /// The grasp is first settled under gravity where it is (one action that does not move),
+    /// then the gripper is teleported along the surface normal so that the tool's lowest
+    /// sample point is `gap_m` above the surface (no interaction on the way), the F/T sensor
+    /// is biased there, then the gripper moves towards the surface in actions of `step_m`
+    /// (projected into the grasp plane) until the normal force reaches `force_n` or
+    /// `max_steps` actions have run. The tool turns and slides in the hand on the way,
+    /// as it would on the robot. Returns the normal force reached, newtons.
+    ///
+    /// Fails without a held tool, without a surface, when the surface normal lies along the
+    /// grasp axis (the planar gripper cannot move towards it), or when the tool drops.
+    pub fn press_onto_surface(
+        &mut self,
+        force_n: f64,
+        gap_m: f64,
+        step_m: f64,
+        max_steps: usize,
+    ) -> Result<f64> {
+        let state_error = |reason: &str| Error::State {
+            operation: "press_onto_surface".to_owned(),
+            reason: reason.to_owned(),
+        };
+        if self.held.is_none() || self.surface.is_none() {
+            return Err(state_error("needs a held tool and a surface"));
+        }
+        // Settle the grasp under gravity first, so the bias below includes the tool's weight.
+        let width = self.width_m;
+        self.execute(GripperAction::new(width, 0.0, 0.0, 0.0))?;
+        let (Some(held), Some(surface)) = (&self.held, &self.surface) else {
+            return Err(state_error("the tool dropped while settling"));
+        };
+        let normal_w = surface.x_world_surface.rotation * Vector3::z();
+        let origin_w = surface.x_world_surface.translation.vector;
+        let x_world_tool = self.x_world_grasp() * held.q.to_pose();
+        let lowest_m = held
+            .tool
+            .points_tool
+            .iter()
+            .map(|p| normal_w.dot(&((x_world_tool * p).coords - origin_w)))
+            .fold(f64::INFINITY, f64::min);
+        // The approach direction in the grasp plane (grasp y-z).
+        let down_g = self.x_world_cmd.rotation.inverse() * -normal_w;
+        let planar = Vector2::new(down_g.y, down_g.z);
+        if !(lowest_m.is_finite() && planar.norm() > 0.5) {
+            return Err(state_error(
+                "the surface normal must lie in the grasp plane, within 60 deg",
+            ));
+        }
+        let mut x = self.x_world_cmd;
+        x.translation.vector -= normal_w * (lowest_m - gap_m);
+        self.teleport(x);
+        self.bias_ft();
+        let step = planar.normalize() * step_m;
+        let mut reached = 0.0;
+        for _ in 0..max_steps {
+            self.execute(GripperAction::new(width, step.x, step.y, 0.0))?;
+            if self.dropped {
+                return Err(state_error("the tool dropped out of the hand"));
+            }
+            reached = normal_w.dot(&self.ground_truth().env_force_world_n);
+            if reached >= force_n {
+                break;
+            }
+        }
+        Ok(reached)
+    }
+
     /// Removes the tool from the hand and relaxes the membranes.
     pub fn release(&mut self) {
         self.held = None;

@@ -148,6 +148,35 @@ fn force_balance_at_equilibrium() {
     );
 }
 
+#[test]
+fn press_onto_surface_reaches_the_force_from_just_above() {
+    let mut world = bubble_world(6);
+    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
+    // Without a tool or a surface it refuses.
+    assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
+    world
+        .grasp(
+            tool,
+            fingertips_down(0.5),
+            0.03,
+            InHandPose::new(0.002, -0.004, 0.2),
+        )
+        .unwrap();
+    assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
+    world.set_surface(Some(Surface::table(0.0)));
+    let force = world.press_onto_surface(3.0, 0.001, 0.001, 25).unwrap();
+    let gt = world.ground_truth();
+    assert!(!gt.dropped);
+    assert!((force - gt.env_force_world_n.z).abs() < 1e-9);
+    // 1 mm steps against a finite stiffness: the force lands within one step of the target.
+    assert!((3.0..8.0).contains(&force), "{force} N");
+    // Biased just above the table, the F/T reads the table's push (passed up to the wrist),
+    // not the weight of hand and tool.
+    let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
+    let reading_w = x_world_ft.rotation * world.read_ft().wrench.force_n;
+    assert!((reading_w.z - force).abs() < 0.3, "{reading_w:?} vs {force} N");
+}
+
 /// A tool held horizontally whose weight twists it about the grasp axis.
 fn twist_world(mass_factor: f64) -> (World, f64) {
     let mut cfg = SimConfig::soft_bubble();

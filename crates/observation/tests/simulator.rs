@@ -1,0 +1,97 @@
+//! The observation model against the simulator's ground truth, in the tasks' regime: the
+//! tool's end pressed onto the table (a reduced run of `examples/accuracy.rs`).
+
+use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
+use membrane_observation::{Plane, RestSurface};
+use membrane_scene::{Catalogue, Side};
+use membrane_sensors::math::{Point3, Pose3, Vector3, wrap_angle};
+use membrane_sensors::processing::{CropWindow, Reference, crop, deformation};
+use membrane_sim::{InHandPose, SimConfig, Surface, World};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::PI;
+
+#[test]
+fn in_contact_estimates_match_the_simulator_truth() {
+    let catalogue = Catalogue::load_default().unwrap();
+    let mut world = World::new(
+        SimConfig::soft_bubble(),
+        membrane_scene::GripperModel::soft_bubble(),
+        7,
+    )
+    .unwrap();
+    let window = CropWindow::default();
+    // References of the untouched membranes, as the robot takes them.
+    let references = Side::BOTH.map(|side| {
+        let frames: Vec<_> = (0..5)
+            .map(|_| crop(&world.render(side, true), &window).unwrap())
+            .collect();
+        Reference::capture(&frames).unwrap()
+    });
+    let rest = Side::BOTH.map(|side| {
+        let camera = window.camera_info(&world.renderer(side).info).unwrap();
+        RestSurface::from_reference(&camera, &references[side.index()]).unwrap()
+    });
+    world.set_surface(Some(Surface::table(0.0)));
+    let down = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * PI);
+    let table = Plane::new(Point3::origin(), Vector3::z()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (mut theta_err_deg, mut position_err_mm) = (Vec::new(), Vec::new());
+    let (mut dropped, mut slid) = (0, 0);
+    for name in ["bullet_marker", "rod_aluminium", "screwdriver"] {
+        let tool = catalogue.tool(name).unwrap();
+        let model = ObservationModel::new(
+            tool,
+            world.gripper().clone(),
+            rest.clone(),
+            ObservationConfig::default(),
+        )
+        .unwrap();
+        for i in 0..4 {
+            let q = InHandPose::new(
+                rng.random_range(-0.008..0.008),
+                rng.random_range(-0.008..0.008),
+                rng.random_range(-0.5..0.5),
+            );
+            let width = rng.random_range(0.02..0.035);
+            world.grasp(tool.clone(), down, width, q).unwrap();
+            let force = match world.press_onto_surface(4.0, 0.001, 0.001, 25) {
+                Err(_) if world.dropped() => {
+                    dropped += 1;
+                    continue;
+                }
+                r => r.unwrap(),
+            };
+            // A tool that slides up in a loose grasp stops the force short of the target.
+            if force <= 1.5 {
+                slid += 1;
+                world.release();
+                continue;
+            }
+            let gt = world.ground_truth();
+            let truth = gt.in_hand.unwrap();
+            let maps = Side::BOTH.map(|side| {
+                let frame = crop(&world.render(side, true), &window).unwrap();
+                deformation(&references[side.index()], &frame).unwrap()
+            });
+            let input = ObservationInput {
+                wrench_ft: world.read_ft().wrench,
+                plane_grasp: Some(table.transformed(&gt.x_world_grasp.inverse())),
+                ..ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), width)
+            };
+            let e = model.estimate(&input, i).unwrap();
+            assert!(e.in_contact, "{name}: the table's push is seen");
+            let (y, z, theta) = e.planar;
+            theta_err_deg.push(wrap_angle(theta - truth.theta_rad).abs().to_degrees());
+            position_err_mm.push((y - truth.y_m).hypot(z - truth.z_m) * 1e3);
+            world.release();
+        }
+    }
+    assert!(dropped + slid <= 4, "{dropped} of 12 dropped, {slid} slid");
+    theta_err_deg.sort_by(f64::total_cmp);
+    position_err_mm.sort_by(f64::total_cmp);
+    // Issue 4's figures (median orientation <= 2 deg, position <= 2 mm) on round tools.
+    let median = theta_err_deg.len() / 2;
+    assert!(theta_err_deg[median] <= 2.0, "{theta_err_deg:?}");
+    assert!(position_err_mm[median] <= 2.0, "{position_err_mm:?}");
+}
