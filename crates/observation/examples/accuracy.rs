@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p membrane-observation --example accuracy -- [--poses 30] [--seed 0]
-//!     [--pooled] [--free] [--synthetic] [--max-points N] [--json out.json]
+//!     [--pooled] [--free] [--synthetic] [--max-points N] [--axis-points N] [--json out.json]
 //! ```
 //!
 //! For every tool of `assets/urdf/tools/` it draws in-hand poses `q = (y, z, theta)`, grasp
@@ -99,6 +99,10 @@ struct Args {
     /// Override `imprint.max_points` and `imprint.max_points_full` (0: all selected pixels).
     #[arg(long)]
     max_points: Option<usize>,
+    /// Override `imprint.axis_points` and `imprint.axis_points_full` (0: the axis from the
+    /// imprint, as in the paper).
+    #[arg(long)]
+    axis_points: Option<usize>,
     /// Use the rigid-imprint model instead of the simulator (implies `--free`).
     #[arg(long)]
     synthetic: bool,
@@ -123,6 +127,10 @@ fn main() -> anyhow::Result<()> {
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let gripper = GripperModel::soft_bubble();
     let mut config = ObservationConfig::default();
+    if let Some(a) = args.axis_points {
+        config.imprint.axis_points = a;
+        config.imprint.axis_points_full = a;
+    }
     if let Some(m) = args.max_points {
         config.imprint.max_points = m;
         config.imprint.max_points_full = m;

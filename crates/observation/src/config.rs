@@ -39,12 +39,14 @@ pub struct ImprintConfig {
     pub max_points_full: usize,
     /// Fewest points a registration may run on.
     pub min_points: usize,
-    /// Up to this many of *all* candidate pixels (deformed at least `min_deformation_m`, not
-    /// only the top fraction), subsampled evenly, give the main axis of the ICP start (a
-    /// departure from the paper, which takes it from the imprint: the top 10 % are a patch round
-    /// the membrane apex whose shape follows the bubble more than the tool). 0 takes the axis
-    /// from the imprint, as the paper does.
+    /// Up to this many of *all* candidate pixels of *pooled* maps (deformed at least
+    /// `min_deformation_m`, not only the top fraction), subsampled evenly, give the main axis of
+    /// the ICP start (a departure from the paper, which takes it from the imprint: the top 10 %
+    /// are a patch round the membrane apex whose shape follows the bubble more than the tool).
+    /// 0 takes the axis from the imprint, as the paper does.
     pub axis_points: usize,
+    /// The same bound for full-resolution maps.
+    pub axis_points_full: usize,
 }
 
 impl Default for ImprintConfig {
@@ -56,7 +58,8 @@ impl Default for ImprintConfig {
             max_points: 48,
             max_points_full: 0,
             min_points: 6,
-            axis_points: 512,
+            axis_points: 192,
+            axis_points_full: 512,
         }
     }
 }
@@ -218,6 +221,7 @@ impl ObservationConfig {
         let mut c = Self::default();
         c.icp.init_jitter_rad = 20f64.to_radians();
         c.imprint.axis_points = 0;
+        c.imprint.axis_points_full = 0;
         c.icp.anderson_depth = 0;
         c.imprint.max_points = 0;
         c.imprint.max_points_full = 0;
@@ -244,6 +248,8 @@ impl ObservationConfig {
         for (name, m) in [
             ("imprint.max_points", i.max_points),
             ("imprint.max_points_full", i.max_points_full),
+            ("imprint.axis_points", i.axis_points),
+            ("imprint.axis_points_full", i.axis_points_full),
         ] {
             if m != 0 && m < i.min_points {
                 return Err(invalid(
@@ -280,6 +286,13 @@ impl ObservationConfig {
             return Err(invalid(
                 "contact.force_threshold_n",
                 "must be finite and >= 0",
+            ));
+        }
+        let incidence = self.contact.min_axis_incidence_rad;
+        if !(0.0..=std::f64::consts::FRAC_PI_2).contains(&incidence) {
+            return Err(invalid(
+                "contact.min_axis_incidence_rad",
+                format!("must be in [0, pi/2], got {incidence}"),
             ));
         }
         positive(

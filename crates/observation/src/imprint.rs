@@ -393,7 +393,8 @@ impl ImprintScratch {
     }
 
     /// The points of the last extraction that give the ICP start's main axis (grasp frame):
-    /// candidates subsampled to `ImprintConfig::axis_points` and gated to the imprint cluster's
+    /// candidates subsampled to `ImprintConfig::axis_points` (pooled maps) or
+    /// `axis_points_full` and gated to the imprint cluster's
     /// reach; empty when `axis_points` is 0.
     pub fn axis_points(&self) -> &[Point3] {
         &self.axis_points
@@ -627,7 +628,11 @@ impl ImprintExtractor {
                 needed: cfg.min_points,
             });
         }
-        self.gather_axis_points(x_grasp_camera, scratch);
+        let axis_cap = match maps {
+            Deformation::Full(_) => cfg.axis_points_full,
+            Deformation::Pooled(_) => cfg.axis_points,
+        };
+        self.gather_axis_points(axis_cap, x_grasp_camera, scratch);
         Ok(ImprintStats {
             candidates: n,
             top,
@@ -635,12 +640,16 @@ impl ImprintExtractor {
         })
     }
 
-    /// Deprojects up to `axis_points` candidates, evenly in pixel order, and keeps those within
+    /// Deprojects up to `cap` candidates, spread over them by a golden-ratio sequence, and keeps those within
     /// the imprint cluster's reach (its farthest point from its mean, plus the cluster radius,
     /// in the grasp y-z plane), so that noise far from the tool does not turn the axis.
-    fn gather_axis_points(&self, x_grasp_camera: &[Pose3; 2], scratch: &mut ImprintScratch) {
+    fn gather_axis_points(
+        &self,
+        cap: usize,
+        x_grasp_camera: &[Pose3; 2],
+        scratch: &mut ImprintScratch,
+    ) {
         scratch.axis_points.clear();
-        let cap = self.config.axis_points;
         let n = scratch.candidates.len();
         if cap == 0 || n == 0 {
             return;
@@ -656,12 +665,22 @@ impl ImprintExtractor {
             .map(|p| (p.y - my).hypot(p.z - mz))
             .fold(0.0, f64::max)
             + self.config.cluster_radius_m;
+        let reach2 = reach * reach;
+        // A golden-ratio (Weyl) sequence over the candidates: a regular stride through
+        // row-major pixels would sample in stripes, and stripes turn the axis.
+        const GOLDEN: f64 = 0.618_033_988_749_894_9;
         let m = cap.min(n);
         for j in 0..m {
-            let c = scratch.candidates[j * n / m];
+            let at = if m == n {
+                j
+            } else {
+                ((j as f64 * GOLDEN).fract() * n as f64) as usize
+            };
+            let c = scratch.candidates[at.min(n - 1)];
             let s = c.side as usize;
             let p = x_grasp_camera[s] * self.rest[s].deproject(c.index as usize, c.deformation_m);
-            if (p.y - my).hypot(p.z - mz) <= reach {
+            let (dy, dz) = (p.y - my, p.z - mz);
+            if dy * dy + dz * dz <= reach2 {
                 scratch.axis_points.push(p);
             }
         }

@@ -174,7 +174,10 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
     // not the weight of hand and tool.
     let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
     let reading_w = x_world_ft.rotation * world.read_ft().wrench.force_n;
-    assert!((reading_w.z - force).abs() < 0.3, "{reading_w:?} vs {force} N");
+    assert!(
+        (reading_w.z - force).abs() < 0.3,
+        "{reading_w:?} vs {force} N"
+    );
 }
 
 /// A tool held horizontally whose weight twists it about the grasp axis.
