@@ -191,9 +191,10 @@ fn imprint_selection_follows_the_rules() {
 #[test]
 fn pooled_maps_match_upsampling_everything() {
     let tool = common::marker();
-    // The same point bound on both paths, so only the upsampling differs.
+    // The same point bounds on both paths, so only the upsampling differs.
     let mut cfg = ObservationConfig::default();
     cfg.imprint.max_points_full = cfg.imprint.max_points;
+    cfg.imprint.axis_points_full = cfg.imprint.axis_points;
     let m = model(&tool, cfg);
     let truth = planar_pose(0.002, 0.001, -0.2);
     let maps = common::render(&m, &tool, &truth, 0.025);
