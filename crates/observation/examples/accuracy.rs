@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! cargo run --release -p membrane-observation --example accuracy -- [--poses 30] [--seed 0]
-//!     [--pooled] [--free] [--synthetic] [--max-points N] [--axis-points N] [--json out.json]
+//!     [--pooled] [--free] [--synthetic] [--max-points N] [--axis-points N] [--along-normal]
+//!     [--json out.json]
 //! ```
 //!
 //! For every tool of `assets/urdf/tools/` it draws in-hand poses `q = (y, z, theta)`, grasp
@@ -103,6 +104,9 @@ struct Args {
     /// imprint, as in the paper).
     #[arg(long)]
     axis_points: Option<usize>,
+    /// Project onto the contact along the surface normal instead of along the tool axis.
+    #[arg(long)]
+    along_normal: bool,
     /// Use the rigid-imprint model instead of the simulator (implies `--free`).
     #[arg(long)]
     synthetic: bool,
@@ -127,6 +131,7 @@ fn main() -> anyhow::Result<()> {
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let gripper = GripperModel::soft_bubble();
     let mut config = ObservationConfig::default();
+    config.contact.along_tool_axis = !args.along_normal;
     if let Some(a) = args.axis_points {
         config.imprint.axis_points = a;
         config.imprint.axis_points_full = a;

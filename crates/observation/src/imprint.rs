@@ -119,38 +119,18 @@ impl RestSurface {
         Self::new(&camera.cropped(u0, v0, width, height), &crop)
     }
 
-    /// The nominal rest shape of [`GripperModel`]'s bubble, ray cast analytically: the upper
-    /// half of the ellipsoid with the footprint's semi-axes and the apex height, seen from the
-    /// camera `camera_depth_m` behind the plate (camera axes parallel to the footprint frame).
-    /// Rays that cross the plate outside the footprint are invalid.
-    pub fn ellipsoidal_cap(gripper: &GripperModel, camera: &CameraInfo) -> Result<Self> {
-        let b = gripper.bubble;
-        let (a, bb, c, dcam) = (
-            b.semi_axis_long_m,
-            b.semi_axis_short_m,
-            b.apex_height_m,
-            b.camera_depth_m,
-        );
+    /// The nominal rest surface of [`GripperModel`]'s bubble: every pixel's ray cast against
+    /// the cap of [`membrane_scene::BubbleGeometry`] (the shape the simulator's membranes rest
+    /// in), seen from the camera `camera_depth_m` behind the plate (camera axes parallel to the
+    /// footprint frame). Rays that cross the plate outside the footprint are invalid.
+    pub fn nominal(gripper: &GripperModel, camera: &CameraInfo) -> Result<Self> {
+        let geometry = gripper.bubble;
         let mut depth = Vec::with_capacity(camera.width * camera.height);
         for v in 0..camera.height {
             for u in 0..camera.width {
                 let r = camera.ray(u as f64, v as f64);
-                // Point at z-depth t: (t rx, t ry, t - dcam) in the footprint frame.
-                let qa = r.x * r.x / (a * a) + r.y * r.y / (bb * bb) + 1.0 / (c * c);
-                let qb = -2.0 * dcam / (c * c);
-                let qc = dcam * dcam / (c * c) - 1.0;
-                let disc = qb * qb - 4.0 * qa * qc;
-                let mut d = f32::NAN;
-                // Where the ray crosses the plate (t = dcam) it must be inside the footprint.
-                let (px, py) = (r.x * dcam, r.y * dcam);
-                let inside = px * px / (a * a) + py * py / (bb * bb) < 1.0;
-                if disc >= 0.0 && inside {
-                    let t = (-qb + disc.sqrt()) / (2.0 * qa);
-                    if t >= dcam {
-                        d = t as f32;
-                    }
-                }
-                depth.push(d);
+                let hit = geometry.rest_hit(r.x, r.y);
+                depth.push(hit.map_or(f32::NAN, |(t, _, _)| t as f32));
             }
         }
         Self::new(camera, &depth)

@@ -163,7 +163,7 @@ impl ObservationModel {
         })
     }
 
-    /// A model with the gripper's nominal rest surfaces ([`RestSurface::ellipsoidal_cap`]) seen
+    /// A model with the gripper's nominal rest surfaces ([`RestSurface::nominal`]) seen
     /// by PicoFlexx cameras through the default 175x140 crop.
     pub fn with_nominal_rest(
         tool: &ToolModel,
@@ -177,7 +177,7 @@ impl ObservationModel {
                 CROP_WIDTH,
                 CROP_HEIGHT,
             );
-            RestSurface::ellipsoidal_cap(&gripper, &cam)
+            RestSurface::nominal(&gripper, &cam)
         });
         let [l, r] = rest;
         Self::new(tool, gripper, [l?, r?], config)

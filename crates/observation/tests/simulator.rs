@@ -12,6 +12,47 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 
 #[test]
+fn nominal_rest_surfaces_match_the_simulator() {
+    let mut world = World::new(
+        SimConfig::soft_bubble(),
+        membrane_scene::GripperModel::soft_bubble(),
+        3,
+    )
+    .unwrap();
+    let window = CropWindow::default();
+    for side in Side::BOTH {
+        let camera = window.camera_info(&world.renderer(side).info).unwrap();
+        let nominal = RestSurface::nominal(world.gripper(), &camera).unwrap();
+        let frame = world.render(side, false);
+        let rendered = RestSurface::from_frame(
+            &world.renderer(side).info,
+            &frame,
+            window.u0,
+            window.v0,
+            camera.width,
+            camera.height,
+        )
+        .unwrap();
+        let (mut both, mut nominal_only) = (0, 0);
+        for v in 0..camera.height {
+            for u in 0..camera.width {
+                match (nominal.rest_depth_m(u, v), rendered.rest_depth_m(u, v)) {
+                    (Some(a), Some(b)) => {
+                        assert!((a - b).abs() < 1e-6, "({u}, {v}): {a} vs {b}");
+                        both += 1;
+                    }
+                    (Some(_), None) => nominal_only += 1,
+                    (None, Some(b)) => panic!("({u}, {v}): only the simulator sees {b}"),
+                    (None, None) => {}
+                }
+            }
+        }
+        // The simulator also drops grazing rays near the rim.
+        assert!(nominal_only * 20 < both, "{nominal_only} vs {both}");
+    }
+}
+
+#[test]
 fn in_contact_estimates_match_the_simulator_truth() {
     let catalogue = Catalogue::load_default().unwrap();
     let mut world = World::new(

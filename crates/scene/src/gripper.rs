@@ -53,7 +53,15 @@ impl Side {
     }
 }
 
-/// Rest geometry of one Soft Bubble membrane: an ellipsoidal cap over an elliptical footprint.
+/// Rest geometry of one Soft Bubble membrane: a cap over an elliptical footprint.
+///
+/// Along the long semi-axis `a` the cap is a spherical cap of apex height `h` (radius
+/// `R = (a^2 + h^2) / (2h)`); the short axis has the same profile scaled by `b / a`, so the
+/// height depends on the elliptical radius `rho = sqrt((x/a)^2 + (y/b)^2)` only. Coordinates
+/// `(x, y)` are in the footprint plane, `x` along the long axis; the camera sits
+/// `camera_depth_m` behind the plane on the footprint's centre, looking through it. The
+/// simulator solves its membranes over this shape and the observation model's nominal rest
+/// surfaces are ray cast against it, so both see the same bubble.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BubbleGeometry {
     /// Footprint semi-axis along grasp z (the long one), metres.
@@ -64,6 +72,61 @@ pub struct BubbleGeometry {
     pub apex_height_m: f64,
     /// Distance from the camera's optical centre to the footprint plane, metres.
     pub camera_depth_m: f64,
+}
+
+impl BubbleGeometry {
+    /// The cap's radius of curvature along the long axis, `(a^2 + h^2) / (2h)`, metres.
+    pub fn cap_radius_m(&self) -> f64 {
+        let (a, h) = (self.semi_axis_long_m, self.apex_height_m);
+        (a * a + h * h) / (2.0 * h)
+    }
+
+    /// Squared elliptical radius `(x/a)^2 + (y/b)^2`; the footprint is `< 1`.
+    pub fn rho2(&self, x_m: f64, y_m: f64) -> f64 {
+        let u = x_m / self.semi_axis_long_m;
+        let v = y_m / self.semi_axis_short_m;
+        u * u + v * v
+    }
+
+    /// Height of the rest surface above the footprint plane at `(x, y)`; 0 outside the
+    /// footprint.
+    pub fn rest_height_m(&self, x_m: f64, y_m: f64) -> f64 {
+        let rho2 = self.rho2(x_m, y_m);
+        if rho2 >= 1.0 {
+            return 0.0;
+        }
+        let a = self.semi_axis_long_m;
+        let r = self.cap_radius_m();
+        ((r * r - rho2 * a * a).max(0.0)).sqrt() - (r - self.apex_height_m)
+    }
+
+    /// Where the camera ray `(rx, ry, 1)` (camera frame, axes parallel to the footprint's)
+    /// meets the rest surface: its z-depth `t` from the optical centre and the footprint
+    /// coordinates `(t rx, t ry)`. `None` when the ray crosses the plate outside the
+    /// footprint.
+    pub fn rest_hit(&self, rx: f64, ry: f64) -> Option<(f64, f64, f64)> {
+        let d = self.camera_depth_m;
+        // f(t) = (t - d) - z_rest(t rx, t ry) is negative below the surface; bisect from the
+        // plate up to beyond the apex.
+        let f = |t: f64| (t - d) - self.rest_height_m(t * rx, t * ry);
+        if self.rho2(d * rx, d * ry) >= 1.0 {
+            return None;
+        }
+        let (mut lo, mut hi) = (d, d + self.apex_height_m + 1e-6);
+        if f(lo) > 0.0 || f(hi) < 0.0 {
+            return None;
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if f(mid) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let t = 0.5 * (lo + hi);
+        Some((t, t * rx, t * ry))
+    }
 }
 
 /// The gripper's frames and bubbles.
@@ -271,6 +334,25 @@ impl GripperModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rest_hits_lie_on_the_rest_surface() {
+        let g = GripperModel::soft_bubble().bubble;
+        let d = g.camera_depth_m;
+        // The central ray meets the apex.
+        let (t, x, y) = g.rest_hit(0.0, 0.0).unwrap();
+        assert!((t - (d + g.apex_height_m)).abs() < 1e-12 && x == 0.0 && y == 0.0);
+        assert_eq!(g.rest_height_m(0.0, 0.0), g.apex_height_m);
+        for (rx, ry) in [(0.2, 0.1), (-0.35, 0.0), (0.0, -0.3), (0.3, 0.25)] {
+            let (t, x, y) = g.rest_hit(rx, ry).unwrap();
+            assert!(((t - d) - g.rest_height_m(x, y)).abs() < 1e-9, "{rx} {ry}");
+            assert!(g.rho2(x, y) < 1.0);
+        }
+        // Rays that cross the plate outside the footprint miss; the rim is at height 0.
+        assert!(g.rest_hit(0.6, 0.0).is_none());
+        assert_eq!(g.rest_height_m(g.semi_axis_long_m, 0.0), 0.0);
+        assert!(g.rest_height_m(0.0, 0.99 * g.semi_axis_short_m) > 0.0);
+    }
 
     fn close(a: &Pose3, b: &Pose3, tol: f64) -> bool {
         (a.translation.vector - b.translation.vector).norm() < tol

@@ -14,11 +14,8 @@
 use crate::config::MembraneParams;
 use membrane_scene::BubbleGeometry;
 
-/// The rest shape of a membrane: an ellipsoidal cap over an elliptical footprint.
-///
-/// Along the long semi-axis `a` it is a spherical cap of apex height `h` (radius
-/// `R = (a^2 + h^2) / (2h)`); the short axis is the same profile scaled by `b / a`, so the height
-/// depends on the elliptical radius `rho = sqrt((x/a)^2 + (y/b)^2)` only.
+/// The rest shape of a membrane: [`BubbleGeometry`]'s cap (a spherical cap along the long
+/// axis, the same profile scaled on the short one), with its gradient for the solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RestShape {
     /// Long semi-axis `a`, metres.
@@ -27,43 +24,38 @@ pub struct RestShape {
     pub semi_axis_short_m: f64,
     /// Apex height `h`, metres.
     pub apex_height_m: f64,
-    radius_m: f64,
+    geometry: BubbleGeometry,
 }
 
 impl RestShape {
     /// The rest shape of a bubble geometry.
     pub fn new(geometry: &BubbleGeometry) -> Self {
-        let a = geometry.semi_axis_long_m;
-        let h = geometry.apex_height_m;
         Self {
-            semi_axis_long_m: a,
+            semi_axis_long_m: geometry.semi_axis_long_m,
             semi_axis_short_m: geometry.semi_axis_short_m,
-            apex_height_m: h,
-            radius_m: (a * a + h * h) / (2.0 * h),
+            apex_height_m: geometry.apex_height_m,
+            geometry: *geometry,
         }
+    }
+
+    /// The bubble geometry the shape comes from.
+    pub fn geometry(&self) -> &BubbleGeometry {
+        &self.geometry
     }
 
     /// The cap's radius of curvature along the long axis, metres.
     pub fn radius_m(&self) -> f64 {
-        self.radius_m
+        self.geometry.cap_radius_m()
     }
 
     /// Squared elliptical radius `(x/a)^2 + (y/b)^2`; the footprint is `< 1`.
     pub fn rho2(&self, x_m: f64, y_m: f64) -> f64 {
-        let u = x_m / self.semi_axis_long_m;
-        let v = y_m / self.semi_axis_short_m;
-        u * u + v * v
+        self.geometry.rho2(x_m, y_m)
     }
 
     /// Height of the rest surface above the footprint plane at `(x, y)`; 0 outside.
     pub fn height_m(&self, x_m: f64, y_m: f64) -> f64 {
-        let rho2 = self.rho2(x_m, y_m);
-        if rho2 >= 1.0 {
-            return 0.0;
-        }
-        let a = self.semi_axis_long_m;
-        let r = self.radius_m;
-        ((r * r - rho2 * a * a).max(0.0)).sqrt() - (r - self.apex_height_m)
+        self.geometry.rest_height_m(x_m, y_m)
     }
 
     /// Gradient `(dz/dx, dz/dy)` of the rest surface; zero outside the footprint.
@@ -74,7 +66,7 @@ impl RestShape {
         }
         let a = self.semi_axis_long_m;
         let b = self.semi_axis_short_m;
-        let r = self.radius_m;
+        let r = self.radius_m();
         let s = (r * r - rho2 * a * a).max(1e-12).sqrt();
         // z = sqrt(R^2 - a^2 rho^2) - const, d(rho^2)/dx = 2x/a^2, d(rho^2)/dy = 2y/b^2.
         let dz_drho2 = -a * a / (2.0 * s);

@@ -36,31 +36,24 @@ pub struct MembraneRenderer {
 }
 
 impl MembraneRenderer {
-    /// Precomputes every pixel's hit on the rest surface; `camera_depth_m` is the distance from
-    /// the optical centre to the footprint plane.
-    pub fn new(
-        info: CameraInfo,
-        rest: &RestShape,
-        camera_depth_m: f64,
-        params: CameraParams,
-    ) -> Self {
+    /// Precomputes every pixel's hit on the rest surface (`BubbleGeometry::rest_hit`; the
+    /// camera sits the geometry's `camera_depth_m` behind the footprint plane).
+    pub fn new(info: CameraInfo, rest: &RestShape, params: CameraParams) -> Self {
         let mut pixels = Vec::with_capacity(info.width * info.height);
         for v in 0..info.height {
             for u in 0..info.width {
                 let r = info.ray(u as f64, v as f64);
-                pixels.push(
-                    hit_rest(rest, camera_depth_m, r.x, r.y).and_then(|(t, x, y)| {
-                        let n = (r.x * r.x + r.y * r.y + 1.0).sqrt();
-                        let px = PixelRay {
-                            depth_rest_m: t,
-                            x_m: x,
-                            y_m: y,
-                            dir: [r.x / n, r.y / n, 1.0 / n],
-                            grad_rest: rest.gradient(x, y),
-                        };
-                        (t * n <= params.max_range_m).then_some(px)
-                    }),
-                );
+                pixels.push(rest.geometry().rest_hit(r.x, r.y).and_then(|(t, x, y)| {
+                    let n = (r.x * r.x + r.y * r.y + 1.0).sqrt();
+                    let px = PixelRay {
+                        depth_rest_m: t,
+                        x_m: x,
+                        y_m: y,
+                        dir: [r.x / n, r.y / n, 1.0 / n],
+                        grad_rest: rest.gradient(x, y),
+                    };
+                    (t * n <= params.max_range_m).then_some(px)
+                }));
             }
         }
         Self {
@@ -151,31 +144,4 @@ fn node_gradients(grid: &MembraneGrid, w: &[f64]) -> (Vec<f64>, Vec<f64>) {
         }
     }
     (gx, gy)
-}
-
-/// Where the ray `(rx, ry, 1) t` from the camera meets the rest surface: `(t, x, y)`, with `t`
-/// the z-depth; `None` if it meets the plate outside the footprint.
-fn hit_rest(rest: &RestShape, camera_depth_m: f64, rx: f64, ry: f64) -> Option<(f64, f64, f64)> {
-    // f(t) = (t - d) - z_rest(t rx, t ry) is negative below the surface; bisect from the plate
-    // up to beyond the apex.
-    let f = |t: f64| (t - camera_depth_m) - rest.height_m(t * rx, t * ry);
-    let t_plate = camera_depth_m;
-    if rest.rho2(t_plate * rx, t_plate * ry) >= 1.0 {
-        return None;
-    }
-    let mut lo = t_plate;
-    let mut hi = camera_depth_m + rest.apex_height_m + 1e-6;
-    if f(lo) > 0.0 || f(hi) < 0.0 {
-        return None;
-    }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if f(mid) < 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    let t = 0.5 * (lo + hi);
-    Some((t, t * rx, t * ry))
 }

@@ -254,7 +254,6 @@ impl World {
             MembraneRenderer::new(
                 CameraInfo::pico_flexx(side.camera_frame_id()),
                 &membrane.grid.rest,
-                gripper.bubble.camera_depth_m,
                 config.camera,
             )
         };
