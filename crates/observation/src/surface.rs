@@ -14,7 +14,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use membrane_scene::ToolModel;
 use membrane_sensors::math::{Matrix3, Point3, Pose3, Vector3};
 use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::{Shape, ShapeType, SharedShape};
+use parry3d_f64::shape::{ShapeType, SharedShape};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -96,9 +96,35 @@ impl ClosestPoint for PointCloudSurface {
     }
 }
 
+/// A primitive's projection, resolved once at construction so that the closest-point query
+/// (the ICP's inner loop) does not downcast the shape every time.
+enum Projector {
+    Cylinder(parry3d_f64::shape::Cylinder),
+    Capsule(parry3d_f64::shape::Capsule),
+    Cuboid(parry3d_f64::shape::Cuboid),
+    Ball(parry3d_f64::shape::Ball),
+    Other,
+}
+
+impl Projector {
+    fn new(shape: &SharedShape) -> Self {
+        if let Some(c) = shape.as_cylinder() {
+            Self::Cylinder(*c)
+        } else if let Some(c) = shape.as_capsule() {
+            Self::Capsule(*c)
+        } else if let Some(b) = shape.as_cuboid() {
+            Self::Cuboid(*b)
+        } else if let Some(b) = shape.as_ball() {
+            Self::Ball(*b)
+        } else {
+            Self::Other
+        }
+    }
+}
+
 enum PartKind {
     /// A parry shape with a closed-form projection and support map.
-    Primitive(SharedShape),
+    Primitive(SharedShape, Projector),
     /// Samples of a mesh (or a bare point cloud); `support` holds the points used for
     /// support queries (the mesh vertices, or the cloud itself).
     Sampled {
@@ -126,7 +152,7 @@ impl Part {
     fn new(x_tool_part: Pose3, kind: PartKind) -> Self {
         let x_part_tool = x_tool_part.inverse();
         let (centre_local, radius_m) = match &kind {
-            PartKind::Primitive(shape) => {
+            PartKind::Primitive(shape, _) => {
                 let bs = shape.compute_local_bounding_sphere();
                 (bs.center, bs.radius)
             }
@@ -166,7 +192,7 @@ impl std::fmt::Debug for ToolSurface {
             .parts
             .iter()
             .map(|p| match &p.kind {
-                PartKind::Primitive(_) => "primitive",
+                PartKind::Primitive(..) => "primitive",
                 PartKind::Sampled { .. } => "sampled",
             })
             .collect();
@@ -242,7 +268,9 @@ impl ToolSurface {
             }
             let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
             let c_local = match &part.kind {
-                PartKind::Primitive(shape) => project_primitive(shape.as_ref(), &local),
+                PartKind::Primitive(shape, projector) => {
+                    project_primitive(projector, shape, &local)
+                }
                 PartKind::Sampled { cloud, .. } => cloud.nearest(&local).1,
             };
             let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
@@ -262,7 +290,7 @@ impl ToolSurface {
         let mut best = f64::INFINITY;
         for part in &self.parts {
             let v = match &part.kind {
-                PartKind::Primitive(shape) => {
+                PartKind::Primitive(shape, _) => {
                     let d_local = part.x_part_tool.rotation * (-direction_tool);
                     match shape.as_support_map() {
                         Some(sm) => {
@@ -290,18 +318,14 @@ impl ClosestPoint for ToolSurface {
 }
 
 #[inline]
-fn project_primitive(shape: &dyn Shape, p: &Point3) -> Point3 {
+fn project_primitive(projector: &Projector, shape: &SharedShape, p: &Point3) -> Point3 {
     // Static dispatch for the common primitives; all are parry's closed-form projections.
-    if let Some(c) = shape.as_cylinder() {
-        c.project_local_point(p, false).point
-    } else if let Some(c) = shape.as_capsule() {
-        c.project_local_point(p, false).point
-    } else if let Some(b) = shape.as_cuboid() {
-        b.project_local_point(p, false).point
-    } else if let Some(b) = shape.as_ball() {
-        b.project_local_point(p, false).point
-    } else {
-        shape.project_local_point(p, false).point
+    match projector {
+        Projector::Cylinder(c) => c.project_local_point(p, false).point,
+        Projector::Capsule(c) => c.project_local_point(p, false).point,
+        Projector::Cuboid(b) => b.project_local_point(p, false).point,
+        Projector::Ball(b) => b.project_local_point(p, false).point,
+        Projector::Other => shape.project_local_point(p, false).point,
     }
 }
 
@@ -320,7 +344,7 @@ fn push_shape(
         return Ok(());
     }
     let kind = if is_primitive(t) {
-        PartKind::Primitive(shape.clone())
+        PartKind::Primitive(shape.clone(), Projector::new(shape))
     } else if let Some(mesh) = shape.as_trimesh() {
         let samples = sample_mesh(mesh.vertices(), mesh.indices(), config);
         let cloud = PointCloudSurface::new(&samples)?;
