@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release -p membrane-observation --example accuracy -- [--poses 30] [--seed 0]
 //!     [--pooled] [--free] [--synthetic] [--max-points N] [--axis-points N] [--along-normal]
-//!     [--json out.json]
+//!     [--config observation.toml] [--json out.json]
 //! ```
 //!
 //! For every tool of `assets/urdf/tools/` it draws in-hand poses `q = (y, z, theta)`, grasp
@@ -12,8 +12,8 @@
 //! drawn force (`World::press_onto_surface`; the tool turns and slides in the hand on the way,
 //! and the truth is where it ends), as in the drawing and pivoting tasks. It then renders both
 //! ToF frames with noise, runs the processing chain (crop, reference from the untouched
-//! membranes, deformation), reads the biased F/T sensor, estimates the pose with the planar
-//! variant and the default parameters (contact projection included), and prints per tool the
+//! membranes, deformation), reads the biased F/T sensor, estimates the pose with each tool's
+//! settings (`assets/config/observation.toml` or `--config`; contact projection included), and prints per tool the
 //! median and 90th percentile of the orientation error, of the position error across the tool
 //! axis and of the full position error, plus the states without an imprint and those whose
 //! wrench did not show the contact (a tool that slid up a loose grasp).
@@ -29,7 +29,8 @@ use clap::Parser;
 use membrane_observation::Plane;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{
-    Deformation, ObservationConfig, ObservationInput, ObservationModel, RestSurface,
+    Deformation, ObservationConfig, ObservationInput, ObservationModel, ObservationSettings,
+    RestSurface,
 };
 use membrane_scene::{Catalogue, GripperModel, Side};
 use membrane_sensors::Wrench;
@@ -104,6 +105,9 @@ struct Args {
     /// imprint, as in the paper).
     #[arg(long)]
     axis_points: Option<usize>,
+    /// Observation settings file (default: the built-in `assets/config/observation.toml`).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
     /// Project onto the contact along the surface normal instead of along the tool axis.
     #[arg(long)]
     along_normal: bool,
@@ -130,16 +134,26 @@ fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let gripper = GripperModel::soft_bubble();
-    let mut config = ObservationConfig::default();
-    config.contact.along_tool_axis = !args.along_normal;
-    if let Some(a) = args.axis_points {
-        config.imprint.axis_points = a;
-        config.imprint.axis_points_full = a;
-    }
-    if let Some(m) = args.max_points {
-        config.imprint.max_points = m;
-        config.imprint.max_points_full = m;
-    }
+    let settings = match &args.config {
+        Some(path) => ObservationSettings::load(path)?,
+        None => ObservationSettings::builtin(),
+    };
+    settings.check_tools(catalogue.tools().iter().map(|t| t.name.as_str()))?;
+    // The command line's overrides, on top of each tool's settings.
+    let configure = |mut config: ObservationConfig| {
+        if args.along_normal {
+            config.contact.along_tool_axis = false;
+        }
+        if let Some(a) = args.axis_points {
+            config.imprint.axis_points = a;
+            config.imprint.axis_points_full = a;
+        }
+        if let Some(m) = args.max_points {
+            config.imprint.max_points = m;
+            config.imprint.max_points_full = m;
+        }
+        config
+    };
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());
     println!(
@@ -163,6 +177,7 @@ fn main() -> anyhow::Result<()> {
     }
     let gripper = world.gripper().clone();
     for tool in catalogue.tools() {
+        let config = configure(settings.config_for(&tool.name));
         let model = if args.synthetic {
             ObservationModel::with_nominal_rest(tool, gripper.clone(), config)?
         } else {

@@ -12,7 +12,7 @@
 use anyhow::Context;
 use clap::Parser;
 use membrane_observation::synthetic::render_deformation;
-use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
+use membrane_observation::{Deformation, ObservationInput, ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, Side};
 use membrane_sensors::math::planar_pose;
 use membrane_sensors::processing::avg_pool;
@@ -49,8 +49,11 @@ fn main() -> anyhow::Result<()> {
     let catalogue = Catalogue::load_default()?;
     let tool = catalogue.tool(&args.tool)?;
     let gripper = GripperModel::soft_bubble();
-    let model =
-        ObservationModel::with_nominal_rest(tool, gripper.clone(), ObservationConfig::default())?;
+    let model = ObservationModel::with_nominal_rest(
+        tool,
+        gripper.clone(),
+        ObservationSettings::builtin().config_for(&tool.name),
+    )?;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut maps = Vec::new();
     for _ in 0..200 {

@@ -20,7 +20,7 @@ pub enum IcpVariant {
 
 /// Imprint extraction: which membrane pixels are taken to lie on the tool.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ImprintConfig {
     /// A pixel is a candidate when its inward deformation is at least this, metres (paper: 3 mm).
     pub min_deformation_m: f64,
@@ -66,7 +66,7 @@ impl Default for ImprintConfig {
 
 /// Point-to-point ICP.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct IcpConfig {
     /// Planar or full SE(3).
     pub variant: IcpVariant,
@@ -115,7 +115,7 @@ impl Default for IcpConfig {
 
 /// Contact detection and projection onto the contact manifold.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ContactConfig {
     /// Contact is assumed when the wrench's force component along the environment normal
     /// exceeds this in magnitude, newtons (paper: 1.5 N).
@@ -147,7 +147,7 @@ impl Default for ContactConfig {
 
 /// Mesh and point-cloud tool surfaces are searched through a kd-tree of surface samples.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SurfaceConfig {
     /// Spacing of the samples drawn on triangle meshes, metres.
     pub mesh_sample_spacing_m: f64,
@@ -166,7 +166,7 @@ impl Default for SurfaceConfig {
 
 /// All parameters of the observation model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ObservationConfig {
     /// Imprint extraction.
     pub imprint: ImprintConfig,

@@ -58,6 +58,14 @@ pub enum Error {
         /// Why.
         reason: String,
     },
+    /// A settings file that cannot be read, parsed or validated.
+    #[error("{origin}: {reason}")]
+    Config {
+        /// The file (or other source) of the settings.
+        origin: String,
+        /// What is wrong, naming the table and key.
+        reason: String,
+    },
     /// A tool shape that the closest-point queries do not support.
     #[error("tool {tool:?}: unsupported shape {shape_type}")]
     UnsupportedShape {

@@ -52,6 +52,7 @@ pub mod error;
 pub mod icp;
 pub mod imprint;
 pub mod model;
+pub mod settings;
 pub mod surface;
 pub mod synthetic;
 
@@ -62,4 +63,5 @@ pub use contact::Plane;
 pub use error::{Error, Result};
 pub use imprint::{Deformation, ImprintExtractor, ImprintStats, LazyUpsampler, RestSurface};
 pub use model::{Estimate, ObservationInput, ObservationModel, Scratch, item_seed};
+pub use settings::ObservationSettings;
 pub use surface::{ClosestPoint, PointCloudSurface, ToolSurface};
