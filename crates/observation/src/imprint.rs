@@ -20,7 +20,7 @@ use crate::config::ImprintConfig;
 use crate::error::{Error, Result};
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::math::{Point3, Pose3, Vector3};
-use membrane_sensors::processing::Reference;
+use membrane_sensors::processing::{Reference, bilinear_nan_aware, bilinear_source};
 use membrane_sensors::{CameraInfo, DeformationMap, DepthFrame};
 
 /// The undeformed membrane seen by one camera: per pixel, its ray and rest depth.
@@ -173,20 +173,13 @@ struct Axis {
 
 impl Axis {
     /// Source coordinates of `membrane_sensors::processing::upsample_bilinear` (PyTorch's
-    /// `align_corners=False`), computed the same way so the values agree bit for bit.
+    /// `align_corners=False`), from the same function so the values agree bit for bit.
     fn new(src: usize, dst: usize) -> Self {
         let mut runs: Vec<(usize, usize, usize, usize)> = Vec::new();
         let mut weight = Vec::with_capacity(dst);
         for o in 0..dst {
-            let num = (2 * o + 1) as f64 * src as f64 - dst as f64;
-            let x = (num / (2 * dst) as f64).max(0.0);
-            let i0 = (x as usize).min(src - 1);
-            let i1 = (i0 + 1).min(src - 1);
-            weight.push(if i1 == i0 {
-                0.0
-            } else {
-                (x - i0 as f64) as f32
-            });
+            let (i0, i1, w) = bilinear_source(o, dst, src);
+            weight.push(w);
             match runs.last_mut() {
                 Some(r) if r.2 == i0 && r.3 == i1 => r.1 = o + 1,
                 _ => runs.push((o, o + 1, i0, i1)),
@@ -204,23 +197,11 @@ fn blend(a: f32, b: f32, c: f32, d: f32, wx: f32, wy: f32) -> f32 {
     let top = a + wy * (c - a);
     let bottom = b + wy * (d - b);
     let v = top + wx * (bottom - top);
-    if !v.is_nan() {
-        return v;
+    if v.is_nan() {
+        bilinear_nan_aware(a, b, c, d, wx, wy)
+    } else {
+        v
     }
-    let taps = [
-        (a, (1.0 - wx) * (1.0 - wy)),
-        (b, wx * (1.0 - wy)),
-        (c, (1.0 - wx) * wy),
-        (d, wx * wy),
-    ];
-    let (mut sum, mut weight) = (0.0f32, 0.0f32);
-    for (v, wt) in taps {
-        if v.is_finite() && wt > 0.0 {
-            sum += v * wt;
-            weight += wt;
-        }
-    }
-    if weight > 0.0 { sum / weight } else { f32::NAN }
 }
 
 /// Bilinear upsampling from the pooled size to the full map size, evaluated only where a

@@ -44,7 +44,9 @@ pub use crop::{CropWindow, crop, crop_into};
 pub use deproject::{DeprojectedCloud, RayTable, deproject, deproject_into, deproject_rays_into};
 pub use pool::{avg_pool, avg_pool_into, fill_invalid};
 pub use reference::{Reference, deformation, deformation_into};
-pub use upsample::{upsample_bilinear, upsample_bilinear_into};
+pub use upsample::{
+    bilinear_nan_aware, bilinear_source, upsample_bilinear, upsample_bilinear_into,
+};
 
 use crate::error::{Error, Result};
 use crate::frame::{DeformationMap, DepthFrame};

@@ -55,7 +55,7 @@ pub fn upsample_bilinear_into(map: &DeformationMap, out: &mut DeformationMap) {
         let mut x1s = [0u16; STACK_COLS];
         let mut wxs = [0.0f32; STACK_COLS];
         for x in 0..w {
-            let (x0, x1, wx) = source_coord(x, w, iw);
+            let (x0, x1, wx) = bilinear_source(x, w, iw);
             // Both below STACK_COLS, so they fit.
             x0s[x] = x0 as u16;
             x1s[x] = x1 as u16;
@@ -63,7 +63,7 @@ pub fn upsample_bilinear_into(map: &DeformationMap, out: &mut DeformationMap) {
         }
         let mut blend = [0.0f32; STACK_COLS];
         for (y, out_row) in out.data_m.chunks_exact_mut(w).enumerate() {
-            let (y0, y1, wy) = source_coord(y, h, ih);
+            let (y0, y1, wy) = bilinear_source(y, h, ih);
             let r0 = &src[y0 * iw..(y0 + 1) * iw];
             let r1 = &src[y1 * iw..(y1 + 1) * iw];
             for ((b, &a0), &a1) in blend[..iw].iter_mut().zip(r0).zip(r1) {
@@ -82,11 +82,11 @@ pub fn upsample_bilinear_into(map: &DeformationMap, out: &mut DeformationMap) {
         }
     } else {
         for (y, out_row) in out.data_m.chunks_exact_mut(w).enumerate() {
-            let (y0, y1, wy) = source_coord(y, h, ih);
+            let (y0, y1, wy) = bilinear_source(y, h, ih);
             let r0 = &src[y0 * iw..(y0 + 1) * iw];
             let r1 = &src[y1 * iw..(y1 + 1) * iw];
             for (x, o) in out_row.iter_mut().enumerate() {
-                let (x0, x1, wx) = source_coord(x, w, iw);
+                let (x0, x1, wx) = bilinear_source(x, w, iw);
                 let a = r0[x0] + wy * (r1[x0] - r0[x0]);
                 let b = r0[x1] + wy * (r1[x1] - r0[x1]);
                 let v = a + wx * (b - a);
@@ -100,12 +100,14 @@ pub fn upsample_bilinear_into(map: &DeformationMap, out: &mut DeformationMap) {
     }
 }
 
-/// The two source indices and the weight of the second for output index `i`.
+/// The two source indices and the weight of the second for output index `i` of an axis
+/// resampled from `n_in` to `n_out` samples (pixel centres aligned, as [`upsample_bilinear`]).
 ///
 /// `(i + 0.5) * n_in / n_out - 0.5`, as one division of exact integers so that source centres
-/// are hit exactly.
+/// are hit exactly. Public so that code which evaluates the upsampling lazily (the observation
+/// model) gets the same coordinates bit for bit.
 #[inline]
-fn source_coord(i: usize, n_out: usize, n_in: usize) -> (usize, usize, f32) {
+pub fn bilinear_source(i: usize, n_out: usize, n_in: usize) -> (usize, usize, f32) {
     let num = (2 * i + 1) as f64 * n_in as f64 - n_out as f64;
     let s = (num / (2 * n_out) as f64).max(0.0);
     let i0 = (s as usize).min(n_in - 1);
@@ -121,11 +123,20 @@ fn source_coord(i: usize, n_out: usize, n_in: usize) -> (usize, usize, f32) {
 /// Bilinear interpolation over the finite neighbours only, weights renormalised.
 #[cold]
 fn nan_aware(r0: &[f32], r1: &[f32], x0: usize, x1: usize, wx: f32, wy: f32) -> f32 {
+    bilinear_nan_aware(r0[x0], r0[x1], r1[x0], r1[x1], wx, wy)
+}
+
+/// The bilinear value at weights `(wx, wy)` of corners `a = (x0, y0)`, `b = (x1, y0)`,
+/// `c = (x0, y1)`, `d = (x1, y1)` over the finite corners only, their weights renormalised;
+/// `NaN` when no corner with a non-zero weight is finite. This is [`upsample_bilinear`]'s
+/// value wherever the plain blend is `NaN`, public for the same reason as [`bilinear_source`].
+#[inline]
+pub fn bilinear_nan_aware(a: f32, b: f32, c: f32, d: f32, wx: f32, wy: f32) -> f32 {
     let taps = [
-        (r0[x0], (1.0 - wx) * (1.0 - wy)),
-        (r0[x1], wx * (1.0 - wy)),
-        (r1[x0], (1.0 - wx) * wy),
-        (r1[x1], wx * wy),
+        (a, (1.0 - wx) * (1.0 - wy)),
+        (b, wx * (1.0 - wy)),
+        (c, (1.0 - wx) * wy),
+        (d, wx * wy),
     ];
     let (mut sum, mut weight) = (0.0f32, 0.0f32);
     for (v, wt) in taps {
