@@ -11,41 +11,8 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode, criterion_main};
-use membrane_mppi::classic::{Pendulum, PendulumCost};
-use membrane_mppi::{
-    Batch, BatchMut, Bounds, Covariance, Dynamics, Mppi, MppiConfig, Result, RunningCost,
-};
-
-/// The trivial batched dynamics `x' = x + u`.
-struct Integrator;
-
-impl Dynamics for Integrator {
-    fn step(
-        &mut self,
-        x: Batch<'_>,
-        u: Batch<'_>,
-        _t: usize,
-        mut next: BatchMut<'_>,
-    ) -> Result<()> {
-        let next = next.as_mut_slice();
-        for ((n, x), u) in next.iter_mut().zip(x.as_slice()).zip(u.as_slice()) {
-            *n = x + u;
-        }
-        Ok(())
-    }
-}
-
-/// `|x|^2` to the origin.
-struct Quadratic;
-
-impl RunningCost for Quadratic {
-    fn cost(&mut self, x: Batch<'_>, _u: Batch<'_>, _t: usize, c: &mut [f64]) -> Result<()> {
-        for (c, x) in c.iter_mut().zip(x.rows()) {
-            *c = x.iter().map(|v| v * v).sum();
-        }
-        Ok(())
-    }
-}
+use membrane_mppi::classic::{Integrator, Pendulum, PendulumCost, ToTarget};
+use membrane_mppi::{Bounds, Covariance, Dynamics, Mppi, MppiConfig, RunningCost};
 
 /// This thread's time on a CPU so far, if the kernel tells.
 fn thread_cpu_time() -> Option<Duration> {
@@ -92,7 +59,7 @@ fn benches(c: &mut Criterion) {
         u_bounds: Some(Bounds::symmetric(&[1.0]).expect("valid bounds")),
         ..MppiConfig::new(1, Covariance::diagonal(&[0.5]).expect("valid covariance"))
     };
-    let mppi = Mppi::new(trivial, Integrator, Quadratic).expect("valid config");
+    let mppi = Mppi::new(trivial, Integrator, ToTarget(vec![0.0])).expect("valid config");
     bench_command(c, "command trivial K=100 T=2", mppi, &[0.3]);
 
     for samples in [100, 1000] {

@@ -1,4 +1,5 @@
-//! The classic pendulum swing-up, as a reference system for checks, examples and benches.
+//! Reference systems for checks, examples and benches: the classic pendulum swing-up, and the
+//! trivial integrator with a squared distance to a target.
 //!
 //! Gym's `Pendulum-v0` dynamics as pytorch_mppi's own pendulum test writes them: `g = 10`,
 //! `m = 1`, `l = 1`, `dt = 0.05 s`, torque clamped to 2 N m, angular velocity clamped to 8 rad/s
@@ -76,6 +77,50 @@ pub fn sin_branchless(x: f64) -> f64 {
     let s = r + r * r2 * p;
     // sin(x) = (-1)^k sin(r).
     f64::from_bits(s.to_bits() ^ ((shifted.to_bits() & 1) << 63))
+}
+
+/// `x' = x + u` (nx = nu, any dimension): the trivial batched dynamics of the benches and
+/// tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Integrator;
+
+impl Dynamics for Integrator {
+    fn step(
+        &mut self,
+        states: Batch<'_>,
+        actions: Batch<'_>,
+        _t: usize,
+        mut next_states: BatchMut<'_>,
+    ) -> Result<()> {
+        let next = next_states.as_mut_slice();
+        for ((n, x), u) in next
+            .iter_mut()
+            .zip(states.as_slice())
+            .zip(actions.as_slice())
+        {
+            *n = x + u;
+        }
+        Ok(())
+    }
+}
+
+/// The running cost `|x - target|^2` of each state.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ToTarget(pub Vec<f64>);
+
+impl RunningCost for ToTarget {
+    fn cost(
+        &mut self,
+        states: Batch<'_>,
+        _actions: Batch<'_>,
+        _t: usize,
+        costs: &mut [f64],
+    ) -> Result<()> {
+        for (c, x) in costs.iter_mut().zip(states.rows()) {
+            *c = x.iter().zip(&self.0).map(|(a, b)| (a - b).powi(2)).sum();
+        }
+        Ok(())
+    }
 }
 
 /// The gym pendulum; state `[theta_rad, theta_dot_rad_s]`, action `[torque_n_m]`.

@@ -4,8 +4,8 @@ mod common;
 
 use std::f64::consts::PI;
 
-use common::{ArriveAtRest, DoubleIntegrator, Integrator, PositionCost, ToTarget};
-use membrane_mppi::classic::{Pendulum, PendulumCost, angle_normalize};
+use common::{ArriveAtRest, DoubleIntegrator, PositionCost};
+use membrane_mppi::classic::{Integrator, Pendulum, PendulumCost, ToTarget, angle_normalize};
 use membrane_mppi::{
     Batch, BatchBuf, BatchMut, Bounds, Covariance, Dynamics, Mppi, MppiConfig, Result, Smoothing,
 };

@@ -1,9 +1,7 @@
 //! The cost options change what they should: `noise_abs_cost`, `sample_null_action`, the
 //! variance cost over M rollouts; and failures surface as errors.
 
-mod common;
-
-use common::{Integrator, ToTarget};
+use membrane_mppi::classic::{Integrator, ToTarget};
 use membrane_mppi::{
     Batch, BatchBuf, BatchMut, Covariance, Dynamics, Mppi, MppiConfig, MppiError, Result,
     RunningCost,

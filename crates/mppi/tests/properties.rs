@@ -1,10 +1,8 @@
 //! Invariants: actions never leave their bounds; the same seed gives the same commands.
 
-mod common;
-
 use std::f64::consts::PI;
 
-use common::{Integrator, ToTarget};
+use membrane_mppi::classic::{Integrator, ToTarget};
 use membrane_mppi::classic::{Pendulum, PendulumCost};
 use membrane_mppi::{Bounds, Covariance, Mppi, MppiConfig, Smoothing};
 use proptest::prelude::*;

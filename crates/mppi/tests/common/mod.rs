@@ -4,41 +4,6 @@
 
 use membrane_mppi::{Batch, BatchMut, Result, RunningCost, TerminalCost, Trajectories};
 
-/// `x' = x + u`, any dimension (nx = nu).
-pub struct Integrator;
-
-impl membrane_mppi::Dynamics for Integrator {
-    fn step(
-        &mut self,
-        x: Batch<'_>,
-        u: Batch<'_>,
-        _t: usize,
-        mut next: BatchMut<'_>,
-    ) -> Result<()> {
-        for ((n, x), u) in next
-            .as_mut_slice()
-            .iter_mut()
-            .zip(x.as_slice())
-            .zip(u.as_slice())
-        {
-            *n = x + u;
-        }
-        Ok(())
-    }
-}
-
-/// `|x - target|^2`.
-pub struct ToTarget(pub Vec<f64>);
-
-impl RunningCost for ToTarget {
-    fn cost(&mut self, x: Batch<'_>, _u: Batch<'_>, _t: usize, c: &mut [f64]) -> Result<()> {
-        for (c, x) in c.iter_mut().zip(x.rows()) {
-            *c = x.iter().zip(&self.0).map(|(a, b)| (a - b).powi(2)).sum();
-        }
-        Ok(())
-    }
-}
-
 /// 1-D double integrator: state `[p_m, v_m_s]`, action `[a_m_s2]`, time step `dt_s`.
 pub struct DoubleIntegrator {
     pub dt_s: f64,
