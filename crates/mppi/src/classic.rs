@@ -157,7 +157,13 @@ impl Pendulum {
     /// One step of one pendulum: the next `[theta_rad, theta_dot_rad_s]`.
     #[inline]
     pub fn step_one(&self, state: &[f64], torque_n_m: f64) -> [f64; 2] {
-        let (th, thdot) = (state[0], state[1]);
+        self.advance(state[0], state[1], torque_n_m)
+    }
+
+    /// [`Pendulum::step_one`] on the state's two values, always inlined so that the batched
+    /// loop over it vectorises.
+    #[inline(always)]
+    fn advance(&self, th: f64, thdot: f64, torque_n_m: f64) -> [f64; 2] {
         let (max_u, max_v) = (self.max_torque_n_m, self.max_speed_rad_s);
         let u = torque_n_m.max(-max_u).min(max_u);
         let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
@@ -176,36 +182,25 @@ impl Dynamics for Pendulum {
         _t: usize,
         mut next_states: BatchMut<'_>,
     ) -> Result<()> {
-        let (max_u, max_v) = (self.max_torque_n_m, self.max_speed_rad_s);
-        let (g, m, l, dt) = (self.g_m_s2, self.mass_kg, self.length_m, self.dt_s);
-        // The per-step constants of `step_one`, with the same rounding.
-        let (gravity, inertia) = (-3.0 * g / (2.0 * l), 3.0 / (m * l * l));
         let nu = actions.dim();
         let (x, u, next) = (
             states.as_slice(),
             actions.as_slice(),
             next_states.as_mut_slice(),
         );
-        let n = (x.len() / 2).min(next.len() / 2);
-        // Fixed-length slices and the body written out, so that the bounds checks go and the
-        // loop vectorises across samples (the strided state reads become shuffles).
+        let n = (x.len() / 2).min(next.len() / 2).min(u.len() / nu);
+        // Indexed over fixed-length slices, so that the bounds checks go and the loop
+        // vectorises across samples (the strided state reads become shuffles).
         let (x, next) = (&x[..2 * n], &mut next[..2 * n]);
         if nu == 1 {
+            // A unit stride over the torques, so the loop vectorises.
             let u = &u[..n];
             for i in 0..n {
-                let (th, thdot) = (x[2 * i], x[2 * i + 1]);
-                let torque = u[i].max(-max_u).min(max_u);
-                let new_thdot = thdot + (gravity * sin_branchless(th + PI) + inertia * torque) * dt;
-                next[2 * i] = th + new_thdot * dt;
-                next[2 * i + 1] = new_thdot.max(-max_v).min(max_v);
+                [next[2 * i], next[2 * i + 1]] = self.advance(x[2 * i], x[2 * i + 1], u[i]);
             }
         } else {
-            let rows = x
-                .chunks_exact(2)
-                .zip(u.chunks_exact(nu))
-                .zip(next.chunks_exact_mut(2));
-            for ((x, u), next) in rows {
-                next.copy_from_slice(&self.step_one(x, u[0]));
+            for i in 0..n {
+                [next[2 * i], next[2 * i + 1]] = self.advance(x[2 * i], x[2 * i + 1], u[i * nu]);
             }
         }
         Ok(())
