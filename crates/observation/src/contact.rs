@@ -73,11 +73,7 @@ pub fn clearance(tool: &ToolSurface, x_grasp_tool: &Pose3, plane: &Plane) -> f64
 /// Translates `x_grasp_tool` along the plane normal so the tool touches the plane; returns the
 /// new pose and the signed shift applied along the normal, metres.
 pub fn project_to_contact(tool: &ToolSurface, x_grasp_tool: &Pose3, plane: &Plane) -> (Pose3, f64) {
-    let d = clearance(tool, x_grasp_tool, plane);
-    let shift = -d;
-    let mut out = *x_grasp_tool;
-    out.translation.vector += plane.normal * shift;
-    (out, shift)
+    slide(tool, x_grasp_tool, plane, &plane.normal, 1.0)
 }
 
 /// Translates `x_grasp_tool` along the unit `direction` (grasp frame) so the tool touches the
@@ -91,13 +87,24 @@ pub fn project_to_contact_along(
     direction: &Vector3,
     min_incidence_rad: f64,
 ) -> (Pose3, f64) {
-    // A translation t v moves the lowest point by t (n . v) along the normal.
     let along = plane.normal.dot(direction);
-    if !(along.abs() >= min_incidence_rad.sin() && along.abs() > 1e-9) {
-        return project_to_contact(tool, x_grasp_tool, plane);
+    if along.abs() >= min_incidence_rad.sin() && along.abs() > 1e-9 {
+        slide(tool, x_grasp_tool, plane, direction, along)
+    } else {
+        project_to_contact(tool, x_grasp_tool, plane)
     }
-    let d = clearance(tool, x_grasp_tool, plane);
-    let shift = -d / along;
+}
+
+/// Moves the pose along `direction`, whose component along the normal is `along` (non-zero),
+/// until the clearance is zero: a translation `t v` moves the lowest point by `t (n . v)`.
+fn slide(
+    tool: &ToolSurface,
+    x_grasp_tool: &Pose3,
+    plane: &Plane,
+    direction: &Vector3,
+    along: f64,
+) -> (Pose3, f64) {
+    let shift = -clearance(tool, x_grasp_tool, plane) / along;
     let mut out = *x_grasp_tool;
     out.translation.vector += direction * shift;
     (out, shift)
