@@ -18,12 +18,6 @@ use membrane_scene::BubbleGeometry;
 /// axis, the same profile scaled on the short one), with its gradient for the solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RestShape {
-    /// Long semi-axis `a`, metres.
-    pub semi_axis_long_m: f64,
-    /// Short semi-axis `b`, metres.
-    pub semi_axis_short_m: f64,
-    /// Apex height `h`, metres.
-    pub apex_height_m: f64,
     geometry: BubbleGeometry,
 }
 
@@ -31,9 +25,6 @@ impl RestShape {
     /// The rest shape of a bubble geometry.
     pub fn new(geometry: &BubbleGeometry) -> Self {
         Self {
-            semi_axis_long_m: geometry.semi_axis_long_m,
-            semi_axis_short_m: geometry.semi_axis_short_m,
-            apex_height_m: geometry.apex_height_m,
             geometry: *geometry,
         }
     }
@@ -64,8 +55,8 @@ impl RestShape {
         if rho2 >= 1.0 {
             return (0.0, 0.0);
         }
-        let a = self.semi_axis_long_m;
-        let b = self.semi_axis_short_m;
+        let a = self.geometry.semi_axis_long_m;
+        let b = self.geometry.semi_axis_short_m;
         let r = self.radius_m();
         let s = (r * r - rho2 * a * a).max(1e-12).sqrt();
         // z = sqrt(R^2 - a^2 rho^2) - const, d(rho^2)/dx = 2x/a^2, d(rho^2)/dy = 2y/b^2.
@@ -102,8 +93,8 @@ impl MembraneGrid {
     /// A grid of spacing `spacing_m` over the footprint of `rest`; a ring of fixed nodes
     /// (w = 0) surrounds the footprint.
     pub fn new(rest: RestShape, spacing_m: f64) -> Self {
-        let a = rest.semi_axis_long_m;
-        let b = rest.semi_axis_short_m;
+        let a = rest.geometry().semi_axis_long_m;
+        let b = rest.geometry().semi_axis_short_m;
         let half_x = (a / spacing_m).ceil() as usize + 1;
         let half_y = (b / spacing_m).ceil() as usize + 1;
         let nx = 2 * half_x + 1;
