@@ -6,8 +6,6 @@ use membrane_sim::experiments::compare_sensors::{self, CompareConfig, Sample, Se
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-
 pub fn run(out: PathBuf) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let report = compare_sensors::run(&CompareConfig::default())?;
@@ -15,8 +13,14 @@ pub fn run(out: PathBuf) -> Result<()> {
     let json_path = out.join("compare-sensors.json");
     std::fs::write(&json_path, json + "\n")
         .with_context(|| format!("writing {}", json_path.display()))?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-        .map_err(|_| anyhow::anyhow!("the shipped font does not parse"))?;
+    // The font ships under the assets directory (`MEMBRANE_ASSETS` moves it); plotters keeps
+    // a registered font for the rest of the process.
+    let font_path = membrane_scene::assets_dir().join("fonts/DejaVuSans.ttf");
+    let font = std::fs::read(&font_path)
+        .with_context(|| format!("reading the plot font {}", font_path.display()))?;
+    let font: &'static [u8] = Box::leak(font.into_boxed_slice());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, font)
+        .map_err(|_| anyhow::anyhow!("{}: the font does not parse", font_path.display()))?;
     let runs = [&report.soft_bubble, &report.gelslim];
     plot(&out.join("pressing.png"), "top-down pressing", &runs, |r| {
         &r.pressing

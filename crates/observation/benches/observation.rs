@@ -12,40 +12,20 @@ use membrane_observation::icp::register;
 use membrane_observation::imprint::camera_poses;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::*;
-use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
+use membrane_scene::{GripperModel, Side, ToolBuilder, ToolModel};
 use membrane_sensors::DeformationMap;
 use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
 use membrane_sensors::processing::avg_pool;
-use parry3d_f64::shape::SharedShape;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 
+/// A 140 mm marker of radius 7.5 mm with a 20 mm tip.
 fn marker() -> ToolModel {
-    let y_to_z = Pose3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2);
-    ToolModel {
-        name: "marker".into(),
-        kind: ToolKind::Marker,
-        split: Split::Train,
-        shapes: vec![
-            ToolShape {
-                x_tool_shape: y_to_z,
-                shape: SharedShape::cylinder(0.05, 0.0075),
-            },
-            ToolShape {
-                x_tool_shape: Pose3::translation(0.0, 0.0, 0.06) * y_to_z,
-                shape: SharedShape::cone(0.01, 0.0075),
-            },
-        ],
-        mass_kg: 0.02,
-        com_tool: Point3::origin(),
-        friction_membrane: 0.8,
-        friction_environment: 0.4,
-        length_m: 0.13,
-        radius_m: 0.0075,
-        marker: None,
-        points_tool: vec![],
-    }
+    ToolBuilder::marker("marker", 0.14, 0.0075, 0.02)
+        .mass_kg(0.02)
+        .build()
+        .unwrap()
 }
 
 struct Fixture {
@@ -56,7 +36,7 @@ struct Fixture {
 
 fn fixture(model: &ObservationModel, n: usize) -> Fixture {
     let tool = marker();
-    let g = GripperModel::soft_bubble();
+    let g = GripperModel::load_default().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut maps = Vec::new();
     let mut widths = Vec::new();
@@ -91,7 +71,7 @@ fn inputs(f: &Fixture) -> Vec<ObservationInput<'_>> {
 }
 
 fn benches(c: &mut Criterion) {
-    let g = GripperModel::soft_bubble();
+    let g = GripperModel::load_default().unwrap();
     let config = ObservationConfig::default();
     let model = ObservationModel::with_nominal_rest(&marker(), g.clone(), config).unwrap();
     let f = fixture(&model, 200);

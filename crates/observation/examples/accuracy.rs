@@ -105,7 +105,7 @@ struct Args {
     /// imprint, as in the paper).
     #[arg(long)]
     axis_points: Option<usize>,
-    /// Observation settings file (default: the built-in `assets/config/observation.toml`).
+    /// Observation settings file (default: `config/observation.toml` of the assets directory).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Project onto the contact along the surface normal instead of along the tool axis.
@@ -133,10 +133,10 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
-    let gripper = GripperModel::soft_bubble();
+    let gripper = GripperModel::load_default()?;
     let settings = match &args.config {
         Some(path) => ObservationSettings::load(path)?,
-        None => ObservationSettings::builtin(),
+        None => ObservationSettings::load_default()?,
     };
     settings.check_tools(catalogue.tools().iter().map(|t| t.name.as_str()))?;
     // The command line's overrides, on top of each tool's settings.
@@ -160,7 +160,7 @@ fn main() -> anyhow::Result<()> {
         "| tool | n | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), args.seed)?;
+    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), args.seed)?;
     let window = CropWindow::default();
     // The reference: the untouched membranes, ten noisy frames averaged, as on the robot.
     let mut rest = Vec::new();
@@ -176,6 +176,7 @@ fn main() -> anyhow::Result<()> {
         ));
     }
     let gripper = world.gripper().clone();
+    let table = Surface::load("table")?;
     for tool in catalogue.tools() {
         let config = configure(settings.config_for(&tool.name));
         let model = if args.synthetic {
@@ -228,7 +229,7 @@ fn main() -> anyhow::Result<()> {
                         plane_grasp: None,
                     })
                 } else {
-                    world.set_surface(Some(Surface::table(0.0)));
+                    world.set_surface(Some(table.clone()));
                     press_onto_table(&mut world, tool, width, q, force_n)?
                 };
                 let Some(trial) = trial else {

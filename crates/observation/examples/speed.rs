@@ -48,11 +48,11 @@ fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let catalogue = Catalogue::load_default()?;
     let tool = catalogue.tool(&args.tool)?;
-    let gripper = GripperModel::soft_bubble();
+    let gripper = GripperModel::load_default()?;
     let model = ObservationModel::with_nominal_rest(
         tool,
         gripper.clone(),
-        ObservationSettings::builtin().config_for(&tool.name),
+        ObservationSettings::load_default()?.config_for(&tool.name),
     )?;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut maps = Vec::new();

@@ -13,22 +13,12 @@
 //! ```
 //! use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
 //! use membrane_observation::synthetic::render_deformation;
-//! use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
-//! use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
-//! use parry3d_f64::shape::SharedShape;
+//! use membrane_scene::{GripperModel, Side, ToolBuilder};
+//! use membrane_sensors::math::planar_pose;
 //!
-//! // A 14 mm marker-like cylinder along the tool z axis (parry cylinders run along their y).
-//! let tool = ToolModel {
-//!     name: "rod".into(), kind: ToolKind::Marker, split: Split::Train,
-//!     shapes: vec![ToolShape {
-//!         x_tool_shape: Pose3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
-//!         shape: SharedShape::cylinder(0.06, 0.007),
-//!     }],
-//!     mass_kg: 0.02, com_tool: Point3::origin(), friction_membrane: 0.8,
-//!     friction_environment: 0.4, length_m: 0.12, radius_m: 0.007, marker: None,
-//!     points_tool: vec![],
-//! };
-//! let gripper = GripperModel::soft_bubble();
+//! // A 14 mm rod, 120 mm long, built by the scene (the URDF loader's shapes and sampler).
+//! let tool = ToolBuilder::cylinder("rod", 0.12, 0.007).build()?;
+//! let gripper = GripperModel::load_default()?;
 //! let model = ObservationModel::with_nominal_rest(&tool, gripper.clone(), ObservationConfig::default())?;
 //!
 //! // Render the imprint of a known pose and estimate it back.
@@ -42,7 +32,7 @@
 //! let est = model.estimate(&input, 7)?;
 //! let (_, _, theta) = est.planar;
 //! assert!((theta - 0.3).abs() < 2f64.to_radians());
-//! # Ok::<(), membrane_observation::Error>(())
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![warn(missing_docs)]
 

@@ -18,9 +18,6 @@ use std::path::Path;
 use crate::config::ObservationConfig;
 use crate::error::{Error, Result};
 
-/// The built-in file, `assets/config/observation.toml`.
-const BUILTIN_TOML: &str = include_str!("../../../assets/config/observation.toml");
-
 /// Observation parameters for every tool: a default and per-tool overrides.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObservationSettings {
@@ -111,10 +108,10 @@ impl ObservationSettings {
         Self::from_toml_str(&text, &origin)
     }
 
-    /// The built-in settings (the file `assets/config/observation.toml`).
-    pub fn builtin() -> Self {
-        Self::from_toml_str(BUILTIN_TOML, "assets/config/observation.toml")
-            .unwrap_or_else(|e| unreachable!("the built-in settings parse: {e}"))
+    /// The shipped settings: `config/observation.toml` under [`membrane_scene::assets_dir`]
+    /// (`MEMBRANE_ASSETS` or the repository's `assets/`).
+    pub fn load_default() -> Result<Self> {
+        Self::load(&membrane_scene::assets_dir().join("config/observation.toml"))
     }
 
     /// Where the settings came from.
@@ -217,8 +214,8 @@ mod tests {
     }
 
     #[test]
-    fn builtin_file_parses_and_holds_the_defaults() {
-        let s = ObservationSettings::builtin();
+    fn shipped_file_parses_and_holds_the_defaults() {
+        let s = ObservationSettings::load_default().unwrap();
         assert_eq!(s.default_config(), &ObservationConfig::default());
         let catalogue = membrane_scene::Catalogue::load_default().unwrap();
         s.check_tools(catalogue.tools().iter().map(|t| t.name.as_str()))

@@ -397,26 +397,20 @@ fn sample_mesh(vertices: &[Point3], indices: &[[u32; 3]], config: &SurfaceConfig
 #[cfg(test)]
 mod tests {
     use super::*;
-    use membrane_scene::{Split, ToolKind, ToolShape};
+    use membrane_scene::{ToolBuilder, ToolShape};
 
+    /// A tool of the scene's builder whose only shape is `shape` (shapes the builder has no
+    /// primitive for included).
     pub(crate) fn tool_with(shape: SharedShape, x_tool_shape: Pose3) -> ToolModel {
-        ToolModel {
-            name: "test".to_owned(),
-            kind: ToolKind::Pivot,
-            split: Split::Train,
-            shapes: vec![ToolShape {
-                x_tool_shape,
-                shape,
-            }],
-            mass_kg: 0.05,
-            com_tool: Point3::origin(),
-            friction_membrane: 0.8,
-            friction_environment: 0.5,
-            length_m: 0.1,
-            radius_m: 0.01,
-            marker: None,
-            points_tool: Vec::new(),
-        }
+        let mut tool = ToolBuilder::cylinder("test", 0.1, 0.01)
+            .points(0, 0)
+            .build()
+            .unwrap();
+        tool.shapes = vec![ToolShape {
+            x_tool_shape,
+            shape,
+        }];
+        tool
     }
 
     #[test]

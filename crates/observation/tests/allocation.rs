@@ -40,7 +40,7 @@ fn steady_state_estimates_do_not_allocate() {
     let tool = common::marker();
     let m = ObservationModel::with_nominal_rest(
         &tool,
-        membrane_scene::GripperModel::soft_bubble(),
+        membrane_scene::GripperModel::load_default().unwrap(),
         ObservationConfig::default(),
     )
     .unwrap();

@@ -14,7 +14,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn model(tool: &membrane_scene::ToolModel, config: ObservationConfig) -> ObservationModel {
-    ObservationModel::with_nominal_rest(tool, GripperModel::soft_bubble(), config).unwrap()
+    ObservationModel::with_nominal_rest(tool, GripperModel::load_default().unwrap(), config)
+        .unwrap()
 }
 
 /// An irregular point set (no symmetry) for registration tests.

@@ -14,8 +14,8 @@ use std::f64::consts::PI;
 #[test]
 fn nominal_rest_surfaces_match_the_simulator() {
     let mut world = World::new(
-        SimConfig::soft_bubble(),
-        membrane_scene::GripperModel::soft_bubble(),
+        SimConfig::soft_bubble().unwrap(),
+        membrane_scene::GripperModel::load_default().unwrap(),
         3,
     )
     .unwrap();
@@ -56,8 +56,8 @@ fn nominal_rest_surfaces_match_the_simulator() {
 fn in_contact_estimates_match_the_simulator_truth() {
     let catalogue = Catalogue::load_default().unwrap();
     let mut world = World::new(
-        SimConfig::soft_bubble(),
-        membrane_scene::GripperModel::soft_bubble(),
+        SimConfig::soft_bubble().unwrap(),
+        membrane_scene::GripperModel::load_default().unwrap(),
         7,
     )
     .unwrap();
@@ -73,7 +73,7 @@ fn in_contact_estimates_match_the_simulator_truth() {
         let camera = window.camera_info(&world.renderer(side).info).unwrap();
         RestSurface::from_reference(&camera, &references[side.index()]).unwrap()
     });
-    world.set_surface(Some(Surface::table(0.0)));
+    world.set_surface(Some(Surface::load("table").unwrap()));
     let down = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * PI);
     let table = Plane::new(Point3::origin(), Vector3::z()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -685,10 +685,11 @@ impl Part {
     }
 }
 
-/// Every generated file, relative to the assets directory, with its contents.
-pub fn generate() -> Vec<(PathBuf, Vec<u8>)> {
+/// Every generated file, relative to the assets directory, with its contents. The bubble's
+/// rest shape follows the gripper URDF (`urdf/gripper.urdf` under `assets_dir()`).
+pub fn generate() -> anyhow::Result<Vec<(PathBuf, Vec<u8>)>> {
     let mut files = Vec::new();
-    let bubble = membrane_scene::GripperModel::soft_bubble().bubble;
+    let bubble = membrane_scene::GripperModel::load_default()?.bubble;
     let rest = bubble_rest(
         bubble.semi_axis_long_m,
         bubble.semi_axis_short_m,
@@ -714,7 +715,7 @@ pub fn generate() -> Vec<(PathBuf, Vec<u8>)> {
             }
         }
     }
-    files
+    Ok(files)
 }
 
 fn tool_urdf(spec: &Spec) -> String {
@@ -790,8 +791,8 @@ fn tool_urdf(spec: &Spec) -> String {
 }
 
 /// Writes the generated files under `dir`.
-pub fn write_all(dir: &Path) -> std::io::Result<usize> {
-    let files = generate();
+pub fn write_all(dir: &Path) -> anyhow::Result<usize> {
+    let files = generate()?;
     for (rel, bytes) in &files {
         let path = dir.join(rel);
         if let Some(parent) = path.parent() {

@@ -144,22 +144,6 @@ pub struct GripperModel {
 }
 
 impl GripperModel {
-    /// The nominal Soft Bubble gripper: 80 x 60 mm footprints, 25 mm apex, cameras 80 mm behind
-    /// the plates, F/T sensor 0.12 m behind the grasp frame towards the palm.
-    pub fn soft_bubble() -> Self {
-        Self {
-            x_grasp_ft: Pose3::translation(0.0, 0.0, -0.12),
-            bubble: BubbleGeometry {
-                semi_axis_long_m: 0.040,
-                semi_axis_short_m: 0.030,
-                apex_height_m: 0.025,
-                camera_depth_m: 0.080,
-            },
-            apex_gap_at_zero_width_m: 0.018,
-            apex_gap_per_width: -0.7,
-        }
-    }
-
     /// Loads the gripper from a URDF file (the shipped one is `assets/urdf/gripper.urdf`).
     ///
     /// Frames come from the joint tree: links [`GRASP_FRAME`], [`FT_FRAME`],
@@ -337,7 +321,7 @@ mod tests {
 
     #[test]
     fn rest_hits_lie_on_the_rest_surface() {
-        let g = GripperModel::soft_bubble().bubble;
+        let g = GripperModel::load_default().unwrap().bubble;
         let d = g.camera_depth_m;
         // The central ray meets the apex.
         let (t, x, y) = g.rest_hit(0.0, 0.0).unwrap();
@@ -360,17 +344,23 @@ mod tests {
     }
 
     #[test]
-    fn shipped_urdf_is_the_nominal_gripper() {
+    fn shipped_urdf_is_the_gripper_of_the_docs() {
+        // docs/assets.md and docs/simulator.md: 80 x 60 mm footprints, 25 mm apex, cameras
+        // 80 mm behind the plates, the F/T sensor 0.12 m behind the grasp frame, apexes 18 mm
+        // apart at width 0, closing 0.7 m per metre of width.
         let g = GripperModel::load_default().unwrap();
-        let n = GripperModel::soft_bubble();
-        assert!(close(&g.x_grasp_ft, &n.x_grasp_ft, 1e-12));
+        assert!(close(
+            &g.x_grasp_ft,
+            &Pose3::translation(0.0, 0.0, -0.12),
+            1e-12
+        ));
         for (a, b) in [
-            (g.bubble.semi_axis_long_m, n.bubble.semi_axis_long_m),
-            (g.bubble.semi_axis_short_m, n.bubble.semi_axis_short_m),
-            (g.bubble.apex_height_m, n.bubble.apex_height_m),
-            (g.bubble.camera_depth_m, n.bubble.camera_depth_m),
-            (g.apex_gap_at_zero_width_m, n.apex_gap_at_zero_width_m),
-            (g.apex_gap_per_width, n.apex_gap_per_width),
+            (g.bubble.semi_axis_long_m, 0.040),
+            (g.bubble.semi_axis_short_m, 0.030),
+            (g.bubble.apex_height_m, 0.025),
+            (g.bubble.camera_depth_m, 0.080),
+            (g.apex_gap_at_zero_width_m, 0.018),
+            (g.apex_gap_per_width, -0.7),
         ] {
             assert!((a - b).abs() < 1e-12, "{a} != {b}");
         }
@@ -454,7 +444,7 @@ mod tests {
 
     #[test]
     fn cameras_look_at_each_other() {
-        let g = GripperModel::soft_bubble();
+        let g = GripperModel::load_default().unwrap();
         let l = g.x_grasp_camera(Side::Left, 0.02);
         let r = g.x_grasp_camera(Side::Right, 0.02);
         let zl = l.rotation * Vector3::z();

@@ -24,6 +24,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod builder;
 pub mod catalogue;
 pub mod error;
 pub mod gripper;
@@ -32,6 +33,7 @@ pub mod surface;
 pub mod tool;
 pub mod urdf;
 
+pub use builder::{Primitive, ToolBuilder};
 pub use catalogue::Catalogue;
 pub use error::{Error, Result};
 pub use gripper::{BubbleGeometry, GripperModel, Side};

@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::builder::Primitive;
 use crate::mesh::Mesh;
 use crate::urdf::{Source, pose_from_urdf, read_text, resolve_uri};
 use crate::{Error, Result};
@@ -296,49 +297,35 @@ fn shape_from_urdf(
     geometry: &urdf_rs::Geometry,
 ) -> Result<ToolShape> {
     let x_link_geom = pose_from_urdf(origin);
-    // URDF cylinders and capsules run along their z; parry's along their y.
-    let y_to_z = UnitQuat::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
-    let positive = |tag: &str, vals: &[f64]| {
-        if vals.iter().all(|v| v.is_finite() && *v > 0.0) {
-            Ok(())
-        } else {
-            Err(src.error_at(
-                tag,
-                None,
-                format!("dimensions must be positive, got {vals:?}"),
-            ))
-        }
-    };
-    let (x_tool_shape, shape) = match geometry {
-        urdf_rs::Geometry::Box { size } => {
-            positive("box", &size.0)?;
-            let [x, y, z] = size.0;
-            (x_link_geom, SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0))
-        }
-        urdf_rs::Geometry::Cylinder { radius, length } => {
-            positive("cylinder", &[*radius, *length])?;
-            (
-                x_link_geom * Pose3::from_parts(Point3::origin().into(), y_to_z),
-                SharedShape::cylinder(length / 2.0, *radius),
-            )
-        }
-        urdf_rs::Geometry::Capsule { radius, length } => {
-            positive("capsule", &[*radius, *length])?;
-            (
-                x_link_geom * Pose3::from_parts(Point3::origin().into(), y_to_z),
-                SharedShape::capsule_y(length / 2.0, *radius),
-            )
-        }
-        urdf_rs::Geometry::Sphere { radius } => {
-            positive("sphere", &[*radius])?;
-            (x_link_geom, SharedShape::ball(*radius))
-        }
+    let (tag, primitive) = match geometry {
+        urdf_rs::Geometry::Box { size } => ("box", Primitive::Box { size_m: size.0 }),
+        urdf_rs::Geometry::Cylinder { radius, length } => (
+            "cylinder",
+            Primitive::Cylinder {
+                radius_m: *radius,
+                length_m: *length,
+            },
+        ),
+        urdf_rs::Geometry::Capsule { radius, length } => (
+            "capsule",
+            Primitive::Capsule {
+                radius_m: *radius,
+                length_m: *length,
+            },
+        ),
+        urdf_rs::Geometry::Sphere { radius } => ("sphere", Primitive::Sphere { radius_m: *radius }),
         urdf_rs::Geometry::Mesh { filename, scale } => {
             let file = resolve_uri(filename, src.path, assets);
             let scale = scale
                 .as_ref()
                 .map_or(Vector3::repeat(1.0), |s| Vector3::from(s.0));
-            positive("mesh", scale.as_slice())?;
+            if !scale.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return Err(src.error_at(
+                    "mesh",
+                    None,
+                    format!("dimensions must be positive, got {:?}", scale.as_slice()),
+                ));
+            }
             let mesh = Mesh::read(&file)
                 .map_err(|e| src.error_at("mesh", Some(filename), e.to_string()))?
                 .scaled(scale);
@@ -356,7 +343,53 @@ fn shape_from_urdf(
             let flags = TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES;
             let shape = SharedShape::trimesh_with_flags(mesh.vertices, mesh.triangles, flags)
                 .map_err(|e| src.error_at("mesh", Some(filename), format!("bad mesh: {e:?}")))?;
-            (x_link_geom, shape)
+            return Ok(ToolShape {
+                x_tool_shape: x_link_geom,
+                shape,
+            });
+        }
+    };
+    primitive_shape(x_link_geom, &primitive).map_err(|e| src.error_at(tag, None, e))
+}
+
+/// Builds a parry shape from a URDF primitive placed at `x_tool_geom` (the primitive's own
+/// frame, cylinders and capsules along its z); the error says which dimension is bad.
+pub(crate) fn primitive_shape(
+    x_tool_geom: Pose3,
+    primitive: &Primitive,
+) -> std::result::Result<ToolShape, String> {
+    // URDF cylinders and capsules run along their z; parry's along their y.
+    let y_to_z = UnitQuat::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+    let positive = |vals: &[f64]| {
+        if vals.iter().all(|v| v.is_finite() && *v > 0.0) {
+            Ok(())
+        } else {
+            Err(format!("dimensions must be positive, got {vals:?}"))
+        }
+    };
+    let (x_tool_shape, shape) = match *primitive {
+        Primitive::Box { size_m } => {
+            positive(&size_m)?;
+            let [x, y, z] = size_m;
+            (x_tool_geom, SharedShape::cuboid(x / 2.0, y / 2.0, z / 2.0))
+        }
+        Primitive::Cylinder { radius_m, length_m } => {
+            positive(&[radius_m, length_m])?;
+            (
+                x_tool_geom * Pose3::from_parts(Point3::origin().into(), y_to_z),
+                SharedShape::cylinder(length_m / 2.0, radius_m),
+            )
+        }
+        Primitive::Capsule { radius_m, length_m } => {
+            positive(&[radius_m, length_m])?;
+            (
+                x_tool_geom * Pose3::from_parts(Point3::origin().into(), y_to_z),
+                SharedShape::capsule_y(length_m / 2.0, radius_m),
+            )
+        }
+        Primitive::Sphere { radius_m } => {
+            positive(&[radius_m])?;
+            (x_tool_geom, SharedShape::ball(radius_m))
         }
     };
     Ok(ToolShape {

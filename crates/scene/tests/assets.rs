@@ -184,11 +184,8 @@ fn mass_and_inertia_are_physical() {
 #[test]
 fn gripper_and_surfaces_load() {
     let g = GripperModel::load_default().unwrap();
-    let nominal = GripperModel::soft_bubble();
-    assert!(
-        (g.x_grasp_ft.translation.vector - nominal.x_grasp_ft.translation.vector).norm() < 1e-12
-    );
-    assert!((g.bubble.camera_depth_m - nominal.bubble.camera_depth_m).abs() < 1e-12);
+    assert!((g.x_grasp_ft.translation.vector - Vector3::new(0.0, 0.0, -0.12)).norm() < 1e-12);
+    assert!((g.bubble.camera_depth_m - 0.08).abs() < 1e-12);
     let board = Surface::load("whiteboard").unwrap();
     assert_eq!(board.extent_m, [0.86, 0.56]);
     assert!((board.normal_world - Vector3::z()).norm() < 1e-12);

@@ -7,7 +7,7 @@ mod generate_assets;
 #[test]
 fn committed_assets_match_the_generator() {
     let assets = membrane_scene::assets_dir();
-    let files = generate_assets::generate();
+    let files = generate_assets::generate().unwrap();
     assert!(files.len() >= 30);
     for (rel, bytes) in &files {
         let on_disk =

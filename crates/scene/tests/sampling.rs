@@ -169,30 +169,9 @@ fn overlapping_parts_keep_only_the_outer_surface() {
 }
 
 mod property {
-    use membrane_scene::{Split, ToolKind, ToolModel, ToolShape};
-    use membrane_sensors::math::{Point3, Pose3, Vector3};
-    use parry3d_f64::shape::SharedShape;
+    use membrane_scene::{Primitive, ToolBuilder};
+    use membrane_sensors::math::{Pose3, Vector3};
     use proptest::prelude::*;
-
-    fn one_shape_tool(shape: SharedShape, x_tool_shape: Pose3) -> ToolModel {
-        ToolModel {
-            name: "prop".into(),
-            kind: ToolKind::Pivot,
-            split: Split::Train,
-            shapes: vec![ToolShape {
-                x_tool_shape,
-                shape,
-            }],
-            mass_kg: 0.05,
-            com_tool: Point3::origin(),
-            friction_membrane: 0.5,
-            friction_environment: 0.5,
-            length_m: 0.1,
-            radius_m: 0.01,
-            marker: None,
-            points_tool: Vec::new(),
-        }
-    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(24))]
@@ -207,19 +186,26 @@ mod property {
             rot in prop::array::uniform3(-3.0f64..3.0),
             seed in any::<u64>(),
         ) {
-            let shape = match kind {
-                0 => SharedShape::ball(a),
-                1 => SharedShape::cuboid(a, b, c),
-                2 => SharedShape::cylinder(a, b),
-                _ => SharedShape::capsule_y(a, b),
+            let primitive = match kind {
+                0 => Primitive::Sphere { radius_m: a },
+                1 => Primitive::Box { size_m: [2.0 * a, 2.0 * b, 2.0 * c] },
+                2 => Primitive::Cylinder { radius_m: b, length_m: 2.0 * a },
+                _ => Primitive::Capsule { radius_m: b, length_m: 2.0 * a },
             };
             let pose = Pose3::new(Vector3::new(c, -a, b), Vector3::from(rot));
-            let tool = one_shape_tool(shape, pose);
-            let points = tool.sample_surface_points(64, seed).unwrap();
-            prop_assert_eq!(points.len(), 64);
-            for p in &points {
+            // The grasp radius is given: a shape off the axis need not cross it.
+            let tool = ToolBuilder::new("prop")
+                .shape(pose, primitive)
+                .grasp_radius_m(0.01)
+                .points(64, seed)
+                .build()
+                .unwrap();
+            prop_assert_eq!(tool.points_tool.len(), 64);
+            for p in &tool.points_tool {
                 prop_assert!(tool.distance_to_surface_m(p).0 < 1e-9);
             }
+            // The same seed gives the same points.
+            prop_assert_eq!(&tool.sample_surface_points(64, seed).unwrap(), &tool.points_tool);
         }
     }
 }

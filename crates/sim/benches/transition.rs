@@ -5,17 +5,25 @@
 #![allow(missing_docs)]
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use membrane_scene::{GripperModel, Side};
+use membrane_scene::{GripperModel, Side, ToolBuilder};
 use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
+use membrane_sim::{InHandPose, SimConfig, Surface, World};
 use std::hint::black_box;
 
 /// A marker grasped fingertips-down with `width_m`, pressed on the whiteboard.
 fn drawing_world(width_m: f64) -> World {
-    let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1).unwrap();
-    world.set_surface(Some(Surface::whiteboard(0.0)));
-    let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+    let mut world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        1,
+    )
+    .unwrap();
+    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .mass_kg(0.015)
+        .build()
+        .unwrap();
     let x =
         Pose3::translation(0.0, 0.0, 0.066) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
     world

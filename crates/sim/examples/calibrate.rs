@@ -1,13 +1,13 @@
 //! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
-use membrane_scene::{GripperModel, Side};
-use membrane_sim::{InHandPose, SimConfig, World, tools};
+use membrane_scene::{GripperModel, Side, ToolBuilder};
+use membrane_sim::{InHandPose, SimConfig, World};
 
 fn main() -> anyhow::Result<()> {
-    let mut cfg = SimConfig::soft_bubble();
+    let mut cfg = SimConfig::soft_bubble()?;
     if let Some(h) = std::env::args().nth(1) {
         cfg.membrane.grid_spacing_m = h.parse()?;
     }
-    let gripper = GripperModel::soft_bubble();
+    let gripper = GripperModel::load_default()?;
     for theta in [0.0, std::f64::consts::FRAC_PI_2] {
         println!("theta {theta}");
         for squeeze in [0.004, 0.008, 0.012] {
@@ -17,7 +17,7 @@ fn main() -> anyhow::Result<()> {
             let width = (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width;
             let t0 = std::time::Instant::now();
             world.place_tool(
-                tools::cylinder_tool("m", 0.2, r, 0.02),
+                ToolBuilder::cylinder("m", 0.2, r).mass_kg(0.02).build()?,
                 width,
                 InHandPose::new(0.0, 0.0, theta),
             );

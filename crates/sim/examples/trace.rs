@@ -1,14 +1,16 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
-use membrane_scene::GripperModel;
+use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
+use membrane_sim::{InHandPose, SimConfig, Surface, World};
 
 fn main() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {
-        let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1)?;
-        world.set_surface(Some(Surface::whiteboard(0.0)));
-        let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+        let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 1)?;
+        world.set_surface(Some(Surface::load("whiteboard")?));
+        let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()?;
         let x = Pose3::translation(0.0, 0.0, 0.066)
             * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
         world.grasp(marker, x, w0, InHandPose::default())?;

@@ -172,28 +172,54 @@ impl SimConfig {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// The built-in `soft-bubble` preset (the file `assets/config/sim/soft-bubble.toml`).
-    pub fn soft_bubble() -> Self {
-        Self::from_toml_str(SOFT_BUBBLE_TOML, "soft-bubble.toml")
-            .unwrap_or_else(|e| unreachable!("the built-in preset parses: {e}"))
+    /// The `soft-bubble` preset, `config/sim/soft-bubble.toml` under
+    /// [`membrane_scene::assets_dir`].
+    pub fn soft_bubble() -> Result<Self> {
+        Self::preset("soft-bubble")
     }
 
-    /// The built-in `gelslim` preset (the file `assets/config/sim/gelslim.toml`).
-    pub fn gelslim() -> Self {
-        Self::from_toml_str(GELSLIM_TOML, "gelslim.toml")
-            .unwrap_or_else(|e| unreachable!("the built-in preset parses: {e}"))
+    /// The `gelslim` preset, `config/sim/gelslim.toml` under [`membrane_scene::assets_dir`].
+    pub fn gelslim() -> Result<Self> {
+        Self::preset("gelslim")
     }
 
-    /// A built-in preset by name.
+    /// A preset by name: the file `config/sim/<name>.toml` under
+    /// [`membrane_scene::assets_dir`] (`MEMBRANE_ASSETS` or the repository's `assets/`).
     pub fn preset(name: &str) -> Result<Self> {
-        match name {
-            "soft-bubble" => Ok(Self::soft_bubble()),
-            "gelslim" => Ok(Self::gelslim()),
-            other => Err(Error::InvalidParameter {
-                field: "preset".to_owned(),
-                reason: format!("unknown preset {other:?}; known: soft-bubble, gelslim"),
-            }),
+        Self::preset_in(&membrane_scene::assets_dir(), name)
+    }
+
+    /// A preset by name from the assets directory `assets`: `config/sim/<name>.toml`; an
+    /// unknown name lists the presets there.
+    pub fn preset_in(assets: &Path, name: &str) -> Result<Self> {
+        let dir = assets.join("config/sim");
+        let path = dir.join(format!("{name}.toml"));
+        let valid_name = !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if valid_name && path.is_file() {
+            return Self::load(&path);
         }
+        let mut known: Vec<String> = std::fs::read_dir(&dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| {
+                let p = e.path();
+                let stem = p.file_stem()?.to_str()?.to_owned();
+                (p.extension()? == "toml").then_some(stem)
+            })
+            .collect();
+        known.sort();
+        Err(Error::InvalidParameter {
+            field: "preset".to_owned(),
+            reason: format!(
+                "unknown preset {name:?} (no {}); known: {}",
+                path.display(),
+                known.join(", ")
+            ),
+        })
     }
 
     /// Checks ranges.
@@ -316,23 +342,24 @@ impl SimConfig {
     }
 }
 
-/// The text of `assets/config/sim/soft-bubble.toml`, built in.
-pub const SOFT_BUBBLE_TOML: &str = include_str!("../../../assets/config/sim/soft-bubble.toml");
-/// The text of `assets/config/sim/gelslim.toml`, built in.
-pub const GELSLIM_TOML: &str = include_str!("../../../assets/config/sim/gelslim.toml");
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn presets_parse_and_bad_values_are_rejected() {
-        let b = SimConfig::soft_bubble();
-        let g = SimConfig::gelslim();
+        let b = SimConfig::soft_bubble().unwrap();
+        let g = SimConfig::gelslim().unwrap();
         assert!(g.membrane.tension_n_per_m > 10.0 * b.membrane.tension_n_per_m);
-        let bad = SOFT_BUBBLE_TOML.replace("tension_n_per_m = 77.0", "tension_n_per_m = -1.0");
+        let path = membrane_scene::assets_dir().join("config/sim/soft-bubble.toml");
+        let text = std::fs::read_to_string(path).unwrap();
+        let bad = text.replace("tension_n_per_m = 77.0", "tension_n_per_m = -1.0");
+        assert_ne!(bad, text);
         let err = SimConfig::from_toml_str(&bad, "bad.toml").unwrap_err();
         assert!(err.to_string().contains("tension_n_per_m"), "{err}");
-        assert!(SimConfig::preset("digit").is_err());
+        for name in ["digit", "../sim/gelslim", ""] {
+            let err = SimConfig::preset(name).unwrap_err().to_string();
+            assert!(err.contains("known: gelslim, soft-bubble"), "{err}");
+        }
     }
 }

@@ -28,6 +28,9 @@ pub enum Error {
         /// Why it cannot be done.
         reason: String,
     },
+    /// A scene description (tool, surface, gripper URDF) could not be loaded or built.
+    #[error(transparent)]
+    Scene(#[from] membrane_scene::Error),
     /// The shared world's lock was poisoned by a panic in another handle.
     #[error("the simulated world's lock is poisoned")]
     Poisoned,

@@ -179,7 +179,7 @@ pub fn support_point(tool: &ToolModel, x_frame_tool: &Pose3, dir: &Vector3) -> P
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tools::cylinder_tool;
+    use membrane_scene::ToolBuilder;
     use parry3d_f64::shape::SharedShape;
 
     #[test]
@@ -190,7 +190,10 @@ mod tests {
             SharedShape::cuboid(0.01, 0.03, 0.006),
             SharedShape::ball(0.01),
         ];
-        let mut tool = cylinder_tool("t", 0.1, 0.007, 0.02);
+        let mut tool = ToolBuilder::cylinder("t", 0.1, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let pose = Pose3::new(
             Vector3::new(0.001, 0.002, 0.03),
             Vector3::new(0.3, 0.2, 0.1),

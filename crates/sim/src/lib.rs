@@ -14,11 +14,11 @@
 //! Model, parameters and calibration: `docs/simulator.md`.
 //!
 //! ```
-//! use membrane_scene::{GripperModel, Side};
-//! use membrane_sim::{tools, InHandPose, SimConfig, World};
+//! use membrane_scene::{GripperModel, Side, ToolBuilder};
+//! use membrane_sim::{InHandPose, SimConfig, World};
 //!
-//! let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 7).unwrap();
-//! let marker = tools::cylinder_tool("marker", 0.12, 0.007, 0.015);
+//! let mut world = World::new(SimConfig::soft_bubble().unwrap(), GripperModel::load_default().unwrap(), 7).unwrap();
+//! let marker = ToolBuilder::cylinder("marker", 0.12, 0.007).mass_kg(0.015).build().unwrap();
 //! world.grasp(marker, membrane_sensors::math::Pose3::identity(), 0.03, InHandPose::default())
 //!     .unwrap();
 //! let truth = world.ground_truth();
@@ -36,7 +36,6 @@ pub mod geometry;
 pub mod mechanics;
 pub mod membrane;
 pub mod render;
-pub mod tools;
 pub mod world;
 
 pub use backend::{SimBackend, SimCamera, SimRobot, SimWrenchSensor};

@@ -315,7 +315,7 @@ pub fn tool_point_c(x: &Vector6<f64>, m_tool: Vector2<f64>) -> Vector2<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tools::cylinder_tool;
+    use membrane_scene::ToolBuilder;
 
     fn problem(tool: &ToolModel) -> SubstepProblem<'_> {
         SubstepProblem {
@@ -340,7 +340,10 @@ mod tests {
 
     #[test]
     fn torsional_slip_exactly_at_the_patch_capacity() {
-        let tool = cylinder_tool("t", 0.1, 0.007, 0.02);
+        let tool = ToolBuilder::cylinder("t", 0.1, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let p = problem(&tool);
         let cap = 0.8 * 10.0 * 0.01;
         let theta_at_cap = cap / 0.5;
@@ -363,7 +366,10 @@ mod tests {
 
     #[test]
     fn equilibrium_balances_gravity() {
-        let tool = cylinder_tool("t", 0.1, 0.007, 0.1);
+        let tool = ToolBuilder::cylinder("t", 0.1, 0.007)
+            .mass_kg(0.1)
+            .build()
+            .unwrap();
         let mut p = problem(&tool);
         p.weight_c = Vector2::new(0.0, -0.981);
         let (x, ok) = p.solve(Vector6::zeros(), 1e-9, 40);

@@ -116,49 +116,39 @@ impl InkMask {
     }
 }
 
-/// A planar environment surface: a rectangle in its own x-y plane, normal +z.
+/// An environment surface as the simulator sees it: the scene's surface (loaded from its URDF,
+/// the only description of it) and the ink a marker left on it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Surface {
-    /// Name (`whiteboard`, `table`).
-    pub name: String,
-    /// Pose of the surface frame (origin at the centre, z out of the surface) in the world.
-    pub x_world_surface: Pose3,
-    /// Size along the surface's x and y, metres.
-    pub size_m: [f64; 2],
-    /// The ink a marker left (1 px/mm).
+    /// The surface: frame (origin at the centre of the top face, z out of it), extent along
+    /// the frame's x and y, friction.
+    pub scene: membrane_scene::Surface,
+    /// The ink a marker left (1 px/mm, columns along the surface's x).
     pub ink: InkMask,
 }
 
 impl Surface {
-    /// A surface with an empty 1 px/mm ink mask.
-    pub fn new(name: &str, x_world_surface: Pose3, size_m: [f64; 2]) -> Self {
-        Self {
-            name: name.to_owned(),
-            x_world_surface,
-            size_m,
-            ink: InkMask::new(size_m, 0.001),
-        }
+    /// The simulator's view of a surface of the scene, with an empty 1 px/mm ink mask.
+    pub fn from_scene(scene: membrane_scene::Surface) -> Self {
+        let ink = InkMask::new(scene.extent_m, 0.001);
+        Self { scene, ink }
     }
 
-    /// The simulator's view of a surface described by the scene (loaded from its URDF), with an
-    /// empty ink mask. The environment friction comes from the tool
-    /// (`ToolModel::friction_environment`), not from the surface.
-    pub fn from_scene(surface: &membrane_scene::Surface) -> Self {
-        Self::new(&surface.name, surface.x_world_surface, surface.extent_m)
+    /// Loads a shipped surface by name (`whiteboard`, `table`), see
+    /// [`membrane_scene::Surface::load`].
+    pub fn load(name: &str) -> Result<Self> {
+        Ok(Self::from_scene(membrane_scene::Surface::load(name)?))
     }
 
-    /// The paper's whiteboard, 0.56 x 0.86 m, lying at height `z_m` in the world.
-    pub fn whiteboard(z_m: f64) -> Self {
-        Self::new(
-            "whiteboard",
-            Pose3::translation(0.0, 0.0, z_m),
-            [0.56, 0.86],
-        )
+    /// Pose of the surface frame in the world.
+    pub fn x_world_surface(&self) -> &Pose3 {
+        &self.scene.x_world_surface
     }
 
-    /// A table top, 1 x 1 m, at height `z_m`.
-    pub fn table(z_m: f64) -> Self {
-        Self::new("table", Pose3::translation(0.0, 0.0, z_m), [1.0, 1.0])
+    /// Coulomb friction between this surface and a tool (the scene's combination rule,
+    /// [`membrane_scene::Surface::friction_with`]).
+    pub fn friction_with(&self, tool: &ToolModel) -> f64 {
+        self.scene.friction_with(tool)
     }
 }
 
@@ -433,8 +423,8 @@ impl World {
         let (Some(held), Some(surface)) = (&self.held, &self.surface) else {
             return Err(state_error("the tool dropped while settling"));
         };
-        let normal_w = surface.x_world_surface.rotation * Vector3::z();
-        let origin_w = surface.x_world_surface.translation.vector;
+        let normal_w = surface.x_world_surface().rotation * Vector3::z();
+        let origin_w = surface.x_world_surface().translation.vector;
         let x_world_tool = self.x_world_grasp() * held.q.to_pose();
         let lowest_m = held
             .tool
@@ -595,10 +585,10 @@ impl World {
         let rot_cw = cmd.rotation.inverse();
         let g_c = rot_cw * Vector3::new(0.0, 0.0, -tool.mass_kg * GRAVITY_M_PER_S2);
         let plane = self.surface.as_ref().map(|s| {
-            let n_w = s.x_world_surface.rotation * Vector3::z();
+            let n_w = s.x_world_surface().rotation * Vector3::z();
             let n_c = rot_cw * n_w;
             let o_c =
-                cmd.inverse_transform_point(&Point3::from(s.x_world_surface.translation.vector));
+                cmd.inverse_transform_point(&Point3::from(s.x_world_surface().translation.vector));
             let n2 = Vector2::new(n_c.y, n_c.z);
             let n2 = if n2.norm() > 1e-9 {
                 n2.normalize()
@@ -620,7 +610,11 @@ impl World {
             grip_n: grip,
             r_eff_m: r_eff,
             mu_membrane: mu,
-            mu_env: tool.friction_environment,
+            // Without a surface there is no environment contact; the value is unused.
+            mu_env: self
+                .surface
+                .as_ref()
+                .map_or(tool.friction_environment, |s| s.friction_with(tool)),
             k_shear,
             k_torsion,
             k_robot: [
@@ -703,7 +697,7 @@ impl World {
         };
         let threshold = self.config.environment.ink_force_threshold_n;
         let tip_w = x_world_grasp * held.q.to_pose() * tip.tip_tool;
-        let tip_s = surface.x_world_surface.inverse_transform_point(&tip_w);
+        let tip_s = surface.x_world_surface().inverse_transform_point(&tip_w);
         let touching = held.forces.env_normal_n > threshold && tip_s.z < 1e-3;
         if !touching {
             held.last_ink = None;

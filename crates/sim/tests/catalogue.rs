@@ -13,7 +13,7 @@ fn every_catalogue_tool_can_be_grasped_held_and_rendered() {
     let down =
         Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
     for tool in catalogue.tools() {
-        let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), 3).unwrap();
+        let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 3).unwrap();
         let width = 0.035;
         world
             .grasp(tool.clone(), down, width, InHandPose::default())
@@ -37,23 +37,4 @@ fn every_catalogue_tool_can_be_grasped_held_and_rendered() {
             assert!(tool.marker.is_some(), "{}", tool.name);
         }
     }
-}
-
-#[test]
-fn scene_surfaces_convert_to_sim_surfaces() {
-    for name in ["whiteboard", "table"] {
-        let scene = membrane_scene::Surface::load(name).unwrap();
-        let sim = membrane_sim::Surface::from_scene(&scene);
-        assert_eq!(sim.name, scene.name);
-        assert_eq!(sim.size_m, scene.extent_m);
-        // The sim's plane is its frame's z = 0 with normal +z, the scene's likewise.
-        let normal = sim.x_world_surface.rotation * Vector3::z();
-        assert!((normal - scene.normal_world).norm() < 1e-12);
-        let p = sim.x_world_surface.translation.vector.into();
-        assert!(scene.height_m(&p).abs() < 1e-12);
-    }
-    let board = membrane_scene::Surface::load("whiteboard").unwrap();
-    let mut extent = board.extent_m;
-    extent.sort_by(f64::total_cmp);
-    assert_eq!(extent, [0.56, 0.86]);
 }

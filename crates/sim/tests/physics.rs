@@ -1,19 +1,24 @@
 //! Physics checks of the simulator (issue 3, "Done when").
 
-use membrane_scene::{GripperModel, Side};
+use membrane_scene::{GripperModel, Side, ToolBuilder};
 use membrane_sensors::math::{Pose3, Vector3};
 use membrane_sensors::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{InHandPose, SimBackend, SimConfig, Surface, World, tools};
+use membrane_sim::{InHandPose, SimBackend, SimConfig, Surface, World};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
-    World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), seed).unwrap()
+    World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        seed,
+    )
+    .unwrap()
 }
 
 /// Commanded width that squeezes a tool of radius `r` by `squeeze` per bubble.
 fn width_for_squeeze(r: f64, squeeze: f64) -> f64 {
-    let g = GripperModel::soft_bubble();
+    let g = GripperModel::load_default().unwrap();
     (2.0 * r - 2.0 * squeeze - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
 }
 
@@ -31,7 +36,10 @@ fn calibration_table_of_simulator_md() {
     ];
     for (squeeze, bulge, grip, gas, patch) in reference {
         let mut world = bubble_world(1);
-        let tool = tools::cylinder_tool("marker", 0.2, 0.007, 0.02);
+        let tool = ToolBuilder::cylinder("marker", 0.2, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let s = world.place_tool(
             tool,
             width_for_squeeze(0.007, squeeze),
@@ -50,7 +58,10 @@ fn calibration_table_of_simulator_md() {
 fn no_penetration_and_imprint_matches_squeeze() {
     for squeeze in [0.004, 0.010] {
         let mut world = bubble_world(2);
-        let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+        let tool = ToolBuilder::cylinder("marker", 0.14, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let stats = world.place_tool(
             tool,
             width_for_squeeze(0.007, squeeze),
@@ -102,8 +113,11 @@ fn undeformed_rendering_is_the_rest_shape() {
 #[test]
 fn force_balance_at_equilibrium() {
     let mut world = bubble_world(4);
-    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
-    world.set_surface(Some(Surface::table(0.0)));
+    let tool = ToolBuilder::capsule("probe", 0.14, 0.007)
+        .mass_kg(0.05)
+        .build()
+        .unwrap();
+    world.set_surface(Some(Surface::load("table").unwrap()));
     world
         .grasp(
             tool,
@@ -151,7 +165,10 @@ fn force_balance_at_equilibrium() {
 #[test]
 fn press_onto_surface_reaches_the_force_from_just_above() {
     let mut world = bubble_world(6);
-    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
+    let tool = ToolBuilder::capsule("probe", 0.14, 0.007)
+        .mass_kg(0.05)
+        .build()
+        .unwrap();
     // Without a tool or a surface it refuses.
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
     world
@@ -163,7 +180,7 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
         )
         .unwrap();
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
-    world.set_surface(Some(Surface::table(0.0)));
+    world.set_surface(Some(Surface::load("table").unwrap()));
     let force = world.press_onto_surface(3.0, 0.001, 0.001, 25).unwrap();
     let gt = world.ground_truth();
     assert!(!gt.dropped);
@@ -182,13 +199,16 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
 
 /// A tool held horizontally whose weight twists it about the grasp axis.
 fn twist_world(mass_factor: f64) -> (World, f64) {
-    let mut cfg = SimConfig::soft_bubble();
+    let mut cfg = SimConfig::soft_bubble().unwrap();
     cfg.grasp.torsion_at_slip_rad = 0.05;
-    let mut world = World::new(cfg, GripperModel::soft_bubble(), 5).unwrap();
+    let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 5).unwrap();
     let lever = 0.05;
     // Grasp z horizontal (world -y), grasp y up.
     let x = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * FRAC_PI_2);
-    let probe = tools::cylinder_tool("probe", 0.14, 0.007, 0.01);
+    let probe = ToolBuilder::cylinder("probe", 0.14, 0.007)
+        .mass_kg(0.01)
+        .build()
+        .unwrap();
     let stats = world.place_tool(probe, 0.03, InHandPose::new(0.0, 0.0, 0.0));
     let grip: f64 = stats.iter().map(|s| s.grip_n).sum();
     let r_eff: f64 = stats
@@ -198,7 +218,10 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
         / grip;
     let capacity = 0.8 * grip * r_eff;
     let mass = mass_factor * capacity / (9.81 * lever);
-    let mut tool = tools::cylinder_tool("probe", 0.14, 0.007, mass);
+    let mut tool = ToolBuilder::cylinder("probe", 0.14, 0.007)
+        .mass_kg(mass)
+        .build()
+        .unwrap();
     tool.com_tool = membrane_sensors::math::Point3::new(0.0, 0.0, lever);
     world
         .grasp(tool, x, 0.03, InHandPose::new(0.0, 0.0, 0.0))
@@ -236,7 +259,10 @@ fn torsional_slip_exactly_above_the_patch_capacity() {
 #[test]
 fn tool_drops_when_the_grip_is_lost() {
     let mut world = bubble_world(6);
-    let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+    let tool = ToolBuilder::cylinder("marker", 0.14, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
     world
         .grasp(
             tool.clone(),
@@ -267,7 +293,10 @@ fn tool_drops_when_the_grip_is_lost() {
     assert!(world.dropped());
     // Too wide to touch the tool at all is an error, not a grasp.
     let err = world.grasp(
-        tools::cylinder_tool("thin", 0.1, 0.002, 0.01),
+        ToolBuilder::cylinder("thin", 0.1, 0.002)
+            .mass_kg(0.01)
+            .build()
+            .unwrap(),
         Pose3::identity(),
         0.0,
         InHandPose::default(),
@@ -279,8 +308,11 @@ fn tool_drops_when_the_grip_is_lost() {
 fn same_seed_same_run_and_backend_handles() {
     let run_once = |seed: u64| {
         let mut world = bubble_world(seed);
-        world.set_surface(Some(Surface::whiteboard(0.0)));
-        let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+        world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+        let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()
+            .unwrap();
         world
             .grasp(
                 marker,

@@ -3,71 +3,32 @@
 
 use membrane_observation::ObservationModel;
 use membrane_observation::synthetic::render_deformation;
-use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
+use membrane_scene::{GripperModel, Side, ToolBuilder, ToolModel};
 use membrane_sensors::DeformationMap;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
-use parry3d_f64::shape::SharedShape;
+use membrane_sensors::math::Pose3;
 
-/// parry's cylinders, capsules and cones run along their local y; this turns y onto tool z.
-pub fn y_to_z() -> Pose3 {
-    Pose3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2)
-}
-
-pub fn tool(name: &str, shapes: Vec<ToolShape>, radius_m: f64) -> ToolModel {
-    ToolModel {
-        name: name.to_owned(),
-        kind: ToolKind::Pivot,
-        split: Split::Train,
-        shapes,
-        mass_kg: 0.05,
-        com_tool: Point3::origin(),
-        friction_membrane: 0.8,
-        friction_environment: 0.4,
-        length_m: 0.12,
-        radius_m,
-        marker: None,
-        points_tool: Vec::new(),
-    }
-}
-
+/// A 120 mm pivoting rod of radius `radius_m`.
 pub fn cylinder(radius_m: f64) -> ToolModel {
-    tool(
-        "cylinder",
-        vec![ToolShape {
-            x_tool_shape: y_to_z(),
-            shape: SharedShape::cylinder(0.06, radius_m),
-        }],
-        radius_m,
-    )
+    ToolBuilder::cylinder("cylinder", 0.12, radius_m)
+        .mass_kg(0.05)
+        .build()
+        .unwrap()
 }
 
+/// A 120 mm bar, 16 mm across the grasp axis and `2 half_y_m` along grasp y.
 pub fn boxed(half_y_m: f64) -> ToolModel {
-    tool(
-        "box",
-        vec![ToolShape {
-            x_tool_shape: Pose3::identity(),
-            shape: SharedShape::cuboid(0.008, half_y_m, 0.06),
-        }],
-        0.008,
-    )
+    ToolBuilder::cuboid("box", [0.016, 2.0 * half_y_m, 0.12])
+        .mass_kg(0.05)
+        .build()
+        .unwrap()
 }
 
-/// A cylinder body with a cone tip, the working end at +z.
+/// A 140 mm marker of radius 7.5 mm, its tip 20 mm beyond the body at +z (z = 70 mm).
 pub fn marker() -> ToolModel {
-    tool(
-        "marker",
-        vec![
-            ToolShape {
-                x_tool_shape: y_to_z(),
-                shape: SharedShape::cylinder(0.05, 0.0075),
-            },
-            ToolShape {
-                x_tool_shape: Pose3::translation(0.0, 0.0, 0.06) * y_to_z(),
-                shape: SharedShape::cone(0.01, 0.0075),
-            },
-        ],
-        0.0075,
-    )
+    ToolBuilder::marker("marker", 0.14, 0.0075, 0.02)
+        .mass_kg(0.05)
+        .build()
+        .unwrap()
 }
 
 pub fn render(

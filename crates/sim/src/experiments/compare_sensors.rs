@@ -15,9 +15,8 @@
 
 use crate::config::SimConfig;
 use crate::error::Result;
-use crate::tools::capsule_tool;
 use crate::world::{InHandPose, Surface, World};
-use membrane_scene::{GripperModel, Side};
+use membrane_scene::{GripperModel, Side, ToolBuilder};
 use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -180,23 +179,25 @@ impl CompareReport {
 /// Runs both presets.
 pub fn run(config: &CompareConfig) -> Result<CompareReport> {
     Ok(CompareReport {
-        soft_bubble: run_sensor(&SimConfig::soft_bubble(), config)?,
-        gelslim: run_sensor(&SimConfig::gelslim(), config)?,
+        soft_bubble: run_sensor(&SimConfig::soft_bubble()?, config)?,
+        gelslim: run_sensor(&SimConfig::gelslim()?, config)?,
     })
 }
 
 /// The probe, its grasp and the table, with the probe's end just above the table.
 fn setup(preset: &SimConfig, config: &CompareConfig) -> Result<World> {
-    let mut world = World::new(preset.clone(), GripperModel::soft_bubble(), config.seed)?;
+    let mut world = World::new(preset.clone(), GripperModel::load_default()?, config.seed)?;
     let length = 0.14;
-    let mut tool = capsule_tool("probe", length, 0.007, 0.03);
-    tool.friction_environment = 0.5;
+    let tool = ToolBuilder::capsule("probe", length, 0.007)
+        .mass_kg(0.03)
+        .friction_environment(0.5)
+        .build()?;
     let q = InHandPose::new(0.0, config.lever_m - 0.5 * length, 0.0);
     // Fingertips down: grasp z along world -z.
     let height = config.lever_m + 0.0005;
     let x_world_grasp =
         Pose3::translation(0.0, 0.0, height) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
-    world.set_surface(Some(Surface::table(0.0)));
+    world.set_surface(Some(Surface::load("table")?));
     world.grasp(tool, x_world_grasp, config.width_m, q)?;
     world.execute(GripperAction::new(config.width_m, 0.0, 0.0, 0.0))?;
     // Approach until the table pushes back.
