@@ -1,13 +1,14 @@
 //! Every shipped URDF passes `check_urdf` (urdfdom) and loads in Python's `yourdfpy` with its
 //! meshes, and those tools see the same geometry and camera frames as this crate.
 //!
-//! The programs are installed by `.ci/setup`; where one is absent locally the test says so on
-//! stderr and checks nothing else.
+//! The tools are installed by `.ci/setup`; the tests run with `MEMBRANE_INTEROP=1` (see
+//! `membrane_test_support::interop`) and say they were skipped otherwise.
 
 use std::path::PathBuf;
 use std::process::Command;
 
 use membrane_scene::{Catalogue, GripperModel, Side};
+use membrane_test_support::{Tool, interop};
 
 fn urdf_files() -> Vec<PathBuf> {
     let root = membrane_scene::assets_dir().join("urdf");
@@ -27,17 +28,13 @@ fn urdf_files() -> Vec<PathBuf> {
     out
 }
 
-fn available(program: &str, arg: &str) -> bool {
-    let ok = Command::new(program).arg(arg).output().is_ok();
-    if !ok {
-        eprintln!("skipping: {program} is not installed here (.ci/setup installs it)");
-    }
-    ok
-}
-
 #[test]
 fn every_urdf_passes_check_urdf() {
-    if !available("check_urdf", "--help") {
+    let check_urdf = Tool::Program {
+        name: "check_urdf",
+        probe_arg: "--help",
+    };
+    if !interop("every_urdf_passes_check_urdf", &[check_urdf]).unwrap() {
         return;
     }
     let files = urdf_files();
@@ -72,15 +69,8 @@ for f in sys.argv[2:]:
 
 #[test]
 fn every_urdf_loads_in_yourdfpy_with_the_same_geometry() {
-    if !available("python3", "--version") {
-        return;
-    }
-    let probe = Command::new("python3")
-        .args(["-c", "import yourdfpy"])
-        .output()
-        .unwrap();
-    if !probe.status.success() {
-        eprintln!("skipping: python3 has no yourdfpy here (.ci/setup installs it)");
+    let test = "every_urdf_loads_in_yourdfpy_with_the_same_geometry";
+    if !interop(test, &[Tool::PythonModule("yourdfpy")]).unwrap() {
         return;
     }
     let gripper = GripperModel::load_default().unwrap();

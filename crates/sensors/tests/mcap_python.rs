@@ -1,9 +1,11 @@
 //! Interop: Python's `mcap` package (installed by `.ci/setup`) reads every channel we write.
+//! Runs with `MEMBRANE_INTEROP=1` (see `membrane_test_support::interop`).
 
 use membrane_sensors::math::{Point3, Pose3, Vector3};
 use membrane_sensors::record::schema::JsonSchema;
 use membrane_sensors::record::{Recorder, RecorderOptions};
 use membrane_sensors::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
+use membrane_test_support::{Tool, interop};
 use std::process::Command;
 
 const SCRIPT: &str = r#"
@@ -46,6 +48,9 @@ const LABEL: JsonSchema = JsonSchema {
 
 #[test]
 fn python_mcap_reads_every_channel() {
+    if !interop("python_mcap_reads_every_channel", &[Tool::PythonModule("mcap")]).unwrap() {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("interop.mcap");
     let options = RecorderOptions {
@@ -85,11 +90,11 @@ fn python_mcap_reads_every_channel() {
         .arg(SCRIPT)
         .arg(&path)
         .output()
-        .expect("python3 must be installed (see .ci/setup)");
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
-        "python mcap failed (run .ci/setup to install it):\n{}{stdout}",
+        "python mcap failed:\n{}{stdout}",
         String::from_utf8_lossy(&out.stderr)
     );
     let expected = "\

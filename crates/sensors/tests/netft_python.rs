@@ -1,5 +1,5 @@
 //! Interop: the Python `NetFT` package (PyPI `netft==2.0.1`, installed by `.ci/setup`) reads
-//! the emulator's counts.
+//! the emulator's counts. Runs with `MEMBRANE_INTEROP=1` (see `membrane_test_support::interop`).
 //!
 //! The package always talks to port 49152; the script re-connects its UDP socket to the
 //! emulator's ephemeral port so that tests can run in parallel.
@@ -7,6 +7,7 @@
 use membrane_sensors::Wrench;
 use membrane_sensors::math::Vector3;
 use membrane_sensors::netft::{EmulatorConfig, NetFtEmulator, WrenchSource};
+use membrane_test_support::{Tool, interop};
 use std::process::Command;
 
 const SCRIPT: &str = r#"
@@ -29,6 +30,12 @@ print(json.dumps({"one": one, "tare": tare, "tared": tared, "many": many}))
 
 #[test]
 fn python_netft_reads_the_emulators_counts() -> anyhow::Result<()> {
+    if !interop(
+        "python_netft_reads_the_emulators_counts",
+        &[Tool::PythonModule("NetFT")],
+    )? {
+        return Ok(());
+    }
     let wrench = Wrench::new(
         Vector3::new(1.5, -2.25, 3.0),
         Vector3::new(0.125, -0.25, 0.5),
@@ -42,7 +49,7 @@ fn python_netft_reads_the_emulators_counts() -> anyhow::Result<()> {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success(),
-        "python3 failed (is NetFT installed? run .ci/setup): {stderr}"
+        "python3 failed: {stderr}"
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let counts = [
