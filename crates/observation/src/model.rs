@@ -15,8 +15,9 @@ use membrane_sensors::math::{
 };
 use membrane_sensors::state::{CROP_HEIGHT, CROP_WIDTH};
 use membrane_sensors::{CameraInfo, Wrench};
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_xoshiro::SplitMix64;
 use rayon::prelude::*;
 use std::sync::Mutex;
 
@@ -114,15 +115,11 @@ impl std::fmt::Debug for ObservationModel {
     }
 }
 
-/// The seed of item `index` of a batch with seed `base_seed` (splitmix64 of both).
+/// The seed of item `index` of a batch with seed `base_seed`: the first output of a SplitMix64
+/// seeded with `base_seed` mixed with the first output of one seeded with `index`.
 pub fn item_seed(base_seed: u64, index: usize) -> u64 {
-    fn mix(mut z: u64) -> u64 {
-        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    mix(base_seed ^ mix(index as u64))
+    let first = |seed: u64| SplitMix64::seed_from_u64(seed).next_u64();
+    first(base_seed ^ first(index as u64))
 }
 
 fn finite_pose(p: &Pose3) -> bool {
@@ -393,5 +390,19 @@ impl ObservationModel {
             .for_each(|(i, (o, input))| {
                 *o = self.estimate(input, item_seed(base_seed, i));
             });
+    }
+}
+
+#[cfg(test)]
+mod seed_tests {
+    use super::item_seed;
+
+    #[test]
+    fn item_seeds_are_splitmix64_of_seed_and_index() {
+        // splitmix64's reference outputs (the first for seed 0 is 0xe220a8397b1dcdaf); the
+        // batch results, recorded in tests and docs, depend on these values.
+        assert_eq!(item_seed(0, 0), 0xa706_dd2f_4d19_7e6f);
+        assert_eq!(item_seed(42, 7), 0x6eab_8625_df26_8fbc);
+        assert_ne!(item_seed(42, 7), item_seed(42, 8));
     }
 }

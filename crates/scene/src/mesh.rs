@@ -1,8 +1,11 @@
 //! Triangle meshes: reading and writing Wavefront OBJ and STL (binary and ASCII).
 //!
-//! Only geometry is read: OBJ `v` and `f` records (polygons are fanned into triangles, `v/vt/vn`
-//! indices and negative indices accepted, everything else ignored) and STL facets. Vertices are
-//! in the file's units; the URDF `scale` attribute converts them.
+//! Only geometry is read: OBJ through `tobj` (every object, polygons fanned into triangles,
+//! materials ignored) and STL through `stl_io` (binary or ASCII, vertices welded). On top of
+//! the readers this module checks what the simulator and the observation model rely on: finite
+//! vertices, at least one triangle, and for collision meshes ([`Mesh::check_closed_outward`]) a
+//! closed surface wound outward. Vertices are in the file's units; the URDF `scale` attribute
+//! converts them.
 
 use std::path::Path;
 
@@ -50,129 +53,125 @@ impl Mesh {
         Ok(mesh)
     }
 
+    /// OBJ through `tobj`: every object and group, polygons fanned into triangles.
     fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let text = std::str::from_utf8(bytes).map_err(|_| load_err(path, "obj is not utf-8"))?;
+        let options = tobj::LoadOptions {
+            triangulate: true,
+            ..tobj::LoadOptions::default()
+        };
+        // Geometry only: material libraries are not read.
+        let no_materials = |_: &Path| Err(tobj::LoadError::OpenFileFailed);
+        let (models, _) =
+            tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &options, no_materials)
+                .map_err(|e| load_err(path, format!("bad obj: {e}")))?;
         let mut vertices = Vec::new();
         let mut triangles = Vec::new();
-        for (i, line) in text.lines().enumerate() {
-            let lineno = i + 1;
-            let mut it = line.split_whitespace();
-            match it.next() {
-                Some("v") => {
-                    let c: Vec<f64> = it
-                        .take(3)
-                        .map(str::parse::<f64>)
-                        .collect::<std::result::Result<_, _>>()
-                        .map_err(|_| load_err(path, format!("line {lineno}: bad vertex")))?;
-                    if c.len() != 3 || c.iter().any(|v| !v.is_finite()) {
-                        return Err(load_err(path, format!("line {lineno}: bad vertex")));
-                    }
-                    vertices.push(Point3::new(c[0], c[1], c[2]));
+        for model in &models {
+            let mesh = &model.mesh;
+            let offset = u32::try_from(vertices.len())
+                .map_err(|_| load_err(path, "more than 2^32 vertices"))?;
+            for p in mesh.positions.chunks_exact(3) {
+                vertices.push(Point3::new(p[0], p[1], p[2]));
+            }
+            let n = mesh.positions.len() / 3;
+            for t in mesh.indices.chunks_exact(3) {
+                if t.iter().any(|&i| i as usize >= n) {
+                    return Err(load_err(
+                        path,
+                        format!("object {:?}: face index out of range", model.name),
+                    ));
                 }
-                Some("f") => {
-                    let mut idx = Vec::new();
-                    for tok in it {
-                        let first = tok.split('/').next().unwrap_or("");
-                        let k: i64 = first.parse().map_err(|_| {
-                            load_err(path, format!("line {lineno}: bad face index {tok:?}"))
-                        })?;
-                        let n = vertices.len() as i64;
-                        let k0 = if k < 0 { n + k } else { k - 1 };
-                        if k == 0 || k0 < 0 || k0 >= n {
-                            return Err(load_err(
-                                path,
-                                format!("line {lineno}: face index {k} out of range 1..={n}"),
-                            ));
-                        }
-                        idx.push(k0 as u32);
-                    }
-                    if idx.len() < 3 {
-                        return Err(load_err(
-                            path,
-                            format!("line {lineno}: face with fewer than 3 vertices"),
-                        ));
-                    }
-                    for w in 1..idx.len() - 1 {
-                        triangles.push([idx[0], idx[w], idx[w + 1]]);
-                    }
-                }
-                _ => {}
+                triangles.push([offset + t[0], offset + t[1], offset + t[2]]);
             }
         }
-        Ok(Self {
-            vertices,
-            triangles,
-        })
+        Self::checked(path, vertices, triangles)
     }
 
+    /// STL (binary or ASCII) through `stl_io`, vertices welded by their exact coordinates.
     fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Self> {
-        // A binary STL's size is fixed by its triangle count; ASCII files start with "solid"
-        // but so do some binary ones, hence the size test first.
-        if bytes.len() >= 84 {
+        // A binary STL's size is fixed by its triangle count; ASCII files start with "solid".
+        let binary_size_ok = bytes.len() >= 84 && {
             let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
-            if n.checked_mul(50).and_then(|b| b.checked_add(84)) == Some(bytes.len()) {
-                return Ok(Self::parse_stl_binary(bytes, n));
-            }
+            n.checked_mul(50).and_then(|b| b.checked_add(84)) == Some(bytes.len())
+        };
+        if !binary_size_ok && !bytes.starts_with(b"solid") {
+            return Err(load_err(
+                path,
+                "not an stl file (binary size does not match its triangle count, no ascii header)",
+            ));
         }
-        if bytes.starts_with(b"solid") {
-            return Self::parse_stl_ascii(path, bytes);
-        }
-        Err(load_err(
-            path,
-            "not an stl file (binary size does not match its triangle count, no ascii header)",
-        ))
-    }
-
-    fn parse_stl_binary(bytes: &[u8], n: usize) -> Self {
-        let f = |o: usize| f32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
-        let mut vertices = Vec::with_capacity(3 * n);
-        let mut triangles = Vec::with_capacity(n);
-        for t in 0..n {
-            let base = 84 + 50 * t + 12;
-            for k in 0..3 {
-                let o = base + 12 * k;
-                vertices.push(Point3::new(
-                    f64::from(f(o)),
-                    f64::from(f(o + 4)),
-                    f64::from(f(o + 8)),
-                ));
-            }
-            let i = (3 * t) as u32;
-            triangles.push([i, i + 1, i + 2]);
-        }
-        Self {
-            vertices,
-            triangles,
-        }
-    }
-
-    fn parse_stl_ascii(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let text = std::str::from_utf8(bytes).map_err(|_| load_err(path, "stl is not utf-8"))?;
-        let mut vertices = Vec::new();
-        for (i, line) in text.lines().enumerate() {
-            let mut it = line.split_whitespace();
-            if it.next() == Some("vertex") {
-                let c: Vec<f64> = it
-                    .take(3)
-                    .map(str::parse::<f64>)
-                    .collect::<std::result::Result<_, _>>()
-                    .map_err(|_| load_err(path, format!("line {}: bad vertex", i + 1)))?;
-                if c.len() != 3 || c.iter().any(|v| !v.is_finite()) {
-                    return Err(load_err(path, format!("line {}: bad vertex", i + 1)));
-                }
-                vertices.push(Point3::new(c[0], c[1], c[2]));
-            }
-        }
-        if vertices.len() % 3 != 0 {
-            return Err(load_err(path, "vertex count is not a multiple of 3"));
-        }
-        let triangles = (0..vertices.len() as u32 / 3)
-            .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+        let mesh = stl_io::read_stl(&mut std::io::Cursor::new(bytes))
+            .map_err(|e| load_err(path, format!("not a readable stl file: {e}")))?;
+        let vertices = mesh
+            .vertices
+            .iter()
+            .map(|v| Point3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])))
             .collect();
+        let triangles = mesh
+            .faces
+            .iter()
+            .map(|f| f.vertices.map(|i| i as u32))
+            .collect();
+        Self::checked(path, vertices, triangles)
+    }
+
+    /// The parsed mesh, if its vertices are finite.
+    fn checked(path: &Path, vertices: Vec<Point3>, triangles: Vec<[u32; 3]>) -> Result<Self> {
+        if let Some(i) = vertices
+            .iter()
+            .position(|v| !v.coords.iter().all(|c| c.is_finite()))
+        {
+            return Err(load_err(
+                path,
+                format!("vertex {} is not finite: {}", i + 1, vertices[i]),
+            ));
+        }
         Ok(Self {
             vertices,
             triangles,
         })
+    }
+
+    /// Checks that the mesh is closed and wound outward: with vertices welded by their exact
+    /// coordinates every edge is shared by exactly two triangles that run along it in opposite
+    /// directions, and the enclosed (signed) volume is positive. The error says what is wrong.
+    pub fn check_closed_outward(&self) -> std::result::Result<(), String> {
+        use std::collections::HashMap;
+        let mut welded: HashMap<[u64; 3], u32> = HashMap::new();
+        let ids: Vec<u32> = self
+            .vertices
+            .iter()
+            .map(|v| {
+                let key = [v.x, v.y, v.z].map(|c| (c + 0.0).to_bits());
+                let next = welded.len() as u32;
+                *welded.entry(key).or_insert(next)
+            })
+            .collect();
+        let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| ids[i as usize]);
+            for e in [(a, b), (b, c), (c, a)] {
+                *edges.entry(e).or_insert(0) += 1;
+            }
+        }
+        for (&(a, b), &n) in &edges {
+            if n != 1 || edges.get(&(b, a)) != Some(&1) {
+                let reason = if n > 1 {
+                    "is run along the same way by two triangles (inconsistent winding)"
+                } else {
+                    "has no neighbour on its other side (the mesh is open)"
+                };
+                return Err(format!("an edge {reason}"));
+            }
+        }
+        let volume = self.signed_volume();
+        if volume.is_nan() || volume <= 0.0 {
+            return Err(format!(
+                "the triangles face inward (counter-clockwise seen from outside is outward); the \
+                 signed volume is {volume:e}"
+            ));
+        }
+        Ok(())
     }
 
     /// Multiplies every vertex coordinate by `scale` (per axis).
@@ -272,11 +271,19 @@ mod tests {
         let m = tetra();
         let obj = dir.path().join("t.obj");
         std::fs::write(&obj, m.to_obj("tetra")).unwrap();
-        assert_eq!(Mesh::read(&obj).unwrap(), m);
+        // The same triangles, corner by corner (the reader may number the vertices anew).
+        let corners = |m: &Mesh| -> Vec<[Point3; 3]> {
+            m.triangles
+                .iter()
+                .map(|t| t.map(|i| m.vertices[i as usize]))
+                .collect()
+        };
+        assert_eq!(corners(&Mesh::read(&obj).unwrap()), corners(&m));
         let stl = dir.path().join("t.STL");
         std::fs::write(&stl, m.to_stl_binary("tetra")).unwrap();
         let back = Mesh::read(&stl).unwrap();
-        assert_eq!(back.triangles.len(), 4);
+        assert_eq!(corners(&back), corners(&m));
+        assert_eq!(back.vertices.len(), 4, "welded");
         assert!((back.area() - m.area()).abs() < 1e-6);
         let ascii = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n\
                      vertex 0 1 0\nendloop\nendfacet\nendsolid t\n";
@@ -286,16 +293,60 @@ mod tests {
     }
 
     #[test]
-    fn bad_meshes_name_the_file_and_line() {
+    fn closed_outward_meshes_pass_and_others_say_why() {
+        assert_eq!(tetra().check_closed_outward(), Ok(()));
+        let mut open = tetra();
+        open.triangles.pop();
+        assert!(open.check_closed_outward().unwrap_err().contains("open"));
+        let mut flipped = tetra();
+        flipped.triangles[0].swap(1, 2);
+        assert!(
+            flipped
+                .check_closed_outward()
+                .unwrap_err()
+                .contains("winding")
+        );
+        let mut inward = tetra();
+        inward.triangles.iter_mut().for_each(|t| t.swap(1, 2));
+        assert!(
+            inward
+                .check_closed_outward()
+                .unwrap_err()
+                .contains("inward")
+        );
+        // Split vertices at the same place (as in an STL soup) are welded.
+        let mut soup = tetra();
+        soup.vertices = soup
+            .triangles
+            .iter()
+            .flat_map(|t| t.map(|i| soup.vertices[i as usize]))
+            .collect();
+        soup.triangles = (0..4).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+        assert_eq!(soup.check_closed_outward(), Ok(()));
+    }
+
+    #[test]
+    fn bad_meshes_name_the_file_and_the_fault() {
         let dir = tempfile::tempdir().unwrap();
         let obj = dir.path().join("bad.obj");
         std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nf 1 2 7\n").unwrap();
         let e = Mesh::read(&obj).unwrap_err().to_string();
-        assert!(e.contains("bad.obj") && e.contains("line 3"), "{e}");
+        assert!(e.contains("bad.obj") && e.contains("out of bounds"), "{e}");
+        std::fs::write(&obj, "v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n").unwrap();
+        let e = Mesh::read(&obj).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.obj") && e.contains("vertex 2 is not finite"),
+            "{e}"
+        );
         let stl = dir.path().join("bad.stl");
         std::fs::write(&stl, [1u8; 90]).unwrap();
         let e = Mesh::read(&stl).unwrap_err().to_string();
         assert!(e.contains("bad.stl") && e.contains("not an stl"), "{e}");
+        // A truncated binary file with a header that matches no size.
+        let mut short = tetra().to_stl_binary("t");
+        short.truncate(short.len() - 10);
+        std::fs::write(&stl, &short).unwrap();
+        assert!(Mesh::read(&stl).is_err());
         let ply = dir.path().join("x.ply");
         std::fs::write(&ply, "ply").unwrap();
         assert!(

@@ -329,17 +329,16 @@ fn shape_from_urdf(
             let mesh = Mesh::read(&file)
                 .map_err(|e| src.error_at("mesh", Some(filename), e.to_string()))?
                 .scaled(scale);
-            let volume = mesh.signed_volume();
-            if volume.is_nan() || volume <= 0.0 {
-                return Err(src.error_at(
+            mesh.check_closed_outward().map_err(|reason| {
+                src.error_at(
                     "mesh",
                     Some(filename),
                     format!(
                         "the mesh must be closed with outward-facing triangles (counter-clockwise \
-                         seen from outside); its signed volume is {volume:e} m^3"
+                         seen from outside): {reason}"
                     ),
-                ));
-            }
+                )
+            })?;
             let flags = TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES;
             let shape = SharedShape::trimesh_with_flags(mesh.vertices, mesh.triangles, flags)
                 .map_err(|e| src.error_at("mesh", Some(filename), format!("bad mesh: {e:?}")))?;
