@@ -236,6 +236,11 @@ fn contact_projection_removes_penetration() {
     input.wrench_ft = Wrench::new(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros());
     let free = m.estimate(&input, 1).unwrap();
     assert!(!free.in_contact && free.contact_shift_m == 0.0);
+    assert!(
+        wrap_angle(free.planar.2 - 0.1).abs() < 1f64.to_radians(),
+        "{:?}",
+        free.planar
+    );
     // Above it (the F/T frame is parallel to the grasp frame): touching, not penetrating.
     input.wrench_ft = Wrench::new(Vector3::new(0.0, 0.0, 2.0), Vector3::zeros());
     let touch = m.estimate(&input, 1).unwrap();
@@ -410,7 +415,8 @@ fn degenerate_inputs_give_typed_errors() {
         0,
     );
     assert!(matches!(r, Err(Error::TooFewPoints { got: 1, .. })));
-    // NaN pixels inside a real imprint are skipped, the estimate stays finite.
+    // NaN pixels inside a real imprint are skipped: the estimate still finds the rod (its
+    // angle and its line across the axis; the position along a rod's axis is unobservable).
     let truth = planar_pose(0.0, 0.0, 0.2);
     let mut maps = common::render(&m, &tool, &truth, 0.025);
     for i in (0..maps[0].data_m.len()).step_by(5) {
@@ -422,7 +428,14 @@ fn degenerate_inputs_give_typed_errors() {
             0,
         )
         .unwrap();
-    assert!(e.planar.0.is_finite() && e.planar.2.is_finite());
+    let (ey, ez, eth) = e.planar;
+    assert!(
+        wrap_angle(eth - 0.2).abs() < 1f64.to_radians(),
+        "theta {eth}"
+    );
+    let across_m = ey * 0.2f64.cos() + ez * 0.2f64.sin();
+    assert!(across_m.abs() < 0.5e-3, "across the axis {across_m} m");
+    assert!(e.rmse_m < 5e-4, "{}", e.rmse_m);
     // NaN wrench with an environment: typed, not a NaN pose.
     let mut input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025);
     input.plane_grasp = Some(Plane::new(Point3::new(0.0, 0.0, 0.1), -Vector3::z()).unwrap());

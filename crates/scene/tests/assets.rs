@@ -193,12 +193,20 @@ fn gripper_and_surfaces_load() {
     assert!(board.friction > 0.0);
     let table = Surface::load("table").unwrap();
     assert!(table.extent_m[0] >= 1.0 && table.extent_m[1] >= 0.6);
-    assert!(table.height_m(&Point3::new(0.1, 0.2, 0.05)) - 0.05 < 1e-12);
+    // The top face is the plane z = 0: heights are signed distances along +z.
+    assert!((table.height_m(&Point3::new(0.1, 0.2, 0.05)) - 0.05).abs() < 1e-12);
+    assert!((table.height_m(&Point3::new(-0.3, 0.1, -0.02)) + 0.02).abs() < 1e-12);
+    assert_eq!(table.extent_m, [1.2, 0.8]);
+    assert_eq!(table.friction, 0.5);
+    assert_eq!(board.friction, 0.3);
     assert!(table.contains_projection(&Point3::new(0.5, 0.3, 1.0)));
     assert!(!table.contains_projection(&Point3::new(0.7, 0.0, 0.0)));
     let marker = catalogue().tool("expo_chisel").unwrap().clone();
     let mu = board.friction_with(&marker);
-    assert!(mu > 0.0 && mu < 1.0);
+    assert!(
+        (mu - (0.3 * marker.friction_environment).sqrt()).abs() < 1e-15,
+        "{mu}"
+    );
     let e = Surface::load("floor").unwrap_err().to_string();
     assert!(e.contains("floor.urdf") && e.contains("cannot read"), "{e}");
 }
