@@ -15,8 +15,10 @@
 //! membranes, deformation), reads the biased F/T sensor, estimates the pose with each tool's
 //! settings (`assets/config/observation.toml` or `--config`; contact projection included), and prints per tool the
 //! median and 90th percentile of the orientation error, of the position error across the tool
-//! axis and of the full position error, plus the states without an imprint and those whose
-//! wrench did not show the contact (a tool that slid up a loose grasp).
+//! axis and of the full position error, plus the failed grasps (the width cannot hold the tool,
+//! or it dropped while pressed), the states without an imprint (the estimate failed) and those
+//! whose wrench did not show the contact (a tool that slid up a loose grasp). Each tool's poses
+//! are seeded by the catalogue's per-tool seed (`tool_seed(seed, name)`).
 //!
 //! `--free` holds the tool in free air instead (`World::place_tool`: membranes solved, no
 //! mechanics, no contact): there the position along the axis of a tool whose section is
@@ -32,6 +34,7 @@ use membrane_observation::{
     Deformation, ObservationConfig, ObservationInput, ObservationModel, ObservationSettings,
     RestSurface,
 };
+use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel, Side};
 use membrane_sensors::Wrench;
 use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose, wrap_angle};
@@ -157,9 +160,9 @@ fn main() -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());
     println!(
-        "| tool | n | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
+        "| tool | n | failed grasp | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), args.seed)?;
     let window = CropWindow::default();
     // The reference: the untouched membranes, ten noisy frames averaged, as on the robot.
@@ -189,9 +192,9 @@ fn main() -> anyhow::Result<()> {
                 config,
             )?
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ tool.name.len() as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(tool_seed(args.seed, &tool.name));
         let (mut th, mut perp, mut pos) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut missing, mut free) = (0, 0);
+        let (mut failed_grasps, mut missing, mut free) = (0, 0, 0);
         for i in 0..args.poses {
             let (y, z, theta) = (
                 rng.random_range(-0.008..0.008),
@@ -234,7 +237,7 @@ fn main() -> anyhow::Result<()> {
                 };
                 let Some(trial) = trial else {
                     world.release();
-                    missing += 1;
+                    failed_grasps += 1;
                     continue;
                 };
                 let mut m = Vec::new();
@@ -286,11 +289,12 @@ fn main() -> anyhow::Result<()> {
             quantile(&mut pos, 0.9),
         ];
         println!(
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            tool.name, args.poses, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
+            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            tool.name, args.poses, failed_grasps, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
         );
         rows.push(serde_json::json!({
-            "tool": tool.name, "poses": args.poses, "no_imprint": missing, "not_in_contact": free,
+            "tool": tool.name, "poses": args.poses, "failed_grasp": failed_grasps,
+            "no_imprint": missing, "not_in_contact": free,
             "theta_deg": {"median": r[0], "p90": r[1]},
             "across_axis_mm": {"median": r[2], "p90": r[3]},
             "position_mm": {"median": r[4], "p90": r[5]},
