@@ -1,6 +1,6 @@
-//! `Mppi::command` timings for issue 5's three figures.
+//! `Mppi::command` timings for the three figures of `docs/mppi.md` ("Figures").
 //!
-//! `CARGO_TARGET_DIR=/work/targets/release cargo bench -p membrane-mppi --bench mppi`
+//! `cargo bench -p membrane-mppi --bench mppi`
 //!
 //! Each figure is measured twice: wall-clock time (criterion's default), and the time this
 //! thread spent on a CPU (Linux's `/proc/thread-self/schedstat`), which stays meaningful on a

@@ -131,7 +131,7 @@ fn in_contact_estimates_match_the_simulator_truth() {
     assert!(dropped + slid <= 4, "{dropped} of 12 dropped, {slid} slid");
     theta_err_deg.sort_by(f64::total_cmp);
     position_err_mm.sort_by(f64::total_cmp);
-    // Issue 4's figures (median orientation <= 2 deg, position <= 2 mm) on round tools.
+    // The accuracy targets (median orientation <= 2 deg, position <= 2 mm) on round tools.
     let median = theta_err_deg.len() / 2;
     assert!(theta_err_deg[median] <= 2.0, "{theta_err_deg:?}");
     assert!(position_err_mm[median] <= 2.0, "{position_err_mm:?}");

@@ -1,6 +1,6 @@
 //! The gripper: two Soft Bubble fingers on a parallel gripper, their frames and rest geometry.
 //!
-//! Frames (see DESIGN.md): the grasp frame G has x along the grasp axis (from the left membrane
+//! Frames: the grasp frame G has x along the grasp axis (from the left membrane
 //! to the right one), y-z the grasp plane, z from palm to fingertips. Each bubble has a
 //! *footprint frame*: origin at the centre of its elliptical footprint on the finger plate,
 //! z along the membrane's outward normal (towards the tool), x along grasp z, so the footprint's

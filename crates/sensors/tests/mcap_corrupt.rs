@@ -51,7 +51,7 @@ fn errors_of(name: &str, bytes: Vec<u8>) -> (usize, Vec<Error>) {
     (ok, errs)
 }
 
-/// The DESIGN.md case: `uncompressed_size` = 3676482329455245891 in a chunk header. The mcap
+/// The known case: `uncompressed_size` = 3676482329455245891 in a chunk header. The mcap
 /// crate aborts with "memory allocation of 3676482329455245891 bytes failed"; we return an error.
 #[test]
 fn huge_uncompressed_size_is_an_error_not_an_abort() {

@@ -48,7 +48,12 @@ const LABEL: JsonSchema = JsonSchema {
 
 #[test]
 fn python_mcap_reads_every_channel() {
-    if !interop("python_mcap_reads_every_channel", &[Tool::PythonModule("mcap")]).unwrap() {
+    if !interop(
+        "python_mcap_reads_every_channel",
+        &[Tool::PythonModule("mcap")],
+    )
+    .unwrap()
+    {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -47,10 +47,7 @@ fn python_netft_reads_the_emulators_counts() -> anyhow::Result<()> {
         .arg(emu.local_addr().port().to_string())
         .output()?;
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "python3 failed: {stderr}"
-    );
+    assert!(out.status.success(), "python3 failed: {stderr}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let counts = [
         1_500_000.0,

@@ -1,4 +1,4 @@
-//! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
+//! Prints the membrane calibration table of `docs/simulator.md` for the soft-bubble preset.
 use membrane_scene::{GripperModel, Side, ToolBuilder};
 use membrane_sim::{InHandPose, SimConfig, World};
 

@@ -1,4 +1,4 @@
-//! Physics checks of the simulator (issue 3, "Done when").
+//! Physics checks of the simulator: calibration, contact, forces, slip, drop, determinism.
 
 use membrane_scene::{GripperModel, Side, ToolBuilder};
 use membrane_sensors::math::{Pose3, Vector3};

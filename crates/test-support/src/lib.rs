@@ -81,11 +81,11 @@ pub fn interop(test: &str, tools: &[Tool<'_>]) -> Result<bool, Error> {
         let names: Vec<String> = tools.iter().map(Tool::to_string).collect();
         // Straight to the process's stderr, past the test harness's capture, so that a
         // skipped test shows in `cargo test`'s output.
-        let _ = writeln!(
-            std::io::stderr(),
-            "skipped {test}: needs {}; set {INTEROP_ENV}=1 where they are installed (.ci/setup)",
+        let line = format!(
+            "skipped {test}: needs {}; set {INTEROP_ENV}=1 where they are installed (.ci/setup)\n",
             names.join(", ")
         );
+        let _ = std::io::stderr().lock().write_all(line.as_bytes());
     }
     Ok(run)
 }

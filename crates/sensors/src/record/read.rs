@@ -1,7 +1,7 @@
 //! A validating MCAP reader that never aborts on bad input.
 //!
 //! The `mcap` crate trusts a chunk header's `uncompressed_size` and allocates it before
-//! decompressing, so one corrupt header can abort the process (DESIGN.md). This reader walks the
+//! decompressing, so one corrupt header can abort the process. This reader walks the
 //! records itself: it checks the magic, every opcode, every length against the bytes left in the
 //! file and against [`ReadLimits`], the compression name, the claimed uncompressed size against
 //! an absolute bound and the compressed size (zstd and lz4 cannot expand beyond a fixed ratio),

@@ -82,7 +82,7 @@ pub struct Sample {
     pub env_sliding: bool,
 }
 
-/// The four summary figures of issue 3, per sensor.
+/// The four summary figures of the comparison, per sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SensorSummary {
     /// Largest deformation over both motions, metres.
