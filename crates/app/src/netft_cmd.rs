@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use membrane_sensors::Wrench;
-use membrane_sensors::math::Vector6;
+use membrane_core::Wrench;
+use membrane_core::math::Vector6;
 use membrane_sensors::netft::{EmulatorConfig, FaultConfig, NetFtEmulator, WrenchSource};
 use std::net::SocketAddr;
 
@@ -95,7 +95,7 @@ pub fn run(args: &NetftEmulatorArgs) -> Result<()> {
 mod tests {
     use super::*;
     use clap::Parser;
-    use membrane_sensors::WrenchSensor;
+    use membrane_core::WrenchSensor;
     use membrane_sensors::netft::{NetFt, NetFtConfig};
 
     #[derive(Parser)]

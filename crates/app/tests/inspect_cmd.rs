@@ -1,9 +1,9 @@
 //! `membrane inspect` on generated recordings: the `--json` shape, statistics, the table, and a
 //! truncated file.
 
-use membrane_sensors::math::{Pose3, Vector3};
+use membrane_core::math::{Pose3, Vector3};
+use membrane_core::{CameraInfo, DepthFrame, Wrench, WrenchSample};
 use membrane_sensors::record::{Recorder, RecorderOptions};
-use membrane_sensors::{CameraInfo, DepthFrame, Wrench, WrenchSample};
 use std::path::Path;
 use std::process::Command;
 

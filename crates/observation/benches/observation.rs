@@ -7,15 +7,16 @@
 #![allow(missing_docs)]
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use membrane_core::DeformationMap;
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_core::processing::avg_pool;
 use membrane_observation::contact::project_to_contact;
 use membrane_observation::icp::register;
 use membrane_observation::imprint::camera_poses;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::*;
-use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
-use membrane_sensors::DeformationMap;
-use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
-use membrane_sensors::processing::avg_pool;
+use membrane_scene::{GripperModel, Split, ToolKind, ToolModel, ToolShape};
 use parry3d_f64::shape::SharedShape;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

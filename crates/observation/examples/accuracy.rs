@@ -26,18 +26,20 @@
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::Wrench;
+use membrane_core::math::{Point3, Pose3, Vector3, planar_pose, wrap_angle};
+use membrane_core::processing::avg_pool;
+use membrane_core::processing::{CropWindow, Reference, crop, deformation};
 use membrane_observation::Plane;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{
     Deformation, ObservationConfig, ObservationInput, ObservationModel, ObservationSettings,
     RestSurface,
 };
-use membrane_scene::{Catalogue, GripperModel, Side};
-use membrane_sensors::Wrench;
-use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose, wrap_angle};
-use membrane_sensors::processing::avg_pool;
-use membrane_sensors::processing::{CropWindow, Reference, crop, deformation};
-use membrane_sim::{InHandPose, SimConfig, Surface, World};
+use membrane_scene::{Catalogue, GripperModel};
+use membrane_sim::{SimConfig, Surface, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -263,7 +265,7 @@ fn main() -> anyhow::Result<()> {
             match model.estimate(&input, i as u64) {
                 Ok(e) => {
                     free += usize::from(!e.in_contact);
-                    let (ey, ez, eth) = e.planar;
+                    let (ey, ez, eth) = (e.planar.y_m, e.planar.z_m, e.planar.theta_rad);
                     th.push(wrap_angle(eth - theta).abs().to_degrees());
                     let (ay, az) = (-theta.sin(), theta.cos());
                     let (dy, dz) = (ey - y, ez - z);

@@ -13,9 +13,9 @@
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use membrane_core::math::{Point3, Pose3};
 use membrane_observation::icp::register;
 use membrane_observation::{IcpConfig, IcpVariant, PointCloudSurface};
-use membrane_sensors::math::{Point3, Pose3};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 

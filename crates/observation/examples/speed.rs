@@ -11,11 +11,12 @@
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_core::Side;
+use membrane_core::math::planar_pose;
+use membrane_core::processing::avg_pool;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{Deformation, ObservationInput, ObservationModel, ObservationSettings};
-use membrane_scene::{Catalogue, GripperModel, Side};
-use membrane_sensors::math::planar_pose;
-use membrane_sensors::processing::avg_pool;
+use membrane_scene::{Catalogue, GripperModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;

@@ -8,8 +8,8 @@
 
 use crate::error::{Error, Result};
 use crate::surface::ToolSurface;
-use membrane_sensors::Wrench;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_core::Wrench;
+use membrane_core::math::{Point3, Pose3, Vector3};
 
 /// A plane: the points `x` with `normal . (x - point) = 0`; `normal` points into free space.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -12,7 +12,7 @@
 use crate::config::{IcpConfig, IcpVariant};
 use crate::error::{Error, Result};
 use crate::surface::ClosestPoint;
-use membrane_sensors::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3};
+use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3};
 
 /// The outcome of a registration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,7 +111,7 @@ fn to_params(x: &Pose3, variant: IcpVariant) -> Params {
     let t = x.translation.vector;
     match variant {
         IcpVariant::Planar => {
-            let (_, _, th) = membrane_sensors::math::planar_from_pose(x);
+            let th = membrane_core::math::planar_from_pose(x).theta_rad;
             [0.0, t.y, t.z, th * ANGLE_SCALE_M, 0.0, 0.0]
         }
         IcpVariant::Se3 => {
@@ -123,7 +123,7 @@ fn to_params(x: &Pose3, variant: IcpVariant) -> Params {
 
 fn from_params(u: &Params, variant: IcpVariant) -> Pose3 {
     match variant {
-        IcpVariant::Planar => membrane_sensors::math::planar_pose(u[1], u[2], u[3] / ANGLE_SCALE_M),
+        IcpVariant::Planar => membrane_core::math::planar_pose(u[1], u[2], u[3] / ANGLE_SCALE_M),
         IcpVariant::Se3 => Pose3::new(
             Vector3::new(u[0], u[1], u[2]),
             Vector3::new(u[3], u[4], u[5]) / ANGLE_SCALE_M,

@@ -18,10 +18,11 @@
 
 use crate::config::ImprintConfig;
 use crate::error::{Error, Result};
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::math::{Point3, Pose3, Vector3};
-use membrane_sensors::processing::{Reference, bilinear_nan_aware, bilinear_source};
-use membrane_sensors::{CameraInfo, DeformationMap, DepthFrame};
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, Vector3};
+use membrane_core::processing::{Reference, bilinear_nan_aware, bilinear_source};
+use membrane_core::{CameraInfo, DeformationMap, DepthFrame};
+use membrane_scene::GripperModel;
 
 /// The undeformed membrane seen by one camera: per pixel, its ray and rest depth.
 #[derive(Debug, Clone)]
@@ -172,7 +173,7 @@ struct Axis {
 }
 
 impl Axis {
-    /// Source coordinates of `membrane_sensors::processing::upsample_bilinear` (PyTorch's
+    /// Source coordinates of `membrane_core::processing::upsample_bilinear` (PyTorch's
     /// `align_corners=False`), from the same function so the values agree bit for bit.
     fn new(src: usize, dst: usize) -> Self {
         let mut runs: Vec<(usize, usize, usize, usize)> = Vec::new();
@@ -239,7 +240,7 @@ impl LazyUpsampler {
     }
 
     /// Calls `f(output_index, value)` for every output pixel whose bilinear value (exactly
-    /// that of `membrane_sensors::processing::upsample_bilinear`) is at least `threshold`, in
+    /// that of `membrane_core::processing::upsample_bilinear`) is at least `threshold`, in
     /// row-major order. Returns the largest finite source sample.
     ///
     /// A block of output pixels between four source samples is skipped when its finite
@@ -738,7 +739,7 @@ mod tests {
 
     #[test]
     fn lazy_upsampling_matches_the_processing_chain() {
-        use membrane_sensors::processing::upsample_bilinear;
+        use membrane_core::processing::upsample_bilinear;
         let up = LazyUpsampler::new(25, 20, 175, 140);
         assert_eq!(up.dst_size(), (175, 140));
         let mut state = 12345u32;

@@ -13,8 +13,9 @@
 //! ```
 //! use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
 //! use membrane_observation::synthetic::render_deformation;
-//! use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
-//! use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+//! use membrane_scene::{GripperModel, Split, ToolKind, ToolModel, ToolShape};
+//! use membrane_core::Side;
+//! use membrane_core::math::{Point3, Pose3, Vector3, planar_pose};
 //! use parry3d_f64::shape::SharedShape;
 //!
 //! // A 14 mm marker-like cylinder along the tool z axis (parry cylinders run along their y).
@@ -40,7 +41,7 @@
 //! });
 //! let input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), width);
 //! let est = model.estimate(&input, 7)?;
-//! let (_, _, theta) = est.planar;
+//! let theta = est.planar.theta_rad;
 //! assert!((theta - 0.3).abs() < 2f64.to_radians());
 //! # Ok::<(), membrane_observation::Error>(())
 //! ```

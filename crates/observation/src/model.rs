@@ -9,12 +9,13 @@ use crate::imprint::{
     principal_axis_yz,
 };
 use crate::surface::ToolSurface;
-use membrane_scene::{GripperModel, Side, ToolModel};
-use membrane_sensors::math::{
+use membrane_core::Side;
+use membrane_core::math::{
     Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose, planar_pose,
 };
-use membrane_sensors::state::{CROP_HEIGHT, CROP_WIDTH};
-use membrane_sensors::{CameraInfo, Wrench};
+use membrane_core::state::{CROP_HEIGHT, CROP_WIDTH};
+use membrane_core::{CameraInfo, Wrench};
+use membrane_scene::{GripperModel, ToolModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -52,10 +53,10 @@ impl<'a> ObservationInput<'a> {
         }
     }
 
-    /// The input of a [`membrane_sensors::MembraneState`] with full-resolution maps; `plane_world`
+    /// The input of a [`membrane_core::MembraneState`] with full-resolution maps; `plane_world`
     /// is the environment surface in the world frame.
     pub fn from_state(
-        state: &'a membrane_sensors::MembraneState,
+        state: &'a membrane_core::MembraneState,
         plane_world: Option<&Plane>,
     ) -> Self {
         let x_grasp_world = state.x_world_grasp.inverse();
@@ -74,8 +75,8 @@ impl<'a> ObservationInput<'a> {
 pub struct Estimate {
     /// The tool's pose in the grasp frame.
     pub x_grasp_tool: Pose3,
-    /// Its in-hand pose `(y, z, theta)` (see [`membrane_sensors::math::planar_from_pose`]).
-    pub planar: (f64, f64, f64),
+    /// Its in-hand pose `(y, z, theta)` (see [`membrane_core::math::planar_from_pose`]).
+    pub planar: membrane_core::InHandPose,
     /// ICP's root mean square point-to-surface distance, metres (before the contact shift).
     pub rmse_m: f64,
     /// ICP iterations run.
@@ -227,7 +228,8 @@ impl ObservationModel {
             && let Some(w) = warm_start.filter(|w| finite_pose(w))
         {
             if planar {
-                let (y, z, th) = planar_from_pose(w);
+                let q = planar_from_pose(w);
+                let (y, z, th) = (q.y_m, q.z_m, q.theta_rad);
                 return planar_pose(y, z, th);
             }
             return *w;

@@ -11,8 +11,8 @@
 use crate::config::SurfaceConfig;
 use crate::error::{Error, Result};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use membrane_core::math::{Matrix3, Point3, Pose3, Vector3};
 use membrane_scene::ToolModel;
-use membrane_sensors::math::{Matrix3, Point3, Pose3, Vector3};
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::{ShapeType, SharedShape};
 use rand::{Rng, SeedableRng};

@@ -7,9 +7,9 @@
 //! without `membrane-sim`.
 
 use crate::imprint::RestSurface;
+use membrane_core::DeformationMap;
+use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_scene::ToolModel;
-use membrane_sensors::DeformationMap;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
 use parry3d_f64::query::Ray;
 
 /// Renders one membrane's deformation map for `tool` at `x_grasp_tool`, camera at

@@ -2,10 +2,10 @@
 
 mod common;
 
+use membrane_core::DeformationMap;
+use membrane_core::math::planar_pose;
+use membrane_core::processing::avg_pool;
 use membrane_observation::*;
-use membrane_sensors::DeformationMap;
-use membrane_sensors::math::planar_pose;
-use membrane_sensors::processing::avg_pool;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

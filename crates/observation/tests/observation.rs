@@ -2,13 +2,14 @@
 
 mod common;
 
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3, planar_pose, wrap_angle};
+use membrane_core::processing::{avg_pool, upsample_bilinear};
+use membrane_core::{DeformationMap, Wrench};
 use membrane_observation::contact::{clearance, project_to_contact, project_to_contact_along};
 use membrane_observation::icp::register;
 use membrane_observation::*;
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::math::{Point3, Pose3, UnitQuat, Vector3, planar_pose, wrap_angle};
-use membrane_sensors::processing::{avg_pool, upsample_bilinear};
-use membrane_sensors::{DeformationMap, Wrench};
+use membrane_scene::GripperModel;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -90,7 +91,7 @@ fn rendered_imprints_give_the_pose_across_the_axis() {
                 i,
             )
             .unwrap();
-        let (ey, ez, eth) = e.planar;
+        let (ey, ez, eth) = (e.planar.y_m, e.planar.z_m, e.planar.theta_rad);
         theta_err.push(wrap_angle(eth - th).abs());
         // The position along a cylinder's axis is not observable; across it is.
         let axis = (-th.sin(), th.cos());
@@ -421,7 +422,7 @@ fn degenerate_inputs_give_typed_errors() {
             0,
         )
         .unwrap();
-    assert!(e.planar.0.is_finite() && e.planar.2.is_finite());
+    assert!(e.planar.y_m.is_finite() && e.planar.theta_rad.is_finite());
     // NaN wrench with an environment: typed, not a NaN pose.
     let mut input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025);
     input.plane_grasp = Some(Plane::new(Point3::new(0.0, 0.0, 0.1), -Vector3::z()).unwrap());

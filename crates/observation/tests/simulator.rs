@@ -1,12 +1,14 @@
 //! The observation model against the simulator's ground truth, in the tasks' regime: the
 //! tool's end pressed onto the table (a reduced run of `examples/accuracy.rs`).
 
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, Vector3, wrap_angle};
+use membrane_core::processing::{CropWindow, Reference, crop, deformation};
 use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
 use membrane_observation::{Plane, RestSurface};
-use membrane_scene::{Catalogue, Side};
-use membrane_sensors::math::{Point3, Pose3, Vector3, wrap_angle};
-use membrane_sensors::processing::{CropWindow, Reference, crop, deformation};
-use membrane_sim::{InHandPose, SimConfig, Surface, World};
+use membrane_scene::Catalogue;
+use membrane_sim::{SimConfig, Surface, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
@@ -122,7 +124,7 @@ fn in_contact_estimates_match_the_simulator_truth() {
             };
             let e = model.estimate(&input, i).unwrap();
             assert!(e.in_contact, "{name}: the table's push is seen");
-            let (y, z, theta) = e.planar;
+            let (y, z, theta) = (e.planar.y_m, e.planar.z_m, e.planar.theta_rad);
             theta_err_deg.push(wrap_angle(theta - truth.theta_rad).abs().to_degrees());
             position_err_mm.push((y - truth.y_m).hypot(z - truth.z_m) * 1e3);
             world.release();

@@ -14,8 +14,8 @@
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::path::{Path, PathBuf};
 
+use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3};
 use membrane_scene::Mesh;
-use membrane_sensors::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3};
 use parry3d_f64::mass_properties::MassProperties;
 use parry3d_f64::shape::SharedShape;
 

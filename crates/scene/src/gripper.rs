@@ -9,7 +9,8 @@
 
 use std::path::Path;
 
-use membrane_sensors::math::{Matrix3, Pose3, UnitQuat, Vector3};
+use membrane_core::Side;
+use membrane_core::math::{Matrix3, Pose3, UnitQuat, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::Result;
@@ -21,37 +22,6 @@ pub const GRASP_FRAME: &str = "grasp_frame";
 pub const FT_FRAME: &str = "ft_sensor";
 /// Footprint frame link of each bubble, by [`Side::index`].
 pub const FOOTPRINT_FRAMES: [&str; 2] = ["left_bubble_footprint", "right_bubble_footprint"];
-
-/// Which finger.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Side {
-    /// The finger on the grasp frame's -x side.
-    Left,
-    /// The finger on the grasp frame's +x side.
-    Right,
-}
-
-impl Side {
-    /// Both sides, left first (the order of `MembraneState::deformation`).
-    pub const BOTH: [Side; 2] = [Side::Left, Side::Right];
-
-    /// Index 0 for left, 1 for right.
-    pub fn index(self) -> usize {
-        match self {
-            Side::Left => 0,
-            Side::Right => 1,
-        }
-    }
-
-    /// The name of this side's camera optical frame.
-    pub fn camera_frame_id(self) -> &'static str {
-        match self {
-            Side::Left => "pico_flexx_left_optical_frame",
-            Side::Right => "pico_flexx_right_optical_frame",
-        }
-    }
-}
 
 /// Rest geometry of one Soft Bubble membrane: a cap over an elliptical footprint.
 ///

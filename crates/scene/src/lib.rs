@@ -6,7 +6,8 @@
 //! task costs all read tools through [`ToolModel`]; `docs/assets.md` lists the shipped tools.
 //!
 //! ```
-//! use membrane_scene::{Catalogue, GripperModel, Side, Split, Surface, ToolKind};
+//! use membrane_scene::{Catalogue, GripperModel, Split, Surface, ToolKind};
+//! use membrane_core::Side;
 //!
 //! let gripper = GripperModel::load_default()?;
 //! let x_grasp_cam = gripper.x_grasp_camera(Side::Left, 0.01);
@@ -34,7 +35,7 @@ pub mod urdf;
 
 pub use catalogue::Catalogue;
 pub use error::{Error, Result};
-pub use gripper::{BubbleGeometry, GripperModel, Side};
+pub use gripper::{BubbleGeometry, GripperModel};
 pub use mesh::Mesh;
 pub use surface::Surface;
 pub use tool::{MarkerTip, Split, ToolKind, ToolModel, ToolShape};

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use membrane_sensors::math::{Point3, Vector3};
+use membrane_core::math::{Point3, Vector3};
 
 use crate::{Error, Result};
 

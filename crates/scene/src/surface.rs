@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_core::math::{Point3, Pose3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::urdf::{Source, pose_from_urdf, read_text};

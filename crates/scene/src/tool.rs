@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use membrane_sensors::math::{Point3, Pose3, UnitQuat, Vector3};
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3};
 use parry3d_f64::shape::{SharedShape, TriMesh, TriMeshFlags};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -10,7 +10,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use membrane_sensors::math::{Point3, Pose3, UnitQuat, Vector3};
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3};
 
 use crate::{Error, Result};
 

@@ -1,8 +1,8 @@
 //! The shipped assets: every tool, the gripper and the surfaces load, and tools are consistent
 //! (shapes, point clouds, dimensions, the set's variety and split).
 
+use membrane_core::math::{Point3, Vector3};
 use membrane_scene::{Catalogue, GripperModel, Split, Surface, ToolKind, ToolModel};
-use membrane_sensors::math::{Point3, Vector3};
 
 fn catalogue() -> Catalogue {
     Catalogue::load_default().expect("shipped tools load")

@@ -7,7 +7,8 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use membrane_scene::{Catalogue, GripperModel, Side};
+use membrane_core::Side;
+use membrane_scene::{Catalogue, GripperModel};
 
 fn urdf_files() -> Vec<PathBuf> {
     let root = membrane_scene::assets_dir().join("urdf");

@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
+use membrane_core::math::Point3;
 use membrane_scene::{Mesh, ToolModel};
-use membrane_sensors::math::Point3;
 
 const NS: &str = membrane_scene::MEMBRANE_NS;
 
@@ -66,10 +66,8 @@ fn cylinder_caps_and_side_by_area() {
         N,
     );
     // Back in the cylinder's own frame (tilted about x by 0.3 rad), caps are at |z| = l/2.
-    let x_tool_cyl = membrane_sensors::math::Pose3::new(
-        nalgebra::Vector3::zeros(),
-        nalgebra::Vector3::x() * 0.3,
-    );
+    let x_tool_cyl =
+        membrane_core::math::Pose3::new(nalgebra::Vector3::zeros(), nalgebra::Vector3::x() * 0.3);
     let caps = fraction(&t.points_tool, |p| {
         ((x_tool_cyl.inverse() * p).z.abs() - l / 2.0).abs() < 1e-9
     });
@@ -169,8 +167,8 @@ fn overlapping_parts_keep_only_the_outer_surface() {
 }
 
 mod property {
+    use membrane_core::math::{Point3, Pose3, Vector3};
     use membrane_scene::{Split, ToolKind, ToolModel, ToolShape};
-    use membrane_sensors::math::{Point3, Pose3, Vector3};
     use parry3d_f64::shape::SharedShape;
     use proptest::prelude::*;
 

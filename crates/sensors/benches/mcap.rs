@@ -3,7 +3,7 @@
 #![allow(missing_docs)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use membrane_sensors::DepthFrame;
+use membrane_core::DepthFrame;
 use membrane_sensors::record::{McapReader, Recorder, RecorderOptions, decode};
 use std::hint::black_box;
 

@@ -1,47 +1,36 @@
-//! Frame and state types, the PicoFlexx processing chain and the hardware boundary of membrane.
+//! The I/O of membrane: the ATI Net F/T driver, MCAP recording and replay, ROS 2 decoding.
 //!
-//! Everything downstream of the hardware sees the types of this crate: [`DepthFrame`]s from the
-//! two ToF cameras inside the Soft Bubbles, [`WrenchSample`]s from the wrist F/T sensor, the grasp
-//! pose from the robot, and the [`MembraneState`] `s_t = (p_t, w_t, r_t)` of the paper built from
-//! them. Hardware is reached only through the traits [`DepthCamera`], [`WrenchSensor`] and
-//! [`Robot`], one per file, so a simulated backend, a replayed recording and a real driver are
-//! interchangeable.
+//! The types and hardware traits these drivers speak live in `membrane-core` ([`membrane_core`]):
+//! [`netft`] is the ATI Net F/T driver (RDT over UDP, a [`membrane_core::WrenchSensor`]) and an
+//! emulator that speaks the same bytes; [`record`] writes and reads MCAP datasets and episode logs
+//! (Foxglove schemas, ROS 2 bags) and replays them through the core's traits.
 //!
-//! [`processing`] turns raw ToF frames into deformation maps and point clouds (crop, reference,
-//! deformation, pooling, bilinear upsampling, deprojection); [`netft`] is the ATI Net F/T driver
-//! (RDT over UDP) and an emulator that speaks the same bytes; [`record`] writes and reads MCAP
-//! datasets and episode logs (Foxglove schemas, ROS 2 bags) and replays them through the traits.
-//!
-//! Units are SI throughout (metres, newtons, newton metres, radians, nanoseconds for stamps);
-//! names carry frames and units (`x_world_grasp`, `depth_m`).
+//! Errors are the core's [`Error`] (re-exported here), so a driver's error reaches a caller
+//! through the traits unchanged.
 //!
 //! ```
-//! use membrane_sensors::{ActionBounds, GripperAction};
+//! use membrane_core::math::Vector3;
+//! use membrane_core::{Wrench, WrenchSample};
+//! use membrane_sensors::record::{McapReader, Recorder, RecorderOptions, decode};
 //!
-//! let bounds = ActionBounds::drawing();
-//! let clamped = bounds.clamp(GripperAction::new(0.1, 0.0, 0.0, 0.0));
-//! assert_eq!(clamped.get().grasp_width_m, bounds.high.grasp_width_m);
+//! let mut rec =
+//!     Recorder::new("mem", std::io::Cursor::new(Vec::new()), RecorderOptions::default()).unwrap();
+//! let sample = WrenchSample {
+//!     frame_id: "ft_sensor".into(),
+//!     seq: 1,
+//!     stamp_sensor_ns: 0,
+//!     stamp_host_ns: 5,
+//!     wrench: Wrench::new(Vector3::new(1.0, 0.0, 0.0), Vector3::zeros()),
+//! };
+//! rec.wrench("/wrist_ft/wrench", &sample).unwrap();
+//! let bytes = rec.finish().unwrap().into_inner();
+//! let msg = McapReader::from_bytes("mem", bytes).next().unwrap().unwrap();
+//! assert_eq!(decode::wrench_sample(&msg, 0).unwrap(), sample);
 //! ```
 #![warn(missing_docs)]
 
-pub mod action;
-pub mod camera;
 pub mod error;
-pub mod frame;
-pub mod math;
 pub mod netft;
-pub mod processing;
 pub mod record;
-pub mod robot;
-pub mod state;
-pub mod wrench;
-pub mod wrench_sensor;
 
-pub use action::{ActionBounds, BoundedAction, GripperAction};
-pub use camera::DepthCamera;
 pub use error::{Error, Result};
-pub use frame::{CameraInfo, DeformationMap, DepthFrame};
-pub use robot::Robot;
-pub use state::MembraneState;
-pub use wrench::{Wrench, WrenchSample};
-pub use wrench_sensor::WrenchSensor;

@@ -1,10 +1,10 @@
 //! Corrupt MCAP files are errors, never aborts: the crafted chunk header that makes the `mcap`
 //! crate allocate exabytes, other header lies, and seeded random damage.
 
-use membrane_sensors::Error;
-use membrane_sensors::math::Vector3;
+use membrane_core::Error;
+use membrane_core::math::Vector3;
+use membrane_core::{Wrench, WrenchSample};
 use membrane_sensors::record::{McapReader, Recorder, RecorderOptions, inspect::inspect_reader};
-use membrane_sensors::{Wrench, WrenchSample};
 use rand::{Rng, SeedableRng};
 
 fn small_file() -> Vec<u8> {

@@ -1,9 +1,9 @@
 //! Interop: Python's `mcap` package (installed by `.ci/setup`) reads every channel we write.
 
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_core::math::{Point3, Pose3, Vector3};
+use membrane_core::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
 use membrane_sensors::record::schema::JsonSchema;
 use membrane_sensors::record::{Recorder, RecorderOptions};
-use membrane_sensors::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
 use std::process::Command;
 
 const SCRIPT: &str = r#"

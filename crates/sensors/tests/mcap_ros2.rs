@@ -1,10 +1,10 @@
 //! rosbag2-style MCAP files (`ros2msg` schemas, `cdr` messages) as `pico_flexx_driver` and F/T
 //! drivers record them: decoding, replay and the errors for bad frames.
 
+use membrane_core::{CameraInfo, DepthCamera, Error, WrenchSensor};
 use membrane_sensors::record::cdr::Endian;
 use membrane_sensors::record::ros2::{self, CameraInfoMsg, Header, Image, WrenchStamped};
 use membrane_sensors::record::{ChannelKind, McapReader, ReplayCamera, ReplayWrench, decode};
-use membrane_sensors::{CameraInfo, DepthCamera, Error, WrenchSensor};
 use std::collections::BTreeMap;
 use std::path::Path;
 

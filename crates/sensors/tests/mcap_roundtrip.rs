@@ -1,10 +1,10 @@
 //! MCAP round trip through the recorder and the validating reader, truncated files, and a
 //! recorder that dies without finishing.
 
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_core::math::{Point3, Pose3, Vector3};
+use membrane_core::{CameraInfo, DepthFrame, Error, GripperAction, Wrench, WrenchSample};
 use membrane_sensors::record::schema::{self, JsonSchema};
 use membrane_sensors::record::{ChannelKind, McapReader, Recorder, RecorderOptions, decode};
-use membrane_sensors::{CameraInfo, DepthFrame, Error, GripperAction, Wrench, WrenchSample};
 
 const LABEL: JsonSchema = JsonSchema {
     name: "membrane.test.Label",
@@ -275,7 +275,7 @@ fn time_based_flush_bounds_the_loss() {
 /// frame of another size is refused, and the end is `EndOfStream`.
 #[test]
 fn replay_reports_bad_frames_and_goes_on() {
-    use membrane_sensors::DepthCamera;
+    use membrane_core::DepthCamera;
     use membrane_sensors::record::ReplayCamera;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("replay.mcap");

@@ -1,11 +1,11 @@
 //! The Net F/T driver against a scripted fake box: exact request bytes, and what it does with
 //! short datagrams, stale sequences, bad status, wrapping, timeouts and biasing.
 
+use membrane_core::{Error, WrenchSensor};
 use membrane_sensors::netft::{
     BiasMode, CalibrationInfo, CalibrationSource, Command, NetFt, NetFtConfig, RdtRecord,
     RdtRequest, StreamMode, codec::ForceUnit, codec::TorqueUnit,
 };
-use membrane_sensors::{Error, WrenchSensor};
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, UdpSocket};
 use std::sync::mpsc;

@@ -1,13 +1,13 @@
 //! The Net F/T driver against the emulator over loopback: loss, reordering, short datagrams and
 //! bad status injected by the emulator must show up exactly in the driver's counters.
 
-use membrane_sensors::math::Vector3;
+use membrane_core::math::Vector3;
+use membrane_core::{Error, Result, Wrench, WrenchSample, WrenchSensor};
 use membrane_sensors::netft::{
     BiasMode, CalibrationInfo, CalibrationSource, EmulatorConfig, FaultConfig, NetFt, NetFtConfig,
     NetFtEmulator, SOURCE_FAULT_STATUS, StreamMode, WrenchSource, codec::ForceUnit,
     codec::TorqueUnit,
 };
-use membrane_sensors::{Error, Result, Wrench, WrenchSample, WrenchSensor};
 
 fn wrench() -> Wrench {
     Wrench::new(

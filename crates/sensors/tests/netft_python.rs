@@ -4,8 +4,8 @@
 //! The package always talks to port 49152; the script re-connects its UDP socket to the
 //! emulator's ephemeral port so that tests can run in parallel.
 
-use membrane_sensors::Wrench;
-use membrane_sensors::math::Vector3;
+use membrane_core::Wrench;
+use membrane_core::math::Vector3;
 use membrane_sensors::netft::{EmulatorConfig, NetFtEmulator, WrenchSource};
 use std::process::Command;
 

@@ -5,10 +5,12 @@
 #![allow(missing_docs)]
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
+use membrane_core::GripperAction;
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Pose3, Vector3};
+use membrane_scene::GripperModel;
+use membrane_sim::{SimConfig, Surface, World, tools};
 use std::hint::black_box;
 
 /// A marker grasped fingertips-down with `width_m`, pressed on the whiteboard.

@@ -1,6 +1,8 @@
 //! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
-use membrane_scene::{GripperModel, Side};
-use membrane_sim::{InHandPose, SimConfig, World, tools};
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_scene::GripperModel;
+use membrane_sim::{SimConfig, World, tools};
 
 fn main() -> anyhow::Result<()> {
     let mut cfg = SimConfig::soft_bubble();

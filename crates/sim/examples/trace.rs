@@ -1,8 +1,9 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
+use membrane_core::GripperAction;
+use membrane_core::InHandPose;
+use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::GripperModel;
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
+use membrane_sim::{SimConfig, Surface, World, tools};
 
 fn main() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {

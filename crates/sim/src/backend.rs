@@ -3,9 +3,9 @@
 
 use crate::error::{Error, Result};
 use crate::world::World;
-use membrane_scene::Side;
-use membrane_sensors::math::Pose3;
-use membrane_sensors::{
+use membrane_core::Side;
+use membrane_core::math::Pose3;
+use membrane_core::{
     ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, WrenchSample,
     WrenchSensor,
 };
@@ -56,7 +56,7 @@ impl SimBackend {
     }
 }
 
-fn lock(world: &Mutex<World>) -> membrane_sensors::Result<MutexGuard<'_, World>> {
+fn lock(world: &Mutex<World>) -> membrane_core::Result<MutexGuard<'_, World>> {
     world.lock().map_err(|_| Error::Poisoned.into())
 }
 
@@ -73,7 +73,7 @@ impl DepthCamera for SimCamera {
         &self.info
     }
 
-    fn capture(&mut self) -> membrane_sensors::Result<DepthFrame> {
+    fn capture(&mut self) -> membrane_core::Result<DepthFrame> {
         Ok(lock(&self.world)?.render(self.side, true))
     }
 }
@@ -89,11 +89,11 @@ impl WrenchSensor for SimWrenchSensor {
         "ft_sensor"
     }
 
-    fn read(&mut self) -> membrane_sensors::Result<WrenchSample> {
+    fn read(&mut self) -> membrane_core::Result<WrenchSample> {
         Ok(lock(&self.world)?.read_ft())
     }
 
-    fn bias(&mut self) -> membrane_sensors::Result<()> {
+    fn bias(&mut self) -> membrane_core::Result<()> {
         lock(&self.world)?.bias_ft();
         Ok(())
     }
@@ -107,11 +107,11 @@ pub struct SimRobot {
 }
 
 impl Robot for SimRobot {
-    fn grasp_pose(&mut self) -> membrane_sensors::Result<Pose3> {
+    fn grasp_pose(&mut self) -> membrane_core::Result<Pose3> {
         Ok(lock(&self.world)?.x_world_grasp())
     }
 
-    fn gripper_width_m(&mut self) -> membrane_sensors::Result<f64> {
+    fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
         Ok(lock(&self.world)?.width_m())
     }
 
@@ -119,7 +119,7 @@ impl Robot for SimRobot {
         self.bounds
     }
 
-    fn execute(&mut self, action: BoundedAction) -> membrane_sensors::Result<()> {
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         lock(&self.world)?.execute(action.get())?;
         Ok(())
     }

@@ -36,9 +36,9 @@ pub enum Error {
 /// `Result` with this crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-impl From<Error> for membrane_sensors::Error {
+impl From<Error> for membrane_core::Error {
     fn from(e: Error) -> Self {
-        membrane_sensors::Error::Device {
+        membrane_core::Error::Device {
             device: "membrane-sim".to_owned(),
             reason: e.to_string(),
         }

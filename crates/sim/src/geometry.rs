@@ -1,7 +1,7 @@
 //! Ray casts and support points on tool shapes: analytic for primitives, parry otherwise.
 
+use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_scene::ToolModel;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
 use parry3d_f64::query::Ray;
 use parry3d_f64::shape::{Capsule, Cuboid, Cylinder};
 

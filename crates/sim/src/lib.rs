@@ -14,12 +14,14 @@
 //! Model, parameters and calibration: `docs/simulator.md`.
 //!
 //! ```
-//! use membrane_scene::{GripperModel, Side};
-//! use membrane_sim::{tools, InHandPose, SimConfig, World};
+//! use membrane_scene::GripperModel;
+//! use membrane_core::Side;
+//! use membrane_sim::{tools, SimConfig, World};
+//! use membrane_core::InHandPose;
 //!
 //! let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 7).unwrap();
 //! let marker = tools::cylinder_tool("marker", 0.12, 0.007, 0.015);
-//! world.grasp(marker, membrane_sensors::math::Pose3::identity(), 0.03, InHandPose::default())
+//! world.grasp(marker, membrane_core::math::Pose3::identity(), 0.03, InHandPose::default())
 //!     .unwrap();
 //! let truth = world.ground_truth();
 //! assert!(truth.grip_n[0] > 1.0 && !truth.dropped);
@@ -43,4 +45,4 @@ pub use backend::{SimBackend, SimCamera, SimRobot, SimWrenchSensor};
 pub use config::SimConfig;
 pub use error::{Error, Result};
 pub use membrane::ContactStats;
-pub use world::{GroundTruth, InHandPose, InkMask, Surface, World};
+pub use world::{GroundTruth, InkMask, Surface, World};

@@ -8,8 +8,8 @@
 //! Slip enters as a return mapping: trial elastic forces are clipped to their Coulomb limits.
 
 use crate::geometry::support_point;
+use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::ToolModel;
-use membrane_sensors::math::{Pose3, Vector3};
 use nalgebra::{Matrix6, Vector2, Vector6};
 
 /// Rotates a y-z vector by `theta` about x.
@@ -25,7 +25,7 @@ pub fn cross2(r: Vector2<f64>, f: Vector2<f64>) -> f64 {
 
 /// A 3D pose from a planar one.
 pub fn pose_of(p: Vector2<f64>, theta: f64) -> Pose3 {
-    membrane_sensors::math::planar_pose(p.x, p.y, theta)
+    membrane_core::math::planar_pose(p.x, p.y, theta)
 }
 
 /// The grasp's elasto-plastic state: where the membranes hold the tool.

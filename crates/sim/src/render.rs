@@ -8,7 +8,7 @@
 
 use crate::config::CameraParams;
 use crate::membrane::{Membrane, MembraneGrid, RestShape};
-use membrane_sensors::CameraInfo;
+use membrane_core::CameraInfo;
 use rand::Rng;
 use rand_distr::StandardNormal;
 

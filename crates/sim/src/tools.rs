@@ -4,8 +4,8 @@
 //! same [`ToolModel`]s directly, with the tool-frame convention of `membrane_scene::tool`
 //! (origin mid-length on the axis, z towards the working end).
 
+use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_scene::{MarkerTip, Split, ToolKind, ToolModel, ToolShape};
-use membrane_sensors::math::{Point3, Pose3, Vector3};
 use parry3d_f64::shape::SharedShape;
 
 /// Rotation taking parry's cylinder axis (local y) onto the tool's z axis.

@@ -7,9 +7,11 @@ use crate::geometry::ray_entry;
 use crate::mechanics::{EnvAnchor, Forces, GraspAnchor, PlaneInC, SubstepProblem, rot2};
 use crate::membrane::{ContactStats, Membrane};
 use crate::render::MembraneRenderer;
-use membrane_scene::{GripperModel, Side, ToolKind, ToolModel};
-use membrane_sensors::math::{Point3, Pose3, Vector3, planar_from_pose, planar_pose};
-use membrane_sensors::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, Vector3, planar_from_pose, planar_pose};
+use membrane_core::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
+use membrane_scene::{GripperModel, ToolKind, ToolModel};
 use nalgebra::{Vector2, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -20,33 +22,6 @@ pub const MAX_SPLITS: usize = 2;
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
-
-/// The tool's pose in the grasp frame's y-z plane.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct InHandPose {
-    /// Translation along grasp y, metres.
-    pub y_m: f64,
-    /// Translation along grasp z, metres.
-    pub z_m: f64,
-    /// Angle from grasp z to the tool axis about grasp x, radians.
-    pub theta_rad: f64,
-}
-
-impl InHandPose {
-    /// A pose from its components.
-    pub fn new(y_m: f64, z_m: f64, theta_rad: f64) -> Self {
-        Self {
-            y_m,
-            z_m,
-            theta_rad,
-        }
-    }
-
-    /// The 3D pose `x_grasp_tool`.
-    pub fn to_pose(&self) -> Pose3 {
-        planar_pose(self.y_m, self.z_m, self.theta_rad)
-    }
-}
 
 /// A binary ink mask over a surface at a fixed resolution, row-major, rows along the surface's
 /// y axis and columns along its x axis, pixel (0, 0) at the surface's (-x, -y) corner.
@@ -514,7 +489,7 @@ impl World {
         a.grip_n + b.grip_n
     }
 
-    /// Executes one action in substeps (see `membrane_sensors::Robot::execute`): the grasp
+    /// Executes one action in substeps (see `membrane_core::Robot::execute`): the grasp
     /// frame moves by `(dy, dz)` and turns by `dphi` in its own frame at the start, the width
     /// goes to `grasp_width_m`.
     pub fn execute(&mut self, action: GripperAction) -> Result<()> {
@@ -612,7 +587,8 @@ impl World {
             }
         });
         let env_start_c = held.env.in_contact.then(|| {
-            let (y, z, th) = planar_from_pose(&(cmd.inverse() * held.env.tool_start_world));
+            let q = planar_from_pose(&(cmd.inverse() * held.env.tool_start_world));
+            let (y, z, th) = (q.y_m, q.z_m, q.theta_rad);
             (Vector2::new(y, z), th, held.env.elastic_m)
         });
         let problem = SubstepProblem {

@@ -1,9 +1,11 @@
 //! The simulator with the scene's URDF catalogue and gripper.
 
-use membrane_scene::{Catalogue, GripperModel, Side, ToolKind};
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, World};
+use membrane_core::GripperAction;
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Pose3, Vector3};
+use membrane_scene::{Catalogue, GripperModel, ToolKind};
+use membrane_sim::{SimConfig, World};
 
 #[test]
 fn every_catalogue_tool_can_be_grasped_held_and_rendered() {

@@ -1,10 +1,12 @@
 //! Physics checks of the simulator (issue 3, "Done when").
 
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sensors::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Pose3, Vector3};
+use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_scene::GripperModel;
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{InHandPose, SimBackend, SimConfig, Surface, World, tools};
+use membrane_sim::{SimBackend, SimConfig, Surface, World, tools};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
@@ -141,7 +143,7 @@ fn force_balance_at_equilibrium() {
     assert!((lag.translation.vector.y * k.stiffness_y_n_per_m - load_c.y).abs() < 1e-3);
     // The table is not penetrated beyond the penalty's compliance.
     let tool_w = gt.x_world_tool.unwrap();
-    let tip = tool_w * membrane_sensors::math::Point3::new(0.0, 0.0, 0.07);
+    let tip = tool_w * membrane_core::math::Point3::new(0.0, 0.0, 0.07);
     assert!(
         tip.z > -gt.env_force_world_n.z / 1.0e5 * 2.0 - 1e-5,
         "{tip}"
@@ -199,7 +201,7 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
     let capacity = 0.8 * grip * r_eff;
     let mass = mass_factor * capacity / (9.81 * lever);
     let mut tool = tools::cylinder_tool("probe", 0.14, 0.007, mass);
-    tool.com_tool = membrane_sensors::math::Point3::new(0.0, 0.0, lever);
+    tool.com_tool = membrane_core::math::Point3::new(0.0, 0.0, lever);
     world
         .grasp(tool, x, 0.03, InHandPose::new(0.0, 0.0, 0.0))
         .unwrap();
@@ -314,7 +316,7 @@ fn same_seed_same_run_and_backend_handles() {
     let (fa, wa, ink_a) = run_once(11);
     let (fb, wb, ink_b) = run_once(11);
     let (fc, _, _) = run_once(12);
-    let bits = |f: &[membrane_sensors::DepthFrame]| -> Vec<u32> {
+    let bits = |f: &[membrane_core::DepthFrame]| -> Vec<u32> {
         f.iter()
             .flat_map(|f| f.depth_m.iter().map(|d| d.to_bits()))
             .collect()

@@ -1,11 +1,12 @@
 //! Shared fixtures: tools built in code and rendered imprints.
 #![allow(dead_code)]
 
+use membrane_core::DeformationMap;
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_observation::ObservationModel;
 use membrane_observation::synthetic::render_deformation;
-use membrane_scene::{GripperModel, Side, Split, ToolKind, ToolModel, ToolShape};
-use membrane_sensors::DeformationMap;
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_scene::{GripperModel, Split, ToolKind, ToolModel, ToolShape};
 use parry3d_f64::shape::SharedShape;
 
 /// parry's cylinders, capsules and cones run along their local y; this turns y onto tool z.

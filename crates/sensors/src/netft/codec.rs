@@ -13,8 +13,8 @@
 //!   ([`CalibrationInfo`]).
 
 use crate::error::{Error, Result};
-use crate::math::Vector3;
-use crate::wrench::Wrench;
+use membrane_core::math::Vector3;
+use membrane_core::wrench::Wrench;
 use serde::{Deserialize, Serialize};
 
 /// The header word of every RDT request and calibration response.

@@ -7,8 +7,8 @@ use super::codec::{
 use super::sequence::{SequenceCounts, SequenceTracker};
 use super::{RDT_PORT, TCP_PORT};
 use crate::error::{Error, Result};
-use crate::wrench::{Wrench, WrenchSample};
-use crate::wrench_sensor::WrenchSensor;
+use membrane_core::wrench::{Wrench, WrenchSample};
+use membrane_core::wrench_sensor::WrenchSensor;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};

@@ -6,8 +6,8 @@ use super::codec::{
 };
 use super::{RDT_PORT, TCP_PORT};
 use crate::error::{Error, Result};
-use crate::wrench::Wrench;
-use crate::wrench_sensor::WrenchSensor;
+use membrane_core::wrench::Wrench;
+use membrane_core::wrench_sensor::WrenchSensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -653,7 +653,7 @@ fn answer_calibration(mut stream: TcpStream, info: CalibrationInfo, shared: &Sha
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Vector3;
+    use membrane_core::math::Vector3;
 
     #[test]
     fn fault_plans_follow_their_probabilities_and_repeat() {

@@ -9,8 +9,8 @@
 //!
 //! ```
 //! use membrane_sensors::netft::{EmulatorConfig, NetFt, NetFtConfig, NetFtEmulator, WrenchSource};
-//! use membrane_sensors::{Wrench, WrenchSensor};
-//! use membrane_sensors::math::Vector3;
+//! use membrane_core::{Wrench, WrenchSensor};
+//! use membrane_core::math::Vector3;
 //!
 //! let wrench = Wrench::new(Vector3::new(0.0, 0.0, -4.5), Vector3::new(0.1, 0.0, 0.0));
 //! let emulator = NetFtEmulator::spawn(EmulatorConfig::ephemeral(), WrenchSource::Constant(wrench))?;
@@ -18,7 +18,7 @@
 //! let sample = sensor.read()?;
 //! assert_eq!(sample.wrench, wrench);
 //! assert_eq!(sensor.stats().lost, 0);
-//! # Ok::<(), membrane_sensors::Error>(())
+//! # Ok::<(), membrane_core::Error>(())
 //! ```
 
 pub mod codec;

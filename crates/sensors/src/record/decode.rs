@@ -9,9 +9,9 @@ use super::read::{Channel, RecordedMessage};
 use super::ros2;
 use super::schema;
 use crate::error::{Error, Result};
-use crate::frame::{CameraInfo, DepthFrame};
-use crate::math::{Pose3, UnitQuat, Vector3};
-use crate::wrench::{Wrench, WrenchSample};
+use membrane_core::frame::{CameraInfo, DepthFrame};
+use membrane_core::math::{Pose3, UnitQuat, Vector3};
+use membrane_core::wrench::{Wrench, WrenchSample};
 use serde::Serialize;
 
 /// What a channel carries, from its schema name and message encoding.

@@ -16,8 +16,8 @@
 //!
 //! ```
 //! use membrane_sensors::record::{decode, McapReader, Recorder, RecorderOptions};
-//! use membrane_sensors::{Wrench, WrenchSample};
-//! use membrane_sensors::math::Vector3;
+//! use membrane_core::{Wrench, WrenchSample};
+//! use membrane_core::math::Vector3;
 //!
 //! let mut rec = Recorder::new("mem", std::io::Cursor::new(Vec::new()), RecorderOptions::default())
 //!     .unwrap();

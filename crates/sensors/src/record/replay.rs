@@ -8,11 +8,11 @@
 
 use super::decode::{self, ChannelKind};
 use super::read::McapReader;
-use crate::camera::DepthCamera;
 use crate::error::{Error, Result};
-use crate::frame::{CameraInfo, DepthFrame};
-use crate::wrench::{Wrench, WrenchSample};
-use crate::wrench_sensor::WrenchSensor;
+use membrane_core::camera::DepthCamera;
+use membrane_core::frame::{CameraInfo, DepthFrame};
+use membrane_core::wrench::{Wrench, WrenchSample};
+use membrane_core::wrench_sensor::WrenchSensor;
 use std::fs::File;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
@@ -70,7 +70,7 @@ impl TopicStream {
 ///
 /// ```
 /// use membrane_sensors::record::{Recorder, RecorderOptions, ReplayCamera};
-/// use membrane_sensors::{CameraInfo, DepthCamera, DepthFrame, Error};
+/// use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Error};
 ///
 /// let dir = tempfile::tempdir().unwrap();
 /// let path = dir.path().join("log.mcap");

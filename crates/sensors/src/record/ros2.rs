@@ -265,7 +265,7 @@ impl CameraInfoMsg {
     }
 
     /// The message for a camera model: `R` identity, `P = [K | 0]`.
-    pub fn from_camera_info(stamp_ns: u64, info: &crate::frame::CameraInfo) -> Self {
+    pub fn from_camera_info(stamp_ns: u64, info: &membrane_core::frame::CameraInfo) -> Self {
         let k = info.k;
         Self {
             header: Header::new(stamp_ns, info.frame_id.clone()),
@@ -382,7 +382,7 @@ mod tests {
 
     #[test]
     fn camera_info_round_trips_in_both_orders() {
-        let info = crate::frame::CameraInfo::pico_flexx("cam");
+        let info = membrane_core::frame::CameraInfo::pico_flexx("cam");
         let msg = CameraInfoMsg::from_camera_info(42, &info);
         for endian in [Endian::Little, Endian::Big] {
             let back = CameraInfoMsg::decode(&msg.encode(endian)).unwrap();

@@ -1,22 +1,23 @@
 //! Topic names of datasets and episode logs (listed with their schemas in `docs/formats.md`).
 //!
-//! Bubble topics take the side, `left` or `right`: [`bubble_depth`]`("left")` is
-//! `/bubble_left/depth`.
+//! Bubble topics take the [`Side`]: [`bubble_depth`]`(Side::Left)` is `/bubble_left/depth`.
+
+use membrane_core::Side;
 
 /// Raw depth frames of one bubble's ToF camera (`foxglove.RawImage`, 32FC1, metres).
-pub fn bubble_depth(side: &str) -> String {
-    format!("/bubble_{side}/depth")
+pub fn bubble_depth(side: Side) -> String {
+    format!("/bubble_{}/depth", side.name())
 }
 
 /// The undeformed reference frame of one bubble (`foxglove.RawImage`, 32FC1, metres), written
 /// once per grasp.
-pub fn bubble_reference(side: &str) -> String {
-    format!("/bubble_{side}/reference")
+pub fn bubble_reference(side: Side) -> String {
+    format!("/bubble_{}/reference", side.name())
 }
 
 /// One bubble camera's model (`foxglove.CameraCalibration`), written before its first frame.
-pub fn bubble_camera_info(side: &str) -> String {
-    format!("/bubble_{side}/camera_info")
+pub fn bubble_camera_info(side: Side) -> String {
+    format!("/bubble_{}/camera_info", side.name())
 }
 
 /// Wrist force/torque samples (`membrane.WrenchSample`).
@@ -35,11 +36,13 @@ pub const EPISODE_INFO: &str = "/episode/info";
 
 #[cfg(test)]
 mod tests {
+    use membrane_core::Side;
+
     #[test]
     fn bubble_topics() {
-        assert_eq!(super::bubble_depth("left"), "/bubble_left/depth");
+        assert_eq!(super::bubble_depth(Side::Left), "/bubble_left/depth");
         assert_eq!(
-            super::bubble_camera_info("right"),
+            super::bubble_camera_info(Side::Right),
             "/bubble_right/camera_info"
         );
     }

@@ -7,11 +7,11 @@
 
 use super::base64;
 use super::schema::{self, JsonSchema, Time};
-use crate::action::GripperAction;
 use crate::error::{Error, Result};
-use crate::frame::{CameraInfo, DepthFrame};
-use crate::math::{Point3, Pose3};
-use crate::wrench::WrenchSample;
+use membrane_core::action::GripperAction;
+use membrane_core::frame::{CameraInfo, DepthFrame};
+use membrane_core::math::{Point3, Pose3};
+use membrane_core::wrench::WrenchSample;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -46,7 +46,7 @@ impl Default for RecorderOptions {
 ///
 /// ```
 /// use membrane_sensors::record::{McapReader, Recorder, RecorderOptions};
-/// use membrane_sensors::DepthFrame;
+/// use membrane_core::DepthFrame;
 ///
 /// let dir = tempfile::tempdir().unwrap();
 /// let path = dir.path().join("episode.mcap");

@@ -16,10 +16,12 @@
 use crate::config::SimConfig;
 use crate::error::Result;
 use crate::tools::capsule_tool;
-use crate::world::{InHandPose, Surface, World};
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
+use crate::world::{Surface, World};
+use membrane_core::GripperAction;
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_core::math::{Pose3, Vector3};
+use membrane_scene::GripperModel;
 use serde::{Deserialize, Serialize};
 
 /// Protocol parameters.

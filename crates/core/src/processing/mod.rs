@@ -19,8 +19,8 @@
 //! else (`NaN`, infinities, zero, negative) counts as invalid.
 //!
 //! ```
-//! use membrane_sensors::processing::{avg_pool, crop, deformation, upsample_bilinear, CropWindow, Reference};
-//! use membrane_sensors::DepthFrame;
+//! use membrane_core::processing::{avg_pool, crop, deformation, upsample_bilinear, CropWindow, Reference};
+//! use membrane_core::DepthFrame;
 //!
 //! // A flat membrane 40 mm away, then the same membrane pressed 2 mm inwards.
 //! let flat = DepthFrame::new("cam", 224, 171, vec![0.040; 224 * 171]).unwrap();

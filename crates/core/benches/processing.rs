@@ -3,12 +3,12 @@
 #![allow(missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sensors::processing::{
+use membrane_core::math::{Pose3, Vector3};
+use membrane_core::processing::{
     CropWindow, DeprojectedCloud, RayTable, Reference, avg_pool, avg_pool_into, crop, crop_into,
     deformation, deformation_into, deproject_into, deproject_rays_into, upsample_bilinear_into,
 };
-use membrane_sensors::{CameraInfo, DeformationMap, DepthFrame};
+use membrane_core::{CameraInfo, DeformationMap, DepthFrame};
 use std::hint::black_box;
 
 /// A membrane 40 mm away with a 6 mm spherical-cap imprint and a few invalid pixels.

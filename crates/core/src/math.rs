@@ -3,6 +3,8 @@
 //! Poses are rigid transforms named `x_a_b`: the pose of frame `b` expressed in frame `a`, so that
 //! `x_world_tool = x_world_grasp * x_grasp_tool`.
 
+use serde::{Deserialize, Serialize};
+
 /// A rigid transform in 3D (rotation then translation), `f64`.
 pub type Pose3 = nalgebra::Isometry3<f64>;
 /// A 3D point, `f64`.
@@ -39,14 +41,48 @@ pub fn planar_pose(y_m: f64, z_m: f64, theta_rad: f64) -> Pose3 {
     Pose3::new(Vector3::new(0.0, y_m, z_m), Vector3::x() * theta_rad)
 }
 
-/// Projects a pose onto the grasp plane: `(y, z, theta about x)`.
+/// Projects a pose onto the grasp plane: its [`InHandPose`] `(y, z, theta about x)`.
 ///
 /// The angle is that of the pose's rotated z axis in the y-z plane, so it is defined for any pose.
-pub fn planar_from_pose(pose: &Pose3) -> (f64, f64, f64) {
+pub fn planar_from_pose(pose: &Pose3) -> InHandPose {
     let z_axis = pose.rotation * Vector3::z();
     // Rotation by theta about +x maps z = (0,0,1) to (0, -sin theta, cos theta).
     let theta = (-z_axis.y).atan2(z_axis.z);
-    (pose.translation.vector.y, pose.translation.vector.z, theta)
+    InHandPose::new(pose.translation.vector.y, pose.translation.vector.z, theta)
+}
+
+/// The planar in-hand pose `q = (y, z, theta)` of a grasped tool in the grasp frame's y-z plane:
+/// the tool origin at `(0, y, z)`, `theta` the angle from the grasp frame's z axis to the tool
+/// axis, positive about +x.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct InHandPose {
+    /// Translation along grasp y, metres.
+    pub y_m: f64,
+    /// Translation along grasp z, metres.
+    pub z_m: f64,
+    /// Angle from grasp z to the tool axis about grasp x, radians.
+    pub theta_rad: f64,
+}
+
+impl InHandPose {
+    /// A pose from its components.
+    pub fn new(y_m: f64, z_m: f64, theta_rad: f64) -> Self {
+        Self {
+            y_m,
+            z_m,
+            theta_rad,
+        }
+    }
+
+    /// The 3D pose `x_grasp_tool` ([`planar_pose`]).
+    pub fn to_pose(&self) -> Pose3 {
+        planar_pose(self.y_m, self.z_m, self.theta_rad)
+    }
+
+    /// The projection of a 3D pose onto the grasp plane ([`planar_from_pose`]).
+    pub fn from_pose(x_grasp_tool: &Pose3) -> Self {
+        planar_from_pose(x_grasp_tool)
+    }
 }
 
 /// Wraps an angle to `(-pi, pi]`.
@@ -77,7 +113,8 @@ mod tests {
 
         #[test]
         fn planar_round_trip(y in -0.1..0.1f64, z in -0.1..0.1f64, th in -3.0..3.0f64) {
-            let (y2, z2, th2) = planar_from_pose(&planar_pose(y, z, th));
+            let q = planar_from_pose(&planar_pose(y, z, th));
+            let (y2, z2, th2) = (q.y_m, q.z_m, q.theta_rad);
             prop_assert!((y - y2).abs() < 1e-12 && (z - z2).abs() < 1e-12);
             prop_assert!(wrap_angle(th - th2).abs() < 1e-9);
         }

@@ -1,0 +1,50 @@
+//! The light core of membrane: the types and traits every other crate shares, with no I/O.
+//!
+//! Everything downstream of the hardware sees the types of this crate: [`DepthFrame`]s from the
+//! two ToF cameras inside the Soft Bubbles, [`WrenchSample`]s from the wrist F/T sensor, the grasp
+//! pose from the robot, and the [`MembraneState`] `s_t = (p_t, w_t, r_t)` of the paper built from
+//! them. Hardware is reached only through the traits [`DepthCamera`], [`WrenchSensor`] and
+//! [`Robot`], one per file, so a simulated backend, a replayed recording and a real driver are
+//! interchangeable. [`Side`] names a finger, [`InHandPose`] is the planar pose of a grasped tool.
+//!
+//! [`processing`] turns raw ToF frames into deformation maps and point clouds (crop, reference,
+//! deformation, pooling, bilinear upsampling, deprojection).
+//!
+//! Drivers and files (the ATI Net F/T driver, MCAP recording and replay, ROS 2 decoding) live in
+//! `membrane-sensors`; this crate depends only on nalgebra, serde and thiserror, so models and
+//! tasks build without them.
+//!
+//! Units are SI throughout (metres, newtons, newton metres, radians, nanoseconds for stamps);
+//! names carry frames and units (`x_world_grasp`, `depth_m`).
+//!
+//! ```
+//! use membrane_core::{ActionBounds, GripperAction};
+//!
+//! let bounds = ActionBounds::drawing();
+//! let clamped = bounds.clamp(GripperAction::new(0.1, 0.0, 0.0, 0.0));
+//! assert_eq!(clamped.get().grasp_width_m, bounds.high.grasp_width_m);
+//! ```
+#![warn(missing_docs)]
+
+pub mod action;
+pub mod camera;
+pub mod error;
+pub mod frame;
+pub mod math;
+pub mod processing;
+pub mod robot;
+pub mod side;
+pub mod state;
+pub mod wrench;
+pub mod wrench_sensor;
+
+pub use action::{ActionBounds, BoundedAction, GripperAction};
+pub use camera::DepthCamera;
+pub use error::{Error, Result};
+pub use frame::{CameraInfo, DeformationMap, DepthFrame};
+pub use math::InHandPose;
+pub use robot::Robot;
+pub use side::Side;
+pub use state::MembraneState;
+pub use wrench::{Wrench, WrenchSample};
+pub use wrench_sensor::WrenchSensor;
