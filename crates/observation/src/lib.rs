@@ -13,8 +13,9 @@
 //! ```
 //! use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
 //! use membrane_observation::synthetic::render_deformation;
-//! use membrane_scene::{GripperModel, Side, ToolBuilder};
-//! use membrane_sensors::math::planar_pose;
+//! use membrane_scene::{GripperModel, ToolBuilder};
+//! use membrane_core::Side;
+//! use membrane_core::math::planar_pose;
 //!
 //! // A 14 mm rod, 120 mm long, built by the scene (the URDF loader's shapes and sampler).
 //! let tool = ToolBuilder::cylinder("rod", 0.12, 0.007).build()?;
@@ -30,7 +31,7 @@
 //! });
 //! let input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), width);
 //! let est = model.estimate(&input, 7)?;
-//! let (_, _, theta) = est.planar;
+//! let theta = est.planar.theta_rad;
 //! assert!((theta - 0.3).abs() < 2f64.to_radians());
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```

@@ -2,13 +2,14 @@
 
 mod common;
 
+use membrane_core::Side;
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3, planar_pose, wrap_angle};
+use membrane_core::processing::{avg_pool, upsample_bilinear};
+use membrane_core::{DeformationMap, Wrench};
 use membrane_observation::contact::{clearance, project_to_contact, project_to_contact_along};
 use membrane_observation::icp::register;
 use membrane_observation::*;
-use membrane_scene::{GripperModel, Side};
-use membrane_sensors::math::{Point3, Pose3, UnitQuat, Vector3, planar_pose, wrap_angle};
-use membrane_sensors::processing::{avg_pool, upsample_bilinear};
-use membrane_sensors::{DeformationMap, Wrench};
+use membrane_scene::GripperModel;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -91,7 +92,7 @@ fn rendered_imprints_give_the_pose_across_the_axis() {
                 i,
             )
             .unwrap();
-        let (ey, ez, eth) = e.planar;
+        let (ey, ez, eth) = (e.planar.y_m, e.planar.z_m, e.planar.theta_rad);
         theta_err.push(wrap_angle(eth - th).abs());
         // The position along a cylinder's axis is not observable; across it is.
         let axis = (-th.sin(), th.cos());
@@ -237,7 +238,7 @@ fn contact_projection_removes_penetration() {
     let free = m.estimate(&input, 1).unwrap();
     assert!(!free.in_contact && free.contact_shift_m == 0.0);
     assert!(
-        wrap_angle(free.planar.2 - 0.1).abs() < 1f64.to_radians(),
+        wrap_angle(free.planar.theta_rad - 0.1).abs() < 1f64.to_radians(),
         "{:?}",
         free.planar
     );
@@ -428,7 +429,7 @@ fn degenerate_inputs_give_typed_errors() {
             0,
         )
         .unwrap();
-    let (ey, ez, eth) = e.planar;
+    let (ey, ez, eth) = (e.planar.y_m, e.planar.z_m, e.planar.theta_rad);
     assert!(
         wrap_angle(eth - 0.2).abs() < 1f64.to_radians(),
         "theta {eth}"

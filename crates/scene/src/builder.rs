@@ -20,7 +20,7 @@
 //! # Ok::<(), membrane_scene::Error>(())
 //! ```
 
-use membrane_sensors::math::{Point3, Pose3, Vector3};
+use membrane_core::math::{Point3, Pose3, Vector3};
 use parry3d_f64::query::Ray;
 
 use crate::tool::{DEFAULT_POINTS, primitive_shape};

@@ -7,7 +7,8 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use membrane_scene::{Catalogue, GripperModel, Side};
+use membrane_core::Side;
+use membrane_scene::{Catalogue, GripperModel};
 use membrane_test_support::{Tool, interop};
 
 fn urdf_files() -> Vec<PathBuf> {

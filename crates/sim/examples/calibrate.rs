@@ -1,6 +1,8 @@
 //! Prints the membrane calibration table of `docs/simulator.md` for the soft-bubble preset.
-use membrane_scene::{GripperModel, Side, ToolBuilder};
-use membrane_sim::{InHandPose, SimConfig, World};
+use membrane_core::InHandPose;
+use membrane_core::Side;
+use membrane_scene::{GripperModel, ToolBuilder};
+use membrane_sim::{SimConfig, World};
 
 fn main() -> anyhow::Result<()> {
     let mut cfg = SimConfig::soft_bubble()?;

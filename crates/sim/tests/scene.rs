@@ -1,9 +1,10 @@
 //! The simulator's scene comes from `membrane-scene`: its surfaces are the URDF surfaces, and
 //! tools built by the scene's builder behave as their geometry says.
 
+use membrane_core::InHandPose;
+use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::{GripperModel, ToolBuilder};
-use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sim::{InHandPose, SimConfig, Surface, World};
+use membrane_sim::{SimConfig, Surface, World};
 
 #[test]
 fn sim_surfaces_are_the_urdf_surfaces() {

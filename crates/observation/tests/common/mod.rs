@@ -1,11 +1,12 @@
 //! Shared fixtures: tools built in code and rendered imprints.
 #![allow(dead_code)]
 
+use membrane_core::DeformationMap;
+use membrane_core::Side;
+use membrane_core::math::Pose3;
 use membrane_observation::ObservationModel;
 use membrane_observation::synthetic::render_deformation;
-use membrane_scene::{GripperModel, Side, ToolBuilder, ToolModel};
-use membrane_sensors::DeformationMap;
-use membrane_sensors::math::Pose3;
+use membrane_scene::{GripperModel, ToolBuilder, ToolModel};
 
 /// A 120 mm pivoting rod of radius `radius_m`.
 pub fn cylinder(radius_m: f64) -> ToolModel {
