@@ -35,8 +35,8 @@ pub fn pose_from_vector6(v: &Vector6) -> Pose3 {
 
 /// A pose in the grasp frame's y-z plane: translation `(0, y, z)` and rotation `theta` about x.
 ///
-/// This is the in-hand pose `q = (y, z, theta)` of DESIGN.md, where `theta` is the angle from the
-/// grasp frame's z axis to the tool axis, positive about +x.
+/// This is the in-hand pose `q = (y, z, theta)` ([`InHandPose`]), where `theta` is the angle
+/// from the grasp frame's z axis to the tool axis, positive about +x.
 pub fn planar_pose(y_m: f64, z_m: f64, theta_rad: f64) -> Pose3 {
     Pose3::new(Vector3::new(0.0, y_m, z_m), Vector3::x() * theta_rad)
 }
