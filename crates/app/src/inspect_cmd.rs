@@ -3,12 +3,18 @@
 //!
 //! With `--json` it prints one object, `{"channels": [{"topic", "schema", "encoding",
 //! "messages", "decoded", "kind", ...}], "start_ns", "end_ns"}`. A truncated or corrupt file
-//! prints what was read before the damage, then fails with the error (file and byte offset).
+//! prints what was read before the damage, with (in JSON) `"error": {"message", "byte_offset",
+//! "messages_recovered"}`, then fails with the error (file and byte offset). A file that does not
+//! start with the MCAP magic is refused as not an MCAP file before anything is printed.
 
-use anyhow::Context;
+use anyhow::{Context, bail};
+use membrane_cli::{out, outln};
+use membrane_sensors::Error as SensorError;
 use membrane_sensors::record::inspect::{ChannelSummary, Inspection};
+use membrane_sensors::record::read::MAGIC;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `membrane inspect`.
 #[derive(clap::Args)]
@@ -20,19 +26,64 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
+/// Refuses a file that is not an MCAP file (does not start with the magic, or a prefix of it
+/// when shorter), before the reader reports it as damage.
+fn check_magic(path: &Path) -> anyhow::Result<()> {
+    let mut head = Vec::with_capacity(MAGIC.len());
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAGIC.len() as u64).read_to_end(&mut head))
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    if head.is_empty() {
+        bail!("{} is empty, not an MCAP file", path.display());
+    }
+    if !MAGIC.starts_with(&head) {
+        bail!(
+            "{} is not an MCAP file (it does not start with the MCAP magic bytes)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The `--json` object: the inspection, plus `"error"` when the file is damaged.
+fn json(inspection: &Inspection) -> anyhow::Result<serde_json::Value> {
+    let mut value = serde_json::to_value(inspection)?;
+    if let (Some(e), Some(object)) = (&inspection.error, value.as_object_mut()) {
+        let byte_offset = match e {
+            SensorError::Recording { offset, .. } => Some(*offset),
+            _ => None,
+        };
+        object.insert(
+            "error".into(),
+            serde_json::json!({
+                "message": e.to_string(),
+                "byte_offset": byte_offset,
+                "messages_recovered": messages(inspection),
+            }),
+        );
+    }
+    Ok(value)
+}
+
+fn messages(inspection: &Inspection) -> u64 {
+    inspection.channels.iter().map(|c| c.messages).sum()
+}
+
 /// Runs the command.
 pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
-    let inspection = membrane_sensors::record::inspect(&args.file)
-        .with_context(|| format!("cannot inspect {}", args.file.display()))?;
+    check_magic(&args.file)?;
+    // The reader's errors name the file.
+    let inspection = membrane_sensors::record::inspect(&args.file)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&inspection)?);
+        outln!("{}", serde_json::to_string_pretty(&json(&inspection)?)?);
     } else {
-        print!("{}", table(&args.file, &inspection));
+        out!("{}", table(&args.file, &inspection));
     }
+    let n = messages(&inspection);
     match inspection.error {
-        Some(e) => Err(anyhow::Error::new(e).context(
-            "the file is damaged; the summary above covers the messages before the damage",
-        )),
+        Some(e) => Err(anyhow::Error::new(e).context(format!(
+            "the recording is damaged; the summary covers the {n} messages before the damage"
+        ))),
         None => Ok(()),
     }
 }
@@ -64,29 +115,44 @@ fn table(path: &std::path::Path, inspection: &Inspection) -> String {
         "messages: {total} on {} channels\n",
         inspection.channels.len()
     );
-    let width = inspection
+    let header = ["topic", "kind", "schema", "encoding", "messages", "decoded"];
+    let rows: Vec<[String; 6]> = inspection
         .channels
         .iter()
-        .map(|c| c.topic.len())
-        .max()
-        .unwrap_or(5)
-        .max(5);
-    let _ = writeln!(
-        out,
-        "{:<width$}  {:<11}  {:<27}  {:<8}  {:>8}  {:>8}",
-        "topic", "kind", "schema", "encoding", "messages", "decoded"
-    );
-    for c in &inspection.channels {
-        let _ = writeln!(
-            out,
-            "{:<width$}  {:<11}  {:<27}  {:<8}  {:>8}  {:>8}",
-            c.topic,
-            c.kind.as_str(),
-            c.schema,
-            c.encoding,
-            c.messages,
-            c.decoded
-        );
+        .map(|c| {
+            [
+                c.topic.clone(),
+                c.kind.as_str().to_owned(),
+                c.schema.clone(),
+                c.encoding.clone(),
+                c.messages.to_string(),
+                c.decoded.to_string(),
+            ]
+        })
+        .collect();
+    let widths: [usize; 6] = std::array::from_fn(|i| {
+        rows.iter()
+            .map(|r| r[i].chars().count())
+            .chain([header[i].len()])
+            .max()
+            .unwrap_or(0)
+    });
+    let line = |cells: [&str; 6]| {
+        let mut l = String::new();
+        for (i, (cell, w)) in cells.iter().zip(widths).enumerate() {
+            let sep = if i == 0 { "" } else { "  " };
+            // Text columns left-aligned, counts right-aligned.
+            let _ = if i < 4 {
+                write!(l, "{sep}{cell:<w$}")
+            } else {
+                write!(l, "{sep}{cell:>w$}")
+            };
+        }
+        l.trim_end().to_owned()
+    };
+    let _ = writeln!(out, "{}", line(header));
+    for (row, c) in rows.iter().zip(&inspection.channels) {
+        let _ = writeln!(out, "{}", line(std::array::from_fn(|i| row[i].as_str())));
         details(&mut out, c);
     }
     out

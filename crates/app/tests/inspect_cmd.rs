@@ -1,8 +1,9 @@
-//! `membrane inspect` on generated recordings: the `--json` shape, statistics, the table, and a
-//! truncated file.
+//! `membrane inspect` on generated recordings: the `--json` shape, statistics, the table, a
+//! truncated file, files that are not MCAP, missing files, a closed stdout.
 
+use membrane_cli::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
 use membrane_sensors::math::{Pose3, Vector3};
-use membrane_sensors::record::{Recorder, RecorderOptions};
+use membrane_sensors::record::{JsonSchema, Recorder, RecorderOptions};
 use membrane_sensors::{CameraInfo, DepthFrame, Wrench, WrenchSample};
 use std::path::Path;
 use std::process::Command;
@@ -35,14 +36,27 @@ fn write_log(path: &Path) {
     }
     rec.transform("/tf", 2_000, "world", "grasp", &Pose3::identity())
         .unwrap();
+    // A schema name as long as the ROS 2 ones (`geometry_msgs/msg/WrenchStamped`).
+    let schema = JsonSchema {
+        name: LONG_SCHEMA,
+        text: r#"{"type": "object"}"#,
+    };
+    rec.json("/label", &schema, 2_000, &serde_json::json!({"episode": 1}))
+        .unwrap();
     rec.finish().unwrap();
 }
 
+const LONG_SCHEMA: &str = "membrane_test_msgs/msg/VeryLongSchemaNameStamped";
+
+fn command(args: &[&str]) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_membrane"));
+    // As on a developer's machine: user errors must still print no backtrace.
+    cmd.args(args).env("RUST_BACKTRACE", "1");
+    cmd
+}
+
 fn membrane(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_membrane"))
-        .args(args)
-        .output()
-        .unwrap()
+    command(args).output().unwrap()
 }
 
 #[test]
@@ -60,6 +74,7 @@ fn json_output_has_the_documented_shape() {
     let mut keys: Vec<_> = v.as_object().unwrap().keys().cloned().collect();
     keys.sort();
     assert_eq!(keys, ["channels", "end_ns", "start_ns"]);
+    assert!(v.get("error").is_none());
     assert_eq!(v["start_ns"], 1_000);
     assert_eq!(v["end_ns"], 2_000);
     let channels = v["channels"].as_array().unwrap();
@@ -101,8 +116,102 @@ fn json_output_has_the_documented_shape() {
     let table = membrane(&["inspect", path.to_str().unwrap()]);
     assert!(table.status.success());
     let text = String::from_utf8(table.stdout).unwrap();
-    assert!(text.contains("messages: 12 on 4 channels"), "{text}");
+    assert!(text.contains("messages: 13 on 5 channels"), "{text}");
     assert!(text.contains("depth 2x2: valid 75.0 %"), "{text}");
+}
+
+#[test]
+fn table_columns_fit_their_content() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.mcap");
+    write_log(&path);
+    let out = membrane(&["inspect", path.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let header = lines.iter().position(|l| l.starts_with("topic")).unwrap();
+    // Each column starts at the same character in the header and every row: the long schema
+    // name pushes the columns after it right instead of overflowing into them.
+    let start = |line: &str, col: &str| line.find(col).unwrap();
+    let encoding_at = start(lines[header], "encoding");
+    let row = lines.iter().find(|l| l.starts_with("/label")).unwrap();
+    assert!(row.contains(LONG_SCHEMA), "{text}");
+    assert!(
+        encoding_at >= start(row, LONG_SCHEMA) + LONG_SCHEMA.len() + 2,
+        "{text}"
+    );
+    assert_eq!(start(row, " json") + 1, encoding_at, "{text}");
+    for l in &lines[header + 1..] {
+        if !l.starts_with("    ") {
+            assert_eq!(l.len(), lines[header].len(), "{text}");
+        }
+    }
+}
+
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.mcap");
+    write_log(&path);
+    for json in [false, true] {
+        let mut args = vec!["inspect", path.to_str().unwrap()];
+        if json {
+            args.push("--json");
+        }
+        let out = output_with_closed_stdout(&mut command(&args)).unwrap();
+        assert_quiet_exit(&out);
+    }
+    let out = output_with_closed_stdout(&mut command(&["version"])).unwrap();
+    assert_quiet_exit(&out);
+}
+
+#[test]
+fn other_files_are_not_mcap_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = dir.path().join("notes.txt");
+    std::fs::write(&text, "not a recording\n").unwrap();
+    let random = dir.path().join("random.bin");
+    std::fs::write(
+        &random,
+        (0..4096u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    for (path, what) in [
+        (&text, "is not an MCAP file"),
+        (&random, "is not an MCAP file"),
+        (&empty, "is empty, not an MCAP file"),
+    ] {
+        for json in [false, true] {
+            let mut args = vec!["inspect", path.to_str().unwrap()];
+            if json {
+                args.push("--json");
+            }
+            let out = membrane(&args);
+            assert_user_error(&out, &[path.to_str().unwrap(), what]);
+            // Nothing on stdout: no empty table, no JSON.
+            assert!(
+                out.stdout.is_empty(),
+                "{}",
+                String::from_utf8_lossy(&out.stdout)
+            );
+        }
+    }
+}
+
+#[test]
+fn a_missing_file_prints_its_cause_once() {
+    let out = membrane(&["inspect", "/nonexistent/x.mcap"]);
+    assert_user_error(&out, &["/nonexistent/x.mcap"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.matches("No such file or directory").count(),
+        1,
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -123,12 +232,7 @@ fn truncated_file_reports_what_it_read_then_fails() {
     assert!(last_chunk > 0);
     std::fs::write(&cut, &bytes[..last_chunk + 20]).unwrap();
     let out = membrane(&["inspect", cut.to_str().unwrap(), "--json"]);
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("cut.mcap") && stderr.contains("offset"),
-        "{stderr}"
-    );
+    assert_user_error(&out, &["cut.mcap", "offset", "damaged"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let read: u64 = v["channels"]
         .as_array()
@@ -136,8 +240,59 @@ fn truncated_file_reports_what_it_read_then_fails() {
         .iter()
         .map(|c| c["messages"].as_u64().unwrap())
         .sum();
-    assert!(read > 0 && read < 12, "{read}");
+    assert!(read > 0 && read < 13, "{read}");
+    // The damage is in the JSON too: message, byte offset (inside the cut chunk), messages read.
+    let error = &v["error"];
+    assert!(
+        error["message"].as_str().unwrap().contains("cut.mcap"),
+        "{v}"
+    );
+    let offset = error["byte_offset"].as_u64().unwrap();
+    assert!(
+        offset >= last_chunk as u64 && offset <= last_chunk as u64 + 20,
+        "{v}"
+    );
+    assert_eq!(error["messages_recovered"], read);
 
-    let missing = membrane(&["inspect", "/nonexistent/x.mcap"]);
-    assert!(!missing.status.success());
+    let table = membrane(&["inspect", cut.to_str().unwrap()]);
+    assert_user_error(&table, &["cut.mcap", "offset"]);
+    let text = String::from_utf8(table.stdout).unwrap();
+    assert!(text.contains(&format!("messages: {read} on")), "{text}");
+}
+
+#[test]
+fn record_sim_writes_a_sample_that_inspect_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sample.mcap");
+    let p = path.to_str().unwrap();
+    let out = membrane(&["record-sim", p, "--steps", "1"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&membrane(&["inspect", p, "--json"]).stdout).unwrap();
+    let count = |topic: &str| {
+        v["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["topic"] == topic)
+            .map(|c| {
+                (
+                    c["messages"].as_u64().unwrap(),
+                    c["decoded"].as_u64().unwrap(),
+                )
+            })
+    };
+    assert_eq!(count("/bubble_left/depth"), Some((2, 2)), "{v}");
+    assert_eq!(count("/bubble_right/depth"), Some((2, 2)), "{v}");
+    assert_eq!(count("/wrist_ft/wrench"), Some((2, 2)), "{v}");
+    assert_eq!(count("/action"), Some((1, 1)), "{v}");
+
+    let out = membrane(&["record-sim", "/no/such/dir/x.mcap"]);
+    assert_user_error(&out, &["/no/such/dir/x.mcap", "does not exist"]);
+    let out = membrane(&["record-sim", p, "--tool", "no_such_tool"]);
+    assert_user_error(&out, &["no_such_tool"]);
 }
