@@ -5,13 +5,14 @@ use clap::Args;
 use membrane_sensors::Wrench;
 use membrane_sensors::math::Vector6;
 use membrane_sensors::netft::{EmulatorConfig, FaultConfig, NetFtEmulator, WrenchSource};
-use std::net::SocketAddr;
+use std::net::{SocketAddr, ToSocketAddrs};
 
 /// Arguments of `membrane netft-emulator`.
 #[derive(Debug, Args)]
 pub struct NetftEmulatorArgs {
-    /// UDP address to serve RDT on.
-    #[arg(long, default_value = "127.0.0.1:49152")]
+    /// UDP address to serve RDT on, `HOST:PORT` (a host name resolves to its first IPv4
+    /// address, else its first address).
+    #[arg(long, default_value = "127.0.0.1:49152", value_parser = parse_addr)]
     pub bind: SocketAddr,
     /// The wrench to stream, `FX,FY,FZ,TX,TY,TZ` in N and N m (default: zero).
     #[arg(long, value_parser = parse_wrench, allow_hyphen_values = true)]
@@ -20,7 +21,7 @@ pub struct NetftEmulatorArgs {
     #[arg(long, default_value_t = 1000.0)]
     pub rate_hz: f64,
     /// Also answer the calibration read over TCP on this address (the box uses port 49151).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_addr)]
     pub calibration_bind: Option<SocketAddr>,
     /// Probability of dropping a datagram.
     #[arg(long, default_value_t = 0.0)]
@@ -34,6 +35,21 @@ pub struct NetftEmulatorArgs {
     /// Seed of the injected faults.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// Resolves `HOST:PORT` (an address or a host name, as [`ToSocketAddrs`] does): the first IPv4
+/// address, else the first address.
+pub fn parse_addr(s: &str) -> Result<SocketAddr> {
+    let addrs: Vec<SocketAddr> = s
+        .to_socket_addrs()
+        .with_context(|| format!("cannot resolve {s:?} (expected HOST:PORT)"))?
+        .collect();
+    addrs
+        .iter()
+        .find(|a| a.is_ipv4())
+        .or(addrs.first())
+        .copied()
+        .with_context(|| format!("{s:?} resolves to no address"))
 }
 
 /// Parses `FX,FY,FZ,TX,TY,TZ`.
@@ -84,9 +100,9 @@ pub fn run(args: &NetftEmulatorArgs) -> Result<()> {
     let (config, source) = config(args);
     let emulator = NetFtEmulator::spawn(config, source)
         .with_context(|| format!("starting the net f/t emulator on {}", args.bind))?;
-    println!("net f/t emulator: rdt on udp {}", emulator.local_addr());
+    membrane_cli::outln!("net f/t emulator: rdt on udp {}", emulator.local_addr());
     if let Some(tcp) = emulator.calibration_addr() {
-        println!("net f/t emulator: calibration on tcp {tcp}");
+        membrane_cli::outln!("net f/t emulator: calibration on tcp {tcp}");
     }
     emulator.wait().context("net f/t emulator stopped")
 }
@@ -112,6 +128,25 @@ mod tests {
         assert!(parse_wrench("1,2,3").is_err());
         assert!(parse_wrench("1,2,3,4,5,x").is_err());
         assert!(parse_wrench("1,2,3,4,5,inf").is_err());
+    }
+
+    #[test]
+    fn host_names_resolve() {
+        let cli = Cli::try_parse_from(["netft-emulator", "--bind", "localhost:49152"]).unwrap();
+        assert_eq!(cli.args.bind.to_string(), "127.0.0.1:49152");
+        let cli =
+            Cli::try_parse_from(["netft-emulator", "--calibration-bind", "[::1]:49151"]).unwrap();
+        assert_eq!(
+            cli.args.calibration_bind.unwrap().to_string(),
+            "[::1]:49151"
+        );
+        for bad in ["localhost", "localhost:99999"] {
+            let e = Cli::try_parse_from(["netft-emulator", "--bind", bad])
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(e.contains(bad), "{e}");
+        }
     }
 
     #[test]
