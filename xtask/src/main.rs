@@ -3,9 +3,11 @@
 
 mod bench;
 mod compare_sensors;
+mod plot;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 /// Project automation for membrane.
 #[derive(Parser)]
@@ -37,11 +39,15 @@ pub fn project_root() -> PathBuf {
     dir.parent().unwrap_or(dir).to_path_buf()
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench { package } => bench::run(package.as_deref()),
         Command::CompareSensors { out } => compare_sensors::run(
             out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
         ),
     }
+}
+
+fn main() -> ExitCode {
+    membrane_cli::exit(run())
 }

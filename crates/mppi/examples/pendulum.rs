@@ -9,6 +9,7 @@
 //! counts as upright within 0.1 rad of the top; `upright_at_step` is the first step from which
 //! it stays there until the end (`null` if it does not).
 
+use membrane_cli::outln;
 use std::f64::consts::PI;
 use std::time::Instant;
 
@@ -40,7 +41,7 @@ struct Args {
     json: bool,
 }
 
-fn main() -> Result<()> {
+fn run() -> Result<()> {
     let args = Args::parse();
     let pendulum = Pendulum::default();
     let config = MppiConfig {
@@ -67,7 +68,7 @@ fn main() -> Result<()> {
             upright_at_step = None;
         }
         if !args.json && step % 10 == 9 {
-            println!(
+            outln!(
                 "step {:4}  theta {:+.3} rad  theta_dot {:+.3} rad/s  torque {:+.3} N m",
                 step + 1,
                 angle_normalize(state[0]),
@@ -84,17 +85,22 @@ fn main() -> Result<()> {
             "upright_at_step": upright_at_step,
             "us_per_command": us_per_command,
         });
-        println!("{out}");
+        outln!("{out}");
     } else {
-        println!("final angle {final_angle_rad:+.4} rad (0 is upright)");
+        outln!("final angle {final_angle_rad:+.4} rad (0 is upright)");
         match upright_at_step {
-            Some(s) => println!("upright (within {UPRIGHT_RAD} rad) from step {s} on"),
-            None => println!("not upright at the end"),
+            Some(s) => outln!("upright (within {UPRIGHT_RAD} rad) from step {s} on"),
+            None => outln!("not upright at the end"),
         }
-        println!(
+        outln!(
             "{us_per_command:.1} us per command (K = {}, T = {})",
-            args.samples, args.horizon
+            args.samples,
+            args.horizon
         );
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

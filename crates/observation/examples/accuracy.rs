@@ -26,6 +26,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_cli::outln;
 use membrane_observation::Plane;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{
@@ -130,8 +131,14 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.poses == 0 {
+        anyhow::bail!("--poses must be at least 1");
+    }
+    if let Some(path) = &args.json {
+        membrane_cli::check_output_file("--json", path)?;
+    }
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let gripper = GripperModel::soft_bubble();
     let settings = match &args.config {
@@ -156,10 +163,10 @@ fn main() -> anyhow::Result<()> {
     };
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());
-    println!(
+    outln!(
         "| tool | n | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    outln!("|---|---|---|---|---|---|---|---|---|---|");
     let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), args.seed)?;
     let window = CropWindow::default();
     // The reference: the untouched membranes, ten noisy frames averaged, as on the robot.
@@ -284,9 +291,18 @@ fn main() -> anyhow::Result<()> {
             quantile(&mut pos, 0.5),
             quantile(&mut pos, 0.9),
         ];
-        println!(
+        outln!(
             "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            tool.name, args.poses, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
+            tool.name,
+            args.poses,
+            missing,
+            free,
+            r[0],
+            r[1],
+            r[2],
+            r[3],
+            r[4],
+            r[5]
         );
         rows.push(serde_json::json!({
             "tool": tool.name, "poses": args.poses, "no_imprint": missing, "not_in_contact": free,
@@ -300,7 +316,7 @@ fn main() -> anyhow::Result<()> {
         quantile(&mut all_perp, 0.5),
         quantile(&mut all_pos, 0.5),
     ];
-    println!(
+    outln!(
         "\nall tools: median theta {:.2} deg, across-axis {:.2} mm, position {:.2} mm ({} estimates)",
         all[0],
         all[1],
@@ -312,7 +328,12 @@ fn main() -> anyhow::Result<()> {
             "pooled": args.pooled, "synthetic": args.synthetic, "seed": args.seed, "tools": rows,
             "median": {"theta_deg": all[0], "across_axis_mm": all[1], "position_mm": all[2]},
         });
-        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
+        std::fs::write(path, serde_json::to_string_pretty(&out)? + "\n")
+            .with_context(|| format!("writing --json {}", path.display()))?;
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

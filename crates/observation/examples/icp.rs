@@ -13,6 +13,7 @@
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use membrane_cli::outln;
 use membrane_observation::icp::register;
 use membrane_observation::{IcpConfig, IcpVariant, PointCloudSurface};
 use membrane_sensors::math::{Point3, Pose3};
@@ -63,8 +64,12 @@ fn read_xyz(path: &Path) -> anyhow::Result<Vec<Point3>> {
         }
         out.push(Point3::new(v[0], v[1], v[2]));
     }
-    if out.is_empty() {
-        bail!("{}: no points", path.display());
+    if out.len() < 3 {
+        bail!(
+            "{}: {} point(s), ICP needs at least 3",
+            path.display(),
+            out.len()
+        );
     }
     Ok(out)
 }
@@ -74,21 +79,42 @@ fn matrix(x: &Pose3) -> [[f64; 4]; 4] {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     if args.iterations == 0 {
         bail!("--iterations must be at least 1");
     }
+    if let Some(d) = args.max_correspondence
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--max-correspondence must be a positive distance in metres, got {d}");
+    }
     let source = read_xyz(&args.source)?;
     let target_pts = read_xyz(&args.target)?;
-    let target = PointCloudSurface::new(&target_pts)?;
+    let target = PointCloudSurface::new(&target_pts)
+        .with_context(|| format!("target {}", args.target.display()))?;
     let config = IcpConfig {
         variant: IcpVariant::Se3,
         iterations: args.iterations,
         max_correspondence_m: args.max_correspondence,
         ..IcpConfig::default()
     };
-    let result = register(&source, &target, Pose3::identity(), &config)?;
+    let result = register(&source, &target, Pose3::identity(), &config).with_context(|| {
+        format!(
+            "registering {} onto {}",
+            args.source.display(),
+            args.target.display()
+        )
+    })?;
+    if result.inliers == 0 {
+        bail!(
+            "no inliers: none of the {} source points lies within --max-correspondence {} m of {} after {} iterations",
+            source.len(),
+            args.max_correspondence.unwrap_or(f64::INFINITY),
+            args.target.display(),
+            result.iterations
+        );
+    }
     // Time repeated registrations for at least 0.2 s (at least 5 runs).
     let start = Instant::now();
     let mut runs = 0u32;
@@ -104,23 +130,30 @@ fn main() -> anyhow::Result<()> {
             "rmse_m": result.inlier_rmse_m,
             "us_per_registration": us,
         });
-        println!("{out}");
+        outln!("{out}");
     } else {
-        println!("transform (source -> target):");
+        outln!("transform (source -> target):");
         for row in t {
-            println!(
+            outln!(
                 "  {:>12.8} {:>12.8} {:>12.8} {:>12.8}",
-                row[0], row[1], row[2], row[3]
+                row[0],
+                row[1],
+                row[2],
+                row[3]
             );
         }
-        println!(
+        outln!(
             "inlier rmse: {:.6e} m ({} of {} points inliers, {} iterations)",
             result.inlier_rmse_m,
             result.inliers,
             source.len(),
             result.iterations
         );
-        println!("time per registration: {us:.1} us ({runs} runs)");
+        outln!("time per registration: {us:.1} us ({runs} runs)");
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

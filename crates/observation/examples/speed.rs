@@ -11,6 +11,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_cli::outln;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{Deformation, ObservationInput, ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, Side};
@@ -44,8 +45,11 @@ fn cpu_s() -> anyhow::Result<f64> {
     Ok((utime + stime) / 100.0)
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.batches == 0 {
+        anyhow::bail!("--batches must be at least 1");
+    }
     let catalogue = Catalogue::load_default()?;
     let tool = catalogue.tool(&args.tool)?;
     let gripper = GripperModel::soft_bubble();
@@ -94,12 +98,12 @@ fn main() -> anyhow::Result<()> {
     }
     let wall = t0.elapsed().as_secs_f64() / args.batches as f64;
     let cpu = (cpu_s()? - c0) / args.batches as f64;
-    println!(
+    outln!(
         "tool {}: {} of 200 estimates ok, {iters:.1} ICP iterations and {points:.0} points on average",
         tool.name,
         ok.len()
     );
-    println!(
+    outln!(
         "200 estimates: wall {:.2} ms, cpu {:.2} ms, cpu / {threads} threads {:.2} ms, {:.1} us cpu per estimate",
         wall * 1e3,
         cpu * 1e3,
@@ -107,4 +111,8 @@ fn main() -> anyhow::Result<()> {
         cpu * 1e6 / 200.0
     );
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

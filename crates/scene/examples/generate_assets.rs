@@ -11,6 +11,7 @@
 //! identical, so edit this table, not the generated files. A hand-written tool URDF needs only
 //! to follow `docs/formats.md`; it does not have to come from here.
 
+use membrane_cli::outln;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::path::{Path, PathBuf};
 
@@ -803,11 +804,18 @@ pub fn write_all(dir: &Path) -> std::io::Result<usize> {
 }
 
 #[allow(dead_code)]
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let dir = std::env::args_os()
         .nth(1)
         .map_or_else(membrane_scene::assets_dir, PathBuf::from);
-    let n = write_all(&dir)?;
-    println!("wrote {n} files under {}", dir.display());
+    let n = anyhow::Context::with_context(write_all(&dir), || {
+        format!("writing the assets under {}", dir.display())
+    })?;
+    outln!("wrote {n} files under {}", dir.display());
     Ok(())
+}
+
+#[allow(dead_code)]
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

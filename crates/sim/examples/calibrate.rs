@@ -1,15 +1,18 @@
 //! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
+use membrane_cli::outln;
 use membrane_scene::{GripperModel, Side};
 use membrane_sim::{InHandPose, SimConfig, World, tools};
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let mut cfg = SimConfig::soft_bubble();
     if let Some(h) = std::env::args().nth(1) {
-        cfg.membrane.grid_spacing_m = h.parse()?;
+        cfg.membrane.grid_spacing_m = h
+            .parse()
+            .map_err(|e| anyhow::anyhow!("grid spacing {h:?} (metres) is not a number: {e}"))?;
     }
     let gripper = GripperModel::soft_bubble();
     for theta in [0.0, std::f64::consts::FRAC_PI_2] {
-        println!("theta {theta}");
+        outln!("theta {theta}");
         for squeeze in [0.004, 0.008, 0.012] {
             let mut world = World::new(cfg.clone(), gripper.clone(), 1)?;
             let r = 0.007;
@@ -22,7 +25,7 @@ fn main() -> anyhow::Result<()> {
                 InHandPose::new(0.0, 0.0, theta),
             );
             let s = world.membrane(Side::Left).stats();
-            println!(
+            outln!(
                 "squeeze {:.0} mm: in {:.2} mm bulge {:.2} mm grip {:.2} N gas {:.2} kPa patch {:.2} cm2 sweeps {} ({:?})",
                 squeeze * 1e3,
                 s.max_inward_m * 1e3,
@@ -36,4 +39,8 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

@@ -1,10 +1,11 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
+use membrane_cli::outln;
 use membrane_scene::GripperModel;
 use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, Vector3};
 use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {
         let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1)?;
         world.set_surface(Some(Surface::whiteboard(0.0)));
@@ -16,7 +17,7 @@ fn main() -> anyhow::Result<()> {
         let t = std::time::Instant::now();
         world.execute(GripperAction::new(w1, 0.010, 0.002, 1.0f64.to_radians()))?;
         let gt = world.ground_truth();
-        println!(
+        outln!(
             "width {w0}: {:?} {:?} env {:?} theta {:?}",
             t.elapsed(),
             world.solver_counters(),
@@ -25,4 +26,8 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }
