@@ -5,8 +5,8 @@ test: g = 10, m = 1, l = 1, dt = 0.05, torque clamped to 2, speed clamped to 8, 
 covariance 10, lambda 1, cost angle_normalize(theta)^2 + 0.1 thetadot^2), on the CPU, in
 float64 like ours.
 
-    pip install torch pytorch-mppi
-    python crates/mppi/scripts/pytorch_mppi_pendulum.py [--samples 100 1000] [--horizon 15]
+    python3 -m pip install torch pytorch-mppi  # PyPI torch on Linux is the CUDA build, several GB
+    python3 crates/mppi/scripts/pytorch_mppi_pendulum.py [--samples 100 1000] [--horizon 15]
 
 Prints one JSON line per K: {"samples", "horizon", "us_per_command", "threads"}.
 """
