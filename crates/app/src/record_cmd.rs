@@ -10,11 +10,11 @@
 
 use anyhow::{Context, bail};
 use membrane_cli::outln;
-use membrane_scene::{Catalogue, GripperModel, Side};
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
+use membrane_core::math::{Pose3, Vector3};
+use membrane_core::{GripperAction, InHandPose, Side};
+use membrane_scene::{Catalogue, GripperModel};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
-use membrane_sim::{InHandPose, SimConfig, Surface, World};
+use membrane_sim::{SimConfig, Surface, World};
 use std::path::PathBuf;
 
 /// Arguments of `membrane record-sim`.
@@ -31,13 +31,6 @@ pub struct RecordSimArgs {
     /// Seed of the simulator's sensor noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-fn side_name(side: Side) -> &'static str {
-    match side {
-        Side::Left => "left",
-        Side::Right => "right",
-    }
 }
 
 /// Runs the command.
@@ -72,9 +65,8 @@ pub fn run(args: &RecordSimArgs) -> anyhow::Result<()> {
     let t0 = world.time_ns();
     let gripper = world.gripper().clone();
     for side in Side::BOTH {
-        let name = side_name(side);
         rec.camera_info(
-            &topics::bubble_camera_info(name),
+            &topics::bubble_camera_info(side),
             t0,
             &world.renderer(side).info,
         )?;
@@ -96,7 +88,7 @@ pub fn run(args: &RecordSimArgs) -> anyhow::Result<()> {
         }
         for side in Side::BOTH {
             let frame = world.render(side, true);
-            rec.depth_frame(&topics::bubble_depth(side_name(side)), &frame)?;
+            rec.depth_frame(&topics::bubble_depth(side), &frame)?;
         }
         let wrench = world.read_ft();
         rec.wrench(topics::WRIST_WRENCH, &wrench)?;

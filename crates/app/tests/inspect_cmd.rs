@@ -2,9 +2,9 @@
 //! truncated file, files that are not MCAP, missing files, a closed stdout.
 
 use membrane_cli::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
-use membrane_sensors::math::{Pose3, Vector3};
+use membrane_core::math::{Pose3, Vector3};
+use membrane_core::{CameraInfo, DepthFrame, Wrench, WrenchSample};
 use membrane_sensors::record::{JsonSchema, Recorder, RecorderOptions};
-use membrane_sensors::{CameraInfo, DepthFrame, Wrench, WrenchSample};
 use std::path::Path;
 use std::process::Command;
 

@@ -1,10 +1,10 @@
 //! Runs the sensor comparison and prints its curves and observations.
 use membrane_cli::outln;
-use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
+use membrane_sim::experiments::compare_sensors::{self, CompareConfig};
 
 fn run() -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
-    let report = run(&CompareConfig::default())?;
+    let report = compare_sensors::run(&CompareConfig::default())?;
     for r in [&report.soft_bubble, &report.gelslim] {
         outln!("== {} {:?}", r.preset, r.summary);
         for (name, samples) in [("pressing", &r.pressing), ("tangential", &r.tangential)] {
