@@ -1,11 +1,12 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
+use membrane_cli::outln;
 use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::{SimConfig, Surface, World};
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {
         let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 1)?;
         world.set_surface(Some(Surface::load("whiteboard")?));
@@ -19,7 +20,7 @@ fn main() -> anyhow::Result<()> {
         let t = std::time::Instant::now();
         world.execute(GripperAction::new(w1, 0.010, 0.002, 1.0f64.to_radians()))?;
         let gt = world.ground_truth();
-        println!(
+        outln!(
             "width {w0}: {:?} {:?} env {:?} theta {:?}",
             t.elapsed(),
             world.solver_counters(),
@@ -28,4 +29,8 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }
