@@ -1,5 +1,10 @@
 //! One full transition of the simulated world: an action executed in substeps, then two ToF
 //! frames and one F/T sample; plus its parts (membrane solves, mechanics, rendering).
+//!
+//! `random/drawing` and `random/pivoting` run seeded random actions drawn uniformly from the
+//! paper's action spaces on the tasks' start states
+//! (`membrane_sim::experiments::random_actions`). Each iteration is one episode of
+//! [`EPISODE`] transitions (fewer if the tool drops): divide the time by it.
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
@@ -8,6 +13,7 @@ use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, Vector3};
+use membrane_sim::experiments::random_actions::{Task, run_transitions};
 use membrane_sim::{InHandPose, SimConfig, Surface, World, tools};
 use std::hint::black_box;
 
@@ -27,7 +33,27 @@ fn drawing_world(width_m: f64) -> World {
     world
 }
 
+/// Transitions per benchmarked episode (the paper's pivoting collection runs five).
+const EPISODE: usize = 5;
+
 fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("random");
+    for (name, task) in [("drawing", Task::Drawing), ("pivoting", Task::Pivoting)] {
+        let starts = [task.start(0).unwrap(), task.start(1).unwrap()];
+        let mut seed = 0u64;
+        group.bench_function(name, |b| {
+            b.iter_batched(
+                || {
+                    seed += 1;
+                    let start = &starts[(seed % 2) as usize];
+                    (start.clone(), task.random_actions(EPISODE, seed))
+                },
+                |(mut w, actions)| black_box(run_transitions(&mut w, &actions).unwrap()),
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
     // A drawing-sized action: 10 mm along the board, 2 mm down, 1 deg, width change 2 mm.
     let base = drawing_world(0.032);
     let action = GripperAction::new(0.034, 0.010, 0.002, 1.0f64.to_radians());

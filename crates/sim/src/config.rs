@@ -118,6 +118,34 @@ pub struct RobotParams {
     pub substep_width_m: f64,
     /// Simulated duration of one substep, seconds (sets timestamps).
     pub substep_duration_s: f64,
+    /// Largest commanded grasp width an action may ask for, metres.
+    #[serde(default = "default_max_width_m")]
+    pub max_width_m: f64,
+    /// Largest translation of one action, metres.
+    #[serde(default = "default_max_step_m")]
+    pub max_step_m: f64,
+    /// Largest rotation of one action, radians.
+    #[serde(default = "default_max_step_rad")]
+    pub max_step_rad: f64,
+    /// Largest number of substeps of one action (before any split).
+    #[serde(default = "default_max_substeps")]
+    pub max_substeps: usize,
+}
+
+fn default_max_width_m() -> f64 {
+    0.06
+}
+
+fn default_max_step_m() -> f64 {
+    0.1
+}
+
+fn default_max_step_rad() -> f64 {
+    1.0
+}
+
+fn default_max_substeps() -> usize {
+    200
 }
 
 /// ToF camera model.
@@ -226,6 +254,9 @@ impl SimConfig {
             ("robot.substep_m", self.robot.substep_m),
             ("robot.substep_rad", self.robot.substep_rad),
             ("robot.substep_width_m", self.robot.substep_width_m),
+            ("robot.max_width_m", self.robot.max_width_m),
+            ("robot.max_step_m", self.robot.max_step_m),
+            ("robot.max_step_rad", self.robot.max_step_rad),
             ("camera.max_range_m", self.camera.max_range_m),
         ];
         for (field, v) in positive {
@@ -275,6 +306,12 @@ impl SimConfig {
             return Err(Error::InvalidParameter {
                 field: "membrane.sor_omega".to_owned(),
                 reason: format!("must lie in (0, 2), got {}", self.membrane.sor_omega),
+            });
+        }
+        if self.robot.max_substeps == 0 {
+            return Err(Error::InvalidParameter {
+                field: "robot.max_substeps".to_owned(),
+                reason: "must be at least 1".to_owned(),
             });
         }
         if self.membrane.max_sweeps == 0 {

@@ -6,6 +6,16 @@
 //! `delta = (dy, dz, dphi)` of `G` in `C`. Equations: force and torque balance on the tool
 //! (membrane + environment + gravity) and on the hand (membrane reaction + impedance).
 //! Slip enters as a return mapping: trial elastic forces are clipped to their Coulomb limits.
+//!
+//! The balance equations are the stationarity conditions of an incremental potential
+//! ([`SubstepProblem::energy`]): elastic grasp springs whose energy grows linearly beyond the
+//! friction limit (the work of sliding), penalty contacts, gravity and the impedance springs.
+//! [`SubstepProblem::solve`] first runs Levenberg-Marquardt on the balance residual from the
+//! last state; when that does not converge (a snap-through: the tool tips over in the hand, a
+//! contact opens or closes), it descends the potential with a line-searched modified Newton
+//! method (which follows the physical path of a quasi-static snap to the next stable
+//! equilibrium, friction dissipating on the way) and polishes the result on the residual.
+//! A point is only ever returned as converged when its balance residual is below the tolerance.
 
 use crate::geometry::support_point;
 use membrane_scene::ToolModel;
@@ -90,6 +100,25 @@ pub struct SubstepProblem<'a> {
     /// The previous environment anchor in C at this substep: the tool's start position and
     /// angle, and the carried elastic displacement.
     pub env_start_c: Option<(Vector2<f64>, f64, f64)>,
+    /// Points of the hand (finger plates and fingertips) in the grasp plane of G (y, z): they
+    /// meet the environment with the same penalty stiffness, and the force goes to the hand.
+    pub hand_points_g: &'a [Vector2<f64>],
+}
+
+/// The largest balance residual accepted as equilibrium, N (torques divided by [`LEVER_M`]).
+pub const SOLVER_TOLERANCE_N: f64 = 1e-6;
+
+/// The result of one substep's equilibrium solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Solution {
+    /// The unknowns `[q_y, q_z, q_theta, d_y, d_z, d_phi]` at the best point found.
+    pub x: Vector6<f64>,
+    /// Norm of the balance residual there, N.
+    pub residual_n: f64,
+    /// Whether the residual is below the tolerance.
+    pub converged: bool,
+    /// Whether the energy descent was needed (the residual Newton alone did not converge).
+    pub energy_descent: bool,
 }
 
 /// Forces found at an evaluation point.
@@ -117,6 +146,10 @@ pub struct Forces {
     pub env_sliding: bool,
     /// The tool point at the contact, tool frame (y, z).
     pub env_material_tool: Vector2<f64>,
+    /// Force of the environment on the hand (fingers, plates), in C (y, z), N.
+    pub hand_env_c: Vector2<f64>,
+    /// Torque of that force about the hand's origin (the grasp frame G's origin), N m.
+    pub hand_env_torque_nm: f64,
 }
 
 /// Reference lever arm that scales torques into forces in the residual, metres.
@@ -194,8 +227,85 @@ impl SubstepProblem<'_> {
                 out.env_point_c = cop;
                 out.env_material_tool = rot2(-th_c, cop - p_c);
             }
+            for p_g in self.hand_points_g {
+                let arm = rot2(d_phi, *p_g);
+                let gap = n.dot(&(d_p + arm - plane.point));
+                if gap < 0.0 {
+                    let f = self.k_env[0] * (-gap) * n;
+                    out.hand_env_c += f;
+                    out.hand_env_torque_nm += cross2(arm, f);
+                }
+            }
         }
         out
+    }
+
+    /// The incremental potential at `x` whose stationary points are the balance equations'
+    /// roots, with the environment's friction limit frozen at `env_cap_n` (lagged Coulomb:
+    /// the caller updates it from the normal force and re-solves).
+    ///
+    /// Terms: the grasp's shear and torsion springs (quadratic up to the friction limit, then
+    /// linear: the work of sliding), the environment's penalty normal force and its smooth
+    /// stick spring, the hand's penalty contacts, gravity and the impedance springs.
+    pub fn energy(&self, x: &Vector6<f64>, env_cap_n: f64) -> f64 {
+        let (p_c, th_c) = Self::tool_in_c(x);
+        let q_p = Vector2::new(x[0], x[1]);
+        let q_th = x[2];
+        let d_p = Vector2::new(x[3], x[4]);
+        let d_phi = x[5];
+        let m_g = q_p + rot2(q_th, self.anchor.material_tool);
+        let cap_t = self.mu_membrane * self.grip_n;
+        let cap_r = cap_t * self.r_eff_m;
+        let mut e = huber(m_g.norm(), self.k_shear, cap_t)
+            + huber((q_th - self.anchor.theta_rad).abs(), self.k_torsion, cap_r);
+        e += 0.5
+            * (self.k_robot[0] * x[3] * x[3]
+                + self.k_robot[1] * x[4] * x[4]
+                + self.k_robot[2] * d_phi * d_phi);
+        let com = p_c
+            + rot2(
+                th_c,
+                Vector2::new(self.tool.com_tool.y, self.tool.com_tool.z),
+            );
+        e -= self.weight_c.dot(&com);
+        if let Some(plane) = &self.plane {
+            let pose = pose_of(p_c, th_c);
+            let n = plane.normal;
+            let eps = 3.0f64.to_radians();
+            let mut total_n = 0.0;
+            let mut cop = Vector2::zeros();
+            for s in [-eps, eps] {
+                let dir2 = rot2(s, -n);
+                let dir = Vector3::new(0.0, dir2.x, dir2.y);
+                let p = support_point(self.tool, &pose, &dir);
+                let p2 = Vector2::new(p.y, p.z);
+                let gap = n.dot(&(p2 - plane.point));
+                if gap < 0.0 {
+                    let f = 0.5 * self.k_env[0] * (-gap);
+                    e += 0.25 * self.k_env[0] * gap * gap;
+                    total_n += f;
+                    cop += f * p2;
+                }
+            }
+            if total_n > 0.0
+                && let Some((p_start, th_start, elastic)) = self.env_start_c
+            {
+                cop /= total_n;
+                let t = Vector2::new(-n.y, n.x);
+                let m_now = rot2(-th_c, cop - p_c);
+                let was = p_start + rot2(th_start, m_now);
+                let v = elastic + t.dot(&(cop - was));
+                let k = self.k_env[1];
+                e += smooth_clip_energy(k * v, env_cap_n) / k;
+            }
+            for p_g in self.hand_points_g {
+                let gap = n.dot(&(d_p + rot2(d_phi, *p_g) - plane.point));
+                if gap < 0.0 {
+                    e += 0.5 * self.k_env[0] * gap * gap;
+                }
+            }
+        }
+        e
     }
 
     /// The balance residual at `x` (forces in N, torques divided by [`LEVER_M`]).
@@ -213,9 +323,10 @@ impl SubstepProblem<'_> {
             + f.membrane_torque_nm
             + cross2(f.env_point_c, f.env_c)
             + cross2(com, self.weight_c);
-        let hand_f = -f.membrane_c - Vector2::new(self.k_robot[0] * x[3], self.k_robot[1] * x[4]);
-        let hand_t = cross2(f.membrane_point_c - d_p, -f.membrane_c)
-            - f.membrane_torque_nm
+        let hand_f = -f.membrane_c - Vector2::new(self.k_robot[0] * x[3], self.k_robot[1] * x[4])
+            + f.hand_env_c;
+        let hand_t = cross2(f.membrane_point_c - d_p, -f.membrane_c) - f.membrane_torque_nm
+            + f.hand_env_torque_nm
             - self.k_robot[2] * x[5];
         Vector6::new(
             tool_f.x,
@@ -227,9 +338,143 @@ impl SubstepProblem<'_> {
         )
     }
 
-    /// Levenberg-Marquardt from `x0` (a plain Newton step first, more damping when it fails);
-    /// returns the best point found and whether its residual is below `tol_n`.
-    pub fn solve(&self, x0: Vector6<f64>, tol_n: f64, max_iter: usize) -> (Vector6<f64>, bool) {
+    /// Finds the equilibrium from `x0`: Levenberg-Marquardt on the residual; when that stalls,
+    /// a descent of [`Self::energy`] (lagged friction limit, updated between rounds) followed
+    /// by Levenberg-Marquardt again from the descent's end. Converged only when the residual
+    /// is below `tol_n`.
+    pub fn solve(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
+        let (x, ok) = self.newton_residual(x0, tol_n, 30);
+        if ok {
+            return self.solution(x, tol_n, false);
+        }
+        let mut best = self.solution(x, tol_n, true);
+        let mut y = x0;
+        for _ in 0..4 {
+            let cap = self.mu_env * self.forces(&y).env_normal_n;
+            y = self.descend_energy(y, cap, tol_n, 60);
+            let (z, ok) = self.newton_residual(y, tol_n, 30);
+            let sol = self.solution(z, tol_n, true);
+            if ok {
+                return sol;
+            }
+            if sol.residual_n < best.residual_n {
+                best = sol;
+            }
+            y = z;
+        }
+        best
+    }
+
+    fn solution(&self, x: Vector6<f64>, tol_n: f64, energy_descent: bool) -> Solution {
+        let residual_n = self.residual(&x).norm();
+        Solution {
+            x,
+            residual_n,
+            converged: residual_n < tol_n,
+            energy_descent,
+        }
+    }
+
+    /// Gradient of [`Self::energy`] by central differences.
+    fn energy_gradient(&self, x: &Vector6<f64>, cap: f64) -> Vector6<f64> {
+        let mut g = Vector6::zeros();
+        for i in 0..6 {
+            let h = FD_GRADIENT_STEP[i];
+            let mut a = *x;
+            let mut b = *x;
+            a[i] += h;
+            b[i] -= h;
+            g[i] = (self.energy(&a, cap) - self.energy(&b, cap)) / (2.0 * h);
+        }
+        g
+    }
+
+    /// Minimises [`Self::energy`] (friction limit `cap`) from `x0` with a modified Newton
+    /// method: a finite-difference Hessian, shifted until positive definite (an unstable
+    /// branch is left along its descent directions), each step capped at 2 mm and 0.05 rad and
+    /// backtracked until the energy decreases (Armijo). Stops when the residual is below
+    /// `tol_n`, the step vanishes, or after `max_iter` steps.
+    fn descend_energy(
+        &self,
+        x0: Vector6<f64>,
+        cap: f64,
+        tol_n: f64,
+        max_iter: usize,
+    ) -> Vector6<f64> {
+        let limits = [0.002, 0.002, 0.05, 0.002, 0.002, 0.05];
+        let mut x = x0;
+        let mut e = self.energy(&x, cap);
+        for _ in 0..max_iter {
+            if self.residual(&x).norm() < tol_n {
+                break;
+            }
+            let g = self.energy_gradient(&x, cap);
+            let mut hess = Matrix6::zeros();
+            for j in 0..6 {
+                let h = FD_HESSIAN_STEP[j];
+                let mut xp = x;
+                xp[j] += h;
+                let mut xm = x;
+                xm[j] -= h;
+                let col =
+                    (self.energy_gradient(&xp, cap) - self.energy_gradient(&xm, cap)) / (2.0 * h);
+                hess.set_column(j, &col);
+            }
+            let hess = 0.5 * (hess + hess.transpose());
+            let scale: Vector6<f64> = Vector6::from_fn(|i, _| hess[(i, i)].abs().max(1e-9));
+            let mut shift = 0.0;
+            let mut dir = None;
+            for _ in 0..40 {
+                let mut a = hess;
+                for i in 0..6 {
+                    a[(i, i)] += shift * scale[i];
+                }
+                if let Some(ch) = a.cholesky() {
+                    dir = Some(-ch.solve(&g));
+                    break;
+                }
+                shift = (shift * 4.0).max(1e-6);
+            }
+            let Some(mut d) = dir else { break };
+            let mut s: f64 = 1.0;
+            for i in 0..6 {
+                if d[i].abs() > limits[i] {
+                    s = s.min(limits[i] / d[i].abs());
+                }
+            }
+            d *= s;
+            let slope = g.dot(&d);
+            if !(slope < 0.0) {
+                break;
+            }
+            let mut t = 1.0;
+            let mut moved = false;
+            for _ in 0..30 {
+                let xt = x + d * t;
+                let et = self.energy(&xt, cap);
+                if et.is_finite() && et <= e + 1e-4 * t * slope {
+                    x = xt;
+                    e = et;
+                    moved = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            if !moved || (d * t).amax() < 1e-12 {
+                break;
+            }
+        }
+        x
+    }
+
+    /// Levenberg-Marquardt on the residual from `x0` (a plain Newton step first, more damping
+    /// when it fails); returns the best point found and whether its residual is below `tol_n`.
+    pub fn newton_residual(
+        &self,
+        x0: Vector6<f64>,
+        tol_n: f64,
+        max_iter: usize,
+    ) -> (Vector6<f64>, bool) {
         let mut x = x0;
         let mut r = self.residual(&x);
         let mut rn = r.norm();
@@ -289,6 +534,44 @@ impl SubstepProblem<'_> {
     }
 }
 
+/// Central-difference steps of the energy gradient (metres, radians).
+const FD_GRADIENT_STEP: [f64; 6] = [1e-7, 1e-7, 1e-6, 1e-7, 1e-7, 1e-6];
+/// Central-difference steps of the energy Hessian (metres, radians).
+const FD_HESSIAN_STEP: [f64; 6] = [1e-6, 1e-6, 1e-5, 1e-6, 1e-6, 1e-5];
+
+/// Energy of an elastic spring of stiffness `k` at stretch `r >= 0` whose force is capped at
+/// `cap` (quadratic, then linear beyond `cap / k`: the work of sliding at the limit).
+pub fn huber(r: f64, k: f64, cap: f64) -> f64 {
+    if k <= 0.0 {
+        return 0.0;
+    }
+    let r0 = cap / k;
+    if r <= r0 {
+        0.5 * k * r * r
+    } else {
+        cap * r - 0.5 * cap * r0
+    }
+}
+
+/// The integral of [`smooth_clip`] from 0 to `|f|`: the energy whose derivative is the
+/// smoothly clipped force.
+pub fn smooth_clip_energy(f: f64, cap: f64) -> f64 {
+    if cap <= 0.0 {
+        return 0.0;
+    }
+    let a = 0.8;
+    let u = f.abs() / cap;
+    let s = if u <= a {
+        0.5 * u * u
+    } else {
+        let z = (u - a) / (1.0 - a);
+        // ln cosh z, stable for large z.
+        let lncosh = z.abs() + (-2.0 * z.abs()).exp().ln_1p() - std::f64::consts::LN_2;
+        0.5 * a * a + a * (u - a) + (1.0 - a) * (1.0 - a) * lncosh
+    };
+    cap * cap * s
+}
+
 /// Coulomb saturation of a trial friction force at `cap`, C1-smooth: linear up to 80% of the
 /// limit, then a tanh knee reaching it asymptotically. The smooth knee keeps the equilibrium
 /// solve's Jacobian meaningful while the contact slides.
@@ -335,6 +618,7 @@ mod tests {
                 theta_rad: 0.0,
             },
             env_start_c: None,
+            hand_points_g: &[],
         }
     }
 
@@ -366,8 +650,9 @@ mod tests {
         let tool = cylinder_tool("t", 0.1, 0.007, 0.1);
         let mut p = problem(&tool);
         p.weight_c = Vector2::new(0.0, -0.981);
-        let (x, ok) = p.solve(Vector6::zeros(), 1e-9, 40);
-        assert!(ok);
+        let sol = p.solve(Vector6::zeros(), 1e-9);
+        let x = sol.x;
+        assert!(sol.converged && !sol.energy_descent);
         assert!(p.residual(&x).norm() < 1e-9);
         // The tool sags by weight / shear stiffness, the hand by weight / impedance.
         assert!((x[1] + 0.981 / 1000.0).abs() < 1e-6, "{x}");

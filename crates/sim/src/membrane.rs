@@ -271,11 +271,12 @@ impl Membrane {
         let tol = self.params.tolerance_m;
         let w = &mut self.deflection_m;
         let phi = &self.obstacle_m;
+        let rest_h = &self.grid.rest_height_m;
         // Project the warm start onto the constraints first.
         let mut volume = 0.0;
         for &k in &self.grid.interior {
             if phi[k].is_finite() && w[k] < phi[k] {
-                w[k] = phi[k];
+                w[k] = phi[k].min(rest_h[k]);
             }
             volume += w[k] * h2;
         }
@@ -292,6 +293,11 @@ impl Membrane {
                 let p = phi[k];
                 if p.is_finite() && new < p {
                     new = p;
+                }
+                // The plate: the membrane cannot be pushed in past its rest height.
+                let plate = rest_h[k];
+                if new > plate {
+                    new = plate;
                 }
                 let d = new - wk;
                 volume += d * h2;

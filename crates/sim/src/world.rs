@@ -3,8 +3,10 @@
 
 use crate::config::SimConfig;
 use crate::error::{Error, Result};
-use crate::geometry::ray_entry;
-use crate::mechanics::{EnvAnchor, Forces, GraspAnchor, PlaneInC, SubstepProblem, rot2};
+use crate::geometry::{ray_entry, support_point};
+use crate::mechanics::{
+    EnvAnchor, Forces, GraspAnchor, PlaneInC, SOLVER_TOLERANCE_N, SubstepProblem, rot2,
+};
 use crate::membrane::{ContactStats, Membrane};
 use crate::render::MembraneRenderer;
 use membrane_scene::{GripperModel, Side, ToolKind, ToolModel};
@@ -15,8 +17,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-/// How often a non-converging substep is halved before its best point is accepted.
-pub const MAX_SPLITS: usize = 2;
+/// How often a substep without an equilibrium is halved (continuation in the load) before the
+/// action is stopped at the last equilibrium and reported as failed.
+pub const MAX_SPLITS: usize = 3;
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
@@ -189,8 +192,44 @@ pub struct GroundTruth {
     pub env_sliding: bool,
     /// The tool has left the hand.
     pub dropped: bool,
-    /// The last substep's equilibrium solve converged (otherwise its best point was kept).
+    /// Every substep of the last action found an equilibrium (`!last_action.failed`).
     pub converged: bool,
+    /// Force of the environment on the hand (fingers and plates touching the surface), world
+    /// frame, N; it reaches the wrist.
+    pub hand_env_force_world_n: Vector3,
+    /// What the last action did.
+    pub last_action: ActionReport,
+}
+
+/// What one [`World::execute`] did.
+///
+/// Every state the world keeps is an equilibrium: a substep is accepted only when its balance
+/// residual is below [`SOLVER_TOLERANCE_N`]. A substep that finds none even after
+/// [`MAX_SPLITS`] halvings stops the action there (the command stays at the last
+/// equilibrium, like a robot that faults) and the action is reported as failed; no substep is
+/// ever forced through.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ActionReport {
+    /// Substeps accepted (each one an equilibrium).
+    pub substeps: usize,
+    /// Equilibrium solves attempted.
+    pub solves: usize,
+    /// Substeps halved because no equilibrium was found at once.
+    pub splits: usize,
+    /// Solves that needed the energy descent (a snap-through to another equilibrium).
+    pub energy_descents: usize,
+    /// The largest balance residual of an accepted substep, N (torques divided by
+    /// [`crate::mechanics::LEVER_M`]); always below [`SOLVER_TOLERANCE_N`].
+    pub worst_residual_n: f64,
+    /// A substep had no equilibrium: the action stopped at the last one.
+    pub failed: bool,
+    /// Fraction of the action executed (1 unless `failed`).
+    pub completed_fraction: f64,
+    /// The tool left the hand during the action.
+    pub dropped: bool,
+    /// The fingers stopped short of the commanded width because the tool reached a plate (the
+    /// membranes cannot be squeezed past their apex height).
+    pub width_stopped: bool,
 }
 
 /// Everything about the grasped tool.
@@ -211,8 +250,12 @@ pub struct SolverCounters {
     pub solves: u64,
     /// Substeps halved because their solve did not converge.
     pub splits: u64,
-    /// Substeps whose best, non-converged point was kept.
+    /// Substeps without an equilibrium after every split (each stopped its action).
     pub unconverged: u64,
+    /// Actions stopped because a substep had no equilibrium (failed transitions).
+    pub failed_actions: u64,
+    /// Solves that needed the energy descent.
+    pub energy_descents: u64,
 }
 
 /// The simulated world.
@@ -225,8 +268,9 @@ pub struct World {
     surface: Option<Surface>,
     held: Option<Held>,
     dropped: bool,
-    converged: bool,
+    last_action: ActionReport,
     counters: SolverCounters,
+    hand_points_g: Vec<Vector2<f64>>,
     x_world_cmd: Pose3,
     lag: Vector6<f64>,
     width_m: f64,
@@ -258,14 +302,27 @@ impl World {
             )
         };
         let renderers = [renderer(Side::Left), renderer(Side::Right)];
+        // The finger plates' corners (around each footprint) in the grasp plane: what of the
+        // hand can touch a surface first.
+        let (a, b) = (
+            gripper.bubble.semi_axis_long_m,
+            gripper.bubble.semi_axis_short_m,
+        );
+        let hand_points_g = vec![
+            Vector2::new(-b, a),
+            Vector2::new(b, a),
+            Vector2::new(-b, -a),
+            Vector2::new(b, -a),
+        ];
         Ok(Self {
+            hand_points_g,
             membranes: [membrane.clone(), membrane],
             renderers,
             gripper,
             surface: None,
             held: None,
             dropped: false,
-            converged: true,
+            last_action: ActionReport::default(),
             counters: SolverCounters::default(),
             x_world_cmd: Pose3::identity(),
             lag: Vector6::zeros(),
@@ -514,12 +571,50 @@ impl World {
         a.grip_n + b.grip_n
     }
 
-    /// Executes one action in substeps (see `membrane_sensors::Robot::execute`): the grasp
-    /// frame moves by `(dy, dz)` and turns by `dphi` in its own frame at the start, the width
-    /// goes to `grasp_width_m`.
-    pub fn execute(&mut self, action: GripperAction) -> Result<()> {
+    /// Checks an action at the world's door: every component finite, the width within
+    /// `[0, robot.max_width_m]`, the translation within `robot.max_step_m`, the rotation within
+    /// `robot.max_step_rad`, and the substeps it needs within `robot.max_substeps`.
+    pub fn validate_action(&self, action: &GripperAction) -> Result<usize> {
         let r = &self.config.robot;
+        let bad = |field: &str, reason: String| Error::InvalidParameter {
+            field: format!("action.{field}"),
+            reason,
+        };
+        for (field, v) in [
+            ("grasp_width_m", action.grasp_width_m),
+            ("dy_m", action.dy_m),
+            ("dz_m", action.dz_m),
+            ("dphi_rad", action.dphi_rad),
+        ] {
+            if !v.is_finite() {
+                return Err(bad(field, format!("must be finite, got {v}")));
+            }
+        }
+        if !(0.0..=r.max_width_m).contains(&action.grasp_width_m) {
+            return Err(bad(
+                "grasp_width_m",
+                format!(
+                    "must lie in [0, {}] m, got {}",
+                    r.max_width_m, action.grasp_width_m
+                ),
+            ));
+        }
         let dist = action.dy_m.hypot(action.dz_m);
+        if dist > r.max_step_m {
+            return Err(bad(
+                "dy_m, dz_m",
+                format!("moves {dist} m, more than {} m per action", r.max_step_m),
+            ));
+        }
+        if action.dphi_rad.abs() > r.max_step_rad {
+            return Err(bad(
+                "dphi_rad",
+                format!(
+                    "turns {} rad, more than {} rad per action",
+                    action.dphi_rad, r.max_step_rad
+                ),
+            ));
+        }
         let dw = action.grasp_width_m - self.width_m;
         let n = [
             dist / r.substep_m,
@@ -529,47 +624,120 @@ impl World {
         ]
         .into_iter()
         .fold(0.0f64, f64::max)
-        .ceil() as usize;
+        .ceil();
+        if n > r.max_substeps as f64 {
+            return Err(bad(
+                "action",
+                format!("needs {n} substeps, more than {}", r.max_substeps),
+            ));
+        }
+        Ok(n as usize)
+    }
+
+    /// Executes one action in substeps (see `membrane_sensors::Robot::execute`): the grasp
+    /// frame moves by `(dy, dz)` and turns by `dphi` in its own frame at the start, the width
+    /// goes to `grasp_width_m`.
+    ///
+    /// Rejects a non-finite or out-of-range action ([`World::validate_action`]) with an error
+    /// and leaves the world as it was. Every substep ends in an equilibrium; one that has none
+    /// stops the action (see [`ActionReport`]).
+    pub fn execute(&mut self, action: GripperAction) -> Result<ActionReport> {
+        let n = self.validate_action(&action)?;
         let start = self.x_world_cmd;
         let w0 = self.width_m;
+        let dw = action.grasp_width_m - w0;
+        let mut report = ActionReport {
+            completed_fraction: 1.0,
+            ..ActionReport::default()
+        };
+        let mut from = start;
+        let mut w_from = w0;
         for i in 1..=n {
             let s = i as f64 / n as f64;
             let cmd = start * planar_pose(s * action.dy_m, s * action.dz_m, s * action.dphi_rad);
-            self.substep(cmd, w0 + s * dw);
+            let w = w0 + s * dw;
+            if !self.substep_split(from, cmd, w_from, w, 0, &mut report) {
+                report.failed = true;
+                report.completed_fraction = (i - 1) as f64 / n as f64;
+                self.counters.failed_actions += 1;
+                break;
+            }
+            from = cmd;
+            w_from = w;
         }
         // Final solve at the settled pose, for rendering.
         self.update_membranes();
-        Ok(())
+        report.dropped = self.dropped && self.held.is_none();
+        self.last_action = report;
+        Ok(report)
     }
 
-    /// Moves the command to `cmd` with width `width_m` and finds the new equilibrium.
-    ///
-    /// A substep whose equilibrium solve does not converge is split in halves (up to
-    /// [`MAX_SPLITS`] times) before its best point is accepted.
-    pub fn substep(&mut self, cmd: Pose3, width_m: f64) {
-        let from = self.x_world_cmd;
-        let w_from = self.width_m;
-        self.substep_split(from, cmd, w_from, width_m, 0);
+    /// The report of the last [`World::execute`].
+    pub fn last_action(&self) -> ActionReport {
+        self.last_action
     }
 
-    fn substep_split(&mut self, from: Pose3, to: Pose3, w_from: f64, w_to: f64, depth: usize) {
-        if self.try_substep(to, w_to, depth >= MAX_SPLITS) {
-            return;
+    /// Largest commanded width at which the held tool (at its in-hand pose) does not reach a
+    /// finger plate: beyond it the fingers stall on the tool, the membranes squeezed flat.
+    fn plate_stop_width_m(&self) -> f64 {
+        let Some(held) = &self.held else {
+            return f64::INFINITY;
+        };
+        let pose = held.q.to_pose();
+        let extent = support_point(&held.tool, &pose, &Vector3::x())
+            .x
+            .max(-support_point(&held.tool, &pose, &-Vector3::x()).x);
+        let g = &self.gripper;
+        // Plate at apex_gap / 2 + apex_height from the grasp centre: stop where it meets the tool.
+        let gap_needed = 2.0 * (extent - g.bubble.apex_height_m);
+        if g.apex_gap_per_width < 0.0 {
+            (gap_needed - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    fn substep_split(
+        &mut self,
+        from: Pose3,
+        to: Pose3,
+        w_from: f64,
+        w_to: f64,
+        depth: usize,
+        report: &mut ActionReport,
+    ) -> bool {
+        if self.try_substep(to, w_to, depth >= MAX_SPLITS, report) {
+            report.substeps += 1;
+            return true;
+        }
+        if depth >= MAX_SPLITS {
+            return false;
         }
         self.counters.splits += 1;
-        self.x_world_cmd = from;
-        self.width_m = w_from;
+        report.splits += 1;
         let mid = from.lerp_slerp(&to, 0.5);
         let w_mid = 0.5 * (w_from + w_to);
-        self.substep_split(from, mid, w_from, w_mid, depth + 1);
-        self.substep_split(mid, to, w_mid, w_to, depth + 1);
+        self.substep_split(from, mid, w_from, w_mid, depth + 1, report)
+            && self.substep_split(mid, to, w_mid, w_to, depth + 1, report)
     }
 
-    /// One equilibrium solve at `cmd`; returns `false` (and leaves the tool state alone) if it
-    /// did not converge and `force` is not set.
-    fn try_substep(&mut self, cmd: Pose3, width_m: f64, force: bool) -> bool {
+    /// One equilibrium solve at `cmd`; returns `false` and leaves the world as it was when
+    /// there is none (on the `last` try, a tool whose grasp slides with nothing supporting
+    /// it drops instead).
+    fn try_substep(
+        &mut self,
+        cmd: Pose3,
+        width_m: f64,
+        last: bool,
+        report: &mut ActionReport,
+    ) -> bool {
+        let (prev_cmd, prev_width) = (self.x_world_cmd, self.width_m);
         self.x_world_cmd = cmd;
-        self.width_m = width_m;
+        let stop = self.plate_stop_width_m();
+        if width_m > stop {
+            report.width_stopped = true;
+        }
+        self.width_m = width_m.min(stop);
         if self.held.is_none() {
             self.lag = Vector6::zeros();
             self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
@@ -587,9 +755,12 @@ impl World {
         };
         let tool = &held.tool;
         let mu = tool.friction_membrane * cfg.grasp.friction_scale;
+        // Torsional friction radius: the pressure-weighted mean distance from the patch
+        // centre (2/3 r_c for a uniform disc), weighted by each bubble's grip.
         let r_eff = cfg.grasp.torsion_radius_factor
-            * 0.5
-            * (stats[0].patch_radius_m + stats[1].patch_radius_m);
+            * (stats[0].torsion_radius_m * stats[0].grip_n
+                + stats[1].torsion_radius_m * stats[1].grip_n)
+            / grip;
         let k_shear = mu * grip / cfg.grasp.shear_at_slip_m;
         let k_torsion = mu * grip * r_eff / cfg.grasp.torsion_at_slip_rad;
         let rot_cw = cmd.rotation.inverse();
@@ -636,6 +807,7 @@ impl World {
             plane,
             anchor: held.anchor,
             env_start_c,
+            hand_points_g: &self.hand_points_g,
         };
         // The lag is re-expressed in the new command frame: keep the measured pose.
         let x0 = Vector6::new(
@@ -646,20 +818,32 @@ impl World {
             self.lag[4],
             self.lag[5],
         );
-        let (x, converged) = problem.solve(x0, 1e-6, 40);
+        let sol = problem.solve(x0, SOLVER_TOLERANCE_N);
+        let x = sol.x;
         self.counters.solves += 1;
-        if !converged && force {
-            self.counters.unconverged += 1;
+        report.solves += 1;
+        if sol.energy_descent {
+            self.counters.energy_descents += 1;
+            report.energy_descents += 1;
         }
         let forces = problem.forces(&x);
-        if !converged && !force {
+        if !sol.converged {
+            if last && forces.slip_translation && forces.env_normal_n == 0.0 {
+                // Gravity beats the grasp's friction with nothing to hold the tool: it falls.
+                self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
+                self.drop_tool();
+                return true;
+            }
+            if last {
+                self.counters.unconverged += 1;
+            }
+            self.x_world_cmd = prev_cmd;
+            self.width_m = prev_width;
+            self.update_membranes();
             return false;
         }
         self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
-        if !converged && forces.slip_translation && forces.env_normal_n == 0.0 {
-            self.drop_tool();
-            return true;
-        }
+        report.worst_residual_n = report.worst_residual_n.max(sol.residual_n);
         // Return mapping: the anchors move so that the elastic forces equal the clipped ones.
         let q_p = Vector2::new(x[0], x[1]);
         let f_g = rot2(-x[5], forces.membrane_c);
@@ -681,7 +865,6 @@ impl World {
         held.q = InHandPose::new(x[0], x[1], x[2]);
         held.forces = forces;
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
-        self.converged = converged;
         self.deposit_ink();
         true
     }
@@ -732,7 +915,9 @@ impl World {
             slip_rotation: false,
             env_sliding: false,
             dropped: self.dropped,
-            converged: self.converged,
+            converged: !self.last_action.failed,
+            hand_env_force_world_n: Vector3::zeros(),
+            last_action: self.last_action,
         };
         if let Some(h) = &self.held {
             gt.in_hand = Some(h.q);
@@ -744,6 +929,8 @@ impl World {
                 gt.env_contact_world =
                     Some(self.x_world_cmd * Point3::new(0.0, f.env_point_c.x, f.env_point_c.y));
             }
+            gt.hand_env_force_world_n =
+                self.x_world_cmd.rotation * Vector3::new(0.0, f.hand_env_c.x, f.hand_env_c.y);
             gt.slip_translation = f.slip_translation;
             gt.slip_rotation = f.slip_rotation;
             gt.env_sliding = f.env_sliding;
@@ -768,6 +955,11 @@ impl World {
             let t_w = rot * Vector3::new(-f.membrane_torque_nm, 0.0, 0.0);
             force_w += f_w;
             torque_w += t_w + (p_w.coords - x_world_ft.translation.vector).cross(&f_w);
+            // The surface pushing on the fingers: a force at the hand's origin plus its moment.
+            let h_w = rot * Vector3::new(0.0, f.hand_env_c.x, f.hand_env_c.y);
+            force_w += h_w;
+            torque_w += rot * Vector3::new(f.hand_env_torque_nm, 0.0, 0.0)
+                + (x_world_grasp.translation.vector - x_world_ft.translation.vector).cross(&h_w);
         }
         let r = x_world_ft.rotation.inverse();
         Wrench::new(r * force_w, r * torque_w)

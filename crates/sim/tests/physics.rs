@@ -1,4 +1,5 @@
-//! Physics checks of the simulator (issue 3, "Done when").
+//! Physics checks of the simulator: calibration, balance, friction limits, equilibrium of
+//! every reported state, validation of commands, contact of the hand with the surface.
 
 use membrane_scene::{GripperModel, Side};
 use membrane_sensors::math::{Pose3, Vector3};
@@ -164,12 +165,15 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
         .unwrap();
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
     world.set_surface(Some(Surface::table(0.0)));
-    let force = world.press_onto_surface(3.0, 0.001, 0.001, 25).unwrap();
+    let step = 0.0005;
+    let force = world.press_onto_surface(3.0, 0.001, step, 50).unwrap();
     let gt = world.ground_truth();
     assert!(!gt.dropped);
     assert!((force - gt.env_force_world_n.z).abs() < 1e-9);
-    // 1 mm steps against a finite stiffness: the force lands within one step of the target.
-    assert!((3.0..8.0).contains(&force), "{force} N");
+    // The robot's impedance is the softest element in series, so one step adds at most
+    // k_z * step to the force: it lands within one step of the target.
+    let k_z = world.config().robot.stiffness_z_n_per_m;
+    assert!(force >= 3.0 && force < 3.0 + k_z * step, "{force} N");
     // Biased just above the table, the F/T reads the table's push (passed up to the wrist),
     // not the weight of hand and tool.
     let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
@@ -208,8 +212,9 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
 
 #[test]
 fn torsional_slip_exactly_above_the_patch_capacity() {
-    // 5% below the capacity mu N r_eff: the tool twists elastically (torsion_at_slip = 0.05).
-    let (mut below, cap) = twist_world(0.95);
+    // 3% below the capacity mu N r_eff (r_eff the pressure-weighted radius): the tool twists
+    // elastically (torsion_at_slip = 0.05).
+    let (mut below, cap) = twist_world(0.97);
     below
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
@@ -221,8 +226,8 @@ fn torsional_slip_exactly_above_the_patch_capacity() {
         "elastic rotation {th} with capacity {cap}"
     );
 
-    // Above: the patch slips and the tool pivots beyond the elastic range.
-    let (mut above, _) = twist_world(1.3);
+    // 3% above: the patch slips and the tool pivots beyond the elastic range.
+    let (mut above, _) = twist_world(1.03);
     above
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
@@ -325,9 +330,25 @@ fn same_seed_same_run_and_backend_handles() {
     assert!(bits(&fa) != bits(&fc), "different seeds, same frames");
     // The marker pressed on the board and drew.
     assert!(ink_a > 5, "ink {ink_a}");
-    // Noise is about 1% of the distance.
-    let d = fa[0].get(112, 85).unwrap();
-    assert!(d.is_finite() && d > 0.05 && d < 0.15, "{d}");
+}
+
+#[test]
+fn depth_noise_is_one_percent_of_the_distance() {
+    let mut world = bubble_world(13);
+    let clean = world.render(Side::Left, false);
+    let noisy = world.render(Side::Left, true);
+    let (mut sum2, mut n) = (0.0, 0usize);
+    for (c, d) in clean.depth_m.iter().zip(&noisy.depth_m) {
+        if c.is_finite() && d.is_finite() {
+            let rel = f64::from(d - c) / f64::from(*c);
+            sum2 += rel * rel;
+            n += 1;
+        }
+    }
+    let sigma = (sum2 / n as f64).sqrt();
+    // ~20000 valid pixels: the sample deviation is within 2% of the true 1%.
+    assert!(n > 10_000, "{n}");
+    assert!((sigma - 0.01).abs() < 0.0002, "relative noise {sigma}");
 }
 
 #[test]
@@ -347,4 +368,178 @@ fn sensor_comparison_observations_hold() {
             assert!(json[key][field].is_number(), "{key}.{field}");
         }
     }
+}
+
+/// A marker under a loose grasp, pressed on the board and dragged in `step_m` steps: the case
+/// where the marker tips over in the hand.
+fn loose_drag(step_m: f64, steps: usize) -> (World, Vec<membrane_sim::world::ActionReport>) {
+    let mut world = bubble_world(21);
+    world.set_surface(Some(Surface::whiteboard(0.0)));
+    let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+    world
+        .grasp(marker, fingertips_down(0.066), 0.025, InHandPose::default())
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.025, 0.0, 0.003, 0.0))
+        .unwrap();
+    let mut reports = Vec::new();
+    for _ in 0..steps {
+        reports.push(
+            world
+                .execute(GripperAction::new(0.025, step_m, 0.0, 0.0))
+                .unwrap(),
+        );
+    }
+    (world, reports)
+}
+
+#[test]
+fn every_reported_state_is_an_equilibrium() {
+    let tol = membrane_sim::mechanics::SOLVER_TOLERANCE_N;
+    for step in [0.001, 0.00025] {
+        let (world, reports) = loose_drag(step, (0.012 / step) as usize);
+        let counters = world.solver_counters();
+        let failed = reports.iter().filter(|r| r.failed).count() as u64;
+        assert_eq!(counters.failed_actions, failed);
+        for r in &reports {
+            assert!(r.worst_residual_n < tol, "{r:?}");
+            assert!(r.failed || r.completed_fraction == 1.0, "{r:?}");
+        }
+        let gt = world.ground_truth();
+        assert_eq!(gt.converged, !gt.last_action.failed);
+    }
+}
+
+#[test]
+fn a_dragged_marker_trails_its_tip() {
+    // Dragging along +y (the board's friction pushes the tip towards -y), the tip trails: the
+    // marker tilts so that its tip is behind the grasp, never ahead of it.
+    let (world, _) = loose_drag(0.00025, 48);
+    let gt = world.ground_truth();
+    let q = gt.in_hand.unwrap();
+    let tip = gt.x_world_tool.unwrap() * membrane_sensors::math::Point3::new(0.0, 0.0, 0.065);
+    let grasp = gt.x_world_grasp.translation.vector;
+    assert!(
+        tip.y <= grasp.y + 1e-4,
+        "tip {tip} ahead of the grasp {grasp:?}, {q:?}"
+    );
+}
+
+#[test]
+fn commands_are_validated_at_the_door() {
+    let mut world = bubble_world(22);
+    world.set_surface(Some(Surface::table(0.0)));
+    let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+    world
+        .grasp(marker, fingertips_down(0.2), 0.03, InHandPose::default())
+        .unwrap();
+    let before = world.ground_truth();
+    let max = world.config().robot;
+    for bad in [
+        GripperAction::new(0.03, f64::NAN, 0.0, 0.0),
+        GripperAction::new(0.03, 0.0, f64::NAN, 0.0),
+        GripperAction::new(f64::NAN, 0.0, 0.0, 0.0),
+        GripperAction::new(0.03, f64::INFINITY, 0.0, 0.0),
+        GripperAction::new(0.03, 0.0, 0.0, 1e9),
+        GripperAction::new(0.03, 0.0, 0.0, 100.0),
+        GripperAction::new(0.03, 0.0, 1.0, 0.0),
+        GripperAction::new(1.0, 0.0, 0.0, 0.0),
+        GripperAction::new(-0.01, 0.0, 0.0, 0.0),
+        GripperAction::new(max.max_width_m + 1e-3, 0.0, 0.0, 0.0),
+    ] {
+        let err = world.execute(bad).unwrap_err();
+        assert!(err.to_string().contains("action."), "{err}");
+        assert_eq!(world.ground_truth(), before, "{bad:?} changed the world");
+    }
+    // A substep cap that a valid action exceeds is an error too.
+    let mut cfg = SimConfig::soft_bubble();
+    cfg.robot.max_substeps = 5;
+    let mut small = World::new(cfg, GripperModel::soft_bubble(), 1).unwrap();
+    assert!(
+        small
+            .execute(GripperAction::new(0.0, 0.01, 0.0, 0.0))
+            .is_err()
+    );
+    assert!(
+        small
+            .execute(GripperAction::new(0.0, 0.005, 0.0, 0.0))
+            .is_ok()
+    );
+}
+
+#[test]
+fn the_membrane_stops_at_the_plate() {
+    // A width far beyond the squeeze a 14 mm marker allows: the fingers stall where the tool
+    // meets the plates; no node deflects past its rest height and the tool is not pushed
+    // through the plate.
+    let mut cfg = SimConfig::soft_bubble();
+    cfg.robot.max_width_m = 0.2;
+    let mut world = World::new(cfg, GripperModel::soft_bubble(), 23).unwrap();
+    let marker = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+    world
+        .grasp(marker, fingertips_down(0.3), 0.03, InHandPose::default())
+        .unwrap();
+    let report = world
+        .execute(GripperAction::new(0.1, 0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(report.width_stopped, "{report:?}");
+    let g = world.gripper().bubble;
+    // The stop: apex gap / 2 + apex height = the tool's radius.
+    let gripper = world.gripper().clone();
+    let offset = 0.5 * gripper.apex_gap_m(world.width_m()) + g.apex_height_m;
+    assert!((offset - 0.007).abs() < 1e-9, "plate at {offset}");
+    for side in Side::BOTH {
+        let m = world.membrane(side);
+        for &k in &m.grid.interior {
+            assert!(m.deflection_m[k] <= m.grid.rest_height_m[k] + 1e-12);
+        }
+        let s = m.stats();
+        assert!(s.max_penetration_m < 1e-6, "{s:?}");
+        assert!(s.max_inward_m <= g.apex_height_m + 1e-12, "{s:?}");
+    }
+}
+
+#[test]
+fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
+    // A tool held across the fingers (along grasp y) does not reach beyond the fingertips:
+    // driving the hand down into the table stops the fingertips at the surface.
+    let mut world = bubble_world(24);
+    world.set_surface(Some(Surface::table(0.0)));
+    let tool = tools::cylinder_tool("bar", 0.05, 0.007, 0.02);
+    let a = world.gripper().bubble.semi_axis_long_m;
+    let height = a + 0.01;
+    world
+        .grasp(
+            tool,
+            fingertips_down(height),
+            0.03,
+            InHandPose::new(0.0, 0.0, FRAC_PI_2),
+        )
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    world.bias_ft();
+    let report = world
+        .execute(GripperAction::new(0.03, 0.0, 0.03, 0.0))
+        .unwrap();
+    assert!(!report.failed, "{report:?}");
+    let gt = world.ground_truth();
+    let tips = gt.x_world_grasp * membrane_sensors::math::Point3::new(0.0, 0.0, a);
+    // Penalty contact: the fingertips sink only by force / stiffness.
+    let f = gt.hand_env_force_world_n.z;
+    let k = world.config().environment.normal_stiffness_n_per_m;
+    assert!(tips.z > -f / k - 1e-4, "fingertips at {tips}");
+    // The command went 20 mm past the surface: the impedance carries k_z * 20 mm.
+    let k_z = world.config().robot.stiffness_z_n_per_m;
+    assert!((f - k_z * 0.02).abs() < 0.05 * k_z * 0.02, "{f} N");
+    // The wrist reads it.
+    let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
+    let reading = x_world_ft.rotation * world.true_wrench().force_n;
+    let hand = -world.config().ft.hand_mass_kg * 9.81;
+    let tool_w = -0.02 * 9.81;
+    assert!(
+        (reading.z - (f + hand + tool_w)).abs() < 1e-3,
+        "{reading:?} vs {f}"
+    );
 }

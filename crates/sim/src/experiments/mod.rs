@@ -1,3 +1,4 @@
 //! Experiments run in the simulated world.
 
 pub mod compare_sensors;
+pub mod random_actions;
