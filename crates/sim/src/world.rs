@@ -827,8 +827,10 @@ impl World {
             report.energy_descents += 1;
         }
         let forces = problem.forces(&x);
+        let unsupported = forces.env_normal_n == 0.0 && forces.hand_env_c == Vector2::zeros();
+        let too_heavy = problem.weight_c.norm() > mu * grip;
         if !sol.converged {
-            if last && forces.slip_translation && forces.env_normal_n == 0.0 {
+            if unsupported && (too_heavy || (last && forces.slip_translation)) {
                 // Gravity beats the grasp's friction with nothing to hold the tool: it falls.
                 self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
                 self.drop_tool();

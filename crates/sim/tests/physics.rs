@@ -412,17 +412,31 @@ fn every_reported_state_is_an_equilibrium() {
 
 #[test]
 fn a_dragged_marker_trails_its_tip() {
-    // Dragging along +y (the board's friction pushes the tip towards -y), the tip trails: the
-    // marker tilts so that its tip is behind the grasp, never ahead of it.
-    let (world, _) = loose_drag(0.00025, 48);
-    let gt = world.ground_truth();
-    let q = gt.in_hand.unwrap();
-    let tip = gt.x_world_tool.unwrap() * membrane_sensors::math::Point3::new(0.0, 0.0, 0.065);
-    let grasp = gt.x_world_grasp.translation.vector;
-    assert!(
-        tip.y <= grasp.y + 1e-4,
-        "tip {tip} ahead of the grasp {grasp:?}, {q:?}"
-    );
+    // Dragging along +y of the grasp frame (the board's friction pushes the tip back), the
+    // tip trails: the marker tilts so that its tip is behind the grasp, never ahead of it, and
+    // the tilt grows smoothly (no step turns it by more than a step's worth of rotation).
+    let step = 0.00025;
+    let (world, _) = loose_drag(step, 0);
+    let mut world = world;
+    let mut last_theta = world.ground_truth().in_hand.unwrap().theta_rad;
+    for _ in 0..48 {
+        world
+            .execute(GripperAction::new(0.025, step, 0.0, 0.0))
+            .unwrap();
+        let gt = world.ground_truth();
+        let q = gt.in_hand.unwrap();
+        let tip_w = gt.x_world_tool.unwrap() * membrane_sensors::math::Point3::new(0.0, 0.0, 0.065);
+        let tip_g = gt.x_world_grasp.inverse() * tip_w;
+        assert!(tip_g.y <= 1e-4, "tip {tip_g} ahead of the grasp, {q:?}");
+        // A rigid rotation about the grasp centre that keeps the tip in place turns the
+        // marker by step / 65 mm; allow twice that per step.
+        assert!(
+            (q.theta_rad - last_theta).abs() < 2.0 * step / 0.065,
+            "jump from {last_theta} to {}",
+            q.theta_rad
+        );
+        last_theta = q.theta_rad;
+    }
 }
 
 #[test]

@@ -83,7 +83,20 @@ pub struct Sample {
     pub env_sliding: bool,
 }
 
-/// The four summary figures of issue 3, per sensor.
+/// Where the tool slipped during the tangential motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SlipLocation {
+    /// In the grasp: the tool slid or turned against the membranes (more 1 mm steps than at
+    /// the surface).
+    Hand,
+    /// At the surface: the tool's end slid on the table.
+    Surface,
+    /// Neither.
+    None,
+}
+
+/// The summary figures per sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SensorSummary {
     /// Largest deformation over both motions, metres.
@@ -95,6 +108,12 @@ pub struct SensorSummary {
     pub slip_onset_m: f64,
     /// Initial slope of the pressing force (first increment), N/m.
     pub force_slope_n_per_m: f64,
+    /// Where the tool slipped during the tangential motion.
+    pub slip_location: SlipLocation,
+    /// 1 mm steps of the tangential motion with the grasp at its friction limit.
+    pub hand_slip_steps: usize,
+    /// 1 mm steps of the tangential motion with the tool's end sliding on the table.
+    pub surface_slip_steps: usize,
 }
 
 /// One sensor's curves and summary.
@@ -291,10 +310,13 @@ fn run_sensor(preset: &SimConfig, config: &CompareConfig) -> Result<SensorRun> {
     )];
     let n_tan = (config.tangential_range_m / step).round() as usize;
     let mut rotation: f64 = 0.0;
+    let (mut hand_steps, mut surface_steps) = (0, 0);
     for i in 1..=n_tan {
         world.execute(GripperAction::new(config.width_m, step, 0.0, 0.0))?;
         regulate(&mut world, config)?;
         let gt = world.ground_truth();
+        hand_steps += usize::from(gt.slip_translation || gt.slip_rotation);
+        surface_steps += usize::from(gt.env_sliding);
         rotation = rotation.max((theta(&world) - theta0).to_degrees().abs());
         if i % per_sample == 0 {
             let slipping = gt.slip_translation || gt.slip_rotation;
@@ -326,6 +348,15 @@ fn run_sensor(preset: &SimConfig, config: &CompareConfig) -> Result<SensorRun> {
             tool_rotation_deg: rotation,
             slip_onset_m: slip_onset.unwrap_or(config.pressing_range_m),
             force_slope_n_per_m: slope,
+            slip_location: if hand_steps == 0 && surface_steps == 0 {
+                SlipLocation::None
+            } else if hand_steps >= surface_steps {
+                SlipLocation::Hand
+            } else {
+                SlipLocation::Surface
+            },
+            hand_slip_steps: hand_steps,
+            surface_slip_steps: surface_steps,
         },
     })
 }
