@@ -9,10 +9,11 @@
 use crate::config::SimConfig;
 use crate::error::Result;
 use crate::tools;
-use crate::world::{ActionReport, InHandPose, Surface, World};
+use crate::world::{ActionReport, Surface, World};
+use membrane_core::InHandPose;
 use membrane_scene::GripperModel;
-use membrane_sensors::GripperAction;
-use membrane_sensors::math::{Pose3, Vector3};
+use membrane_core::GripperAction;
+use membrane_core::math::{Pose3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
