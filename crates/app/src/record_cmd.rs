@@ -45,11 +45,11 @@ pub fn run(args: &RecordSimArgs) -> anyhow::Result<()> {
         .with_context(|| format!("--tool {}", args.tool))?
         .clone();
     let mut world = World::new(
-        SimConfig::soft_bubble(),
-        GripperModel::soft_bubble(),
+        SimConfig::soft_bubble()?,
+        GripperModel::load_default()?,
         args.seed,
     )?;
-    world.set_surface(Some(Surface::table(0.0)));
+    world.set_surface(Some(Surface::load("table")?));
     let width_m = 0.028;
     let fingertips_down =
         Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
