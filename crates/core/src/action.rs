@@ -1,5 +1,6 @@
 //! Gripper actions `(grasp_width_m, dy_m, dz_m, dphi_rad)` and their bounds.
 
+use crate::error::Error;
 use serde::{Deserialize, Serialize};
 
 /// One planar action of the paper: an absolute gripper width, a displacement of the grasp frame
@@ -38,34 +39,81 @@ impl GripperAction {
     }
 }
 
+/// The names of a [`GripperAction`]'s components, in [`GripperAction::to_array`] order.
+pub const ACTION_FIELDS: [&str; 4] = ["grasp_width_m", "dy_m", "dz_m", "dphi_rad"];
+
 /// Box bounds on a [`GripperAction`], componentwise `low <= a <= high`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+///
+/// Validated when made ([`ActionBounds::new`]) and when deserialised: every bound finite and
+/// `low <= high`, so [`ActionBounds::clamp`] never sees a NaN or an empty interval. The task
+/// action spaces (the paper's drawing and pivoting boxes) are task configuration
+/// (`assets/config/tasks/*.toml`, table `[action_bounds]`), not constants of this crate.
+///
+/// ```
+/// use membrane_core::{ActionBounds, GripperAction};
+///
+/// let bounds = ActionBounds::new(
+///     GripperAction::new(0.010, 0.0, -0.005, -0.1),
+///     GripperAction::new(0.040, 0.020, 0.005, 0.1),
+/// )?;
+/// let clamped = bounds.clamp(GripperAction::new(0.1, 0.0, 0.0, 0.0));
+/// assert_eq!(clamped.get().grasp_width_m, bounds.high().grasp_width_m);
+/// assert!(ActionBounds::new(bounds.high(), bounds.low()).is_err());
+/// # Ok::<(), membrane_core::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ActionBounds {
-    /// Lower bounds.
-    pub low: GripperAction,
-    /// Upper bounds.
-    pub high: GripperAction,
+    low: GripperAction,
+    high: GripperAction,
+}
+
+/// The unvalidated form [`ActionBounds`] deserialises through.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawActionBounds {
+    low: GripperAction,
+    high: GripperAction,
+}
+
+impl<'de> Deserialize<'de> for ActionBounds {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let raw = RawActionBounds::deserialize(deserializer)?;
+        ActionBounds::new(raw.low, raw.high).map_err(serde::de::Error::custom)
+    }
 }
 
 impl ActionBounds {
-    /// The paper's drawing action space: width 10-40 mm, dy 0-20 mm, dz -5..+5 mm
-    /// (the paper's upper bound is the impedance offset; 5 mm here), dphi within pi/36.
-    pub fn drawing() -> Self {
-        let d = std::f64::consts::PI / 36.0;
-        Self {
-            low: GripperAction::new(0.010, 0.0, -0.005, -d),
-            high: GripperAction::new(0.040, 0.020, 0.005, d),
+    /// Bounds from their corners; an error names the first component (`low.dz_m`, ...) that is
+    /// not finite or whose low bound exceeds its high bound.
+    pub fn new(low: GripperAction, high: GripperAction) -> crate::Result<Self> {
+        let (lo, hi) = (low.to_array(), high.to_array());
+        for i in 0..4 {
+            for (which, v) in [("low", lo[i]), ("high", hi[i])] {
+                if !v.is_finite() {
+                    return Err(Error::InvalidParameter {
+                        field: format!("action_bounds.{which}.{}", ACTION_FIELDS[i]),
+                        reason: format!("{v} is not finite"),
+                    });
+                }
+            }
+            if lo[i] > hi[i] {
+                return Err(Error::InvalidParameter {
+                    field: format!("action_bounds.low.{}", ACTION_FIELDS[i]),
+                    reason: format!("{} exceeds the high bound {}", lo[i], hi[i]),
+                });
+            }
         }
+        Ok(Self { low, high })
     }
 
-    /// The paper's pivoting action space: width 5-40 mm, dy within 40 mm, dz -d_env..20 mm
-    /// (`d_env_m` is the distance to the environment), dphi within pi/6.
-    pub fn pivoting(d_env_m: f64) -> Self {
-        let d = std::f64::consts::PI / 6.0;
-        Self {
-            low: GripperAction::new(0.005, -0.040, -d_env_m.abs(), -d),
-            high: GripperAction::new(0.040, 0.040, 0.020, d),
-        }
+    /// The lower corner.
+    pub fn low(&self) -> GripperAction {
+        self.low
+    }
+
+    /// The upper corner.
+    pub fn high(&self) -> GripperAction {
+        self.high
     }
 
     /// Clamps each component into the bounds. `NaN` components become the bound's midpoint,
@@ -122,10 +170,19 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    fn pivoting() -> ActionBounds {
+        let d = std::f64::consts::PI / 6.0;
+        ActionBounds::new(
+            GripperAction::new(0.005, -0.040, -0.030, -d),
+            GripperAction::new(0.040, 0.040, 0.020, d),
+        )
+        .unwrap()
+    }
+
     proptest! {
         #[test]
         fn clamp_stays_inside(w in -1.0..1.0f64, y in -1.0..1.0f64, z in -1.0..1.0f64, p in -4.0..4.0f64) {
-            let b = ActionBounds::pivoting(0.03);
+            let b = pivoting();
             let c = b.clamp(GripperAction::new(w, y, z, p)).get();
             prop_assert!(b.contains(&c));
         }
@@ -133,8 +190,42 @@ mod tests {
 
     #[test]
     fn nan_is_replaced() {
-        let b = ActionBounds::drawing();
+        let b = pivoting();
         let c = b.clamp(GripperAction::new(f64::NAN, 0.0, 0.0, 0.0)).get();
-        assert!((c.grasp_width_m - 0.025).abs() < 1e-12);
+        assert!((c.grasp_width_m - 0.0225).abs() < 1e-12);
+    }
+
+    #[test]
+    fn invalid_bounds_are_errors_naming_the_field() {
+        let lo = GripperAction::new(0.01, 0.0, -0.005, -0.1);
+        let hi = GripperAction::new(0.04, 0.02, 0.005, 0.1);
+        let nan = GripperAction {
+            dz_m: f64::NAN,
+            ..hi
+        };
+        let err = ActionBounds::new(lo, nan).unwrap_err().to_string();
+        assert!(err.contains("action_bounds.high.dz_m"), "{err}");
+        let inf = GripperAction {
+            dphi_rad: f64::NEG_INFINITY,
+            ..lo
+        };
+        let err = ActionBounds::new(inf, hi).unwrap_err().to_string();
+        assert!(err.contains("action_bounds.low.dphi_rad"), "{err}");
+        let err = ActionBounds::new(hi, lo).unwrap_err().to_string();
+        assert!(err.contains("action_bounds.low.grasp_width_m"), "{err}");
+    }
+
+    /// Before validation, `nan` bounds deserialised and made `clamp` panic (`f64::clamp`).
+    #[test]
+    fn deserialising_invalid_bounds_is_an_error() {
+        let json = r#"{"low": {"grasp_width_m": 0.01, "dy_m": 0.0, "dz_m": 0.0, "dphi_rad": 0.0},
+                       "high": {"grasp_width_m": 0.005, "dy_m": 0.0, "dz_m": 0.0, "dphi_rad": 0.0}}"#;
+        let err = serde_json::from_str::<ActionBounds>(json)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("action_bounds.low.grasp_width_m"), "{err}");
+        let ok = json.replace("0.005", "0.02");
+        let b: ActionBounds = serde_json::from_str(&ok).unwrap();
+        assert_eq!(b.high().grasp_width_m, 0.02);
     }
 }

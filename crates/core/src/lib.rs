@@ -18,21 +18,30 @@
 //! names carry frames and units (`x_world_grasp`, `depth_m`).
 //!
 //! ```
-//! use membrane_core::{ActionBounds, GripperAction};
+//! use membrane_core::math::{Pose3, Vector3};
+//! use membrane_core::{ActionBounds, GripperAction, robot_model};
 //!
-//! let bounds = ActionBounds::drawing();
-//! let clamped = bounds.clamp(GripperAction::new(0.1, 0.0, 0.0, 0.0));
-//! assert_eq!(clamped.get().grasp_width_m, bounds.high.grasp_width_m);
+//! let bounds = ActionBounds::new(
+//!     GripperAction::new(0.010, 0.0, -0.005, -0.1),
+//!     GripperAction::new(0.040, 0.020, 0.005, 0.1),
+//! )?;
+//! let action = bounds.clamp(GripperAction::new(0.1, 0.05, 0.0, 0.0)).get();
+//! assert_eq!(action.grasp_width_m, 0.040);
+//! let next = robot_model::next_grasp_pose(&Pose3::identity(), &action);
+//! assert!((next.translation.vector - Vector3::new(0.0, 0.020, 0.0)).norm() < 1e-12);
+//! # Ok::<(), membrane_core::Error>(())
 //! ```
 #![warn(missing_docs)]
 
 pub mod action;
 pub mod camera;
+pub mod episode;
 pub mod error;
 pub mod frame;
 pub mod math;
 pub mod processing;
 pub mod robot;
+pub mod robot_model;
 pub mod side;
 pub mod state;
 pub mod wrench;
@@ -40,10 +49,11 @@ pub mod wrench_sensor;
 
 pub use action::{ActionBounds, BoundedAction, GripperAction};
 pub use camera::DepthCamera;
+pub use episode::StateAssembler;
 pub use error::{Error, Result};
 pub use frame::{CameraInfo, DeformationMap, DepthFrame};
 pub use math::InHandPose;
-pub use robot::Robot;
+pub use robot::{Robot, RobotLimits};
 pub use side::Side;
 pub use state::MembraneState;
 pub use wrench::{Wrench, WrenchSample};

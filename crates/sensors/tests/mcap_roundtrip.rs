@@ -134,7 +134,12 @@ fn every_channel_round_trips() {
     }
     let cloud: schema::PointCloudMsg =
         serde_json::from_slice(&on("/imprint").next().unwrap().data).unwrap();
-    let data = membrane_sensors::record::base64::decode(&cloud.data).unwrap();
+    let data = {
+        use base64::Engine as _;
+        base64::engine::general_purpose::STANDARD
+            .decode(&cloud.data)
+            .unwrap()
+    };
     assert_eq!(data.len(), 12);
     assert_eq!(f32::from_le_bytes(data[8..12].try_into().unwrap()), 2.0);
     let action: schema::GripperActionMsg =

@@ -1,38 +1,73 @@
-//! The simulated backend: handles sharing one world that implement the `membrane-sensors`
+//! The simulated backend: handles on one shared world that implement the `membrane-core`
 //! traits, so a consumer cannot tell the simulator from a replay or a real robot.
+//!
+//! [`Oracle`] owns the world (ground truth, ink, placing the tool, [`World::reset`]) and hands
+//! out a [`SimBackend`], which gives only what a controller may hold: the cameras, the wrist
+//! sensor and a robot that enforces its [`RobotLimits`]. Nothing reachable from a
+//! [`SimBackend`] exposes the ground truth or an unclamped `World::execute`.
 
 use crate::error::{Error, Result};
-use crate::world::World;
-use membrane_core::Side;
+use crate::world::{GroundTruth, InkMask, World};
 use membrane_core::math::Pose3;
 use membrane_core::{
-    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, WrenchSample,
-    WrenchSensor,
+    BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, RobotLimits, Side,
+    WrenchSample, WrenchSensor,
 };
 use std::sync::{Arc, Mutex, MutexGuard};
 
-/// A world shared by the sensor and robot handles.
+/// The evaluation side of a simulated world: ground truth, ink, set-up and reset.
 #[derive(Debug, Clone)]
-pub struct SimBackend {
+pub struct Oracle {
     world: Arc<Mutex<World>>,
 }
 
-impl SimBackend {
-    /// Wraps a world.
+impl Oracle {
+    /// Takes ownership of a world.
     pub fn new(world: World) -> Self {
         Self {
             world: Arc::new(Mutex::new(world)),
         }
     }
 
-    /// Locks the world for ground truth, set-up or direct control.
+    /// The controller's handles on the same world.
+    pub fn backend(&self) -> SimBackend {
+        SimBackend {
+            world: Arc::clone(&self.world),
+        }
+    }
+
+    /// Locks the world for set-up (grasping or placing the tool, surfaces) or inspection.
     pub fn world(&self) -> Result<MutexGuard<'_, World>> {
         self.world.lock().map_err(|_| Error::Poisoned)
     }
 
+    /// The simulator's ground truth now.
+    pub fn ground_truth(&self) -> Result<GroundTruth> {
+        Ok(self.world()?.ground_truth())
+    }
+
+    /// A copy of the surface's ink mask, if there is a surface.
+    pub fn ink_mask(&self) -> Result<Option<InkMask>> {
+        Ok(self.world()?.ink_mask().cloned())
+    }
+
+    /// Resets the world for the next episode ([`World::reset`]).
+    pub fn reset(&self, seed: u64) -> Result<()> {
+        self.world()?.reset(seed);
+        Ok(())
+    }
+}
+
+/// What a controller may hold of a simulated world: cameras, the wrist sensor, a limited robot.
+#[derive(Debug, Clone)]
+pub struct SimBackend {
+    world: Arc<Mutex<World>>,
+}
+
+impl SimBackend {
     /// The ToF camera inside one bubble.
     pub fn camera(&self, side: Side) -> Result<SimCamera> {
-        let info = self.world()?.renderer(side).info.clone();
+        let info = lock(&self.world)?.renderer(side).info.clone();
         Ok(SimCamera {
             world: Arc::clone(&self.world),
             side,
@@ -47,17 +82,17 @@ impl SimBackend {
         }
     }
 
-    /// The robot, clamping actions to `bounds`.
-    pub fn robot(&self, bounds: ActionBounds) -> SimRobot {
+    /// The robot, enforcing `limits` on every command.
+    pub fn robot(&self, limits: RobotLimits) -> SimRobot {
         SimRobot {
             world: Arc::clone(&self.world),
-            bounds,
+            limits,
         }
     }
 }
 
-fn lock(world: &Mutex<World>) -> membrane_core::Result<MutexGuard<'_, World>> {
-    world.lock().map_err(|_| Error::Poisoned.into())
+fn lock(world: &Mutex<World>) -> Result<MutexGuard<'_, World>> {
+    world.lock().map_err(|_| Error::Poisoned)
 }
 
 /// A simulated PicoFlexx inside one bubble.
@@ -99,11 +134,11 @@ impl WrenchSensor for SimWrenchSensor {
     }
 }
 
-/// The simulated arm and gripper.
+/// The simulated arm and gripper, enforcing its [`RobotLimits`].
 #[derive(Debug, Clone)]
 pub struct SimRobot {
     world: Arc<Mutex<World>>,
-    bounds: ActionBounds,
+    limits: RobotLimits,
 }
 
 impl Robot for SimRobot {
@@ -115,12 +150,64 @@ impl Robot for SimRobot {
         Ok(lock(&self.world)?.width_m())
     }
 
-    fn action_bounds(&self) -> ActionBounds {
-        self.bounds
+    fn limits(&self) -> RobotLimits {
+        self.limits
     }
 
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
-        lock(&self.world)?.execute(action.get())?;
+        let mut world = lock(&self.world)?;
+        let limited = self
+            .limits
+            .limit(&world.x_world_grasp_command(), &action.get());
+        world.execute(limited)?;
+        Ok(())
+    }
+
+    /// A straight move of the command (position interpolated, rotation slerped) in the
+    /// preset's substeps, with the tool and environment interacting on the way.
+    fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
+        if !self.limits.contains(&x_world_grasp.translation.vector) {
+            return Err(membrane_core::Error::InvalidParameter {
+                field: "x_world_grasp".to_owned(),
+                reason: format!(
+                    "target {:?} is outside the robot's workspace",
+                    x_world_grasp.translation.vector.as_slice()
+                ),
+            });
+        }
+        let mut world = lock(&self.world)?;
+        let start = world.x_world_grasp_command();
+        let r = &world.config().robot;
+        let dist = (x_world_grasp.translation.vector - start.translation.vector).norm();
+        let angle = start.rotation.angle_to(&x_world_grasp.rotation);
+        let n = (dist / r.substep_m)
+            .max(angle / r.substep_rad)
+            .max(1.0)
+            .ceil() as usize;
+        let width = world.width_m();
+        for i in 1..=n {
+            let cmd = start.lerp_slerp(&x_world_grasp, i as f64 / n as f64);
+            world.substep(cmd, width);
+        }
+        // Settle where the move ended, as an action does.
+        world.execute(GripperAction::new(width, 0.0, 0.0, 0.0))?;
+        Ok(())
+    }
+
+    fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
+        let mut world = lock(&self.world)?;
+        let limited = self.limits.limit(
+            &world.x_world_grasp_command(),
+            &GripperAction::new(width_m, 0.0, 0.0, 0.0),
+        );
+        world.execute(limited)?;
+        Ok(())
+    }
+
+    /// Every motion of the simulated robot has settled when its call returns, so there is
+    /// nothing in flight to stop: the command and the measured pose stay as they are.
+    fn hold(&mut self) -> membrane_core::Result<()> {
+        drop(lock(&self.world)?);
         Ok(())
     }
 }

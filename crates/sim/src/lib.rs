@@ -41,7 +41,7 @@ pub mod render;
 pub mod tools;
 pub mod world;
 
-pub use backend::{SimBackend, SimCamera, SimRobot, SimWrenchSensor};
+pub use backend::{Oracle, SimBackend, SimCamera, SimRobot, SimWrenchSensor};
 pub use config::SimConfig;
 pub use error::{Error, Result};
 pub use membrane::ContactStats;

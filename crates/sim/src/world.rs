@@ -60,6 +60,30 @@ impl InkMask {
         col < self.width_px && row < self.height_px && self.data[row * self.width_px + col]
     }
 
+    /// The pixel `(col, row)` holding the surface point `(x_m, y_m)` (surface frame, origin at
+    /// the centre); `None` outside the mask or for non-finite coordinates.
+    pub fn pixel_at(&self, x_m: f64, y_m: f64) -> Option<(usize, usize)> {
+        let col = (x_m / self.resolution_m + 0.5 * self.width_px as f64).floor();
+        let row = (y_m / self.resolution_m + 0.5 * self.height_px as f64).floor();
+        let inside =
+            col >= 0.0 && row >= 0.0 && col < self.width_px as f64 && row < self.height_px as f64;
+        inside.then_some((col as usize, row as usize))
+    }
+
+    /// Whether the surface point `(x_m, y_m)` (surface frame, metres, origin at the centre) is
+    /// inked; `None` outside the mask.
+    pub fn inked_at(&self, x_m: f64, y_m: f64) -> Option<bool> {
+        self.pixel_at(x_m, y_m).map(|(c, r)| self.get(c, r))
+    }
+
+    /// The centre of pixel `(col, row)` in the surface frame, metres.
+    pub fn pixel_centre_m(&self, col: usize, row: usize) -> (f64, f64) {
+        (
+            (col as f64 + 0.5 - 0.5 * self.width_px as f64) * self.resolution_m,
+            (row as f64 + 0.5 - 0.5 * self.height_px as f64) * self.resolution_m,
+        )
+    }
+
     /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre).
     fn stroke(&mut self, a: Vector2<f64>, b: Vector2<f64>, radius_m: f64) {
         let half = Vector2::new(
@@ -253,6 +277,31 @@ impl World {
             ft_bias: Vector6::zeros(),
             config,
         })
+    }
+
+    /// Resets the world for a new episode as if it were made anew with `seed`: the RNG, the
+    /// clock, the F/T drift and bias, the camera and F/T sequence numbers and the solver
+    /// counters restart, the tool is released, the gripper returns open to the world origin
+    /// and the surface (if any) keeps its place with its ink cleared. Episode `i` of a run is
+    /// then the same whatever ran before it.
+    pub fn reset(&mut self, seed: u64) {
+        self.held = None;
+        self.dropped = false;
+        self.converged = true;
+        self.counters = SolverCounters::default();
+        self.x_world_cmd = Pose3::identity();
+        self.lag = Vector6::zeros();
+        self.width_m = 0.0;
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.time_ns = 0;
+        self.camera_seq = [0; 2];
+        self.ft_seq = 0;
+        self.ft_drift = Vector6::zeros();
+        self.ft_bias = Vector6::zeros();
+        self.membranes.iter_mut().for_each(Membrane::reset);
+        if let Some(surface) = &mut self.surface {
+            surface.ink.data.iter_mut().for_each(|d| *d = false);
+        }
     }
 
     /// Counts of equilibrium solves, splits and non-converged substeps so far.

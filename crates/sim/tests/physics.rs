@@ -3,10 +3,10 @@
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
-use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, RobotLimits, WrenchSensor};
 use membrane_scene::GripperModel;
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{SimBackend, SimConfig, Surface, World, tools};
+use membrane_sim::{Oracle, SimConfig, Surface, World, tools};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
@@ -17,6 +17,17 @@ fn bubble_world(seed: u64) -> World {
 fn width_for_squeeze(r: f64, squeeze: f64) -> f64 {
     let g = GripperModel::soft_bubble();
     (2.0 * r - 2.0 * squeeze - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
+}
+
+/// The drawing task's action bounds, from `assets/config/tasks/drawing.toml`.
+fn drawing_bounds() -> ActionBounds {
+    #[derive(serde::Deserialize)]
+    struct Task {
+        action_bounds: ActionBounds,
+    }
+    let path = membrane_scene::assets_dir().join("config/tasks/drawing.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    toml::from_str::<Task>(&text).unwrap().action_bounds
 }
 
 fn fingertips_down(height: f64) -> Pose3 {
@@ -291,8 +302,10 @@ fn same_seed_same_run_and_backend_handles() {
                 InHandPose::new(0.0, 0.0, 0.0),
             )
             .unwrap();
-        let backend = SimBackend::new(world);
-        let mut robot = backend.robot(ActionBounds::drawing());
+        let oracle = Oracle::new(world);
+        let backend = oracle.backend();
+        let mut robot = backend.robot(RobotLimits::reach(2.0).unwrap());
+        let bounds = drawing_bounds();
         let mut left = backend.camera(Side::Left).unwrap();
         let mut right = backend.camera(Side::Right).unwrap();
         let mut ft = backend.wrench_sensor();
@@ -301,7 +314,7 @@ fn same_seed_same_run_and_backend_handles() {
         let mut wrenches = Vec::new();
         for _ in 0..3 {
             robot
-                .act(GripperAction::new(0.025, 0.004, 0.002, 0.0))
+                .execute(bounds.clamp(GripperAction::new(0.025, 0.004, 0.002, 0.0)))
                 .unwrap();
             frames.push(left.capture().unwrap());
             frames.push(right.capture().unwrap());
@@ -310,7 +323,7 @@ fn same_seed_same_run_and_backend_handles() {
         assert_eq!(left.camera_info().frame_id, "pico_flexx_left_optical_frame");
         assert_eq!(frames[1].frame_id, "pico_flexx_right_optical_frame");
         assert_eq!(wrenches[0].frame_id, "ft_sensor");
-        let ink = backend.world().unwrap().ink_mask().unwrap().count();
+        let ink = oracle.ink_mask().unwrap().unwrap().count();
         (frames, wrenches, ink)
     };
     let (fa, wa, ink_a) = run_once(11);

@@ -4,11 +4,12 @@
 //! its channel. A depth frame with no valid pixel (all `NaN` or 0) is an error: downstream code
 //! would silently turn it into a zero deformation.
 
-use super::base64;
 use super::read::{Channel, RecordedMessage};
 use super::ros2;
 use super::schema;
 use crate::error::{Error, Result};
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use membrane_core::frame::{CameraInfo, DepthFrame};
 use membrane_core::math::{Pose3, UnitQuat, Vector3};
 use membrane_core::wrench::{Wrench, WrenchSample};
@@ -200,8 +201,9 @@ pub fn depth_frame(msg: &RecordedMessage, index: u64) -> Result<DepthFrame> {
     let (frame_id, stamp_ns, seq, width, height, depth_m) = match ChannelKind::of(&msg.channel) {
         ChannelKind::Depth if msg.channel.message_encoding == "json" => {
             let m: RawImageRef<'_> = json(msg, index)?;
-            let data = base64::decode(&m.data)
-                .ok_or_else(|| decode_err(msg, index, "image data is not valid base64"))?;
+            let data = BASE64.decode(m.data.as_bytes()).map_err(|e| {
+                decode_err(msg, index, format!("image data is not valid base64: {e}"))
+            })?;
             let (w, h) = (m.width as usize, m.height as usize);
             let depth = depth_pixels(&m.encoding, false, w, h, m.step as usize, &data)
                 .map_err(|r| decode_err(msg, index, r))?;

@@ -35,7 +35,6 @@
 //! assert_eq!(decode::wrench_sample(&msg, 0).unwrap(), sample);
 //! ```
 
-pub mod base64;
 pub mod cdr;
 pub mod decode;
 pub mod inspect;

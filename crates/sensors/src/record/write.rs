@@ -5,9 +5,10 @@
 //! [`RecorderOptions::flush_every_messages`] messages or [`RecorderOptions::flush_every_ns`] of log
 //! time, so a process killed mid-recording leaves a file that reads up to its last flush.
 
-use super::base64;
 use super::schema::{self, JsonSchema, Time};
 use crate::error::{Error, Result};
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use membrane_core::action::GripperAction;
 use membrane_core::frame::{CameraInfo, DepthFrame};
 use membrane_core::math::{Point3, Pose3};
@@ -252,7 +253,7 @@ impl<W: Write + Seek> Recorder<W> {
             height: u32::try_from(frame.height).map_err(|_| too_big("height"))?,
             encoding: "32FC1".to_owned(),
             step: u32::try_from(4 * frame.width).map_err(|_| too_big("step"))?,
-            data: base64::encode(&bytes),
+            data: BASE64.encode(&bytes),
         };
         self.write_json(
             topic,
@@ -395,7 +396,7 @@ impl<W: Write + Seek> Recorder<W> {
             },
             point_stride: 12,
             fields: vec![field("x", 0), field("y", 4), field("z", 8)],
-            data: base64::encode(&bytes),
+            data: BASE64.encode(&bytes),
         };
         self.write_json(topic, &schema::POINT_CLOUD, 0, stamp_ns, stamp_ns, &msg)
     }
