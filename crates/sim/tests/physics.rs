@@ -4,10 +4,10 @@
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
-use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, RobotLimits, WrenchSensor};
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{SimBackend, SimConfig, Surface, World};
+use membrane_sim::{Oracle, SimConfig, Surface, World};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
@@ -23,6 +23,17 @@ fn bubble_world(seed: u64) -> World {
 fn width_for_squeeze(r: f64, squeeze: f64) -> f64 {
     let g = GripperModel::load_default().unwrap();
     (2.0 * r - 2.0 * squeeze - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
+}
+
+/// The drawing task's action bounds, from `assets/config/tasks/drawing.toml`.
+fn drawing_bounds() -> ActionBounds {
+    #[derive(serde::Deserialize)]
+    struct Task {
+        action_bounds: ActionBounds,
+    }
+    let path = membrane_scene::assets_dir().join("config/tasks/drawing.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    toml::from_str::<Task>(&text).unwrap().action_bounds
 }
 
 fn fingertips_down(height: f64) -> Pose3 {
@@ -328,8 +339,10 @@ fn same_seed_same_run_and_backend_handles() {
                 InHandPose::new(0.0, 0.0, 0.0),
             )
             .unwrap();
-        let backend = SimBackend::new(world);
-        let mut robot = backend.robot(ActionBounds::drawing());
+        let oracle = Oracle::new(world);
+        let backend = oracle.backend();
+        let mut robot = backend.robot(RobotLimits::reach(2.0).unwrap());
+        let bounds = drawing_bounds();
         let mut left = backend.camera(Side::Left).unwrap();
         let mut right = backend.camera(Side::Right).unwrap();
         let mut ft = backend.wrench_sensor();
@@ -338,7 +351,7 @@ fn same_seed_same_run_and_backend_handles() {
         let mut wrenches = Vec::new();
         for _ in 0..3 {
             robot
-                .act(GripperAction::new(0.025, 0.004, 0.002, 0.0))
+                .execute(bounds.clamp(GripperAction::new(0.025, 0.004, 0.002, 0.0)))
                 .unwrap();
             frames.push(left.capture().unwrap());
             frames.push(right.capture().unwrap());
@@ -347,7 +360,7 @@ fn same_seed_same_run_and_backend_handles() {
         assert_eq!(left.camera_info().frame_id, "pico_flexx_left_optical_frame");
         assert_eq!(frames[1].frame_id, "pico_flexx_right_optical_frame");
         assert_eq!(wrenches[0].frame_id, "ft_sensor");
-        let ink = backend.world().unwrap().ink_mask().unwrap().count();
+        let ink = oracle.ink_mask().unwrap().unwrap().count();
         (frames, wrenches, ink)
     };
     let (fa, wa, ink_a) = run_once(11);
@@ -523,7 +536,7 @@ fn the_membrane_stops_at_the_plate() {
     let mut cfg = SimConfig::soft_bubble().unwrap();
     cfg.robot.max_width_m = 0.2;
     let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 23).unwrap();
-    let marker = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+    let marker = ToolBuilder::cylinder("marker", 0.14, 0.007).mass_kg(0.02).build().unwrap();
     world
         .grasp(marker, fingertips_down(0.3), 0.03, InHandPose::default())
         .unwrap();
@@ -553,7 +566,7 @@ fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
     // driving the hand down into the table stops the fingertips at the surface.
     let mut world = bubble_world(24);
     world.set_surface(Some(Surface::load("table").unwrap()));
-    let tool = tools::cylinder_tool("bar", 0.05, 0.007, 0.02);
+    let tool = ToolBuilder::cylinder("bar", 0.05, 0.007).mass_kg(0.02).build().unwrap();
     let a = world.gripper().bubble.semi_axis_long_m;
     let height = a + 0.01;
     world
