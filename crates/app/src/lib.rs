@@ -10,11 +10,10 @@
 /// of this package that are workspace crates; a test keeps the list in step with the manifest).
 pub const CRATES: &[&str] = &[
     "membrane-cli",
-    "membrane-mppi",
+    "membrane-core",
     "membrane-sensors",
     "membrane-scene",
     "membrane-sim",
-    "membrane-observation",
 ];
 
 /// What `membrane version` prints: the version, then the workspace crates of the build (all at

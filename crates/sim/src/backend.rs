@@ -176,19 +176,8 @@ impl Robot for SimRobot {
             });
         }
         let mut world = lock(&self.world)?;
-        let start = world.x_world_grasp_command();
-        let r = &world.config().robot;
-        let dist = (x_world_grasp.translation.vector - start.translation.vector).norm();
-        let angle = start.rotation.angle_to(&x_world_grasp.rotation);
-        let n = (dist / r.substep_m)
-            .max(angle / r.substep_rad)
-            .max(1.0)
-            .ceil() as usize;
+        world.move_to(x_world_grasp)?;
         let width = world.width_m();
-        for i in 1..=n {
-            let cmd = start.lerp_slerp(&x_world_grasp, i as f64 / n as f64);
-            world.substep(cmd, width);
-        }
         // Settle where the move ended, as an action does.
         world.execute(GripperAction::new(width, 0.0, 0.0, 0.0))?;
         Ok(())

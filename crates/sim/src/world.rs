@@ -334,7 +334,7 @@ impl World {
     pub fn reset(&mut self, seed: u64) {
         self.held = None;
         self.dropped = false;
-        self.converged = true;
+        self.last_action = ActionReport::default();
         self.counters = SolverCounters::default();
         self.x_world_cmd = Pose3::identity();
         self.lag = Vector6::zeros();
@@ -680,6 +680,53 @@ impl World {
             w_from = w;
         }
         // Final solve at the settled pose, for rendering.
+        self.update_membranes();
+        report.dropped = self.dropped && self.held.is_none();
+        self.last_action = report;
+        Ok(report)
+    }
+
+    /// Moves the commanded grasp frame to `x_world_grasp` along a straight, slerped path at the
+    /// width it has, in substeps of the robot's `substep_m` / `substep_rad`, each ending in an
+    /// equilibrium like those of [`World::execute`] (a substep with none stops the move and
+    /// flags the report as failed). The path is capped at `max_substeps`.
+    pub fn move_to(&mut self, x_world_grasp: Pose3) -> Result<ActionReport> {
+        let t = x_world_grasp.translation.vector;
+        let q = x_world_grasp.rotation.coords;
+        if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
+            return Err(Error::InvalidParameter {
+                field: "x_world_grasp".to_owned(),
+                reason: "is not finite".to_owned(),
+            });
+        }
+        let start = self.x_world_cmd;
+        let r = &self.config.robot;
+        let dist = (t - start.translation.vector).norm();
+        let angle = start.rotation.angle_to(&x_world_grasp.rotation);
+        let n = (dist / r.substep_m).max(angle / r.substep_rad).max(1.0).ceil();
+        if n > r.max_substeps as f64 {
+            return Err(Error::InvalidParameter {
+                field: "x_world_grasp".to_owned(),
+                reason: format!("needs {n} substeps, more than {}", r.max_substeps),
+            });
+        }
+        let n = n as usize;
+        let w = self.width_m;
+        let mut report = ActionReport {
+            completed_fraction: 1.0,
+            ..ActionReport::default()
+        };
+        let mut from = start;
+        for i in 1..=n {
+            let cmd = start.lerp_slerp(&x_world_grasp, i as f64 / n as f64);
+            if !self.substep_split(from, cmd, w, w, 0, &mut report) {
+                report.failed = true;
+                report.completed_fraction = (i - 1) as f64 / n as f64;
+                self.counters.failed_actions += 1;
+                break;
+            }
+            from = cmd;
+        }
         self.update_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
