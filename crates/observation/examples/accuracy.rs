@@ -299,7 +299,17 @@ fn run() -> anyhow::Result<()> {
         ];
         outln!(
             "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            tool.name, args.poses, failed_grasps, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
+            tool.name,
+            args.poses,
+            failed_grasps,
+            missing,
+            free,
+            r[0],
+            r[1],
+            r[2],
+            r[3],
+            r[4],
+            r[5]
         );
         rows.push(serde_json::json!({
             "tool": tool.name, "poses": args.poses, "failed_grasp": failed_grasps,

@@ -444,7 +444,8 @@ impl SubstepProblem<'_> {
             }
             d *= s;
             let slope = g.dot(&d);
-            if !(slope < 0.0) {
+            // A NaN slope stops the descent too.
+            if slope.is_nan() || slope >= 0.0 {
                 break;
             }
             let mut t = 1.0;

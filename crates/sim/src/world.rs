@@ -703,7 +703,10 @@ impl World {
         let r = &self.config.robot;
         let dist = (t - start.translation.vector).norm();
         let angle = start.rotation.angle_to(&x_world_grasp.rotation);
-        let n = (dist / r.substep_m).max(angle / r.substep_rad).max(1.0).ceil();
+        let n = (dist / r.substep_m)
+            .max(angle / r.substep_rad)
+            .max(1.0)
+            .ceil();
         if n > r.max_substeps as f64 {
             return Err(Error::InvalidParameter {
                 field: "x_world_grasp".to_owned(),

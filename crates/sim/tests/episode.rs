@@ -50,7 +50,10 @@ fn episode(oracle: &Oracle, seed: u64) -> Vec<MembraneState> {
         let x = world.x_world_grasp();
         world
             .grasp(
-                ToolBuilder::cylinder("marker", 0.12, 0.007).mass_kg(0.015).build().unwrap(),
+                ToolBuilder::cylinder("marker", 0.12, 0.007)
+                    .mass_kg(0.015)
+                    .build()
+                    .unwrap(),
                 x,
                 0.025,
                 InHandPose::new(0.0, 0.005, 0.1),
@@ -71,7 +74,12 @@ fn episode(oracle: &Oracle, seed: u64) -> Vec<MembraneState> {
 
 #[test]
 fn assembler_yields_full_and_pooled_maps_of_the_grasp() {
-    let world = World::new(SimConfig::soft_bubble().unwrap(), GripperModel::load_default().unwrap(), 3).unwrap();
+    let world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        3,
+    )
+    .unwrap();
     let oracle = Oracle::new(world);
     let states = episode(&oracle, 1);
     let s = &states[0];
@@ -94,11 +102,23 @@ fn assembler_yields_full_and_pooled_maps_of_the_grasp() {
 
 #[test]
 fn episodes_are_the_same_whatever_ran_before() {
-    let fresh =
-        Oracle::new(World::new(SimConfig::soft_bubble().unwrap(), GripperModel::load_default().unwrap(), 99).unwrap());
+    let fresh = Oracle::new(
+        World::new(
+            SimConfig::soft_bubble().unwrap(),
+            GripperModel::load_default().unwrap(),
+            99,
+        )
+        .unwrap(),
+    );
     let a = episode(&fresh, 5);
-    let used =
-        Oracle::new(World::new(SimConfig::soft_bubble().unwrap(), GripperModel::load_default().unwrap(), 7).unwrap());
+    let used = Oracle::new(
+        World::new(
+            SimConfig::soft_bubble().unwrap(),
+            GripperModel::load_default().unwrap(),
+            7,
+        )
+        .unwrap(),
+    );
     let other = episode(&used, 6);
     assert_ne!(other, a, "a different seed gives a different episode");
     {
@@ -114,8 +134,14 @@ fn episodes_are_the_same_whatever_ran_before() {
 
 #[test]
 fn robot_limits_bind_in_addition_to_the_task_bounds() {
-    let oracle =
-        Oracle::new(World::new(SimConfig::soft_bubble().unwrap(), GripperModel::load_default().unwrap(), 1).unwrap());
+    let oracle = Oracle::new(
+        World::new(
+            SimConfig::soft_bubble().unwrap(),
+            GripperModel::load_default().unwrap(),
+            1,
+        )
+        .unwrap(),
+    );
     let limits = RobotLimits::new(
         Vector3::new(-1.0, -1.0, 0.25),
         Vector3::new(1.0, 1.0, 1.0),

@@ -422,7 +422,9 @@ fn sensor_comparison_observations_hold() {
 fn loose_drag(step_m: f64, steps: usize) -> (World, Vec<membrane_sim::world::ActionReport>) {
     let mut world = bubble_world(21);
     world.set_surface(Some(Surface::load("whiteboard").unwrap()));
-    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01).build().unwrap();
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .build()
+        .unwrap();
     world
         .grasp(marker, fingertips_down(0.066), 0.025, InHandPose::default())
         .unwrap();
@@ -490,7 +492,9 @@ fn a_dragged_marker_trails_its_tip() {
 fn commands_are_validated_at_the_door() {
     let mut world = bubble_world(22);
     world.set_surface(Some(Surface::load("table").unwrap()));
-    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01).build().unwrap();
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .build()
+        .unwrap();
     world
         .grasp(marker, fingertips_down(0.2), 0.03, InHandPose::default())
         .unwrap();
@@ -536,7 +540,10 @@ fn the_membrane_stops_at_the_plate() {
     let mut cfg = SimConfig::soft_bubble().unwrap();
     cfg.robot.max_width_m = 0.2;
     let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 23).unwrap();
-    let marker = ToolBuilder::cylinder("marker", 0.14, 0.007).mass_kg(0.02).build().unwrap();
+    let marker = ToolBuilder::cylinder("marker", 0.14, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
     world
         .grasp(marker, fingertips_down(0.3), 0.03, InHandPose::default())
         .unwrap();
@@ -566,7 +573,10 @@ fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
     // driving the hand down into the table stops the fingertips at the surface.
     let mut world = bubble_world(24);
     world.set_surface(Some(Surface::load("table").unwrap()));
-    let tool = ToolBuilder::cylinder("bar", 0.05, 0.007).mass_kg(0.02).build().unwrap();
+    let tool = ToolBuilder::cylinder("bar", 0.05, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
     let a = world.gripper().bubble.semi_axis_long_m;
     let height = a + 0.01;
     world

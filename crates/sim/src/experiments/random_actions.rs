@@ -9,10 +9,10 @@
 use crate::config::SimConfig;
 use crate::error::Result;
 use crate::world::{ActionReport, Surface, World};
-use membrane_core::InHandPose;
-use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_core::GripperAction;
+use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
+use membrane_scene::{GripperModel, ToolBuilder};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
@@ -54,13 +54,18 @@ impl Task {
         let (tool, theta) = match self {
             Task::Drawing => {
                 world.set_surface(Some(Surface::load("whiteboard")?));
-                (ToolBuilder::marker("marker", 0.13, 0.007, 0.01).build()?, 0.0)
+                (
+                    ToolBuilder::marker("marker", 0.13, 0.007, 0.01).build()?,
+                    0.0,
+                )
             }
             Task::Pivoting => {
                 world.set_surface(Some(Surface::load("table")?));
-                let sign = if episode % 2 == 0 { 1.0 } else { -1.0 };
+                let sign = if episode.is_multiple_of(2) { 1.0 } else { -1.0 };
                 (
-                    ToolBuilder::capsule("probe", 0.14, 0.007).mass_kg(0.03).build()?,
+                    ToolBuilder::capsule("probe", 0.14, 0.007)
+                        .mass_kg(0.03)
+                        .build()?,
                     sign * PI / 4.0,
                 )
             }
