@@ -82,7 +82,7 @@ fn icp_registers_reports_and_refuses() {
     assert!(out.stdout.is_empty());
     let out = run(
         "icp",
-        &["--source", a, "--target", b, "--max-correspondence", "-1"],
+        &["--source", a, "--target", b, "--max-correspondence=-1"],
     );
     assert_user_error(&out, &["--max-correspondence"]);
 

@@ -247,6 +247,9 @@ pub struct SolverCounters {
     pub energy_descents: u64,
 }
 
+/// How many times an action's substep cap (`max_substeps`) a [`World::move_to`] may take.
+pub const MOVE_SUBSTEP_FACTOR: f64 = 50.0;
+
 /// The simulated world.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -689,7 +692,9 @@ impl World {
     /// Moves the commanded grasp frame to `x_world_grasp` along a straight, slerped path at the
     /// width it has, in substeps of the robot's `substep_m` / `substep_rad`, each ending in an
     /// equilibrium like those of [`World::execute`] (a substep with none stops the move and
-    /// flags the report as failed). The path is capped at `max_substeps`.
+    /// flags the report as failed). A move is a set-up motion through free space, longer than
+    /// one action: its path is capped at `MOVE_SUBSTEP_FACTOR x max_substeps` substeps, so a
+    /// finite but absurd target is an error, not a hang.
     pub fn move_to(&mut self, x_world_grasp: Pose3) -> Result<ActionReport> {
         let t = x_world_grasp.translation.vector;
         let q = x_world_grasp.rotation.coords;
@@ -707,10 +712,11 @@ impl World {
             .max(angle / r.substep_rad)
             .max(1.0)
             .ceil();
-        if n > r.max_substeps as f64 {
+        let cap = MOVE_SUBSTEP_FACTOR * r.max_substeps as f64;
+        if n > cap {
             return Err(Error::InvalidParameter {
                 field: "x_world_grasp".to_owned(),
-                reason: format!("needs {n} substeps, more than {}", r.max_substeps),
+                reason: format!("needs {n} substeps, more than {cap}"),
             });
         }
         let n = n as usize;
