@@ -1,0 +1,417 @@
+//! Data collection with the paper's policies (appendix B.1), one block at a time.
+//!
+//! A collect run is cut into *blocks* of a fixed number of samples per tool; block `b` of a
+//! tool is a deterministic function of the run's seed, the tool and `b` (the caller builds a
+//! fresh, seeded world for it and passes [`block_seed`]). Blocks are the unit of sharding
+//! and of resuming, so any split of the blocks over processes gives the same samples.
+//!
+//! - Drawing: a share `evaluation_line_fraction` of each block's samples draws the evaluation
+//!   line from its fixed start with an epsilon-greedy controller (probability `epsilon` a
+//!   uniformly random action, otherwise [`DrawingTask::jacobian_action`]); the rest draws random
+//!   lines (random start and direction) with the same controller. Episodes end as the task says
+//!   (last goal, drop, leaving the board, action budget).
+//! - Pivoting: the tool fed at a random angle, brought to +-45 deg against the table (random
+//!   sign), then `sequence_length` uniformly random actions; a sequence in which the tool
+//!   drops or an execution fails is discarded and restarted.
+
+use crate::drawing::{DrawingTask, uniform_action};
+use crate::error::{Error, Result};
+use crate::pivoting::PivotingTask;
+use crate::rig::{Feeder, Label, Labeller, Observed, SensorRig};
+use crate::task::{EndReason, Task, estimate, surface_plane, task_state};
+use membrane_observation::{Estimate, ObservationModel, item_seed};
+use membrane_scene::ToolModel;
+use membrane_sensors::math::{Pose3, planar_from_pose};
+use membrane_sensors::{DeformationMap, DepthCamera, GripperAction, Robot, Wrench, WrenchSensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
+
+/// Which policy produced a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Policy {
+    /// Drawing the evaluation line, epsilon-greedy Jacobian controller.
+    EvaluationLine,
+    /// Drawing a random line, epsilon-greedy Jacobian controller.
+    RandomLine,
+    /// Pivoting: a sequence of uniformly random actions in contact.
+    RandomSequence,
+}
+
+impl Policy {
+    /// A short lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::EvaluationLine => "evaluation_line",
+            Self::RandomLine => "random_line",
+            Self::RandomSequence => "random_sequence",
+        }
+    }
+}
+
+/// One recorded state `s_t` with what the models and the summary need.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateRecord {
+    /// Pooled deformation maps, 25x20, left then right, metres.
+    pub pooled: [DeformationMap; 2],
+    /// Wrist wrench, F/T frame, bias removed.
+    pub wrench: Wrench,
+    /// Grasp pose in the world.
+    pub x_world_grasp: Pose3,
+    /// Gripper width, metres.
+    pub grasp_width_m: f64,
+    /// Host stamp of the newest reading, ns.
+    pub stamp_ns: u64,
+    /// The observation model's in-hand estimate `(y, z, theta)` from the full maps, if any.
+    pub estimate: Option<[f64; 3]>,
+    /// Whether the observation model detected environment contact.
+    pub estimate_in_contact: bool,
+    /// Largest full-resolution deformation over both membranes, metres.
+    pub max_deformation_m: f64,
+    /// Ground truth (simulation only).
+    pub label: Option<Label>,
+}
+
+impl StateRecord {
+    /// The record of an observed state and its estimate.
+    pub fn new(observed: &Observed, estimate: Option<&Estimate>, label: Option<Label>) -> Self {
+        Self {
+            pooled: observed.pooled.clone(),
+            wrench: observed.state.wrench,
+            x_world_grasp: observed.state.x_world_grasp,
+            grasp_width_m: observed.state.grasp_width_m,
+            stamp_ns: observed.state.stamp_ns,
+            estimate: estimate.map(|e| {
+                let (y, z, th) = e.planar;
+                [y, z, th]
+            }),
+            estimate_in_contact: estimate.is_some_and(|e| e.in_contact),
+            max_deformation_m: observed.max_deformation_m(),
+            label,
+        }
+    }
+}
+
+/// One transition `(s_t, z, a_t, s_t+1)` (the tool `z` is the block's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Episode (or pivoting sequence) within the block.
+    pub episode: u32,
+    /// Step within the episode.
+    pub step: u32,
+    /// The policy.
+    pub policy: Policy,
+    /// The action executed (after clamping).
+    pub action: GripperAction,
+    /// `s_t`.
+    pub t: StateRecord,
+    /// `s_t+1`.
+    pub t1: StateRecord,
+}
+
+/// What one block produced.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct BlockOutcome {
+    /// The samples, in order.
+    pub samples: Vec<Sample>,
+    /// Episodes (or sequences) started.
+    pub episodes: u32,
+    /// Discarded episodes or sequences, by reason.
+    pub discarded: BTreeMap<String, u32>,
+    /// How the kept episodes ended, by reason.
+    pub ends: BTreeMap<String, u32>,
+}
+
+impl BlockOutcome {
+    fn discard(&mut self, reason: &str) {
+        *self.discarded.entry(reason.to_owned()).or_default() += 1;
+    }
+
+    fn end(&mut self, reason: &str) {
+        *self.ends.entry(reason.to_owned()).or_default() += 1;
+    }
+}
+
+/// The seed of block `block` of `tool` in a run with seed `seed`.
+pub fn block_seed(seed: u64, tool: &str, block: usize) -> u64 {
+    item_seed(membrane_scene::catalogue::tool_seed(seed, tool), block)
+}
+
+/// The task data is collected for.
+#[derive(Debug, Clone, Copy)]
+pub enum CollectTask<'a> {
+    /// Drawing.
+    Drawing(&'a DrawingTask),
+    /// Pivoting.
+    Pivoting(&'a PivotingTask),
+}
+
+impl CollectTask<'_> {
+    /// `drawing` or `pivoting`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Drawing(t) => t.name(),
+            Self::Pivoting(t) => t.name(),
+        }
+    }
+}
+
+/// Most set-ups in a row that may fail before a block gives up.
+const MAX_SETUP_FAILURES: u32 = 50;
+
+/// Collects `n_samples` samples of one block.
+pub fn collect_block<C, W, R, F, L>(
+    task: CollectTask<'_>,
+    rig: &mut SensorRig<C, W, R, F>,
+    labeller: &mut L,
+    tool: &ToolModel,
+    observer: &ObservationModel,
+    seed: u64,
+    n_samples: usize,
+) -> Result<BlockOutcome>
+where
+    C: DepthCamera,
+    W: WrenchSensor,
+    R: Robot,
+    F: Feeder,
+    L: Labeller,
+{
+    match task {
+        CollectTask::Drawing(t) => drawing_block(t, rig, labeller, tool, observer, seed, n_samples),
+        CollectTask::Pivoting(t) => {
+            pivoting_block(t, rig, labeller, tool, observer, seed, n_samples)
+        }
+    }
+}
+
+fn drawing_block<C, W, R, F, L>(
+    task: &DrawingTask,
+    rig: &mut SensorRig<C, W, R, F>,
+    labeller: &mut L,
+    tool: &ToolModel,
+    observer: &ObservationModel,
+    seed: u64,
+    n: usize,
+) -> Result<BlockOutcome>
+where
+    C: DepthCamera,
+    W: WrenchSensor,
+    R: Robot,
+    F: Feeder,
+    L: Labeller,
+{
+    let cfg = task.config().collect;
+    let plane = surface_plane(task.surface())?;
+    let tip = DrawingTask::tip(tool)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n_eval = (cfg.evaluation_line_fraction * n as f64).round() as usize;
+    let mut out = BlockOutcome::default();
+    let mut n_eval_done = 0usize;
+    let mut failures = 0u32;
+    while out.samples.len() < n {
+        let policy = if n_eval_done < n_eval {
+            Policy::EvaluationLine
+        } else {
+            Policy::RandomLine
+        };
+        let line = match policy {
+            Policy::EvaluationLine => task.evaluation_line(),
+            _ => task.random_line(&mut rng),
+        };
+        let ep_seed: u64 = rng.random();
+        let episode_index = out.episodes;
+        out.episodes += 1;
+        let (mut ep, obs, est) = match task.start_on(line, rig, tool, observer, ep_seed) {
+            Ok(v) => v,
+            Err(e) => {
+                failures += 1;
+                out.discard("setup_failed");
+                if failures > MAX_SETUP_FAILURES {
+                    return Err(Error::Episode {
+                        reason: format!(
+                            "{} drawing set-ups in a row failed for tool {} (last: {e})",
+                            failures, tool.name
+                        ),
+                    });
+                }
+                continue;
+            }
+        };
+        failures = 0;
+        let mut rec = StateRecord::new(&obs, Some(&est), labeller.label());
+        let mut q: Option<Pose3> = Some(est.x_grasp_tool);
+        let mut x_world_grasp = obs.state.x_world_grasp;
+        let mut width = obs.state.grasp_width_m;
+        for step in 0.. {
+            let greedy = rng.random::<f64>() >= cfg.epsilon;
+            let random = task.random_action(&mut rng);
+            let action = match (greedy, q) {
+                (true, Some(q)) => {
+                    task.jacobian_action(&line, &tip, ep.progress_m, &x_world_grasp, &q, width)
+                }
+                _ => random,
+            };
+            let executed = match rig.execute(action) {
+                Ok(a) => a,
+                Err(_) => {
+                    out.discard("execution_failed");
+                    break;
+                }
+            };
+            let obs1 = rig.observe()?;
+            let est1 = estimate(
+                observer,
+                &obs1,
+                &plane,
+                q.as_ref(),
+                item_seed(ep_seed, step + 1),
+            )
+            .ok();
+            let rec1 = StateRecord::new(&obs1, est1.as_ref(), labeller.label());
+            out.samples.push(Sample {
+                episode: episode_index,
+                step: step as u32,
+                policy,
+                action: executed,
+                t: rec,
+                t1: rec1.clone(),
+            });
+            if policy == Policy::EvaluationLine {
+                n_eval_done += 1;
+            }
+            let x1 = est1.as_ref().map(|e| task_state(&obs1, e));
+            let end = task.update(&mut ep, &obs1, x1.as_ref(), step + 1);
+            rec = rec1;
+            q = est1.map(|e| e.x_grasp_tool);
+            x_world_grasp = obs1.state.x_world_grasp;
+            width = obs1.state.grasp_width_m;
+            if let Some(end) = end {
+                out.end(end.name());
+                break;
+            }
+            if out.samples.len() >= n {
+                out.end("block_full");
+                break;
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn pivoting_block<C, W, R, F, L>(
+    task: &PivotingTask,
+    rig: &mut SensorRig<C, W, R, F>,
+    labeller: &mut L,
+    tool: &ToolModel,
+    observer: &ObservationModel,
+    seed: u64,
+    n: usize,
+) -> Result<BlockOutcome>
+where
+    C: DepthCamera,
+    W: WrenchSensor,
+    R: Robot,
+    F: Feeder,
+    L: Labeller,
+{
+    let cfg = task.config().collect;
+    let drop_m = task.config().episode.drop_deformation_m;
+    let plane = surface_plane(task.surface())?;
+    let bounds = task.config().action_bounds;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = BlockOutcome::default();
+    let mut restarts = 0usize;
+    while out.samples.len() < n {
+        let feed = task.sample_feed_angle(&mut rng);
+        let goal = task.sample_goal_angle(&mut rng);
+        let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+        let ep_seed: u64 = rng.random();
+        let episode_index = out.episodes;
+        out.episodes += 1;
+        let give_up = |restarts: usize, why: &str| -> Result<()> {
+            if restarts > cfg.max_restarts {
+                return Err(Error::Episode {
+                    reason: format!(
+                        "{restarts} pivoting sequences in a row were discarded for tool {} (last: {why})",
+                        tool.name
+                    ),
+                });
+            }
+            Ok(())
+        };
+        let (_ep, obs, est) =
+            match task.start_with(rig, tool, observer, feed, goal, Some(sign), ep_seed) {
+                Ok(v) => v,
+                Err(e) => {
+                    restarts += 1;
+                    out.discard("setup_failed");
+                    give_up(restarts, &e.to_string())?;
+                    continue;
+                }
+            };
+        let mut rec = StateRecord::new(&obs, Some(&est), labeller.label());
+        let mut q = Some(est.x_grasp_tool);
+        let mut pending = Vec::with_capacity(cfg.sequence_length);
+        let mut failed: Option<&str> = None;
+        for step in 0..cfg.sequence_length {
+            let action = uniform_action(&bounds, &mut rng);
+            let executed = match rig.execute(action) {
+                Ok(a) => a,
+                Err(_) => {
+                    failed = Some("execution_failed");
+                    break;
+                }
+            };
+            let obs1 = match rig.observe() {
+                Ok(o) => o,
+                Err(_) => {
+                    failed = Some("execution_failed");
+                    break;
+                }
+            };
+            let est1 = estimate(
+                observer,
+                &obs1,
+                &plane,
+                q.as_ref(),
+                item_seed(ep_seed, step + 1),
+            )
+            .ok();
+            let rec1 = StateRecord::new(&obs1, est1.as_ref(), labeller.label());
+            pending.push(Sample {
+                episode: episode_index,
+                step: step as u32,
+                policy: Policy::RandomSequence,
+                action: executed,
+                t: rec,
+                t1: rec1.clone(),
+            });
+            if obs1.max_pooled_deformation_m() < drop_m {
+                failed = Some(EndReason::Dropped.name());
+                break;
+            }
+            rec = rec1;
+            q = est1.map(|e| e.x_grasp_tool);
+        }
+        if let Some(why) = failed {
+            restarts += 1;
+            out.discard(why);
+            give_up(restarts, why)?;
+            continue;
+        }
+        restarts = 0;
+        let room = n - out.samples.len();
+        out.end(if pending.len() > room {
+            "block_full"
+        } else {
+            "sequence_done"
+        });
+        out.samples.extend(pending.into_iter().take(room));
+    }
+    Ok(out)
+}
+
+/// The in-hand angle of a pose, radians (helper for summaries).
+pub fn in_hand_angle(x_grasp_tool: &Pose3) -> f64 {
+    planar_from_pose(x_grasp_tool).2
+}

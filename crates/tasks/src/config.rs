@@ -1,0 +1,418 @@
+//! Task parameters from `assets/config/tasks/{drawing,pivoting}.toml`.
+//!
+//! Every table and key is listed in the shipped files with its unit and source; unknown keys
+//! are errors naming the file and the key, so a typo never leaves a default silently in place.
+
+use crate::error::{Error, Result};
+use membrane_sensors::{ActionBounds, GripperAction};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The object-pose and wrench weights of the cost (appendix A.4).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostWeights {
+    /// Weight of the object-pose loss (the paper: 1).
+    pub pose_weight: f64,
+    /// Weight of the wrench MSE (the paper's `alpha_w = 1e-4`).
+    pub wrench_weight: f64,
+}
+
+/// How an episode starts: references, feeding, pressing onto the surface.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartConfig {
+    /// Undeformed frames averaged into each bubble's reference before the tool is fed.
+    pub reference_frames: usize,
+    /// Grasp width the tool is fed at, metres.
+    pub grasp_width_m: f64,
+    /// Gap between the tool's lowest point and the surface before pressing, metres.
+    pub gap_m: f64,
+    /// The press stops once the wrist measures this force along the surface normal, N.
+    pub press_force_n: f64,
+    /// Step of the press towards the surface, metres.
+    pub press_step_m: f64,
+    /// Most press steps.
+    pub press_max_steps: usize,
+}
+
+/// Episode termination shared by both tasks.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Most actions of an episode (pivoting: the paper's 10).
+    pub max_actions: usize,
+    /// The tool counts as dropped when no pooled deformation of either membrane reaches this,
+    /// metres (read from the sensors, not the simulator).
+    pub drop_deformation_m: f64,
+}
+
+/// The drawing board and its workspace.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoardConfig {
+    /// Surface file name under `assets/urdf/surfaces/` (without `.urdf`).
+    pub surface: String,
+    /// The hand leaves the workspace when the estimated marker tip is further than this outside
+    /// the board's rectangle, or further than `max_lift_m` above it, metres.
+    pub workspace_margin_m: f64,
+    /// Highest tip height above the board inside the workspace, metres.
+    pub max_lift_m: f64,
+}
+
+/// The desired line and its goals.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineConfig {
+    /// Start of the line in the board frame (x, y), metres.
+    pub start_board_m: [f64; 2],
+    /// Direction of the line in the board plane, from the board's x axis, radians.
+    pub angle_rad: f64,
+    /// Length, metres (the paper: 0.6).
+    pub length_m: f64,
+    /// Distance between successive goal poses along the line, metres.
+    pub goal_spacing_m: f64,
+    /// The last goal counts as reached when the tip is this close to the end along the line.
+    pub end_tolerance_m: f64,
+}
+
+/// The goal force of a task.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceGoal {
+    /// Force the wrist should measure along the surface normal (the surface pushing back), N.
+    pub force_n: f64,
+}
+
+/// Drawing data collection (appendix B.1).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrawingCollectConfig {
+    /// Probability of a uniformly random action (the paper: 0.15).
+    pub epsilon: f64,
+    /// Fraction of the samples drawing the evaluation line (the paper: 2/3); the rest draw
+    /// random lines.
+    pub evaluation_line_fraction: f64,
+    /// The Jacobian controller aims the tip this far into the board, metres (so that the
+    /// impedance builds a contact force).
+    pub press_depth_m: f64,
+    /// Range of random line lengths, metres.
+    pub random_line_length_m: [f64; 2],
+    /// Samples per work block (the unit of sharding and resuming).
+    pub block_samples: usize,
+    /// Default samples per train tool (the paper: 800).
+    pub samples_per_tool: usize,
+}
+
+/// The drawing task's parameters (`assets/config/tasks/drawing.toml`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrawingConfig {
+    /// The action space (appendix A).
+    pub action_bounds: ActionBounds,
+    /// Board and workspace.
+    pub board: BoardConfig,
+    /// The desired line.
+    pub line: LineConfig,
+    /// Episode start.
+    pub start: StartConfig,
+    /// Goal force.
+    pub goal: ForceGoal,
+    /// Cost weights.
+    pub cost: CostWeights,
+    /// Termination.
+    pub episode: EpisodeConfig,
+    /// Data collection.
+    pub collect: DrawingCollectConfig,
+}
+
+/// The table of the pivoting task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableConfig {
+    /// Surface file name under `assets/urdf/surfaces/` (without `.urdf`).
+    pub surface: String,
+    /// Where on the table (surface frame x, y) the tool is brought down, metres.
+    pub contact_point_m: [f64; 2],
+}
+
+/// Feeding the tool into the hand.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedConfig {
+    /// Range of the in-hand angle the tool is fed at, radians (the paper: +-45 deg).
+    pub angle_range_rad: [f64; 2],
+    /// In-hand position of the tool origin along grasp y and z, metres.
+    pub position_m: [f64; 2],
+}
+
+/// The pivoting goal.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PivotGoalConfig {
+    /// Range of goal angles, radians (the paper: +-150 deg).
+    pub angle_range_rad: [f64; 2],
+    /// Success when the angle is this close to the goal, radians (the paper: 4 deg).
+    pub tolerance_rad: f64,
+    /// Force the wrist should measure along the table normal, N.
+    pub force_n: f64,
+    /// The tool's tilt against the table before the pivoting actions, radians (the paper:
+    /// 45 deg; its sign points towards the goal).
+    pub tilt_rad: f64,
+}
+
+/// Pivoting data collection (appendix B.1).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PivotingCollectConfig {
+    /// Random actions per sequence (the paper: 5).
+    pub sequence_length: usize,
+    /// Most discarded sequences in a row before a block fails.
+    pub max_restarts: usize,
+    /// Samples per work block (the unit of sharding and resuming).
+    pub block_samples: usize,
+    /// Default samples per train tool (the paper: 800).
+    pub samples_per_tool: usize,
+}
+
+/// The pivoting task's parameters (`assets/config/tasks/pivoting.toml`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PivotingConfig {
+    /// The action space (appendix A).
+    pub action_bounds: ActionBounds,
+    /// The table.
+    pub table: TableConfig,
+    /// Feeding.
+    pub feed: FeedConfig,
+    /// Episode start.
+    pub start: StartConfig,
+    /// The goal.
+    pub goal: PivotGoalConfig,
+    /// Cost weights.
+    pub cost: CostWeights,
+    /// Termination.
+    pub episode: EpisodeConfig,
+    /// Data collection.
+    pub collect: PivotingCollectConfig,
+}
+
+/// The directory of the shipped task files, `assets/config/tasks/`.
+pub fn tasks_config_dir() -> PathBuf {
+    membrane_scene::assets_dir().join("config").join("tasks")
+}
+
+fn read(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::Config {
+        path: path.to_owned(),
+        reason: format!("cannot read: {e}"),
+    })
+}
+
+fn parse<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e: toml::de::Error| Error::Config {
+        path: path.to_owned(),
+        reason: e.to_string().trim_end().to_owned(),
+    })
+}
+
+fn bad(path: &Path, key: &str, reason: impl std::fmt::Display) -> Error {
+    Error::Config {
+        path: path.to_owned(),
+        reason: format!("key `{key}`: {reason}"),
+    }
+}
+
+fn check_finite(path: &Path, key: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(bad(path, key, "must be finite"))
+    }
+}
+
+fn check_positive(path: &Path, key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(path, key, format!("must be positive, got {v}")))
+    }
+}
+
+fn check_non_negative(path: &Path, key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(path, key, format!("must be >= 0, got {v}")))
+    }
+}
+
+fn check_range(path: &Path, key: &str, r: [f64; 2]) -> Result<()> {
+    if r.iter().all(|v| v.is_finite()) && r[0] <= r[1] {
+        Ok(())
+    } else {
+        Err(bad(
+            path,
+            key,
+            format!("must be finite with low <= high, got {r:?}"),
+        ))
+    }
+}
+
+fn check_bounds(path: &Path, b: &ActionBounds) -> Result<()> {
+    let lo = b.low.to_array();
+    let hi = b.high.to_array();
+    let names = ["grasp_width_m", "dy_m", "dz_m", "dphi_rad"];
+    for i in 0..4 {
+        if !(lo[i].is_finite() && hi[i].is_finite() && lo[i] <= hi[i]) {
+            return Err(bad(
+                path,
+                &format!("action_bounds.{}", names[i]),
+                format!(
+                    "low {} and high {} must be finite, low <= high",
+                    lo[i], hi[i]
+                ),
+            ));
+        }
+    }
+    if lo[0] <= 0.0 {
+        return Err(bad(
+            path,
+            "action_bounds.low.grasp_width_m",
+            "must be positive",
+        ));
+    }
+    Ok(())
+}
+
+fn check_common(
+    path: &Path,
+    start: &StartConfig,
+    cost: &CostWeights,
+    episode: &EpisodeConfig,
+) -> Result<()> {
+    if start.reference_frames == 0 {
+        return Err(bad(path, "start.reference_frames", "must be at least 1"));
+    }
+    check_positive(path, "start.grasp_width_m", start.grasp_width_m)?;
+    check_non_negative(path, "start.gap_m", start.gap_m)?;
+    check_non_negative(path, "start.press_force_n", start.press_force_n)?;
+    check_positive(path, "start.press_step_m", start.press_step_m)?;
+    check_non_negative(path, "cost.pose_weight", cost.pose_weight)?;
+    check_non_negative(path, "cost.wrench_weight", cost.wrench_weight)?;
+    if episode.max_actions == 0 {
+        return Err(bad(path, "episode.max_actions", "must be at least 1"));
+    }
+    check_non_negative(
+        path,
+        "episode.drop_deformation_m",
+        episode.drop_deformation_m,
+    )?;
+    Ok(())
+}
+
+impl DrawingConfig {
+    /// Parses and validates TOML text; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let c: Self = parse(path, text)?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Loads and validates a file.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_toml_str(&read(path)?, path)
+    }
+
+    /// The shipped `assets/config/tasks/drawing.toml`.
+    pub fn load_default() -> Result<Self> {
+        Self::load(&tasks_config_dir().join("drawing.toml"))
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        check_bounds(path, &self.action_bounds)?;
+        check_common(path, &self.start, &self.cost, &self.episode)?;
+        check_non_negative(
+            path,
+            "board.workspace_margin_m",
+            self.board.workspace_margin_m,
+        )?;
+        check_positive(path, "board.max_lift_m", self.board.max_lift_m)?;
+        let l = &self.line;
+        check_finite(path, "line.start_board_m", l.start_board_m[0])?;
+        check_finite(path, "line.start_board_m", l.start_board_m[1])?;
+        check_finite(path, "line.angle_rad", l.angle_rad)?;
+        check_positive(path, "line.length_m", l.length_m)?;
+        check_positive(path, "line.goal_spacing_m", l.goal_spacing_m)?;
+        check_non_negative(path, "line.end_tolerance_m", l.end_tolerance_m)?;
+        check_non_negative(path, "goal.force_n", self.goal.force_n)?;
+        let c = &self.collect;
+        if !(0.0..=1.0).contains(&c.epsilon) {
+            return Err(bad(path, "collect.epsilon", "must lie in [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&c.evaluation_line_fraction) {
+            return Err(bad(
+                path,
+                "collect.evaluation_line_fraction",
+                "must lie in [0, 1]",
+            ));
+        }
+        check_non_negative(path, "collect.press_depth_m", c.press_depth_m)?;
+        check_range(path, "collect.random_line_length_m", c.random_line_length_m)?;
+        check_positive(
+            path,
+            "collect.random_line_length_m",
+            c.random_line_length_m[0],
+        )?;
+        if c.block_samples == 0 {
+            return Err(bad(path, "collect.block_samples", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+impl PivotingConfig {
+    /// Parses and validates TOML text; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let c: Self = parse(path, text)?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Loads and validates a file.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_toml_str(&read(path)?, path)
+    }
+
+    /// The shipped `assets/config/tasks/pivoting.toml`.
+    pub fn load_default() -> Result<Self> {
+        Self::load(&tasks_config_dir().join("pivoting.toml"))
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        check_bounds(path, &self.action_bounds)?;
+        check_common(path, &self.start, &self.cost, &self.episode)?;
+        check_finite(path, "table.contact_point_m", self.table.contact_point_m[0])?;
+        check_finite(path, "table.contact_point_m", self.table.contact_point_m[1])?;
+        check_range(path, "feed.angle_range_rad", self.feed.angle_range_rad)?;
+        check_finite(path, "feed.position_m", self.feed.position_m[0])?;
+        check_finite(path, "feed.position_m", self.feed.position_m[1])?;
+        check_range(path, "goal.angle_range_rad", self.goal.angle_range_rad)?;
+        check_positive(path, "goal.tolerance_rad", self.goal.tolerance_rad)?;
+        check_non_negative(path, "goal.force_n", self.goal.force_n)?;
+        check_positive(path, "goal.tilt_rad", self.goal.tilt_rad)?;
+        let c = &self.collect;
+        if c.sequence_length == 0 {
+            return Err(bad(path, "collect.sequence_length", "must be at least 1"));
+        }
+        if c.block_samples == 0 {
+            return Err(bad(path, "collect.block_samples", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// A gripper action from an array `[width, dy, dz, dphi]` (helper for configs and policies).
+pub fn action(a: [f64; 4]) -> GripperAction {
+    GripperAction::from_array(a)
+}
