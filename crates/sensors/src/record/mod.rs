@@ -37,6 +37,7 @@
 
 pub mod base64;
 pub mod cdr;
+pub mod dataset;
 pub mod decode;
 pub mod inspect;
 pub mod read;

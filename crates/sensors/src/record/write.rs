@@ -205,6 +205,20 @@ impl<W: Write + Seek> Recorder<W> {
         self.write(topic, schema, sequence, log_time_ns, publish_time_ns, &data)
     }
 
+    /// Records an already encoded JSON message with its MCAP header fields as given (copying
+    /// messages between files: resuming, merging).
+    pub fn message(
+        &mut self,
+        topic: &str,
+        schema: &'static JsonSchema,
+        sequence: u32,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<()> {
+        self.write(topic, schema, sequence, log_time_ns, publish_time_ns, data)
+    }
+
     /// Closes the current chunk and flushes everything to the file.
     pub fn flush(&mut self) -> Result<()> {
         let name = self.name.clone();
