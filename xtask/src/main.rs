@@ -2,7 +2,9 @@
 //! arguments and calls them.
 
 mod bench;
+mod collect;
 mod compare_sensors;
+mod merge;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -23,6 +25,16 @@ enum Command {
         #[arg(long, short)]
         package: Option<String>,
     },
+    /// Collect a training dataset (MCAP) for a task in the simulator.
+    Collect(collect::CollectArgs),
+    /// Merge collect shards into one file (equal to an unsharded run with the same seed).
+    Merge {
+        /// The merged file.
+        out: PathBuf,
+        /// The shard files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
     /// Re-run the paper's Sec. 4.1 sensor comparison (Soft Bubble vs GelSlim) in the simulator.
     CompareSensors {
         /// Output directory (default `out/compare-sensors` under the workspace root).
@@ -40,6 +52,8 @@ pub fn project_root() -> PathBuf {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench { package } => bench::run(package.as_deref()),
+        Command::Collect(args) => collect::run(args),
+        Command::Merge { out, inputs } => merge::run(&out, &inputs),
         Command::CompareSensors { out } => compare_sensors::run(
             out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
         ),

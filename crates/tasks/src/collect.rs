@@ -159,7 +159,9 @@ impl CollectTask<'_> {
 /// Most set-ups in a row that may fail before a block gives up.
 const MAX_SETUP_FAILURES: u32 = 50;
 
-/// Collects `n_samples` samples of one block.
+/// Collects `n_samples` samples of one block; `progress` is called with the number of samples
+/// kept so far whenever it grows.
+#[allow(clippy::too_many_arguments)]
 pub fn collect_block<C, W, R, F, L>(
     task: CollectTask<'_>,
     rig: &mut SensorRig<C, W, R, F>,
@@ -168,6 +170,7 @@ pub fn collect_block<C, W, R, F, L>(
     observer: &ObservationModel,
     seed: u64,
     n_samples: usize,
+    progress: &mut dyn FnMut(usize),
 ) -> Result<BlockOutcome>
 where
     C: DepthCamera,
@@ -177,13 +180,16 @@ where
     L: Labeller,
 {
     match task {
-        CollectTask::Drawing(t) => drawing_block(t, rig, labeller, tool, observer, seed, n_samples),
+        CollectTask::Drawing(t) => {
+            drawing_block(t, rig, labeller, tool, observer, seed, n_samples, progress)
+        }
         CollectTask::Pivoting(t) => {
-            pivoting_block(t, rig, labeller, tool, observer, seed, n_samples)
+            pivoting_block(t, rig, labeller, tool, observer, seed, n_samples, progress)
         }
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn drawing_block<C, W, R, F, L>(
     task: &DrawingTask,
     rig: &mut SensorRig<C, W, R, F>,
@@ -192,6 +198,7 @@ fn drawing_block<C, W, R, F, L>(
     observer: &ObservationModel,
     seed: u64,
     n: usize,
+    progress: &mut dyn FnMut(usize),
 ) -> Result<BlockOutcome>
 where
     C: DepthCamera,
@@ -279,6 +286,7 @@ where
             if policy == Policy::EvaluationLine {
                 n_eval_done += 1;
             }
+            progress(out.samples.len());
             let x1 = est1.as_ref().map(|e| task_state(&obs1, e));
             let end = task.update(&mut ep, &obs1, x1.as_ref(), step + 1);
             rec = rec1;
@@ -298,6 +306,7 @@ where
     Ok(out)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn pivoting_block<C, W, R, F, L>(
     task: &PivotingTask,
     rig: &mut SensorRig<C, W, R, F>,
@@ -306,6 +315,7 @@ fn pivoting_block<C, W, R, F, L>(
     observer: &ObservationModel,
     seed: u64,
     n: usize,
+    progress: &mut dyn FnMut(usize),
 ) -> Result<BlockOutcome>
 where
     C: DepthCamera,
@@ -407,6 +417,7 @@ where
             "sequence_done"
         });
         out.samples.extend(pending.into_iter().take(room));
+        progress(out.samples.len());
     }
     Ok(out)
 }

@@ -1,0 +1,190 @@
+//! The cost on known poses, both scores on crafted masks and angles, config errors.
+
+use membrane_scene::Catalogue;
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_sensors::Wrench;
+use membrane_tasks::config::{CostWeights, DrawingConfig, PivotingConfig, tasks_config_dir};
+use membrane_tasks::cost::{Goal, PoseFrame, TaskCost, TaskState, object_pose_loss_points};
+use membrane_tasks::drawing::DrawingTask;
+use membrane_tasks::score::{BoardMask, drawing_score, pivoting_score_deg};
+use std::path::Path;
+
+fn rod_points() -> Vec<Point3> {
+    // A 0.1 m rod along the tool z axis, 11 points.
+    (0..=10).map(|i| Point3::new(0.0, 0.0, -0.05 + 0.01 * i as f64)).collect()
+}
+
+fn weights() -> CostWeights {
+    CostWeights {
+        pose_weight: 1.0,
+        wrench_weight: 1e-4,
+    }
+}
+
+#[test]
+fn cost_on_known_poses() {
+    let pts = rod_points();
+    let cost = TaskCost::new(weights(), &pts, &Pose3::identity()).unwrap();
+    let goal = Goal {
+        frame: PoseFrame::Grasp,
+        x_frame_tool: Pose3::identity(),
+        force_world_n: Vector3::zeros(),
+    };
+    let g = cost.prepare(&goal);
+    let state = |x: Pose3, f: Vector3| TaskState {
+        x_grasp_tool: x,
+        wrench_ft: Wrench::new(f, Vector3::zeros()),
+        x_world_grasp: Pose3::identity(),
+    };
+    // Equal poses, zero wrench: 0.
+    assert_eq!(cost.cost(&g, &state(Pose3::identity(), Vector3::zeros())), 0.0);
+    // A 3 mm shift moves every point 3 mm: 9e-6 m^2.
+    let c = cost.cost(&g, &state(Pose3::translation(0.0, 0.003, 0.0), Vector3::zeros()));
+    assert!((c - 9e-6).abs() < 1e-15, "{c}");
+    // A rotation by 90 deg about x: point at z moves by sqrt(2) |z|; mean of 2 z^2.
+    let q = planar_pose(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+    let expect = pts.iter().map(|p| 2.0 * p.z * p.z).sum::<f64>() / pts.len() as f64;
+    let c = cost.cost(&g, &state(q, Vector3::zeros()));
+    assert!((c - expect).abs() < 1e-12, "{c} vs {expect}");
+    // Wrench term: 6 N along x against a zero goal is MSE 36/6 = 6, times 1e-4.
+    let c = cost.cost(&g, &state(Pose3::identity(), Vector3::new(6.0, 0.0, 0.0)));
+    assert!((c - 6e-4).abs() < 1e-15, "{c}");
+}
+
+#[test]
+fn moment_form_equals_the_point_sum() {
+    let tools = Catalogue::load_default().unwrap();
+    let tool = tools.tool("hex_marker").unwrap();
+    let cost = TaskCost::new(weights(), &tool.points_tool, &Pose3::identity()).unwrap();
+    let a = Pose3::new(Vector3::new(0.01, -0.02, 0.03), Vector3::new(0.1, 0.4, -0.2));
+    let b = Pose3::new(Vector3::new(-0.004, 0.0, 0.012), Vector3::new(-0.3, 0.0, 0.25));
+    let direct = object_pose_loss_points(&tool.points_tool, &a, &b);
+    let moments = cost.loss().between(&a, &b);
+    assert!((direct - moments).abs() < 1e-12 * direct.max(1.0), "{direct} vs {moments}");
+}
+
+#[test]
+fn batched_cost_matches_single_and_world_frame_goals() {
+    let pts = rod_points();
+    let x_grasp_ft = Pose3::new(Vector3::new(0.0, 0.0, -0.1), Vector3::new(0.0, 0.0, 0.3));
+    let cost = TaskCost::new(weights(), &pts, &x_grasp_ft).unwrap();
+    let goals: Vec<_> = (0..3)
+        .map(|t| {
+            cost.prepare(&Goal {
+                frame: PoseFrame::World,
+                x_frame_tool: Pose3::translation(0.01 * t as f64, 0.0, 0.1),
+                force_world_n: Vector3::new(0.0, 0.0, 2.0),
+            })
+        })
+        .collect();
+    let (k, t) = (4, 3);
+    let grasp: Vec<Pose3> = (0..k * t)
+        .map(|i| Pose3::new(Vector3::new(0.001 * i as f64, 0.0, 0.1), Vector3::x() * 0.01 * i as f64))
+        .collect();
+    let tool: Vec<Pose3> = (0..k * t).map(|i| planar_pose(0.0, 0.002 * i as f64, 0.0)).collect();
+    let wrench: Vec<[f64; 6]> = (0..k * t).map(|i| [0.0, 0.0, i as f64, 0.0, 0.1, 0.0]).collect();
+    let mut out = vec![0.0; k * t];
+    cost.cost_batch(&goals, &grasp, &tool, &wrench, &mut out).unwrap();
+    for i in 0..k * t {
+        let w = wrench[i];
+        let s = TaskState {
+            x_grasp_tool: tool[i],
+            wrench_ft: Wrench::new(Vector3::new(w[0], w[1], w[2]), Vector3::new(w[3], w[4], w[5])),
+            x_world_grasp: grasp[i],
+        };
+        let single = cost.cost(&goals[i % t], &s);
+        assert!((single - out[i]).abs() < 1e-15);
+    }
+    // The tool exactly at the goal (world frame), the wrist measuring the goal force: 0.
+    let goal_pose = Pose3::translation(0.0, 0.0, 0.1);
+    let x_world_grasp = Pose3::new(Vector3::new(0.0, 0.05, 0.2), Vector3::x() * 0.4);
+    let x_grasp_tool = x_world_grasp.inverse() * goal_pose;
+    let f_ft = (x_world_grasp * x_grasp_ft).rotation.inverse() * Vector3::new(0.0, 0.0, 2.0);
+    let s = TaskState {
+        x_grasp_tool,
+        wrench_ft: Wrench::new(f_ft, Vector3::zeros()),
+        x_world_grasp,
+    };
+    let c = cost.cost(
+        &cost.prepare(&Goal {
+            frame: PoseFrame::World,
+            x_frame_tool: goal_pose,
+            force_world_n: Vector3::new(0.0, 0.0, 2.0),
+        }),
+        &s,
+    );
+    assert!(c.abs() < 1e-20, "{c}");
+    // Sizes are checked.
+    assert!(cost.cost_batch(&goals, &grasp[1..], &tool, &wrench, &mut out).is_err());
+}
+
+#[test]
+fn drawing_scores_on_crafted_masks() {
+    let task = DrawingTask::load_default().unwrap();
+    let line = task.evaluation_line();
+    let ink = 0.003;
+    let goal = task.desired_mask(&line, ink, 0.001).unwrap();
+    assert_eq!((goal.width_px, goal.height_px), (860, 560));
+    // 0.6 m x 3 mm, round ends: about 1800 px.
+    assert!((1700..1950).contains(&goal.count()), "{}", goal.count());
+    let empty = BoardMask::empty([0.86, 0.56], 0.001).unwrap();
+    let s = drawing_score(&empty, &goal).unwrap();
+    assert_eq!((s.coverage, s.precision), (0.0, 0.0));
+    let s = drawing_score(&goal, &goal).unwrap();
+    assert_eq!((s.coverage, s.precision), (1.0, 1.0));
+    // Offset across the line by more than the ink width: no overlap.
+    let mut off = empty.clone();
+    let d = 1.5 * ink;
+    off.stroke([line.start_board_m[0], d], [line.end()[0], d], ink);
+    let s = drawing_score(&off, &goal).unwrap();
+    assert_eq!((s.coverage, s.precision), (0.0, 0.0));
+    // Half the line drawn: coverage about 0.5, all ink on the line.
+    let mut half = empty.clone();
+    half.stroke(line.start_board_m, line.point(0.3), ink);
+    let s = drawing_score(&half, &goal).unwrap();
+    assert!((s.coverage - 0.5).abs() < 0.01, "{s:?}");
+    assert_eq!(s.precision, 1.0);
+    // The whole line plus as much ink elsewhere: coverage 1, precision about 0.5.
+    let mut extra = goal.clone();
+    extra.stroke([line.start_board_m[0], 0.1], [line.end()[0], 0.1], ink);
+    let s = drawing_score(&extra, &goal).unwrap();
+    assert_eq!(s.coverage, 1.0);
+    assert!((s.precision - 0.5).abs() < 0.01, "{s:?}");
+    println!("drawing scores: empty 0/0, perfect 1/1, offset 0/0, half {:.3}/1, extra 1/{:.3}", 
+        drawing_score(&half, &goal).unwrap().coverage, s.precision);
+    // Different sizes are refused.
+    assert!(drawing_score(&BoardMask::empty([0.5, 0.5], 0.001).unwrap(), &goal).is_err());
+}
+
+#[test]
+fn pivoting_scores_on_crafted_angles() {
+    let d = f64::to_radians;
+    assert!((pivoting_score_deg(d(30.0), d(30.0))).abs() < 1e-12);
+    assert!((pivoting_score_deg(d(30.0), d(26.0)) - 4.0).abs() < 1e-9);
+    assert!((pivoting_score_deg(d(-150.0), d(45.0)) - 165.0).abs() < 1e-9);
+    // Wrapped: 170 and -170 are 20 deg apart.
+    assert!((pivoting_score_deg(d(170.0), d(-170.0)) - 20.0).abs() < 1e-9);
+    assert!((pivoting_score_deg(d(90.0), d(-90.0)) - 180.0).abs() < 1e-9);
+}
+
+#[test]
+fn shipped_configs_load_and_unknown_keys_name_file_and_key() {
+    DrawingConfig::load_default().unwrap();
+    PivotingConfig::load_default().unwrap();
+    let path = tasks_config_dir().join("drawing.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let bad = text.replace("goal_spacing_m", "goal_spaceing_m");
+    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
+    assert!(err.contains("drawing.toml") && err.contains("goal_spaceing_m"), "{err}");
+    let bad = format!("{text}\n[extra]\nfoo = 1\n");
+    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
+    assert!(err.contains("extra"), "{err}");
+    let bad = text.replace("length_m = 0.6", "length_m = -0.6");
+    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
+    assert!(err.contains("line.length_m"), "{err}");
+    let p = Path::new("pivoting.toml");
+    let text = std::fs::read_to_string(tasks_config_dir().join("pivoting.toml")).unwrap();
+    let bad = text.replace("max_actions", "max_action");
+    let err = PivotingConfig::from_toml_str(&bad, p).unwrap_err().to_string();
+    assert!(err.contains("pivoting.toml") && err.contains("max_action"), "{err}");
+}

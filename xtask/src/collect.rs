@@ -1,0 +1,778 @@
+//! `cargo xtask collect`: training data for the membrane dynamics, in the simulator.
+//!
+//! The work is a list of blocks (a fixed number of samples of one tool, see
+//! `membrane_tasks::collect`); a shard takes every N-th block, worker threads run blocks in
+//! parallel on fresh seeded worlds, and one writer appends finished blocks to the MCAP file in
+//! their canonical order. `--resume` keeps every complete sample of an interrupted file and
+//! regenerates the rest, skipping what is already there. `FILE.summary.json` is computed from
+//! the finished file.
+
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use membrane_observation::{ObservationModel, ObservationSettings};
+use membrane_scene::catalogue::tool_seed;
+use membrane_scene::{Catalogue, GripperModel, Side, Split, ToolKind, ToolModel};
+use membrane_sensors::math::{Pose3, pose_to_vector6};
+use membrane_sensors::record::dataset::{
+    self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, LabelMsg, StateMsg,
+    TransitionMsg,
+};
+use membrane_sensors::record::schema::Time;
+use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
+use membrane_sensors::GripperAction;
+use membrane_sim::{InHandPose, SimBackend, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
+use membrane_tasks::collect::{BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block};
+use membrane_tasks::drawing::DrawingTask;
+use membrane_tasks::pivoting::PivotingTask;
+use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Instant;
+
+/// The task to collect for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TaskName {
+    /// Drawing with a marker.
+    Drawing,
+    /// In-hand pivoting.
+    Pivoting,
+}
+
+impl TaskName {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Drawing => "drawing",
+            Self::Pivoting => "pivoting",
+        }
+    }
+
+    fn kind(self) -> ToolKind {
+        match self {
+            Self::Drawing => ToolKind::Marker,
+            Self::Pivoting => ToolKind::Pivot,
+        }
+    }
+}
+
+/// Arguments of `cargo xtask collect`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CollectArgs {
+    /// The task.
+    #[arg(long, value_enum)]
+    pub task: TaskName,
+    /// Total samples (default: the task's samples_per_tool times the number of tools).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// `train`, `test`, or a comma-separated list of tool names and/or tool URDF files.
+    #[arg(long, default_value = "train")]
+    pub tools: String,
+    /// Output file (default `out/collect/TASK.mcap` under the workspace root).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Seed of the run (every block's seed derives from it, the tool and the block).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// `I/N`: collect only shard I (0-based) of N, every N-th block.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Continue an interrupted run in the same file.
+    #[arg(long)]
+    pub resume: bool,
+    /// Samples per block (default: the task config's block_samples).
+    #[arg(long)]
+    pub block_samples: Option<usize>,
+    /// Worker threads (default: the available cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One block of the plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlockPlan {
+    /// Position in the run's canonical block order.
+    pub ordinal: usize,
+    /// Index into the tool list.
+    pub tool: usize,
+    /// Block index within the tool.
+    pub block: usize,
+    /// Run-wide index of its first sample.
+    pub first_index: u64,
+    /// Samples.
+    pub samples: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// Parses `I/N`.
+pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
+    let (i, n) = text
+        .split_once('/')
+        .ok_or_else(|| anyhow!("--shard {text:?}: expected I/N, e.g. 0/4"))?;
+    let i: usize = i.trim().parse().with_context(|| format!("--shard {text:?}: I is not a number"))?;
+    let n: usize = n.trim().parse().with_context(|| format!("--shard {text:?}: N is not a number"))?;
+    if n == 0 || i >= n {
+        bail!("--shard {text:?}: need 0 <= I < N");
+    }
+    Ok((i, n))
+}
+
+/// Resolves `--tools` for a task: `train`, `test`, names from the catalogue, URDF files.
+pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
+    let kind = task.kind();
+    let needs_catalogue = spec
+        .split(',')
+        .any(|s| !s.trim().ends_with(".urdf"));
+    let catalogue = if needs_catalogue {
+        Some(Catalogue::load_default().context("loading the tool catalogue")?)
+    } else {
+        None
+    };
+    let mut tools: Vec<ToolModel> = Vec::new();
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let mut add = |t: ToolModel| -> Result<()> {
+            if t.kind != kind {
+                bail!(
+                    "tool {} is a {:?} tool; the {} task needs {:?} tools",
+                    t.name,
+                    t.kind,
+                    task.as_str(),
+                    kind
+                );
+            }
+            if tools.iter().any(|o| o.name == t.name) {
+                bail!("tool {} is listed twice", t.name);
+            }
+            tools.push(t);
+            Ok(())
+        };
+        match (item, &catalogue) {
+            ("train" | "test", Some(c)) => {
+                let split = if item == "train" { Split::Train } else { Split::Test };
+                for t in c.by_split(kind, split) {
+                    add(t.clone())?;
+                }
+            }
+            (path, _) if path.ends_with(".urdf") => {
+                let file = Path::new(path);
+                // Name-seeded points as in the catalogue: load once to learn the name.
+                let probe = ToolModel::from_urdf(file, 0, 0)
+                    .with_context(|| format!("loading tool URDF {}", file.display()))?;
+                let tool = ToolModel::from_urdf(
+                    file,
+                    membrane_scene::tool::DEFAULT_POINTS,
+                    tool_seed(0, &probe.name),
+                )
+                .with_context(|| format!("loading tool URDF {}", file.display()))?;
+                add(tool)?;
+            }
+            (name, Some(c)) => {
+                let t = c.tool(name).map_err(|e| anyhow!("--tools: {e}"))?;
+                add(t.clone())?;
+            }
+            (name, None) => bail!("--tools: unknown tool {name:?}"),
+        }
+    }
+    if tools.is_empty() {
+        bail!("--tools {spec:?} selects no {:?} tool", kind);
+    }
+    Ok(tools)
+}
+
+/// The canonical block list of a run.
+pub fn plan(n_tools: usize, samples: usize, block_samples: usize, tool_names: &[&str], seed: u64) -> Vec<BlockPlan> {
+    let mut out = Vec::new();
+    let mut index = 0u64;
+    for (t, name) in tool_names.iter().enumerate().take(n_tools) {
+        let n = samples / n_tools + usize::from(t < samples % n_tools);
+        let mut done = 0;
+        let mut block = 0;
+        while done < n {
+            let k = block_samples.min(n - done);
+            out.push(BlockPlan {
+                ordinal: out.len(),
+                tool: t,
+                block,
+                first_index: index,
+                samples: k,
+                seed: block_seed(seed, name, block),
+            });
+            index += k as u64;
+            done += k;
+            block += 1;
+        }
+    }
+    out
+}
+
+/// The simulator's feeder: places tools in the hand and moves it through free space.
+struct SimFeeder {
+    backend: SimBackend,
+}
+
+fn sim_err(e: membrane_sim::Error) -> membrane_tasks::Error {
+    membrane_tasks::Error::Hardware(e.into())
+}
+
+impl Feeder for SimFeeder {
+    fn release(&mut self) -> membrane_tasks::Result<()> {
+        self.backend.world().map_err(sim_err)?.release();
+        Ok(())
+    }
+
+    fn feed(&mut self, tool: &ToolModel, width_m: f64, q: [f64; 3]) -> membrane_tasks::Result<()> {
+        let mut w = self.backend.world().map_err(sim_err)?;
+        let x = w.x_world_grasp();
+        w.grasp(tool.clone(), x, width_m, InHandPose::new(q[0], q[1], q[2]))
+            .map_err(sim_err)?;
+        // Settle under gravity where it is.
+        w.execute(GripperAction::new(width_m, 0.0, 0.0, 0.0)).map_err(sim_err)?;
+        if w.dropped() {
+            return Err(membrane_tasks::Error::Episode {
+                reason: "the fed tool fell out of the hand".into(),
+            });
+        }
+        Ok(())
+    }
+
+    fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
+        self.backend.world().map_err(sim_err)?.teleport(*x_world_grasp);
+        Ok(())
+    }
+}
+
+/// Ground truth from the simulator.
+struct SimLabeller {
+    backend: SimBackend,
+}
+
+impl Labeller for SimLabeller {
+    fn label(&mut self) -> Option<Label> {
+        let w = self.backend.world().ok()?;
+        let g = w.ground_truth();
+        Some(Label {
+            in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
+            grip_n: g.grip_n,
+            patch_area_m2: [g.contact[0].patch_area_m2, g.contact[1].patch_area_m2],
+            env_force_world_n: [g.env_force_world_n.x, g.env_force_world_n.y, g.env_force_world_n.z],
+            env_contact: g.env_contact_world.is_some(),
+            slip_translation: g.slip_translation,
+            slip_rotation: g.slip_rotation,
+            env_sliding: g.env_sliding,
+            dropped: g.dropped,
+            converged: g.converged,
+        })
+    }
+}
+
+type SimRig = SensorRig<SimCamera, SimWrenchSensor, SimRobot, SimFeeder>;
+
+/// The task objects of a run.
+pub enum Tasks {
+    /// Drawing.
+    Drawing(DrawingTask),
+    /// Pivoting.
+    Pivoting(PivotingTask),
+}
+
+impl Tasks {
+    fn load(task: TaskName) -> Result<Self> {
+        Ok(match task {
+            TaskName::Drawing => Self::Drawing(DrawingTask::load_default()?),
+            TaskName::Pivoting => Self::Pivoting(PivotingTask::load_default()?),
+        })
+    }
+
+    fn collect(&self) -> CollectTask<'_> {
+        match self {
+            Self::Drawing(t) => CollectTask::Drawing(t),
+            Self::Pivoting(t) => CollectTask::Pivoting(t),
+        }
+    }
+
+    fn surface(&self) -> &membrane_scene::Surface {
+        use membrane_tasks::task::Task;
+        match self {
+            Self::Drawing(t) => t.surface(),
+            Self::Pivoting(t) => t.surface(),
+        }
+    }
+
+    fn bounds(&self) -> membrane_sensors::ActionBounds {
+        match self {
+            Self::Drawing(t) => t.config().action_bounds,
+            Self::Pivoting(t) => t.config().action_bounds,
+        }
+    }
+
+    fn block_samples(&self) -> usize {
+        match self {
+            Self::Drawing(t) => t.config().collect.block_samples,
+            Self::Pivoting(t) => t.config().collect.block_samples,
+        }
+    }
+
+    fn samples_per_tool(&self) -> usize {
+        match self {
+            Self::Drawing(t) => t.config().collect.samples_per_tool,
+            Self::Pivoting(t) => t.config().collect.samples_per_tool,
+        }
+    }
+}
+
+fn build_rig(tasks: &Tasks, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
+    let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), seed)?;
+    world.set_surface(Some(membrane_sim::Surface::from_scene(tasks.surface())));
+    let backend = SimBackend::new(world);
+    let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];
+    let rig = SensorRig::new(
+        cameras,
+        backend.wrench_sensor(),
+        backend.robot(tasks.bounds()),
+        SimFeeder {
+            backend: backend.clone(),
+        },
+    );
+    Ok((rig, SimLabeller { backend }))
+}
+
+fn state_msg(s: &StateRecord) -> StateMsg {
+    let w = s.wrench.to_vector6();
+    let p = pose_to_vector6(&s.x_world_grasp);
+    StateMsg {
+        stamp_ns: s.stamp_ns,
+        pooled_width: s.pooled[0].width as u32,
+        pooled_height: s.pooled[0].height as u32,
+        pooled_left: dataset::encode_f32(&s.pooled[0].data_m),
+        pooled_right: dataset::encode_f32(&s.pooled[1].data_m),
+        wrench_ft: std::array::from_fn(|i| w[i]),
+        x_world_grasp: std::array::from_fn(|i| p[i]),
+        grasp_width_m: s.grasp_width_m,
+        estimate: s.estimate,
+        estimate_in_contact: s.estimate_in_contact,
+        max_deformation_m: s.max_deformation_m,
+    }
+}
+
+fn label_msg(l: &Label) -> LabelMsg {
+    LabelMsg {
+        in_hand: l.in_hand,
+        grip_n: l.grip_n,
+        patch_area_m2: l.patch_area_m2,
+        env_force_world_n: l.env_force_world_n,
+        env_contact: l.env_contact,
+        slip_translation: l.slip_translation,
+        slip_rotation: l.slip_rotation,
+        env_sliding: l.env_sliding,
+        dropped: l.dropped,
+        converged: l.converged,
+    }
+}
+
+/// A finished block, ready to write.
+pub struct BlockData {
+    header: BlockMsg,
+    samples: Vec<(TransitionMsg, GroundTruthMsg)>,
+    end: BlockEndMsg,
+}
+
+fn block_data(task: &str, tool: &ToolModel, plan: &BlockPlan, outcome: BlockOutcome) -> BlockData {
+    let points: Vec<f32> = tool
+        .points_tool
+        .iter()
+        .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+        .collect();
+    let header = BlockMsg {
+        timestamp: Time::from_ns(0),
+        task: task.to_owned(),
+        tool: tool.name.clone(),
+        tool_kind: match tool.kind {
+            ToolKind::Marker => "marker".into(),
+            ToolKind::Pivot => "pivot".into(),
+        },
+        split: match tool.split {
+            Split::Train => "train".into(),
+            Split::Test => "test".into(),
+        },
+        block: plan.block as u64,
+        first_index: plan.first_index,
+        samples: plan.samples as u64,
+        seed: plan.seed,
+        point_count: tool.points_tool.len() as u64,
+        points_tool: dataset::encode_f32(&points),
+    };
+    let samples = outcome
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(k, s): (usize, &Sample)| {
+            let index = plan.first_index + k as u64;
+            let a = s.action;
+            (
+                TransitionMsg {
+                    timestamp: Time::from_ns(0),
+                    index,
+                    block: plan.block as u64,
+                    tool: tool.name.clone(),
+                    episode: s.episode,
+                    step: s.step,
+                    policy: s.policy.name().to_owned(),
+                    action: ActionMsg {
+                        grasp_width_m: a.grasp_width_m,
+                        dy_m: a.dy_m,
+                        dz_m: a.dz_m,
+                        dphi_rad: a.dphi_rad,
+                    },
+                    t: state_msg(&s.t),
+                    t1: state_msg(&s.t1),
+                },
+                GroundTruthMsg {
+                    timestamp: Time::from_ns(0),
+                    index,
+                    t: s.t.label.as_ref().map(label_msg),
+                    t1: s.t1.label.as_ref().map(label_msg),
+                },
+            )
+        })
+        .collect();
+    let end = BlockEndMsg {
+        timestamp: Time::from_ns(0),
+        tool: tool.name.clone(),
+        block: plan.block as u64,
+        samples: outcome.samples.len() as u64,
+        episodes: u64::from(outcome.episodes),
+        discarded: outcome.discarded.iter().map(|(k, v)| (k.clone(), u64::from(*v))).collect(),
+        ends: outcome.ends.iter().map(|(k, v)| (k.clone(), u64::from(*v))).collect(),
+    };
+    BlockData {
+        header,
+        samples,
+        end,
+    }
+}
+
+/// Runs one block on a fresh world.
+fn run_block(
+    tasks: &Tasks,
+    task: &str,
+    gripper: &GripperModel,
+    tool: &ToolModel,
+    observer: &ObservationModel,
+    plan: &BlockPlan,
+    progress: &mut dyn FnMut(usize),
+) -> Result<BlockData> {
+    let (mut rig, mut labeller) = build_rig(tasks, gripper, plan.seed)?;
+    let outcome = collect_block(
+        tasks.collect(),
+        &mut rig,
+        &mut labeller,
+        tool,
+        observer,
+        plan.seed,
+        plan.samples,
+        progress,
+    )
+    .with_context(|| format!("tool {}, block {}", tool.name, plan.block))?;
+    Ok(block_data(task, tool, plan, outcome))
+}
+
+/// Where an interrupted file stands.
+#[derive(Debug, Default)]
+pub struct ResumePoint {
+    /// The messages to keep, in order.
+    pub kept: Vec<RecordedMessage>,
+    /// Blocks completed (header, samples and trailer present).
+    pub complete_blocks: usize,
+    /// Samples of the next block already present (its header is kept too when > 0 or when
+    /// `header_kept`).
+    pub partial_samples: usize,
+    /// Whether the next block's header is among the kept messages.
+    pub header_kept: bool,
+    /// Complete samples kept.
+    pub samples: u64,
+}
+
+/// Reads the valid prefix of `path` and finds where to continue, checking its blocks against
+/// the shard's plan.
+pub fn resume_point(path: &Path, shard_blocks: &[BlockPlan], tool_names: &[&str]) -> Result<ResumePoint> {
+    let mut messages = Vec::new();
+    for m in McapReader::open(path)? {
+        match m {
+            Ok(m) => messages.push(m),
+            // A killed run ends in a partial chunk: keep what came before.
+            Err(_) => break,
+        }
+    }
+    // Cut after the last ground-truth or block-end message.
+    let keep = messages
+        .iter()
+        .rposition(|m| m.channel.topic == dataset::GROUND_TRUTH || m.channel.topic == dataset::BLOCK_END)
+        .map_or(0, |i| i + 1);
+    messages.truncate(keep);
+    let mut point = ResumePoint::default();
+    let mut in_block = false;
+    for m in &messages {
+        match m.channel.topic.as_str() {
+            dataset::BLOCK => {
+                let b: BlockMsg = serde_json::from_slice(&m.data)?;
+                let Some(plan) = shard_blocks.get(point.complete_blocks) else {
+                    bail!("{}: holds more blocks than this run plans; use the same arguments to resume", path.display());
+                };
+                if b.tool != tool_names[plan.tool] || b.block != plan.block as u64 || b.first_index != plan.first_index || b.seed != plan.seed || b.samples != plan.samples as u64 {
+                    bail!(
+                        "{}: block {} of tool {} does not match this run's plan (tool {}, block {}); resume with the arguments that started it",
+                        path.display(), b.block, b.tool, tool_names[plan.tool], plan.block
+                    );
+                }
+                in_block = true;
+                point.header_kept = true;
+                point.partial_samples = 0;
+            }
+            dataset::GROUND_TRUTH => {
+                point.partial_samples += 1;
+                point.samples += 1;
+            }
+            dataset::BLOCK_END => {
+                if !in_block {
+                    bail!("{}: a block trailer without its header", path.display());
+                }
+                in_block = false;
+                point.complete_blocks += 1;
+                point.partial_samples = 0;
+                point.header_kept = false;
+            }
+            _ => {}
+        }
+    }
+    // Drop a trailing transition without its ground truth (cannot happen after the cut) and
+    // keep exactly the complete part.
+    point.kept = messages;
+    Ok(point)
+}
+
+fn cpu_time_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // Fields 14 and 15 of stat (utime, stime), counted from after the command name.
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}
+
+/// Runs `cargo xtask collect`.
+pub fn run(args: CollectArgs) -> Result<()> {
+    let started = Instant::now();
+    let cpu0 = cpu_time_s();
+    let tasks = Arc::new(Tasks::load(args.task)?);
+    let task_name = args.task.as_str();
+    let tools = Arc::new(resolve_tools(&args.tools, args.task)?);
+    let names: Vec<&str> = tools.iter().map(|t| t.name.as_str()).collect();
+    let samples = args
+        .samples
+        .unwrap_or(tasks.samples_per_tool() * tools.len());
+    if samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    let block_samples = args.block_samples.unwrap_or(tasks.block_samples());
+    if block_samples == 0 {
+        bail!("--block-samples must be at least 1");
+    }
+    let (shard, shards) = match &args.shard {
+        Some(s) => parse_shard(s)?,
+        None => (0, 1),
+    };
+    let all = plan(tools.len(), samples, block_samples, &names, args.seed);
+    let mine: Vec<BlockPlan> = all.iter().filter(|b| b.ordinal % shards == shard).cloned().collect();
+    let out = args.out.clone().unwrap_or_else(|| {
+        crate::project_root().join("out").join("collect").join(format!("{task_name}.mcap"))
+    });
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let point = if args.resume && out.exists() {
+        resume_point(&out, &mine, &names)?
+    } else {
+        if args.resume {
+            eprintln!("{}: nothing to resume, starting a new file", out.display());
+        }
+        ResumePoint::default()
+    };
+    let resumed_samples = point.samples;
+    let tmp = out.with_extension("mcap.partial");
+    let options = RecorderOptions {
+        flush_every_messages: 64,
+        ..RecorderOptions::default()
+    };
+    let mut writer = DatasetWriter::create(if args.resume { &tmp } else { &out }, options)?;
+    for m in &point.kept {
+        writer.copy(m)?;
+    }
+    writer.flush()?;
+    let todo: Vec<BlockPlan> = mine[point.complete_blocks..].to_vec();
+    let skip_first = point.partial_samples;
+    let header_kept = point.header_kept;
+    let total_todo: usize = todo.iter().map(|b| b.samples).sum::<usize>() - skip_first;
+
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::with_draw_target(Some(total_todo as u64), ProgressDrawTarget::stderr());
+        b.set_style(
+            ProgressStyle::with_template(
+                "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} samples, {per_sec}, ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("collect {task_name}"));
+        b
+    };
+
+    let gripper = GripperModel::load_default()?;
+    let settings = ObservationSettings::builtin();
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+        .min(todo.len().max(1));
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<(usize, Result<BlockData>)>();
+    let failed = Mutex::new(None::<anyhow::Error>);
+    std::thread::scope(|scope| -> Result<()> {
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let (tasks, tools, todo, next, gripper, settings, bar) =
+                (&tasks, &tools, &todo, &next, &gripper, &settings, &bar);
+            scope.spawn(move || {
+                let mut observers: HashMap<usize, ObservationModel> = HashMap::new();
+                loop {
+                    let j = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(plan) = todo.get(j) else { break };
+                    let tool = &tools[plan.tool];
+                    let result = (|| -> Result<BlockData> {
+                        if !observers.contains_key(&plan.tool) {
+                            let m = ObservationModel::with_nominal_rest(
+                                tool,
+                                gripper.clone(),
+                                settings.config_for(&tool.name),
+                            )?;
+                            observers.insert(plan.tool, m);
+                        }
+                        let observer = &observers[&plan.tool];
+                        let skip = if j == 0 { skip_first } else { 0 };
+                        let mut last = 0usize;
+                        let mut progress = |n: usize| {
+                            let counted = n.saturating_sub(skip);
+                            if counted > last {
+                                bar.inc((counted - last) as u64);
+                                last = counted;
+                            }
+                        };
+                        run_block(tasks, task_name, gripper, tool, observer, plan, &mut progress)
+                    })();
+                    let stop = result.is_err();
+                    if tx.send((j, result)).is_err() || stop {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut pending: BTreeMap<usize, BlockData> = BTreeMap::new();
+        let mut next_write = 0usize;
+        for (j, result) in rx {
+            match result {
+                Ok(data) => {
+                    pending.insert(j, data);
+                }
+                Err(e) => {
+                    // Let the workers stop: nothing after this block can be written in order.
+                    next.store(usize::MAX / 2, Ordering::SeqCst);
+                    *failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                    break;
+                }
+            }
+            while let Some(data) = pending.remove(&next_write) {
+                let skip = if next_write == 0 { skip_first } else { 0 };
+                if !(next_write == 0 && header_kept) {
+                    writer.block(&data.header)?;
+                }
+                for (tr, gt) in data.samples.iter().skip(skip) {
+                    writer.sample(tr, gt)?;
+                }
+                let last = data.header.first_index + data.header.samples.saturating_sub(1);
+                writer.block_end(last, &data.end)?;
+                writer.flush()?;
+                next_write += 1;
+            }
+        }
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        writer.finish()?;
+        if args.resume {
+            std::fs::rename(&tmp, &out)?;
+        }
+        return Err(e.context(format!("collect stopped; {} holds the blocks before the failure (resume with --resume)", out.display())));
+    }
+    writer.finish()?;
+    if args.resume {
+        std::fs::rename(&tmp, &out).with_context(|| format!("replacing {}", out.display()))?;
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    let cpu_s = match (cpu0, cpu_time_s()) {
+        (Some(a), Some(b)) => Some(b - a),
+        _ => None,
+    };
+    let new_samples = total_todo as u64;
+    let summary = crate::merge::summarize(&out, &RunInfo {
+        task: task_name.to_owned(),
+        seed: args.seed,
+        shard: args.shard.clone(),
+        wall_time_s: wall_s,
+        cpu_time_s: cpu_s,
+        new_samples,
+        resumed_from_samples: resumed_samples,
+        threads,
+    })?;
+    let path = crate::merge::summary_path(&out);
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "{}: {} samples ({} new) in {:.1} s wall ({:.1} transitions/s){}; summary {}",
+        out.display(),
+        summary["samples"],
+        new_samples,
+        wall_s,
+        new_samples as f64 / wall_s.max(1e-9),
+        cpu_s.map_or(String::new(), |c| format!(", {c:.1} s CPU")),
+        path.display()
+    );
+    Ok(())
+}
+
+/// How a file came about, for its summary.
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    /// Task name.
+    pub task: String,
+    /// Run seed.
+    pub seed: u64,
+    /// `I/N` when sharded.
+    pub shard: Option<String>,
+    /// Wall time of this run, s.
+    pub wall_time_s: f64,
+    /// CPU time of this process, s.
+    pub cpu_time_s: Option<f64>,
+    /// Samples produced by this run.
+    pub new_samples: u64,
+    /// Samples kept from an interrupted file.
+    pub resumed_from_samples: u64,
+    /// Worker threads.
+    pub threads: usize,
+}
