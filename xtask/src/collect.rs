@@ -226,7 +226,10 @@ impl Feeder for SimFeeder {
 
     fn feed(&mut self, tool: &ToolModel, width_m: f64, q: [f64; 3]) -> membrane_tasks::Result<()> {
         let mut w = self.backend.world().map_err(sim_err)?;
-        let x = w.x_world_grasp();
+        // The feeding station: 0.3 m above where the hand is, clear of the surfaces.
+        let mut x = w.x_world_grasp();
+        x.translation.vector.z += 0.3;
+        w.teleport(x);
         w.grasp(tool.clone(), x, width_m, InHandPose::new(q[0], q[1], q[2]))
             .map_err(sim_err)?;
         // Settle under gravity where it is.
@@ -775,4 +778,125 @@ pub struct RunInfo {
     pub resumed_from_samples: u64,
     /// Worker threads.
     pub threads: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(task: TaskName, tools: &str, samples: usize, out: &Path) -> CollectArgs {
+        CollectArgs {
+            task,
+            samples: Some(samples),
+            tools: tools.to_owned(),
+            out: Some(out.to_owned()),
+            seed: 11,
+            shard: None,
+            resume: false,
+            block_samples: Some(2),
+            threads: Some(2),
+            quiet: true,
+        }
+    }
+
+    /// Every message with its header fields, for comparing files.
+    fn messages(path: &Path) -> Vec<(String, u64, u64, u32, Vec<u8>)> {
+        McapReader::open(path)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (m.channel.topic.clone(), m.log_time_ns, m.publish_time_ns, m.sequence, m.data)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn merged_shards_and_resumed_runs_equal_one_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let full = dir.path().join("full.mcap");
+        run(args(TaskName::Drawing, "hex_marker,sharpie_fine", 6, &full)).unwrap();
+        let one = messages(&full);
+        let gt = one.iter().filter(|m| m.0 == dataset::GROUND_TRUTH).count();
+        assert_eq!(gt, 6);
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(crate::merge::summary_path(&full)).unwrap())
+                .unwrap();
+        assert_eq!(summary["samples"], 6);
+        assert_eq!(summary["blocks"], 4);
+
+        // The reader yields every transition as f32 arrays, with the tools' points.
+        let mut reader = dataset::DatasetReader::open(&full).unwrap();
+        let mut arrays = dataset::TransitionArrays::default();
+        assert_eq!(reader.read_into(&mut arrays, 100).unwrap(), 6);
+        assert_eq!(arrays.pooled_t.len(), 6 * 2 * dataset::POOLED_LEN);
+        assert_eq!(arrays.action.len(), 24);
+        assert_eq!(reader.tools().len(), 2);
+        assert_eq!(reader.tools()["hex_marker"].points_tool.len(), 3 * 1024);
+
+        // Shards 0/3, 1/3, 2/3 merged equal the unsharded run.
+        let mut shards = Vec::new();
+        for i in 0..3 {
+            let p = dir.path().join(format!("shard{i}.mcap"));
+            let mut a = args(TaskName::Drawing, "hex_marker,sharpie_fine", 6, &p);
+            a.shard = Some(format!("{i}/3"));
+            run(a).unwrap();
+            shards.push(p);
+        }
+        let merged = dir.path().join("merged.mcap");
+        crate::merge::merge(&merged, &shards).unwrap();
+        assert_eq!(messages(&merged), one, "merged shards differ from one run");
+        // Merging a shard twice is refused.
+        let twice = [shards[0].clone(), shards[0].clone()];
+        assert!(crate::merge::merge(&dir.path().join("twice.mcap"), &twice).is_err());
+
+        // A file cut anywhere (a killed run) resumes to the same contents.
+        let bytes = std::fs::read(&full).unwrap();
+        for frac in [0.05, 0.35, 0.6, 0.9] {
+            let cut = dir.path().join(format!("cut{}.mcap", (frac * 100.0) as u32));
+            std::fs::write(&cut, &bytes[..(bytes.len() as f64 * frac) as usize]).unwrap();
+            let mut a = args(TaskName::Drawing, "hex_marker,sharpie_fine", 6, &cut);
+            a.resume = true;
+            run(a).unwrap();
+            assert_eq!(messages(&cut), one, "resumed at {frac} of the file");
+        }
+        // Resuming with other arguments is refused.
+        let cut = dir.path().join("other.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let mut a = args(TaskName::Drawing, "hex_marker,sharpie_fine", 6, &cut);
+        a.resume = true;
+        a.seed = 12;
+        let err = run(a).unwrap_err().to_string();
+        assert!(err.contains("plan"), "{err}");
+    }
+
+    #[test]
+    fn pivoting_collects_a_tiny_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("piv.mcap");
+        run(args(TaskName::Pivoting, "brush", 3, &out)).unwrap();
+        let n = dataset::DatasetReader::open(&out).unwrap().count();
+        assert_eq!(n, 3);
+    }
+
+    #[test]
+    fn unknown_tools_and_malformed_urdfs_are_clear_errors() {
+        let err = resolve_tools("no_such_marker", TaskName::Drawing).unwrap_err().to_string();
+        assert!(err.contains("no_such_marker") && err.contains("hex_marker"), "{err}");
+        let err = resolve_tools("brush", TaskName::Drawing).unwrap_err().to_string();
+        assert!(err.contains("brush") && err.contains("Marker"), "{err}");
+        let dir = tempfile::tempdir().unwrap();
+        let bad = dir.path().join("broken_tool.urdf");
+        std::fs::write(&bad, "<robot name=\"broken\"><link name=\"a\"></robot>").unwrap();
+        let err = format!("{:#}", resolve_tools(bad.to_str().unwrap(), TaskName::Drawing).unwrap_err());
+        assert!(err.contains("broken_tool.urdf"), "{err}");
+        // Any tool URDF works: a copy of a shipped marker under another name.
+        let src = membrane_scene::assets_dir().join("urdf/tools/hex_marker.urdf");
+        let text = std::fs::read_to_string(src).unwrap().replace("name=\"hex_marker\"", "name=\"my_marker\"");
+        let mine = dir.path().join("my_marker.urdf");
+        std::fs::write(&mine, text.replace("package://", "package://")).unwrap();
+        let tools = resolve_tools(mine.to_str().unwrap(), TaskName::Drawing).unwrap();
+        assert_eq!(tools[0].name, "my_marker");
+        assert!(parse_shard("3/3").is_err() && parse_shard("a/2").is_err());
+        assert_eq!(parse_shard("1/4").unwrap(), (1, 4));
+    }
 }

@@ -24,8 +24,10 @@ pub struct CostWeights {
 pub struct StartConfig {
     /// Undeformed frames averaged into each bubble's reference before the tool is fed.
     pub reference_frames: usize,
-    /// Grasp width the tool is fed at, metres.
-    pub grasp_width_m: f64,
+    /// How far each membrane is pressed in by the tool when it is fed, metres: the feeding
+    /// width follows from the tool's grasp radius and the gripper's width-to-gap map
+    /// ([`StartConfig::feed_width_m`]).
+    pub squeeze_m: f64,
     /// Gap between the tool's lowest point and the surface before pressing, metres.
     pub gap_m: f64,
     /// The press stops once the wrist measures this force along the surface normal, N.
@@ -34,6 +36,25 @@ pub struct StartConfig {
     pub press_step_m: f64,
     /// Most press steps.
     pub press_max_steps: usize,
+}
+
+impl StartConfig {
+    /// The width at which `gripper` presses each membrane `squeeze_m` into a tool of grasp
+    /// radius `radius_m`, clamped into the action bounds' width range.
+    pub fn feed_width_m(
+        &self,
+        radius_m: f64,
+        gripper: &membrane_scene::GripperModel,
+        bounds: &ActionBounds,
+    ) -> f64 {
+        let gap = 2.0 * radius_m - 2.0 * self.squeeze_m;
+        let w = if gripper.apex_gap_per_width.abs() > 1e-12 {
+            (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width
+        } else {
+            bounds.low.grasp_width_m
+        };
+        w.clamp(bounds.low.grasp_width_m, bounds.high.grasp_width_m)
+    }
 }
 
 /// Episode termination shared by both tasks.
@@ -294,7 +315,7 @@ fn check_common(
     if start.reference_frames == 0 {
         return Err(bad(path, "start.reference_frames", "must be at least 1"));
     }
-    check_positive(path, "start.grasp_width_m", start.grasp_width_m)?;
+    check_positive(path, "start.squeeze_m", start.squeeze_m)?;
     check_non_negative(path, "start.gap_m", start.gap_m)?;
     check_non_negative(path, "start.press_force_n", start.press_force_n)?;
     check_positive(path, "start.press_step_m", start.press_step_m)?;

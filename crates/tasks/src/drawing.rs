@@ -285,6 +285,7 @@ impl DrawingTask {
             observer,
             &self.board,
             &self.config.start,
+            &self.config.action_bounds,
             [0.0, 0.0, 0.0],
             seed,
             |est| {

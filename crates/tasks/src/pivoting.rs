@@ -146,6 +146,7 @@ impl PivotingTask {
             observer,
             &self.table,
             &self.config.start,
+            &self.config.action_bounds,
             [py, pz, feed_rad],
             seed,
             |est| {

@@ -158,7 +158,8 @@ pub fn place_above(
 
 /// The set-up shared by both tasks: release, references with the hand empty, feed, estimate,
 /// place with `place(estimate)`, bias the wrist sensor there, press towards the surface until
-/// the wrist measures `start.press_force_n` along its normal. Returns the first state and its
+/// the wrist measures `start.press_force_n` along its normal. The tool is fed at
+/// [`StartConfig::feed_width_m`]. Returns the first state and its
 /// estimate.
 #[allow(clippy::too_many_arguments)]
 pub fn start_episode<C, W, R, F>(
@@ -167,6 +168,7 @@ pub fn start_episode<C, W, R, F>(
     observer: &ObservationModel,
     surface: &Surface,
     start: &StartConfig,
+    bounds: &ActionBounds,
     in_hand: [f64; 3],
     seed: u64,
     place: impl FnOnce(&Estimate) -> Pose3,
@@ -178,9 +180,10 @@ where
     F: Feeder,
 {
     let plane = surface_plane(surface)?;
+    let width = start.feed_width_m(tool.radius_m, observer.gripper(), bounds);
     rig.feeder().release()?;
     rig.capture_references(start.reference_frames)?;
-    rig.feeder().feed(tool, start.grasp_width_m, in_hand)?;
+    rig.feeder().feed(tool, width, in_hand)?;
     // In free air: the estimate without contact projection.
     let observed = rig.observe()?;
     let mut input = ObservationInput::from_state(&observed.state, None);
@@ -199,7 +202,6 @@ where
         });
     }
     let step = planar.normalize() * start.press_step_m;
-    let width = start.grasp_width_m;
     let mut observed = rig.observe()?;
     for _ in 0..start.press_max_steps {
         if normal_force_n(&observed, &gripper, &n) >= start.press_force_n {
