@@ -12,6 +12,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel, Side, Split, ToolKind, ToolModel};
+use membrane_sensors::GripperAction;
 use membrane_sensors::math::{Pose3, pose_to_vector6};
 use membrane_sensors::record::dataset::{
     self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, LabelMsg, StateMsg,
@@ -19,9 +20,12 @@ use membrane_sensors::record::dataset::{
 };
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
-use membrane_sensors::GripperAction;
-use membrane_sim::{InHandPose, SimBackend, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
-use membrane_tasks::collect::{BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block};
+use membrane_sim::{
+    InHandPose, SimBackend, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World,
+};
+use membrane_tasks::collect::{
+    BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block,
+};
 use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
 use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
@@ -113,8 +117,14 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
     let (i, n) = text
         .split_once('/')
         .ok_or_else(|| anyhow!("--shard {text:?}: expected I/N, e.g. 0/4"))?;
-    let i: usize = i.trim().parse().with_context(|| format!("--shard {text:?}: I is not a number"))?;
-    let n: usize = n.trim().parse().with_context(|| format!("--shard {text:?}: N is not a number"))?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard {text:?}: I is not a number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard {text:?}: N is not a number"))?;
     if n == 0 || i >= n {
         bail!("--shard {text:?}: need 0 <= I < N");
     }
@@ -124,9 +134,7 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
 /// Resolves `--tools` for a task: `train`, `test`, names from the catalogue, URDF files.
 pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
     let kind = task.kind();
-    let needs_catalogue = spec
-        .split(',')
-        .any(|s| !s.trim().ends_with(".urdf"));
+    let needs_catalogue = spec.split(',').any(|s| !s.trim().ends_with(".urdf"));
     let catalogue = if needs_catalogue {
         Some(Catalogue::load_default().context("loading the tool catalogue")?)
     } else {
@@ -152,7 +160,11 @@ pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
         };
         match (item, &catalogue) {
             ("train" | "test", Some(c)) => {
-                let split = if item == "train" { Split::Train } else { Split::Test };
+                let split = if item == "train" {
+                    Split::Train
+                } else {
+                    Split::Test
+                };
                 for t in c.by_split(kind, split) {
                     add(t.clone())?;
                 }
@@ -184,7 +196,13 @@ pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
 }
 
 /// The canonical block list of a run.
-pub fn plan(n_tools: usize, samples: usize, block_samples: usize, tool_names: &[&str], seed: u64) -> Vec<BlockPlan> {
+pub fn plan(
+    n_tools: usize,
+    samples: usize,
+    block_samples: usize,
+    tool_names: &[&str],
+    seed: u64,
+) -> Vec<BlockPlan> {
     let mut out = Vec::new();
     let mut index = 0u64;
     for (t, name) in tool_names.iter().enumerate().take(n_tools) {
@@ -233,7 +251,8 @@ impl Feeder for SimFeeder {
         w.grasp(tool.clone(), x, width_m, InHandPose::new(q[0], q[1], q[2]))
             .map_err(sim_err)?;
         // Settle under gravity where it is.
-        w.execute(GripperAction::new(width_m, 0.0, 0.0, 0.0)).map_err(sim_err)?;
+        w.execute(GripperAction::new(width_m, 0.0, 0.0, 0.0))
+            .map_err(sim_err)?;
         if w.dropped() {
             return Err(membrane_tasks::Error::Episode {
                 reason: "the fed tool fell out of the hand".into(),
@@ -243,7 +262,10 @@ impl Feeder for SimFeeder {
     }
 
     fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
-        self.backend.world().map_err(sim_err)?.teleport(*x_world_grasp);
+        self.backend
+            .world()
+            .map_err(sim_err)?
+            .teleport(*x_world_grasp);
         Ok(())
     }
 }
@@ -261,7 +283,11 @@ impl Labeller for SimLabeller {
             in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
             grip_n: g.grip_n,
             patch_area_m2: [g.contact[0].patch_area_m2, g.contact[1].patch_area_m2],
-            env_force_world_n: [g.env_force_world_n.x, g.env_force_world_n.y, g.env_force_world_n.z],
+            env_force_world_n: [
+                g.env_force_world_n.x,
+                g.env_force_world_n.y,
+                g.env_force_world_n.z,
+            ],
             env_contact: g.env_contact_world.is_some(),
             slip_translation: g.slip_translation,
             slip_rotation: g.slip_rotation,
@@ -448,8 +474,16 @@ fn block_data(task: &str, tool: &ToolModel, plan: &BlockPlan, outcome: BlockOutc
         block: plan.block as u64,
         samples: outcome.samples.len() as u64,
         episodes: u64::from(outcome.episodes),
-        discarded: outcome.discarded.iter().map(|(k, v)| (k.clone(), u64::from(*v))).collect(),
-        ends: outcome.ends.iter().map(|(k, v)| (k.clone(), u64::from(*v))).collect(),
+        discarded: outcome
+            .discarded
+            .iter()
+            .map(|(k, v)| (k.clone(), u64::from(*v)))
+            .collect(),
+        ends: outcome
+            .ends
+            .iter()
+            .map(|(k, v)| (k.clone(), u64::from(*v)))
+            .collect(),
     };
     BlockData {
         header,
@@ -501,7 +535,11 @@ pub struct ResumePoint {
 
 /// Reads the valid prefix of `path` and finds where to continue, checking its blocks against
 /// the shard's plan.
-pub fn resume_point(path: &Path, shard_blocks: &[BlockPlan], tool_names: &[&str]) -> Result<ResumePoint> {
+pub fn resume_point(
+    path: &Path,
+    shard_blocks: &[BlockPlan],
+    tool_names: &[&str],
+) -> Result<ResumePoint> {
     let mut messages = Vec::new();
     for m in McapReader::open(path)? {
         match m {
@@ -513,7 +551,9 @@ pub fn resume_point(path: &Path, shard_blocks: &[BlockPlan], tool_names: &[&str]
     // Cut after the last ground-truth or block-end message.
     let keep = messages
         .iter()
-        .rposition(|m| m.channel.topic == dataset::GROUND_TRUTH || m.channel.topic == dataset::BLOCK_END)
+        .rposition(|m| {
+            m.channel.topic == dataset::GROUND_TRUTH || m.channel.topic == dataset::BLOCK_END
+        })
         .map_or(0, |i| i + 1);
     messages.truncate(keep);
     let mut point = ResumePoint::default();
@@ -523,12 +563,24 @@ pub fn resume_point(path: &Path, shard_blocks: &[BlockPlan], tool_names: &[&str]
             dataset::BLOCK => {
                 let b: BlockMsg = serde_json::from_slice(&m.data)?;
                 let Some(plan) = shard_blocks.get(point.complete_blocks) else {
-                    bail!("{}: holds more blocks than this run plans; use the same arguments to resume", path.display());
+                    bail!(
+                        "{}: holds more blocks than this run plans; use the same arguments to resume",
+                        path.display()
+                    );
                 };
-                if b.tool != tool_names[plan.tool] || b.block != plan.block as u64 || b.first_index != plan.first_index || b.seed != plan.seed || b.samples != plan.samples as u64 {
+                if b.tool != tool_names[plan.tool]
+                    || b.block != plan.block as u64
+                    || b.first_index != plan.first_index
+                    || b.seed != plan.seed
+                    || b.samples != plan.samples as u64
+                {
                     bail!(
                         "{}: block {} of tool {} does not match this run's plan (tool {}, block {}); resume with the arguments that started it",
-                        path.display(), b.block, b.tool, tool_names[plan.tool], plan.block
+                        path.display(),
+                        b.block,
+                        b.tool,
+                        tool_names[plan.tool],
+                        plan.block
                     );
                 }
                 in_block = true;
@@ -590,9 +642,16 @@ pub fn run(args: CollectArgs) -> Result<()> {
         None => (0, 1),
     };
     let all = plan(tools.len(), samples, block_samples, &names, args.seed);
-    let mine: Vec<BlockPlan> = all.iter().filter(|b| b.ordinal % shards == shard).cloned().collect();
+    let mine: Vec<BlockPlan> = all
+        .iter()
+        .filter(|b| b.ordinal % shards == shard)
+        .cloned()
+        .collect();
     let out = args.out.clone().unwrap_or_else(|| {
-        crate::project_root().join("out").join("collect").join(format!("{task_name}.mcap"))
+        crate::project_root()
+            .join("out")
+            .join("collect")
+            .join(format!("{task_name}.mcap"))
     });
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -624,7 +683,8 @@ pub fn run(args: CollectArgs) -> Result<()> {
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        let b = ProgressBar::with_draw_target(Some(total_todo as u64), ProgressDrawTarget::stderr());
+        let b =
+            ProgressBar::with_draw_target(Some(total_todo as u64), ProgressDrawTarget::stderr());
         b.set_style(
             ProgressStyle::with_template(
                 "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} samples, {per_sec}, ETA {eta}",
@@ -675,7 +735,15 @@ pub fn run(args: CollectArgs) -> Result<()> {
                                 last = counted;
                             }
                         };
-                        run_block(tasks, task_name, gripper, tool, observer, plan, &mut progress)
+                        run_block(
+                            tasks,
+                            task_name,
+                            gripper,
+                            tool,
+                            observer,
+                            plan,
+                            &mut progress,
+                        )
                     })();
                     let stop = result.is_err();
                     if tx.send((j, result)).is_err() || stop {
@@ -721,7 +789,10 @@ pub fn run(args: CollectArgs) -> Result<()> {
         if args.resume {
             std::fs::rename(&tmp, &out)?;
         }
-        return Err(e.context(format!("collect stopped; {} holds the blocks before the failure (resume with --resume)", out.display())));
+        return Err(e.context(format!(
+            "collect stopped; {} holds the blocks before the failure (resume with --resume)",
+            out.display()
+        )));
     }
     writer.finish()?;
     if args.resume {
@@ -733,16 +804,19 @@ pub fn run(args: CollectArgs) -> Result<()> {
         _ => None,
     };
     let new_samples = total_todo as u64;
-    let summary = crate::merge::summarize(&out, &RunInfo {
-        task: task_name.to_owned(),
-        seed: args.seed,
-        shard: args.shard.clone(),
-        wall_time_s: wall_s,
-        cpu_time_s: cpu_s,
-        new_samples,
-        resumed_from_samples: resumed_samples,
-        threads,
-    })?;
+    let summary = crate::merge::summarize(
+        &out,
+        &RunInfo {
+            task: task_name.to_owned(),
+            seed: args.seed,
+            shard: args.shard.clone(),
+            wall_time_s: wall_s,
+            cpu_time_s: cpu_s,
+            new_samples,
+            resumed_from_samples: resumed_samples,
+            threads,
+        },
+    )?;
     let path = crate::merge::summary_path(&out);
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
@@ -805,7 +879,13 @@ mod tests {
             .unwrap()
             .map(|m| {
                 let m = m.unwrap();
-                (m.channel.topic.clone(), m.log_time_ns, m.publish_time_ns, m.sequence, m.data)
+                (
+                    m.channel.topic.clone(),
+                    m.log_time_ns,
+                    m.publish_time_ns,
+                    m.sequence,
+                    m.data,
+                )
             })
             .collect()
     }
@@ -818,9 +898,10 @@ mod tests {
         let one = messages(&full);
         let gt = one.iter().filter(|m| m.0 == dataset::GROUND_TRUTH).count();
         assert_eq!(gt, 6);
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(crate::merge::summary_path(&full)).unwrap())
-                .unwrap();
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(crate::merge::summary_path(&full)).unwrap(),
+        )
+        .unwrap();
         assert_eq!(summary["samples"], 6);
         assert_eq!(summary["blocks"], 4);
 
@@ -852,7 +933,9 @@ mod tests {
         // A file cut anywhere (a killed run) resumes to the same contents.
         let bytes = std::fs::read(&full).unwrap();
         for frac in [0.05, 0.35, 0.6, 0.9] {
-            let cut = dir.path().join(format!("cut{}.mcap", (frac * 100.0) as u32));
+            let cut = dir
+                .path()
+                .join(format!("cut{}.mcap", (frac * 100.0) as u32));
             std::fs::write(&cut, &bytes[..(bytes.len() as f64 * frac) as usize]).unwrap();
             let mut a = args(TaskName::Drawing, "hex_marker,sharpie_fine", 6, &cut);
             a.resume = true;
@@ -880,18 +963,30 @@ mod tests {
 
     #[test]
     fn unknown_tools_and_malformed_urdfs_are_clear_errors() {
-        let err = resolve_tools("no_such_marker", TaskName::Drawing).unwrap_err().to_string();
-        assert!(err.contains("no_such_marker") && err.contains("hex_marker"), "{err}");
-        let err = resolve_tools("brush", TaskName::Drawing).unwrap_err().to_string();
+        let err = resolve_tools("no_such_marker", TaskName::Drawing)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("no_such_marker") && err.contains("hex_marker"),
+            "{err}"
+        );
+        let err = resolve_tools("brush", TaskName::Drawing)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("brush") && err.contains("Marker"), "{err}");
         let dir = tempfile::tempdir().unwrap();
         let bad = dir.path().join("broken_tool.urdf");
         std::fs::write(&bad, "<robot name=\"broken\"><link name=\"a\"></robot>").unwrap();
-        let err = format!("{:#}", resolve_tools(bad.to_str().unwrap(), TaskName::Drawing).unwrap_err());
+        let err = format!(
+            "{:#}",
+            resolve_tools(bad.to_str().unwrap(), TaskName::Drawing).unwrap_err()
+        );
         assert!(err.contains("broken_tool.urdf"), "{err}");
         // Any tool URDF works: a copy of a shipped marker under another name.
         let src = membrane_scene::assets_dir().join("urdf/tools/hex_marker.urdf");
-        let text = std::fs::read_to_string(src).unwrap().replace("name=\"hex_marker\"", "name=\"my_marker\"");
+        let text = std::fs::read_to_string(src)
+            .unwrap()
+            .replace("name=\"hex_marker\"", "name=\"my_marker\"");
         let mine = dir.path().join("my_marker.urdf");
         std::fs::write(&mine, text.replace("package://", "package://")).unwrap();
         let tools = resolve_tools(mine.to_str().unwrap(), TaskName::Drawing).unwrap();

@@ -14,7 +14,10 @@ use std::time::Instant;
 
 /// `FILE.summary.json` beside `FILE.mcap`.
 pub fn summary_path(file: &Path) -> PathBuf {
-    let mut name = file.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    let mut name = file
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
     name.push(".summary.json");
     file.with_file_name(name)
 }
@@ -34,7 +37,10 @@ fn read_blocks(path: &Path) -> Result<Vec<Block>> {
         match m.channel.topic.as_str() {
             dataset::BLOCK => {
                 if current.is_some() {
-                    bail!("{}: a block header inside an unfinished block", path.display());
+                    bail!(
+                        "{}: a block header inside an unfinished block",
+                        path.display()
+                    );
                 }
                 let b: BlockMsg = serde_json::from_slice(&m.data)
                     .with_context(|| format!("{}: block header", path.display()))?;
@@ -163,7 +169,8 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut ends: BTreeMap<String, u64> = BTreeMap::new();
     let mut tools: BTreeMap<String, (String, u64)> = BTreeMap::new();
     let mut policies: BTreeMap<String, u64> = BTreeMap::new();
-    let (mut contact, mut labelled, mut drops, mut est_fail, mut est_contact) = (0u64, 0u64, 0u64, 0u64, 0u64);
+    let (mut contact, mut labelled, mut drops, mut est_fail, mut est_contact) =
+        (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut angles = Vec::new();
     let mut est_angles = Vec::new();
     let mut depths = Vec::new();
@@ -215,7 +222,13 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
             _ => {}
         }
     }
-    let frac = |a: u64, b: u64| if b == 0 { Value::Null } else { json!(a as f64 / b as f64) };
+    let frac = |a: u64, b: u64| {
+        if b == 0 {
+            Value::Null
+        } else {
+            json!(a as f64 / b as f64)
+        }
+    };
     Ok(json!({
         "file": path.file_name().map(|n| n.to_string_lossy().into_owned()),
         "task": info.task,

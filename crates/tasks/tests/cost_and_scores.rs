@@ -1,8 +1,8 @@
 //! The cost on known poses, both scores on crafted masks and angles, config errors.
 
 use membrane_scene::Catalogue;
-use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
 use membrane_sensors::Wrench;
+use membrane_sensors::math::{Point3, Pose3, Vector3, planar_pose};
 use membrane_tasks::config::{CostWeights, DrawingConfig, PivotingConfig, tasks_config_dir};
 use membrane_tasks::cost::{Goal, PoseFrame, TaskCost, TaskState, object_pose_loss_points};
 use membrane_tasks::drawing::DrawingTask;
@@ -11,7 +11,9 @@ use std::path::Path;
 
 fn rod_points() -> Vec<Point3> {
     // A 0.1 m rod along the tool z axis, 11 points.
-    (0..=10).map(|i| Point3::new(0.0, 0.0, -0.05 + 0.01 * i as f64)).collect()
+    (0..=10)
+        .map(|i| Point3::new(0.0, 0.0, -0.05 + 0.01 * i as f64))
+        .collect()
 }
 
 fn weights() -> CostWeights {
@@ -37,9 +39,15 @@ fn cost_on_known_poses() {
         x_world_grasp: Pose3::identity(),
     };
     // Equal poses, zero wrench: 0.
-    assert_eq!(cost.cost(&g, &state(Pose3::identity(), Vector3::zeros())), 0.0);
+    assert_eq!(
+        cost.cost(&g, &state(Pose3::identity(), Vector3::zeros())),
+        0.0
+    );
     // A 3 mm shift moves every point 3 mm: 9e-6 m^2.
-    let c = cost.cost(&g, &state(Pose3::translation(0.0, 0.003, 0.0), Vector3::zeros()));
+    let c = cost.cost(
+        &g,
+        &state(Pose3::translation(0.0, 0.003, 0.0), Vector3::zeros()),
+    );
     assert!((c - 9e-6).abs() < 1e-15, "{c}");
     // A rotation by 90 deg about x: point at z moves by sqrt(2) |z|; mean of 2 z^2.
     let q = planar_pose(0.0, 0.0, std::f64::consts::FRAC_PI_2);
@@ -56,11 +64,20 @@ fn moment_form_equals_the_point_sum() {
     let tools = Catalogue::load_default().unwrap();
     let tool = tools.tool("hex_marker").unwrap();
     let cost = TaskCost::new(weights(), &tool.points_tool, &Pose3::identity()).unwrap();
-    let a = Pose3::new(Vector3::new(0.01, -0.02, 0.03), Vector3::new(0.1, 0.4, -0.2));
-    let b = Pose3::new(Vector3::new(-0.004, 0.0, 0.012), Vector3::new(-0.3, 0.0, 0.25));
+    let a = Pose3::new(
+        Vector3::new(0.01, -0.02, 0.03),
+        Vector3::new(0.1, 0.4, -0.2),
+    );
+    let b = Pose3::new(
+        Vector3::new(-0.004, 0.0, 0.012),
+        Vector3::new(-0.3, 0.0, 0.25),
+    );
     let direct = object_pose_loss_points(&tool.points_tool, &a, &b);
     let moments = cost.loss().between(&a, &b);
-    assert!((direct - moments).abs() < 1e-12 * direct.max(1.0), "{direct} vs {moments}");
+    assert!(
+        (direct - moments).abs() < 1e-12 * direct.max(1.0),
+        "{direct} vs {moments}"
+    );
 }
 
 #[test]
@@ -79,17 +96,30 @@ fn batched_cost_matches_single_and_world_frame_goals() {
         .collect();
     let (k, t) = (4, 3);
     let grasp: Vec<Pose3> = (0..k * t)
-        .map(|i| Pose3::new(Vector3::new(0.001 * i as f64, 0.0, 0.1), Vector3::x() * 0.01 * i as f64))
+        .map(|i| {
+            Pose3::new(
+                Vector3::new(0.001 * i as f64, 0.0, 0.1),
+                Vector3::x() * 0.01 * i as f64,
+            )
+        })
         .collect();
-    let tool: Vec<Pose3> = (0..k * t).map(|i| planar_pose(0.0, 0.002 * i as f64, 0.0)).collect();
-    let wrench: Vec<[f64; 6]> = (0..k * t).map(|i| [0.0, 0.0, i as f64, 0.0, 0.1, 0.0]).collect();
+    let tool: Vec<Pose3> = (0..k * t)
+        .map(|i| planar_pose(0.0, 0.002 * i as f64, 0.0))
+        .collect();
+    let wrench: Vec<[f64; 6]> = (0..k * t)
+        .map(|i| [0.0, 0.0, i as f64, 0.0, 0.1, 0.0])
+        .collect();
     let mut out = vec![0.0; k * t];
-    cost.cost_batch(&goals, &grasp, &tool, &wrench, &mut out).unwrap();
+    cost.cost_batch(&goals, &grasp, &tool, &wrench, &mut out)
+        .unwrap();
     for i in 0..k * t {
         let w = wrench[i];
         let s = TaskState {
             x_grasp_tool: tool[i],
-            wrench_ft: Wrench::new(Vector3::new(w[0], w[1], w[2]), Vector3::new(w[3], w[4], w[5])),
+            wrench_ft: Wrench::new(
+                Vector3::new(w[0], w[1], w[2]),
+                Vector3::new(w[3], w[4], w[5]),
+            ),
             x_world_grasp: grasp[i],
         };
         let single = cost.cost(&goals[i % t], &s);
@@ -115,7 +145,10 @@ fn batched_cost_matches_single_and_world_frame_goals() {
     );
     assert!(c.abs() < 1e-20, "{c}");
     // Sizes are checked.
-    assert!(cost.cost_batch(&goals, &grasp[1..], &tool, &wrench, &mut out).is_err());
+    assert!(
+        cost.cost_batch(&goals, &grasp[1..], &tool, &wrench, &mut out)
+            .is_err()
+    );
 }
 
 #[test]
@@ -150,8 +183,11 @@ fn drawing_scores_on_crafted_masks() {
     let s = drawing_score(&extra, &goal).unwrap();
     assert_eq!(s.coverage, 1.0);
     assert!((s.precision - 0.5).abs() < 0.01, "{s:?}");
-    println!("drawing scores: empty 0/0, perfect 1/1, offset 0/0, half {:.3}/1, extra 1/{:.3}", 
-        drawing_score(&half, &goal).unwrap().coverage, s.precision);
+    println!(
+        "drawing scores: empty 0/0, perfect 1/1, offset 0/0, half {:.3}/1, extra 1/{:.3}",
+        drawing_score(&half, &goal).unwrap().coverage,
+        s.precision
+    );
     // Different sizes are refused.
     assert!(drawing_score(&BoardMask::empty([0.5, 0.5], 0.001).unwrap(), &goal).is_err());
 }
@@ -174,17 +210,31 @@ fn shipped_configs_load_and_unknown_keys_name_file_and_key() {
     let path = tasks_config_dir().join("drawing.toml");
     let text = std::fs::read_to_string(&path).unwrap();
     let bad = text.replace("goal_spacing_m", "goal_spaceing_m");
-    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
-    assert!(err.contains("drawing.toml") && err.contains("goal_spaceing_m"), "{err}");
+    let err = DrawingConfig::from_toml_str(&bad, &path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("drawing.toml") && err.contains("goal_spaceing_m"),
+        "{err}"
+    );
     let bad = format!("{text}\n[extra]\nfoo = 1\n");
-    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
+    let err = DrawingConfig::from_toml_str(&bad, &path)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("extra"), "{err}");
     let bad = text.replace("length_m = 0.6", "length_m = -0.6");
-    let err = DrawingConfig::from_toml_str(&bad, &path).unwrap_err().to_string();
+    let err = DrawingConfig::from_toml_str(&bad, &path)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("line.length_m"), "{err}");
     let p = Path::new("pivoting.toml");
     let text = std::fs::read_to_string(tasks_config_dir().join("pivoting.toml")).unwrap();
     let bad = text.replace("max_actions", "max_action");
-    let err = PivotingConfig::from_toml_str(&bad, p).unwrap_err().to_string();
-    assert!(err.contains("pivoting.toml") && err.contains("max_action"), "{err}");
+    let err = PivotingConfig::from_toml_str(&bad, p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("pivoting.toml") && err.contains("max_action"),
+        "{err}"
+    );
 }

@@ -18,7 +18,11 @@ fn action_model_matches_a_stiff_simulated_robot() {
     config.robot.stiffness_z_n_per_m = 2.0e7;
     config.robot.stiffness_phi_nm_per_rad = 2.0e6;
     let mut world = World::new(config, GripperModel::soft_bubble(), 3).unwrap();
-    let tool = Catalogue::load_default().unwrap().tool("hex_marker").unwrap().clone();
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("hex_marker")
+        .unwrap()
+        .clone();
     let start = Pose3::new(Vector3::new(0.1, -0.05, 0.3), Vector3::new(0.3, -0.2, 0.1));
     world
         .grasp(tool, start, 0.03, InHandPose::default())
@@ -51,5 +55,8 @@ fn action_model_matches_a_stiff_simulated_robot() {
     let a = GripperAction::new(0.02, 0.01, -0.01, 0.2);
     world.execute(a).unwrap();
     let (dt, dr) = close(&next_grasp_pose(&before, &a), &world.x_world_grasp());
-    assert!(dt < 1e-12 && dr < 1e-12, "an empty hand follows exactly: {dt} {dr}");
+    assert!(
+        dt < 1e-12 && dr < 1e-12,
+        "an empty hand follows exactly: {dt} {dr}"
+    );
 }

@@ -503,7 +503,11 @@ impl<R: Read> DatasetReader<R> {
         for text in [&s.pooled_left, &s.pooled_right] {
             let before = pooled.len();
             if !decode_f32_into(text, pooled) || pooled.len() - before != POOLED_LEN {
-                return Err(decode_err(topic, index, "a pooled map is not 500 base64 f32"));
+                return Err(decode_err(
+                    topic,
+                    index,
+                    "a pooled map is not 500 base64 f32",
+                ));
             }
         }
         let est = s.estimate.map_or([f32::NAN; 3], |e| f32s(&e));
@@ -526,7 +530,11 @@ impl<R: Read> DatasetReader<R> {
                 if !decode_f32_into(&b.points_tool, &mut points)
                     || points.len() as u64 != 3 * b.point_count
                 {
-                    return Err(decode_err(&topic, index, "points_tool does not match point_count"));
+                    return Err(decode_err(
+                        &topic,
+                        index,
+                        "points_tool does not match point_count",
+                    ));
                 }
                 self.tools.insert(
                     b.tool.clone(),
