@@ -301,6 +301,11 @@ where
                 out.end("block_full");
                 break;
             }
+            if policy == Policy::EvaluationLine && n_eval_done >= n_eval {
+                // The evaluation-line share of the block is full: random lines from here.
+                out.end("share_full");
+                break;
+            }
         }
     }
     Ok(out)
