@@ -36,6 +36,7 @@
 //! ```
 
 pub mod cdr;
+pub mod dataset;
 pub mod decode;
 pub mod inspect;
 pub mod read;
