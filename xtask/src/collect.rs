@@ -9,20 +9,19 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use membrane_observation::{ObservationModel, ObservationSettings};
-use membrane_scene::catalogue::tool_seed;
-use membrane_scene::{Catalogue, GripperModel, Side, Split, ToolKind, ToolModel};
 use membrane_core::GripperAction;
 use membrane_core::math::{Pose3, pose_to_vector6};
+use membrane_core::{InHandPose, Side};
+use membrane_observation::{ObservationModel, ObservationSettings};
+use membrane_scene::catalogue::tool_seed;
+use membrane_scene::{Catalogue, GripperModel, Split, ToolKind, ToolModel};
 use membrane_sensors::record::dataset::{
     self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, LabelMsg, StateMsg,
     TransitionMsg,
 };
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
-use membrane_sim::{
-    InHandPose, SimBackend, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World,
-};
+use membrane_sim::{Oracle, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
 use membrane_tasks::collect::{
     BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block,
 };
@@ -229,7 +228,7 @@ pub fn plan(
 
 /// The simulator's feeder: places tools in the hand and moves it through free space.
 struct SimFeeder {
-    backend: SimBackend,
+    oracle: Oracle,
 }
 
 fn sim_err(e: membrane_sim::Error) -> membrane_tasks::Error {
@@ -238,12 +237,12 @@ fn sim_err(e: membrane_sim::Error) -> membrane_tasks::Error {
 
 impl Feeder for SimFeeder {
     fn release(&mut self) -> membrane_tasks::Result<()> {
-        self.backend.world().map_err(sim_err)?.release();
+        self.oracle.world().map_err(sim_err)?.release();
         Ok(())
     }
 
     fn feed(&mut self, tool: &ToolModel, width_m: f64, q: [f64; 3]) -> membrane_tasks::Result<()> {
-        let mut w = self.backend.world().map_err(sim_err)?;
+        let mut w = self.oracle.world().map_err(sim_err)?;
         // The feeding station: 0.3 m above where the hand is, clear of the surfaces.
         let mut x = w.x_world_grasp();
         x.translation.vector.z += 0.3;
@@ -262,7 +261,7 @@ impl Feeder for SimFeeder {
     }
 
     fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
-        self.backend
+        self.oracle
             .world()
             .map_err(sim_err)?
             .teleport(*x_world_grasp);
@@ -272,12 +271,12 @@ impl Feeder for SimFeeder {
 
 /// Ground truth from the simulator.
 struct SimLabeller {
-    backend: SimBackend,
+    oracle: Oracle,
 }
 
 impl Labeller for SimLabeller {
     fn label(&mut self) -> Option<Label> {
-        let w = self.backend.world().ok()?;
+        let w = self.oracle.world().ok()?;
         let g = w.ground_truth();
         Some(Label {
             in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
@@ -354,19 +353,26 @@ impl Tasks {
 }
 
 fn build_rig(tasks: &Tasks, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
-    let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), seed)?;
-    world.set_surface(Some(membrane_sim::Surface::from_scene(tasks.surface())));
-    let backend = SimBackend::new(world);
+    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
+    world.set_surface(Some(membrane_sim::Surface::from_scene(
+        tasks.surface().clone(),
+    )));
+    let oracle = Oracle::new(world);
+    let backend = oracle.backend();
     let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];
+    // The simulated arm's own safety limits: a 1 m workspace round the world origin (where the
+    // surfaces are), wide enough that only the task's bounds shape the actions.
+    let limits = membrane_core::RobotLimits::reach(1.0)?;
     let rig = SensorRig::new(
         cameras,
         backend.wrench_sensor(),
-        backend.robot(tasks.bounds()),
+        backend.robot(limits),
         SimFeeder {
-            backend: backend.clone(),
+            oracle: oracle.clone(),
         },
+        tasks.bounds(),
     );
-    Ok((rig, SimLabeller { backend }))
+    Ok((rig, SimLabeller { oracle }))
 }
 
 fn state_msg(s: &StateRecord) -> StateMsg {
@@ -696,7 +702,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
     };
 
     let gripper = GripperModel::load_default()?;
-    let settings = ObservationSettings::builtin();
+    let settings = ObservationSettings::load_default()?;
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))

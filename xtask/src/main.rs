@@ -4,8 +4,8 @@
 mod bench;
 mod collect;
 mod compare_sensors;
-mod plot;
 mod merge;
+mod plot;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;

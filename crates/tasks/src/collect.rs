@@ -19,10 +19,10 @@ use crate::error::{Error, Result};
 use crate::pivoting::PivotingTask;
 use crate::rig::{Feeder, Label, Labeller, Observed, SensorRig};
 use crate::task::{EndReason, Task, estimate, surface_plane, task_state};
-use membrane_observation::{Estimate, ObservationModel, item_seed};
-use membrane_scene::ToolModel;
 use membrane_core::math::{Pose3, planar_from_pose};
 use membrane_core::{DeformationMap, DepthCamera, GripperAction, Robot, Wrench, WrenchSensor};
+use membrane_observation::{Estimate, ObservationModel, item_seed};
+use membrane_scene::ToolModel;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -81,10 +81,7 @@ impl StateRecord {
             x_world_grasp: observed.state.x_world_grasp,
             grasp_width_m: observed.state.grasp_width_m,
             stamp_ns: observed.state.stamp_ns,
-            estimate: estimate.map(|e| {
-                let (y, z, th) = e.planar;
-                [y, z, th]
-            }),
+            estimate: estimate.map(|e| [e.planar.y_m, e.planar.z_m, e.planar.theta_rad]),
             estimate_in_contact: estimate.is_some_and(|e| e.in_contact),
             max_deformation_m: observed.max_deformation_m(),
             label,
@@ -429,5 +426,5 @@ where
 
 /// The in-hand angle of a pose, radians (helper for summaries).
 pub fn in_hand_angle(x_grasp_tool: &Pose3) -> f64 {
-    planar_from_pose(x_grasp_tool).2
+    planar_from_pose(x_grasp_tool).theta_rad
 }

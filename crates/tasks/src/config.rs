@@ -51,9 +51,9 @@ impl StartConfig {
         let w = if gripper.apex_gap_per_width.abs() > 1e-12 {
             (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width
         } else {
-            bounds.low.grasp_width_m
+            bounds.low().grasp_width_m
         };
-        w.clamp(bounds.low.grasp_width_m, bounds.high.grasp_width_m)
+        w.clamp(bounds.low().grasp_width_m, bounds.high().grasp_width_m)
     }
 }
 
@@ -281,8 +281,8 @@ fn check_range(path: &Path, key: &str, r: [f64; 2]) -> Result<()> {
 }
 
 fn check_bounds(path: &Path, b: &ActionBounds) -> Result<()> {
-    let lo = b.low.to_array();
-    let hi = b.high.to_array();
+    let lo = b.low().to_array();
+    let hi = b.high().to_array();
     let names = ["grasp_width_m", "dy_m", "dz_m", "dphi_rad"];
     for i in 0..4 {
         if !(lo[i].is_finite() && hi[i].is_finite() && lo[i] <= hi[i]) {

@@ -14,10 +14,10 @@ use crate::error::{Error, Result};
 use crate::rig::{Feeder, Observed, SensorRig};
 use crate::score::{BoardMask, DrawingScore, drawing_score};
 use crate::task::{EndReason, Task, start_episode};
-use membrane_observation::{Estimate, ObservationModel};
-use membrane_scene::{Surface, ToolKind, ToolModel};
 use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_observation::{Estimate, ObservationModel};
+use membrane_scene::{Surface, ToolKind, ToolModel};
 use rand::Rng;
 
 /// A straight line on the board.
@@ -245,7 +245,8 @@ impl DrawingTask {
         let target = self.goal_pose(line, tip_tool, s, self.config.collect.press_depth_m);
         let x_target_grasp = target * x_grasp_tool.inverse();
         let rel = x_world_grasp.inverse() * x_target_grasp;
-        let (dy, dz, dphi) = planar_from_pose(&rel);
+        let p = planar_from_pose(&rel);
+        let (dy, dz, dphi) = (p.y_m, p.z_m, p.theta_rad);
         let a = self
             .config
             .action_bounds
@@ -319,8 +320,8 @@ impl DrawingTask {
 
 /// A uniformly random action inside `bounds`.
 pub fn uniform_action(bounds: &ActionBounds, rng: &mut impl Rng) -> GripperAction {
-    let lo = bounds.low.to_array();
-    let hi = bounds.high.to_array();
+    let lo = bounds.low().to_array();
+    let hi = bounds.high().to_array();
     GripperAction::from_array(std::array::from_fn(|i| {
         if hi[i] > lo[i] {
             rng.random_range(lo[i]..=hi[i])

@@ -13,12 +13,12 @@ use crate::error::Result;
 use crate::rig::{Feeder, Observed, SensorRig};
 use crate::score::pivoting_score_deg;
 use crate::task::{EndReason, Task, place_above, start_episode};
-use membrane_observation::{Estimate, ObservationModel};
-use membrane_scene::{Surface, ToolModel};
 use membrane_core::math::{
     Matrix3, Point3, UnitQuat, Vector3, planar_from_pose, planar_pose, wrap_angle,
 };
-use membrane_core::{ActionBounds, DepthCamera, Robot, WrenchSensor};
+use membrane_core::{ActionBounds, DepthCamera, InHandPose, Robot, WrenchSensor};
+use membrane_observation::{Estimate, ObservationModel};
+use membrane_scene::{Surface, ToolModel};
 use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -150,7 +150,7 @@ impl PivotingTask {
             [py, pz, feed_rad],
             seed,
             |est| {
-                let (_, _, theta) = planar_from_pose(&est.x_grasp_tool);
+                let theta = planar_from_pose(&est.x_grasp_tool).theta_rad;
                 sign = tilt_sign.unwrap_or(if goal_rad >= theta { 1.0 } else { -1.0 });
                 let rotation = self.placing_rotation(theta, sign * tilt);
                 place_above(
@@ -164,7 +164,11 @@ impl PivotingTask {
                 )
             },
         )?;
-        let (y, z, theta) = planar_from_pose(&est.x_grasp_tool);
+        let InHandPose {
+            y_m: y,
+            z_m: z,
+            theta_rad: theta,
+        } = planar_from_pose(&est.x_grasp_tool);
         Ok((
             PivotingEpisode {
                 goal_rad,
@@ -243,7 +247,7 @@ impl Task for PivotingTask {
             return Some(EndReason::Dropped);
         }
         if let Some(x) = x {
-            let (_, _, theta) = planar_from_pose(&x.x_grasp_tool);
+            let theta = planar_from_pose(&x.x_grasp_tool).theta_rad;
             episode.achieved_rad = theta;
             let err = wrap_angle(episode.goal_rad - theta);
             if err.abs() <= self.config.goal.tolerance_rad {

@@ -8,12 +8,13 @@
 //! recorded beside the data and never read by a policy.
 
 use crate::error::{Error, Result};
-use membrane_scene::ToolModel;
+use membrane_core::ActionBounds;
 use membrane_core::math::Pose3;
 use membrane_core::processing::{CropWindow, Reference, avg_pool, crop, deformation};
 use membrane_core::{
     DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, Wrench, WrenchSensor,
 };
+use membrane_scene::ToolModel;
 
 /// Pooling kernel from the 175x140 crop to 25x20.
 pub const POOL: usize = 7;
@@ -108,12 +109,14 @@ pub struct SensorRig<C, W, R, F> {
     feeder: F,
     window: CropWindow,
     references: Option<[Reference; 2]>,
+    bounds: ActionBounds,
 }
 
 impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F> {
     /// A rig from the left and right cameras, the wrist sensor, the robot and the feeder, with
-    /// the default 175x140 crop.
-    pub fn new(cameras: [C; 2], wrench: W, robot: R, feeder: F) -> Self {
+    /// the default 175x140 crop; actions are clamped to the task's `bounds` before the robot
+    /// (which enforces its own limits as well) executes them.
+    pub fn new(cameras: [C; 2], wrench: W, robot: R, feeder: F, bounds: ActionBounds) -> Self {
         Self {
             cameras,
             wrench,
@@ -121,6 +124,7 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
             feeder,
             window: CropWindow::default(),
             references: None,
+            bounds,
         }
     }
 
@@ -164,9 +168,11 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         Ok(())
     }
 
-    /// Clamps `action` to the robot's bounds, executes it and returns what was executed.
+    /// Clamps `action` to the task's bounds, executes it and returns what was executed.
     pub fn execute(&mut self, action: GripperAction) -> Result<GripperAction> {
-        Ok(self.robot.act(action)?)
+        let bounded = self.bounds.clamp(action);
+        self.robot.execute(bounded)?;
+        Ok(bounded.get())
     }
 
     /// Reads both cameras, the wrist sensor and the robot into a state.
@@ -178,8 +184,15 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         };
         let mut full = Vec::with_capacity(2);
         let mut stamp_ns = 0u64;
-        for (cam, reference) in self.cameras.iter_mut().zip(refs) {
+        let mut camera_stamps_ns = [0u64; 2];
+        for ((cam, reference), cam_stamp) in self
+            .cameras
+            .iter_mut()
+            .zip(refs)
+            .zip(camera_stamps_ns.iter_mut())
+        {
             let frame = cam.capture()?;
+            *cam_stamp = frame.stamp_host_ns;
             stamp_ns = stamp_ns.max(frame.stamp_host_ns);
             full.push(deformation(reference, &crop(&frame, &self.window)?)?);
         }
@@ -196,10 +209,13 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         Ok(Observed {
             state: MembraneState {
                 deformation: [left, right],
+                pooled: pooled.clone(),
                 wrench: sample.wrench,
                 x_world_grasp: self.robot.grasp_pose()?,
                 grasp_width_m: self.robot.gripper_width_m()?,
                 stamp_ns,
+                camera_stamps_ns,
+                wrench_stamp_ns: sample.stamp_host_ns,
             },
             pooled,
         })

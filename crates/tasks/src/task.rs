@@ -6,10 +6,10 @@ use crate::config::{CostWeights, StartConfig};
 use crate::cost::{Goal, TaskCost, TaskState};
 use crate::error::{Error, Result};
 use crate::rig::{Feeder, Observed, SensorRig};
-use membrane_observation::{Estimate, ObservationInput, ObservationModel, Plane};
-use membrane_scene::{GripperModel, Surface, ToolModel};
 use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
+use membrane_observation::{Estimate, ObservationInput, ObservationModel, Plane};
+use membrane_scene::{GripperModel, Surface, ToolModel};
 
 /// Why an episode ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

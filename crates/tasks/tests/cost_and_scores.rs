@@ -1,8 +1,8 @@
 //! The cost on known poses, both scores on crafted masks and angles, config errors.
 
-use membrane_scene::Catalogue;
 use membrane_core::Wrench;
 use membrane_core::math::{Point3, Pose3, Vector3, planar_pose};
+use membrane_scene::Catalogue;
 use membrane_tasks::config::{CostWeights, DrawingConfig, PivotingConfig, tasks_config_dir};
 use membrane_tasks::cost::{Goal, PoseFrame, TaskCost, TaskState, object_pose_loss_points};
 use membrane_tasks::drawing::DrawingTask;

@@ -1,9 +1,9 @@
 //! The robot action model against the simulator with a stiff impedance.
 
-use membrane_scene::{Catalogue, GripperModel};
 use membrane_core::math::{Pose3, Vector3};
-use membrane_core::{ActionBounds, GripperAction, Robot};
-use membrane_sim::{InHandPose, SimBackend, SimConfig, World};
+use membrane_core::{GripperAction, InHandPose, Robot, RobotLimits};
+use membrane_scene::{Catalogue, GripperModel};
+use membrane_sim::{Oracle, SimConfig, World};
 use membrane_tasks::robot_model::next_grasp_pose;
 
 fn close(a: &Pose3, b: &Pose3) -> (f64, f64) {
@@ -13,11 +13,11 @@ fn close(a: &Pose3, b: &Pose3) -> (f64, f64) {
 
 #[test]
 fn action_model_matches_a_stiff_simulated_robot() {
-    let mut config = SimConfig::soft_bubble();
+    let mut config = SimConfig::soft_bubble().unwrap();
     config.robot.stiffness_y_n_per_m = 4.0e7;
     config.robot.stiffness_z_n_per_m = 2.0e7;
     config.robot.stiffness_phi_nm_per_rad = 2.0e6;
-    let mut world = World::new(config, GripperModel::soft_bubble(), 3).unwrap();
+    let mut world = World::new(config, GripperModel::load_default().unwrap(), 3).unwrap();
     let tool = Catalogue::load_default()
         .unwrap()
         .tool("hex_marker")
@@ -27,12 +27,8 @@ fn action_model_matches_a_stiff_simulated_robot() {
     world
         .grasp(tool, start, 0.03, InHandPose::default())
         .unwrap();
-    let backend = SimBackend::new(world);
-    let bounds = ActionBounds {
-        low: GripperAction::new(0.01, -0.04, -0.04, -0.6),
-        high: GripperAction::new(0.04, 0.04, 0.04, 0.6),
-    };
-    let mut robot = backend.robot(bounds);
+    let oracle = Oracle::new(world);
+    let mut robot = oracle.backend().robot(RobotLimits::reach(1.0).unwrap());
     let actions = [
         GripperAction::new(0.03, 0.01, 0.0, 0.0),
         GripperAction::new(0.03, 0.0, -0.015, 0.1),
@@ -41,15 +37,22 @@ fn action_model_matches_a_stiff_simulated_robot() {
     ];
     for a in actions {
         let before = robot.grasp_pose().unwrap();
-        robot.act(a).unwrap();
+        robot
+            .execute(membrane_core::ActionBounds::new(a, a).unwrap().clamp(a))
+            .unwrap();
         let after = robot.grasp_pose().unwrap();
         let predicted = next_grasp_pose(&before, &a);
         let (dt, dr) = close(&predicted, &after);
         assert!(dt < 2e-6 && dr < 2e-5, "action {a:?}: {dt} m, {dr} rad off");
-        assert!(!backend.world().unwrap().dropped());
+        assert!(!oracle.world().unwrap().dropped());
     }
     // The default (soft) impedance lags under the tool's weight: the model is an idealisation.
-    let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 3).unwrap();
+    let mut world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        3,
+    )
+    .unwrap();
     world.teleport(start);
     let before = world.x_world_grasp();
     let a = GripperAction::new(0.02, 0.01, -0.01, 0.2);

@@ -14,11 +14,12 @@
 //! them with `json`). Log times are synthetic and deterministic, so equal work gives equal
 //! files: [`log_time_ns`]`(index, slot)`. The layout is documented in `docs/formats.md`.
 
-use super::base64;
 use super::read::{McapReader, RecordedMessage};
 use super::schema::{JsonSchema, Time};
 use super::write::{Recorder, RecorderOptions};
 use crate::error::{Error, Result};
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -246,12 +247,12 @@ pub struct BlockEndMsg {
 /// Encodes `f32` values as base64 of their little-endian bytes.
 pub fn encode_f32(values: &[f32]) -> String {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-    base64::encode(&bytes)
+    BASE64.encode(&bytes)
 }
 
 /// Decodes base64 little-endian `f32` values into `out` (appending); `false` when malformed.
 pub fn decode_f32_into(text: &str, out: &mut Vec<f32>) -> bool {
-    let Some(bytes) = base64::decode(text) else {
+    let Ok(bytes) = BASE64.decode(text) else {
         return false;
     };
     if bytes.len() % 4 != 0 {
