@@ -158,8 +158,10 @@ fn drawing_scores_on_crafted_masks() {
     let ink = 0.003;
     let goal = task.desired_mask(&line, ink, 0.001).unwrap();
     assert_eq!((goal.width_px, goal.height_px), (860, 560));
-    // 0.6 m x 3 mm, round ends: about 1800 px.
-    assert!((1700..1950).contains(&goal.count()), "{}", goal.count());
+    // 0.6 m x 3 mm, round ends: 1800 mm^2, but the line runs along a pixel boundary of the
+    // 1 px/mm grid, so the rows whose centres lie within half the ink width are 2 (the centres
+    // at +-1.5 mm fall exactly on the edge): 1200 px plus the ends, never more than 4 rows.
+    assert!((1190..1300).contains(&goal.count()), "{}", goal.count());
     let empty = BoardMask::empty([0.86, 0.56], 0.001).unwrap();
     let s = drawing_score(&empty, &goal).unwrap();
     assert_eq!((s.coverage, s.precision), (0.0, 0.0));
@@ -177,12 +179,17 @@ fn drawing_scores_on_crafted_masks() {
     let s = drawing_score(&half, &goal).unwrap();
     assert!((s.coverage - 0.5).abs() < 0.01, "{s:?}");
     assert_eq!(s.precision, 1.0);
-    // The whole line plus as much ink elsewhere: coverage 1, precision about 0.5.
+    // The whole line plus a parallel stroke elsewhere: coverage 1, precision the line's share
+    // of all ink (the stroke's own pixel count depends on how it meets the pixel grid).
     let mut extra = goal.clone();
     extra.stroke([line.start_board_m[0], 0.1], [line.end()[0], 0.1], ink);
+    let mut elsewhere = empty.clone();
+    elsewhere.stroke([line.start_board_m[0], 0.1], [line.end()[0], 0.1], ink);
     let s = drawing_score(&extra, &goal).unwrap();
     assert_eq!(s.coverage, 1.0);
-    assert!((s.precision - 0.5).abs() < 0.01, "{s:?}");
+    let share = goal.count() as f64 / (goal.count() + elsewhere.count()) as f64;
+    assert!((s.precision - share).abs() < 1e-12, "{s:?}");
+    assert!(s.precision < 0.6, "{s:?}");
     println!(
         "drawing scores: empty 0/0, perfect 1/1, offset 0/0, half {:.3}/1, extra 1/{:.3}",
         drawing_score(&half, &goal).unwrap().coverage,
