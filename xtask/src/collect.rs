@@ -723,15 +723,17 @@ pub fn run(args: CollectArgs) -> Result<()> {
                     let Some(plan) = todo.get(j) else { break };
                     let tool = &tools[plan.tool];
                     let result = (|| -> Result<BlockData> {
-                        if !observers.contains_key(&plan.tool) {
-                            let m = ObservationModel::with_nominal_rest(
-                                tool,
-                                gripper.clone(),
-                                settings.config_for(&tool.name),
-                            )?;
-                            observers.insert(plan.tool, m);
-                        }
-                        let observer = &observers[&plan.tool];
+                        let observer = match observers.entry(plan.tool) {
+                            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                            std::collections::hash_map::Entry::Vacant(e) => {
+                                e.insert(ObservationModel::with_nominal_rest(
+                                    tool,
+                                    gripper.clone(),
+                                    settings.config_for(&tool.name),
+                                )?)
+                            }
+                        };
+                        let observer = &*observer;
                         let skip = if j == 0 { skip_first } else { 0 };
                         let mut last = 0usize;
                         let mut progress = |n: usize| {
@@ -994,7 +996,7 @@ mod tests {
             .unwrap()
             .replace("name=\"hex_marker\"", "name=\"my_marker\"");
         let mine = dir.path().join("my_marker.urdf");
-        std::fs::write(&mine, text.replace("package://", "package://")).unwrap();
+        std::fs::write(&mine, text).unwrap();
         let tools = resolve_tools(mine.to_str().unwrap(), TaskName::Drawing).unwrap();
         assert_eq!(tools[0].name, "my_marker");
         assert!(parse_shard("3/3").is_err() && parse_shard("a/2").is_err());

@@ -217,7 +217,7 @@ impl TaskCost {
     ) -> Result<()> {
         let n = out.len();
         let t_len = goals.len();
-        if t_len == 0 || n % t_len != 0 {
+        if t_len == 0 || !n.is_multiple_of(t_len) {
             return Err(Error::SizeMismatch {
                 what: "cost batch (a multiple of the goal count)",
                 expected: t_len.max(1) * (n / t_len.max(1)).max(1),

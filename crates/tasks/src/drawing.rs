@@ -247,12 +247,10 @@ impl DrawingTask {
         let rel = x_world_grasp.inverse() * x_target_grasp;
         let p = planar_from_pose(&rel);
         let (dy, dz, dphi) = (p.y_m, p.z_m, p.theta_rad);
-        let a = self
-            .config
+        self.config
             .action_bounds
             .clamp(GripperAction::new(width_m, dy, dz, dphi))
-            .get();
-        a
+            .get()
     }
 
     /// A uniformly random action inside the bounds.

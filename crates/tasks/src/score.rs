@@ -25,9 +25,10 @@ pub struct BoardMask {
 impl BoardMask {
     /// An empty mask of a board of `extent_m` (x, y) at `resolution_m`.
     pub fn empty(extent_m: [f64; 2], resolution_m: f64) -> Result<Self> {
-        if !(resolution_m.is_finite() && resolution_m > 0.0)
-            || !extent_m.iter().all(|e| e.is_finite() && *e > 0.0)
-        {
+        let valid = resolution_m.is_finite()
+            && resolution_m > 0.0
+            && extent_m.iter().all(|e| e.is_finite() && *e > 0.0);
+        if !valid {
             return Err(Error::InvalidParameter {
                 field: "board mask".into(),
                 reason: format!(

@@ -461,6 +461,9 @@ impl DatasetReader<BufReader<File>> {
     }
 }
 
+/// One decoded state: wrench, grasp pose (position + axis-angle), width, pose estimate.
+type StateArrays = ([f32; 6], [f32; 6], f32, [f32; 3]);
+
 impl<R: Read> DatasetReader<R> {
     /// A reader over any MCAP reader.
     pub fn new(inner: McapReader<R>) -> Self {
@@ -483,12 +486,7 @@ impl<R: Read> DatasetReader<R> {
         *c - 1
     }
 
-    fn state(
-        topic: &str,
-        index: u64,
-        s: &StateMsg,
-        pooled: &mut Vec<f32>,
-    ) -> Result<([f32; 6], [f32; 6], f32, [f32; 3])> {
+    fn state(topic: &str, index: u64, s: &StateMsg, pooled: &mut Vec<f32>) -> Result<StateArrays> {
         if s.pooled_width as usize != POOLED_WIDTH || s.pooled_height as usize != POOLED_HEIGHT {
             return Err(decode_err(
                 topic,
