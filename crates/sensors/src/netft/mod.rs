@@ -2,10 +2,10 @@
 //!
 //! - [`codec`]: byte-exact requests, 36-byte records and the TCP calibration read.
 //! - [`SequenceTracker`]: lost, late and duplicate records from wrapping sequence numbers.
-//! - [`NetFt`]: the driver, a [`crate::WrenchSensor`]; counts per force and torque from the
+//! - [`NetFt`]: the driver, a [`membrane_core::WrenchSensor`]; counts per force and torque from the
 //!   config (default 1,000,000 per N and per N m) or read from the box over TCP port 49151.
 //! - [`NetFtEmulator`]: a UDP server speaking the same bytes, streaming a constant or any
-//!   [`crate::WrenchSensor`], with injectable loss, reordering, short datagrams and bad status.
+//!   [`membrane_core::WrenchSensor`], with injectable loss, reordering, short datagrams and bad status.
 //!
 //! ```
 //! use membrane_sensors::netft::{EmulatorConfig, NetFt, NetFtConfig, NetFtEmulator, WrenchSource};

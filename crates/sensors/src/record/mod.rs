@@ -6,8 +6,8 @@
 //! - [`McapReader`] streams the messages of any MCAP file, validating every record before it
 //!   allocates or decompresses anything: corrupt input is an [`crate::Error::Recording`] naming the
 //!   file and byte offset, never an abort; a truncated file yields every complete message first.
-//! - [`decode`] turns messages into [`crate::DepthFrame`], [`crate::CameraInfo`],
-//!   [`crate::WrenchSample`] and poses, from our channels and from rosbag2 CDR channels
+//! - [`decode`] turns messages into [`membrane_core::DepthFrame`], [`membrane_core::CameraInfo`],
+//!   [`membrane_core::WrenchSample`] and poses, from our channels and from rosbag2 CDR channels
 //!   ([`ros2`], [`cdr`]).
 //! - [`ReplayCamera`] and [`ReplayWrench`] play a recording back through the hardware traits.
 //! - [`inspect()`] summarises a file (the library half of `membrane inspect`).
