@@ -35,6 +35,7 @@
 
 pub mod action;
 pub mod camera;
+pub mod clock;
 pub mod episode;
 pub mod error;
 pub mod frame;

@@ -1,6 +1,7 @@
 //! The Net F/T driver against a scripted fake box: exact request bytes, and what it does with
 //! short datagrams, stale sequences, bad status, wrapping, timeouts and biasing.
 
+use membrane_core::clock::{Clock, ManualClock};
 use membrane_core::{Error, WrenchSensor};
 use membrane_sensors::netft::{
     BiasMode, CalibrationInfo, CalibrationSource, Command, NetFt, NetFtConfig, RdtRecord,
@@ -8,7 +9,7 @@ use membrane_sensors::netft::{
 };
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, UdpSocket};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -226,6 +227,33 @@ fn sequence_wraps_and_stamps_follow_the_box_clock() {
     .unwrap();
     assert_eq!(ft.read().unwrap().stamp_sensor_ns, 1_000_000);
     assert_eq!(ft.read().unwrap().stamp_sensor_ns, 2_000_000);
+    drop(ft);
+    script.join().unwrap();
+}
+
+#[test]
+fn host_stamps_come_from_the_injected_clock() {
+    let (go_tx, go_rx) = mpsc::channel::<()>();
+    let (addr, _requests, script) = fake_box(move |b| {
+        let (_, driver) = b.request();
+        b.send(&record(1, 0, COUNTS), driver);
+        go_rx.recv().unwrap();
+        b.send(&record(2, 0, COUNTS), driver);
+        b.request();
+    });
+    let clock = ManualClock::new(1_000);
+    let mut ft = NetFt::connect_with_clock(config(addr), Arc::new(clock.clone())).unwrap();
+    // The first record arrived while starting, at 1 us; the second arrives after the clock
+    // moved on by 2 ms.
+    clock.advance_ns(2_000_000);
+    go_tx.send(()).unwrap();
+    assert_eq!(ft.read().unwrap().stamp_host_ns, 1_000);
+    assert_eq!(ft.read().unwrap().stamp_host_ns, 2_001_000);
+    assert_eq!(
+        clock.now_ns(),
+        2_001_000,
+        "the driver never moves the clock"
+    );
     drop(ft);
     script.join().unwrap();
 }

@@ -7,13 +7,15 @@ use super::codec::{
 use super::sequence::{SequenceCounts, SequenceTracker};
 use super::{RDT_PORT, TCP_PORT};
 use crate::error::{Error, Result};
+use membrane_core::clock::{Clock, MonotonicClock};
 use membrane_core::wrench::{Wrench, WrenchSample};
 use membrane_core::wrench_sensor::WrenchSensor;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, TcpStream, UdpSocket};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// How the box streams.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -241,8 +243,10 @@ enum Recv {
 /// read fails until [`NetFt::clear_status`]. Nothing of those is ever returned as a wrench.
 /// Dropping the driver sends the stop command.
 ///
-/// Wrenches are in N and N m in [`NetFtConfig::frame_id`]; stamps: host reception time
-/// (Unix epoch, ns) and, with [`NetFtConfig::ft_sample_rate_hz`], the box's sample clock.
+/// Wrenches are in N and N m in [`NetFtConfig::frame_id`]; stamps: host reception time from the
+/// driver's [`Clock`] (a [`MonotonicClock`] unless [`NetFt::connect_with_clock`] gave another:
+/// monotonic, counted from the Unix time the driver was made) and, with
+/// [`NetFtConfig::ft_sample_rate_hz`], the box's sample clock.
 #[derive(Debug)]
 pub struct NetFt {
     config: NetFtConfig,
@@ -258,6 +262,7 @@ pub struct NetFt {
     last: Option<RdtRecord>,
     ft_extended: Option<(u32, u64)>,
     streaming: bool,
+    clock: Arc<dyn Clock>,
 }
 
 impl NetFt {
@@ -266,6 +271,13 @@ impl NetFt {
     /// Errors: an invalid config, a socket error, an unreadable calibration, or no record after
     /// all start attempts ([`Error::Timeout`]).
     pub fn connect(config: NetFtConfig) -> Result<Self> {
+        Self::connect_with_clock(config, Arc::new(MonotonicClock::new()))
+    }
+
+    /// [`NetFt::connect`] with the clock that stamps received records (`stamp_host_ns`): a
+    /// [`membrane_core::clock::ManualClock`] makes the stamps of a test or a replay
+    /// deterministic.
+    pub fn connect_with_clock(config: NetFtConfig, clock: Arc<dyn Clock>) -> Result<Self> {
         config.check()?;
         let device = format!("net f/t {}", config.address);
         let bind = config.bind.unwrap_or_else(|| {
@@ -312,6 +324,7 @@ impl NetFt {
             last: None,
             ft_extended: None,
             streaming: false,
+            clock,
         };
         driver.start()?;
         Ok(driver)
@@ -514,7 +527,10 @@ impl NetFt {
             let got = self.socket.recv(&mut buf);
             let result = match got {
                 Ok(n) => {
-                    self.ingest(&buf[..n], host_now_ns());
+                    {
+                        let host_ns = self.clock.now_ns();
+                        self.ingest(&buf[..n], host_ns);
+                    }
                     Ok(None)
                 }
                 Err(e)
@@ -578,7 +594,10 @@ impl NetFt {
         let mut result = Ok(());
         loop {
             match self.socket.recv(&mut buf) {
-                Ok(n) if count => self.ingest(&buf[..n], host_now_ns()),
+                Ok(n) if count => {
+                    let host_ns = self.clock.now_ns();
+                    self.ingest(&buf[..n], host_ns);
+                }
                 Ok(_) => {}
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 Err(e)
@@ -724,13 +743,6 @@ pub fn tcp_calibration() -> CalibrationSource {
         port: TCP_PORT,
         timeout_ms: 1000,
     }
-}
-
-fn host_now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos().try_into().unwrap_or(u64::MAX))
-        .unwrap_or(0)
 }
 
 #[cfg(test)]
