@@ -31,6 +31,14 @@ pub enum Error {
     /// A scene description (tool, surface, gripper URDF) could not be loaded or built.
     #[error(transparent)]
     Scene(#[from] membrane_scene::Error),
+    /// An output file could not be written.
+    #[error("{path}: {reason}")]
+    Write {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
     /// The shared world's lock was poisoned by a panic in another handle.
     #[error("the simulated world's lock is poisoned")]
     Poisoned,

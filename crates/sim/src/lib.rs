@@ -35,6 +35,7 @@ pub mod config;
 pub mod error;
 pub mod experiments;
 pub mod geometry;
+mod ink_png;
 pub mod mechanics;
 pub mod membrane;
 pub mod render;

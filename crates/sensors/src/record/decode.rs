@@ -115,6 +115,25 @@ fn json<'a, T: serde::Deserialize<'a>>(msg: &'a RecordedMessage, index: u64) -> 
     })
 }
 
+/// Reads a measured gripper width (`membrane.GripperState` JSON), in metres; a non-finite or
+/// negative width is an error naming the message.
+pub fn gripper_state(msg: &RecordedMessage, index: u64) -> Result<f64> {
+    if msg.channel.message_encoding != "json"
+        || msg.channel.schema_name() != schema::GRIPPER_STATE.name
+    {
+        return Err(wrong_kind(msg, index, "gripper state"));
+    }
+    let m: schema::GripperStateMsg = json(msg, index)?;
+    if !m.width_m.is_finite() || m.width_m < 0.0 {
+        return Err(decode_err(
+            msg,
+            index,
+            format!("width_m {} is not a finite non-negative width", m.width_m),
+        ));
+    }
+    Ok(m.width_m)
+}
+
 /// Converts image pixels to metres, `NaN` where invalid (0, negative or non-finite).
 ///
 /// `32FC1` is metres, `16UC1` (also `mono16`) millimetres; `step` must hold a row and `data`
@@ -362,7 +381,14 @@ pub fn transform(msg: &RecordedMessage, index: u64) -> Result<StampedTransform> 
             format!("rotation is not a unit quaternion (norm {norm})"),
         ));
     }
-    let rotation = UnitQuat::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z));
+    let quaternion = nalgebra::Quaternion::new(q.w, q.x, q.y, q.z);
+    // A quaternion written from a unit one is unit to rounding: keep it bit for bit (renormalising
+    // would change the last bits of a recorded pose); renormalise anything further off.
+    let rotation = if (norm - 1.0).abs() <= 4.0 * f64::EPSILON {
+        UnitQuat::new_unchecked(quaternion)
+    } else {
+        UnitQuat::from_quaternion(quaternion)
+    };
     Ok(StampedTransform {
         stamp_ns: m
             .timestamp

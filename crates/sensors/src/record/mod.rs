@@ -49,6 +49,6 @@ pub mod write;
 pub use decode::ChannelKind;
 pub use inspect::{Inspection, inspect};
 pub use read::{Channel, McapReader, ReadLimits, RecordedMessage, Schema};
-pub use replay::{ReplayCamera, ReplayWrench};
+pub use replay::{ReplayCamera, ReplayRobot, ReplayWrench};
 pub use schema::JsonSchema;
 pub use write::{Recorder, RecorderOptions};

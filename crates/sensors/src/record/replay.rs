@@ -1,4 +1,5 @@
-//! Replay backends: a recording played back as a [`DepthCamera`] or a [`WrenchSensor`].
+//! Replay backends: a recording played back as a [`DepthCamera`], a [`WrenchSensor`] or a
+//! [`Robot`].
 //!
 //! Both read our channels and ROS 2 ones (see [`super::decode`]), stream the file (nothing is
 //! loaded beyond the current chunk), return frames as fast as they are asked for, and end with
@@ -8,9 +9,13 @@
 
 use super::decode::{self, ChannelKind};
 use super::read::McapReader;
+use super::topics;
 use crate::error::{Error, Result};
+use membrane_core::action::BoundedAction;
 use membrane_core::camera::DepthCamera;
 use membrane_core::frame::{CameraInfo, DepthFrame};
+use membrane_core::math::Pose3;
+use membrane_core::robot::{Robot, RobotLimits};
 use membrane_core::wrench::{Wrench, WrenchSample};
 use membrane_core::wrench_sensor::WrenchSensor;
 use std::fs::File;
@@ -260,6 +265,133 @@ impl WrenchSensor for ReplayWrench {
             }
         };
         self.bias = raw;
+        Ok(())
+    }
+}
+
+/// A recorded robot played back: the measured grasp pose and gripper width follow the log, one
+/// recorded sample per motion command.
+///
+/// A robot sample is a `world -> grasp` transform on [`topics::TF`] and a width on
+/// [`topics::GRIPPER_STATE`]; a recording holds one at the start and one after every motion
+/// command ([`Robot::execute`], [`Robot::move_to`], [`Robot::set_width`]), as a robot that
+/// records what it measured after each settled command would write them. The replay does not
+/// move in answer to commands: each motion command advances it to the next recorded sample,
+/// whatever was asked, and [`ReplayRobot::commands`] counts them; [`Robot::hold`] does not
+/// advance. Queries ([`Robot::grasp_pose`], [`Robot::gripper_width_m`]) return the current
+/// sample as often as they are asked. A command past the last sample is
+/// [`Error::EndOfStream`]; a recording without a width channel fails only
+/// [`Robot::gripper_width_m`], naming the topic.
+pub struct ReplayRobot {
+    poses: TopicStream,
+    widths: Option<TopicStream>,
+    limits: RobotLimits,
+    x_world_grasp: Pose3,
+    width_m: Option<f64>,
+    commands: u64,
+    source_name: String,
+}
+
+impl ReplayRobot {
+    /// Opens the robot of a recording (`world -> grasp` on [`topics::TF`], widths on
+    /// [`topics::GRIPPER_STATE`]) with the limits it reports; the first sample is current.
+    ///
+    /// Errors: no `world -> grasp` transform in the file, or a malformed first sample.
+    pub fn open(path: impl AsRef<Path>, limits: RobotLimits) -> Result<Self> {
+        let path = path.as_ref();
+        let mut robot = Self {
+            poses: TopicStream::open(path, topics::TF)?,
+            widths: Some(TopicStream::open(path, topics::GRIPPER_STATE)?),
+            limits,
+            x_world_grasp: Pose3::identity(),
+            width_m: None,
+            commands: 0,
+            source_name: format!("{} robot", path.display()),
+        };
+        robot.advance().map_err(|e| match e {
+            Error::EndOfStream { .. } => Error::InvalidParameter {
+                field: format!("{} world -> grasp", topics::TF),
+                reason: format!("no robot pose in {}", path.display()),
+            },
+            e => e,
+        })?;
+        Ok(robot)
+    }
+
+    /// Motion commands received so far.
+    pub fn commands(&self) -> u64 {
+        self.commands
+    }
+
+    /// Moves to the next recorded sample.
+    fn advance(&mut self) -> Result<()> {
+        loop {
+            let (msg, index) = self.poses.next().map_err(|e| match e {
+                Error::EndOfStream { .. } => Error::EndOfStream {
+                    source_name: self.source_name.clone(),
+                },
+                e => e,
+            })?;
+            if decode::ChannelKind::of(&msg.channel) != decode::ChannelKind::Transform {
+                continue;
+            }
+            let t = decode::transform(&msg, index)?;
+            if t.parent_frame_id == "world" && t.child_frame_id == "grasp" {
+                self.x_world_grasp = t.pose;
+                break;
+            }
+        }
+        if let Some(widths) = &mut self.widths {
+            match widths.next() {
+                Ok((msg, index)) => self.width_m = Some(decode::gripper_state(&msg, index)?),
+                // No width at all in the file: the robot has poses only.
+                Err(Error::EndOfStream { .. }) if self.width_m.is_none() => self.widths = None,
+                Err(Error::EndOfStream { .. }) => {
+                    return Err(Error::EndOfStream {
+                        source_name: self.source_name.clone(),
+                    });
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+
+    fn command(&mut self) -> Result<()> {
+        self.commands += 1;
+        self.advance()
+    }
+}
+
+impl Robot for ReplayRobot {
+    fn grasp_pose(&mut self) -> Result<Pose3> {
+        Ok(self.x_world_grasp)
+    }
+
+    fn gripper_width_m(&mut self) -> Result<f64> {
+        self.width_m.ok_or_else(|| Error::InvalidParameter {
+            field: topics::GRIPPER_STATE.to_owned(),
+            reason: format!("{} has no gripper widths", self.source_name),
+        })
+    }
+
+    fn limits(&self) -> RobotLimits {
+        self.limits
+    }
+
+    fn execute(&mut self, _action: BoundedAction) -> Result<()> {
+        self.command()
+    }
+
+    fn move_to(&mut self, _x_world_grasp: Pose3) -> Result<()> {
+        self.command()
+    }
+
+    fn set_width(&mut self, _width_m: f64) -> Result<()> {
+        self.command()
+    }
+
+    fn hold(&mut self) -> Result<()> {
         Ok(())
     }
 }

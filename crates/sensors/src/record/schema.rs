@@ -113,14 +113,25 @@ pub const GRIPPER_ACTION: JsonSchema = JsonSchema {
     ),
 };
 
+/// `membrane.GripperState`: the measured opening of the parallel gripper.
+pub const GRIPPER_STATE: JsonSchema = JsonSchema {
+    name: "membrane.GripperState",
+    text: concat!(
+        r#"{"title": "membrane.GripperState", "description": "Measured gripper opening between the finger plates, metres", "type": "object", "properties": {"timestamp": "#,
+        time_schema!(),
+        r#", "width_m": {"type": "number"}}, "required": ["timestamp", "width_m"]}"#
+    ),
+};
+
 /// Every schema this module defines.
-pub const ALL: [JsonSchema; 6] = [
+pub const ALL: [JsonSchema; 7] = [
     RAW_IMAGE,
     CAMERA_CALIBRATION,
     FRAME_TRANSFORM,
     POINT_CLOUD,
     WRENCH_SAMPLE,
     GRIPPER_ACTION,
+    GRIPPER_STATE,
 ];
 
 /// A Foxglove `time`: seconds and nanoseconds.
@@ -294,7 +305,16 @@ pub struct WrenchSampleMsg {
     pub torque_nm: Xyz,
 }
 
-/// A `membrane.GripperAction` message.
+/// The JSON of a `membrane.GripperState` message.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GripperStateMsg {
+    /// When the width was measured.
+    pub timestamp: Time,
+    /// Measured width, m.
+    pub width_m: f64,
+}
+
+/// The JSON of a `membrane.GripperAction` message.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GripperActionMsg {
     /// When the action was commanded.

@@ -25,6 +25,8 @@ pub const WRIST_WRENCH: &str = "/wrist_ft/wrench";
 /// Poses (`foxglove.FrameTransform`): `world -> grasp` (the robot's grasp pose `r_t`) and the
 /// fixed `grasp -> bubble_*_optical` camera extrinsics.
 pub const TF: &str = "/tf";
+/// The measured gripper opening (`membrane.GripperState`).
+pub const GRIPPER_STATE: &str = "/gripper/state";
 /// Actions sent to the robot (`membrane.GripperAction`).
 pub const ACTION: &str = "/action";
 /// Imprint points in the grasp frame (`foxglove.PointCloud`).

@@ -427,6 +427,22 @@ impl<W: Write + Seek> Recorder<W> {
         self.write_json(topic, &schema::GRIPPER_ACTION, 0, stamp_ns, stamp_ns, &msg)
     }
 
+    /// Records the measured gripper width as `membrane.GripperState`; a non-finite width is
+    /// refused.
+    pub fn gripper_state(&mut self, topic: &str, stamp_ns: u64, width_m: f64) -> Result<()> {
+        if !width_m.is_finite() {
+            return Err(Error::InvalidParameter {
+                field: format!("gripper width on {topic}"),
+                reason: format!("{width_m} is not finite"),
+            });
+        }
+        let msg = schema::GripperStateMsg {
+            timestamp: Time::from_ns(stamp_ns),
+            width_m,
+        };
+        self.write_json(topic, &schema::GRIPPER_STATE, 0, stamp_ns, stamp_ns, &msg)
+    }
+
     /// Records any JSON value with a schema of the caller's (labels, episode metadata).
     pub fn json(
         &mut self,
