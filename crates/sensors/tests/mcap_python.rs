@@ -85,6 +85,7 @@ fn python_mcap_reads_every_channel() {
         rec.point_cloud("/points", i, "cam", &pts).unwrap();
         rec.action("/action", i, &GripperAction::new(0.02, 0.0, 0.0, 0.0))
             .unwrap();
+        rec.gripper_state("/gripper/state", i, 0.02).unwrap();
         rec.json("/label", &LABEL, i, &serde_json::json!({"i": i}))
             .unwrap();
     }
@@ -107,6 +108,7 @@ fn python_mcap_reads_every_channel() {
 /cam/camera_info foxglove.CameraCalibration 1
 /cam/depth foxglove.RawImage 4
 /ft/wrench membrane.WrenchSample 4
+/gripper/state membrane.GripperState 4
 /label membrane.test.Label 4
 /points foxglove.PointCloud 4
 /tf foxglove.FrameTransform 4
