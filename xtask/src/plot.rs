@@ -20,8 +20,6 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-
 /// The font family every text uses (the DejaVu Sans shipped under `assets/fonts/`).
 pub const FAMILY: &str = "sans-serif";
 /// Size of one panel's plotting area with its axes, pixels.
@@ -96,16 +94,19 @@ pub struct Figure {
 }
 
 fn register_font() -> Result<()> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED
-        .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
-    if ok {
-        Ok(())
-    } else {
-        Err(anyhow!(
-            "the shipped font assets/fonts/DejaVuSans.ttf does not parse"
-        ))
-    }
+    // plotters keeps a registered font for the life of the process, so the bytes are read once
+    // from the assets directory (`MEMBRANE_ASSETS` reaches it) and kept.
+    static REGISTERED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    let registered = REGISTERED.get_or_init(|| {
+        let path = membrane_scene::assets_dir().join("fonts/DejaVuSans.ttf");
+        let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        plotters::style::register_font(FAMILY, FontStyle::Normal, bytes)
+            .map_err(|_| format!("{}: not a font plotters can parse", path.display()))
+    });
+    registered
+        .clone()
+        .map_err(|reason| anyhow!("the plot font: {reason}"))
 }
 
 /// Width and height of `text` at `size_px`, pixels.

@@ -99,22 +99,16 @@ fn run() -> anyhow::Result<()> {
         max_correspondence_m: args.max_correspondence,
         ..IcpConfig::default()
     };
+    // Fewer than 3 points within --max-correspondence is the library's NoCorrespondence error.
     let result = register(&source, &target, Pose3::identity(), &config).with_context(|| {
         format!(
-            "registering {} onto {}",
+            "registering {} onto {} (--max-correspondence {})",
             args.source.display(),
-            args.target.display()
+            args.target.display(),
+            args.max_correspondence
+                .map_or("none".to_owned(), |d| format!("{d} m")),
         )
     })?;
-    if result.inliers == 0 {
-        bail!(
-            "no inliers: none of the {} source points lies within --max-correspondence {} m of {} after {} iterations",
-            source.len(),
-            args.max_correspondence.unwrap_or(f64::INFINITY),
-            args.target.display(),
-            result.iterations
-        );
-    }
     // Time repeated registrations for at least 0.2 s (at least 5 runs).
     let start = Instant::now();
     let mut runs = 0u32;

@@ -87,6 +87,19 @@ pub enum Error {
         /// Iterations run.
         iterations: usize,
     },
+    /// Registration ended with fewer source points within the correspondence distance of the
+    /// target than a pose needs: the result would only be the initial guess.
+    #[error(
+        "registration found {inliers} of {points} points within {max_correspondence_m} m of the model, need at least 3"
+    )]
+    NoCorrespondence {
+        /// Points paired with the target.
+        inliers: usize,
+        /// Source points.
+        points: usize,
+        /// The correspondence distance, m.
+        max_correspondence_m: f64,
+    },
 }
 
 /// `Result` with this crate's [`Error`].

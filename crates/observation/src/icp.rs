@@ -288,6 +288,15 @@ pub fn register<S: ClosestPoint + ?Sized>(
     if !finite {
         return Err(Error::Diverged { iterations });
     }
+    if let Some(max_correspondence_m) = config.max_correspondence_m
+        && inliers < 3
+    {
+        return Err(Error::NoCorrespondence {
+            inliers,
+            points: source.len(),
+            max_correspondence_m,
+        });
+    }
     Ok(IcpResult {
         x_target_source: x,
         rmse_m,
@@ -301,6 +310,34 @@ pub fn register<S: ClosestPoint + ?Sized>(
 mod tests {
     use super::*;
     use crate::surface::PointCloudSurface;
+
+    #[test]
+    fn no_point_within_the_correspondence_distance_is_an_error() {
+        let model: Vec<Point3> = (0..10)
+            .map(|i| Point3::new(0.0, 0.001 * i as f64, 0.0))
+            .collect();
+        let far: Vec<Point3> = model
+            .iter()
+            .map(|p| p + Vector3::new(0.0, 0.0, 0.5))
+            .collect();
+        let target = PointCloudSurface::new(&model).unwrap();
+        let config = IcpConfig {
+            max_correspondence_m: Some(0.01),
+            ..IcpConfig::default()
+        };
+        let r = register(&far, &target, Pose3::identity(), &config);
+        assert!(
+            matches!(
+                r,
+                Err(Error::NoCorrespondence {
+                    inliers: 0,
+                    points: 10,
+                    ..
+                })
+            ),
+            "{r:?}"
+        );
+    }
 
     #[test]
     fn planar_solve_recovers_a_rotation() {

@@ -78,7 +78,7 @@ fn icp_registers_reports_and_refuses() {
         "icp",
         &["--source", a, "--target", b, "--max-correspondence", "1e-7"],
     );
-    assert_user_error(&out, &["no inliers", "--max-correspondence"]);
+    assert_user_error(&out, &["0 of 36 points within", "--max-correspondence"]);
     assert!(out.stdout.is_empty());
     let out = run(
         "icp",
