@@ -9,8 +9,9 @@
 
 use crate::error::{Error, Result};
 use membrane_core::ActionBounds;
+use membrane_core::StateAssembler;
 use membrane_core::math::Pose3;
-use membrane_core::processing::{CropWindow, Reference, avg_pool, crop, deformation};
+use membrane_core::processing::CropWindow;
 use membrane_core::{
     DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, Wrench, WrenchSensor,
 };
@@ -102,13 +103,13 @@ impl Observed {
 }
 
 /// The sensors, the robot and a feeder, assembled into states.
-pub struct SensorRig<C, W, R, F> {
-    cameras: [C; 2],
-    wrench: W,
+///
+/// States come from `membrane-core`'s [`StateAssembler`], the one piece that turns camera
+/// frames, the wrist sensor and the robot into `s_t` on every backend.
+pub struct SensorRig<C: DepthCamera, W: WrenchSensor, R, F> {
+    assembler: StateAssembler<C, W>,
     robot: R,
     feeder: F,
-    window: CropWindow,
-    references: Option<[Reference; 2]>,
     bounds: ActionBounds,
 }
 
@@ -118,12 +119,9 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
     /// (which enforces its own limits as well) executes them.
     pub fn new(cameras: [C; 2], wrench: W, robot: R, feeder: F, bounds: ActionBounds) -> Self {
         Self {
-            cameras,
-            wrench,
+            assembler: StateAssembler::new(cameras, wrench, CropWindow::default()),
             robot,
             feeder,
-            window: CropWindow::default(),
-            references: None,
             bounds,
         }
     }
@@ -138,34 +136,15 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         &mut self.robot
     }
 
-    /// Captures each bubble's undeformed reference from `frames` frames (the hand must be
-    /// empty).
+    /// Captures each bubble's undeformed reference from `frames` frames (at least one; the hand
+    /// must be empty).
     pub fn capture_references(&mut self, frames: usize) -> Result<()> {
-        let mut refs = Vec::with_capacity(2);
-        for cam in &mut self.cameras {
-            let mut cropped = Vec::with_capacity(frames);
-            for _ in 0..frames.max(1) {
-                cropped.push(crop(&cam.capture()?, &self.window)?);
-            }
-            refs.push(Reference::capture(&cropped)?);
-        }
-        let right = refs.pop();
-        let left = refs.pop();
-        match (left, right) {
-            (Some(l), Some(r)) => self.references = Some([l, r]),
-            _ => {
-                return Err(Error::Episode {
-                    reason: "reference capture returned no frames".into(),
-                });
-            }
-        }
-        Ok(())
+        Ok(self.assembler.capture_references(frames.max(1))?)
     }
 
     /// Zeroes the wrist sensor at the current load.
     pub fn bias_wrench(&mut self) -> Result<()> {
-        self.wrench.bias()?;
-        Ok(())
+        Ok(self.assembler.bias_wrench()?)
     }
 
     /// Clamps `action` to the task's bounds, executes it and returns what was executed.
@@ -177,47 +156,15 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
 
     /// Reads both cameras, the wrist sensor and the robot into a state.
     pub fn observe(&mut self) -> Result<Observed> {
-        let Some(refs) = &self.references else {
+        if self.assembler.references().is_none() {
             return Err(Error::Episode {
                 reason: "observe before the references were captured".into(),
             });
-        };
-        let mut full = Vec::with_capacity(2);
-        let mut stamp_ns = 0u64;
-        let mut camera_stamps_ns = [0u64; 2];
-        for ((cam, reference), cam_stamp) in self
-            .cameras
-            .iter_mut()
-            .zip(refs)
-            .zip(camera_stamps_ns.iter_mut())
-        {
-            let frame = cam.capture()?;
-            *cam_stamp = frame.stamp_host_ns;
-            stamp_ns = stamp_ns.max(frame.stamp_host_ns);
-            full.push(deformation(reference, &crop(&frame, &self.window)?)?);
         }
-        let pooled = [avg_pool(&full[0], POOL)?, avg_pool(&full[1], POOL)?];
-        let sample = self.wrench.read()?;
-        stamp_ns = stamp_ns.max(sample.stamp_host_ns);
-        let right = full.pop();
-        let left = full.pop();
-        let (Some(left), Some(right)) = (left, right) else {
-            return Err(Error::Episode {
-                reason: "camera read returned no map".into(),
-            });
-        };
+        let state = self.assembler.assemble(&mut self.robot)?;
         Ok(Observed {
-            state: MembraneState {
-                deformation: [left, right],
-                pooled: pooled.clone(),
-                wrench: sample.wrench,
-                x_world_grasp: self.robot.grasp_pose()?,
-                grasp_width_m: self.robot.gripper_width_m()?,
-                stamp_ns,
-                camera_stamps_ns,
-                wrench_stamp_ns: sample.stamp_host_ns,
-            },
-            pooled,
+            pooled: state.pooled.clone(),
+            state,
         })
     }
 
@@ -233,6 +180,6 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
 
     /// Reads one wrench sample.
     pub fn read_wrench(&mut self) -> Result<Wrench> {
-        Ok(self.wrench.read()?.wrench)
+        Ok(self.assembler.wrench_sensor().read()?.wrench)
     }
 }
