@@ -169,11 +169,50 @@ pub fn support_point(tool: &ToolModel, x_frame_tool: &Pose3, dir: &Vector3) -> P
         }
     }
     if need_points || tool.shapes.is_empty() {
+        // The furthest sampled point along `dir` is the furthest along `dir` seen in the tool
+        // frame: compare there (three multiply-adds a point) and move only the winner.
+        let dir_tool = x_frame_tool.inverse_transform_vector(dir);
+        let mut furthest: Option<(&Point3, f64)> = None;
         for p in &tool.points_tool {
+            let d = p.coords.dot(&dir_tool);
+            if furthest.is_none_or(|(_, best_d)| d > best_d) {
+                furthest = Some((p, d));
+            }
+        }
+        if let Some((p, _)) = furthest {
             consider(x_frame_tool * p);
         }
     }
     best
+}
+
+/// A copy of `tool` for fast support queries: its sampled points are replaced by the convex-hull
+/// vertices of the tool's triangle meshes (in the tool frame).
+///
+/// [`support_point`] falls back to the sampled points for shapes without a support map; for a
+/// triangle mesh the furthest point along any direction is one of its vertices, which are far
+/// fewer than the samples and exact where the samples only approximate the surface. Tools with
+/// other shapes that lack a support map keep their sampled points.
+pub fn support_tool(tool: &ToolModel) -> ToolModel {
+    let mut vertices = Vec::new();
+    for s in &tool.shapes {
+        if s.shape.as_support_map().is_some() {
+            continue;
+        }
+        let Some(mesh) = s.shape.as_trimesh() else {
+            return tool.clone();
+        };
+        vertices.extend(mesh.vertices().iter().map(|v| s.x_tool_shape * v));
+    }
+    let mut out = tool.clone();
+    if vertices.is_empty() {
+        return out;
+    }
+    out.points_tool = match parry3d_f64::transformation::try_convex_hull(&vertices) {
+        Ok((hull, _)) if hull.len() >= 4 => hull,
+        _ => vertices,
+    };
+    out
 }
 
 #[cfg(test)]
@@ -181,6 +220,59 @@ mod tests {
     use super::*;
     use membrane_scene::ToolBuilder;
     use parry3d_f64::shape::SharedShape;
+
+    #[test]
+    fn support_of_sampled_points_matches_a_search_in_the_frame() {
+        let tool = membrane_scene::Catalogue::load_default()
+            .unwrap()
+            .tools()
+            .iter()
+            .find(|t| t.shapes.iter().any(|s| s.shape.as_support_map().is_none()))
+            .expect("a catalogue tool with a mesh shape")
+            .clone();
+        let fast = support_tool(&tool);
+        assert!(
+            fast.points_tool.len() < tool.points_tool.len() / 2,
+            "{} hull vertices for {} samples",
+            fast.points_tool.len(),
+            tool.points_tool.len()
+        );
+        let pose = Pose3::from_parts(
+            Vector3::new(0.01, -0.02, 0.3).into(),
+            membrane_core::math::UnitQuat::from_euler_angles(0.3, -0.7, 1.1),
+        );
+        for dir in [
+            Vector3::x(),
+            -Vector3::z(),
+            Vector3::new(0.3, -0.5, 0.8).normalize(),
+        ] {
+            let got = support_point(&tool, &pose, &dir);
+            // The mesh vertices reach at least as far as the samples on the mesh, and not
+            // further than the sampling resolution.
+            let fast = support_point(&support_tool(&tool), &pose, &dir)
+                .coords
+                .dot(&dir);
+            let sampled = got.coords.dot(&dir);
+            assert!(
+                fast >= sampled - 1e-9 && fast <= sampled + 2e-3,
+                "{fast} vs {sampled}"
+            );
+            let brute = tool
+                .points_tool
+                .iter()
+                .map(|p| (pose * p).coords.dot(&dir))
+                .chain(tool.shapes.iter().filter_map(|s| {
+                    let iso = pose * s.x_tool_shape;
+                    s.shape.as_support_map().map(|sm| {
+                        (iso * sm.local_support_point(&iso.inverse_transform_vector(&dir)))
+                            .coords
+                            .dot(&dir)
+                    })
+                }))
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!((got.coords.dot(&dir) - brute).abs() < 1e-12);
+        }
+    }
 
     #[test]
     fn analytic_casts_match_parry() {

@@ -3,7 +3,7 @@
 
 use crate::config::SimConfig;
 use crate::error::{Error, Result};
-use crate::geometry::{ray_entry, support_point};
+use crate::geometry::{ray_entry, support_point, support_tool};
 use crate::mechanics::{
     EnvAnchor, Forces, GraspAnchor, PlaneInC, SOLVER_TOLERANCE_N, SubstepProblem, rot2,
 };
@@ -225,6 +225,9 @@ pub struct ActionReport {
 #[derive(Debug, Clone)]
 struct Held {
     tool: ToolModel,
+    /// The tool with only the convex-hull vertices of its sampled points: the same support
+    /// points ([`support_point`]) for a fraction of the work.
+    support_tool: ToolModel,
     q: InHandPose,
     anchor: GraspAnchor,
     env: EnvAnchor,
@@ -435,6 +438,7 @@ impl World {
                 material_tool: rot2(-q.theta_rad, -p),
                 theta_rad: q.theta_rad,
             },
+            support_tool: support_tool(&tool),
             tool,
             q,
             env: EnvAnchor::default(),
@@ -754,9 +758,9 @@ impl World {
             return f64::INFINITY;
         };
         let pose = held.q.to_pose();
-        let extent = support_point(&held.tool, &pose, &Vector3::x())
+        let extent = support_point(&held.support_tool, &pose, &Vector3::x())
             .x
-            .max(-support_point(&held.tool, &pose, &-Vector3::x()).x);
+            .max(-support_point(&held.support_tool, &pose, &-Vector3::x()).x);
         let g = &self.gripper;
         // Plate at apex_gap / 2 + apex_height from the grasp centre: stop where it meets the tool.
         let gap_needed = 2.0 * (extent - g.bubble.apex_height_m);
@@ -823,7 +827,7 @@ impl World {
         let Some(held) = self.held.as_mut() else {
             return true;
         };
-        let tool = &held.tool;
+        let tool = &held.support_tool;
         let mu = tool.friction_membrane * cfg.grasp.friction_scale;
         // Torsional friction radius: the pressure-weighted mean distance from the patch
         // centre (2/3 r_c for a uniform disc), weighted by each bubble's grip.
