@@ -389,6 +389,35 @@ impl SubstepProblem<'_> {
         g
     }
 
+    /// Hessian of [`Self::energy`] at `x` (where the energy is `e`) by second differences of
+    /// the energy itself: 72 evaluations, half of what differencing the gradient takes.
+    fn energy_hessian(&self, x: &Vector6<f64>, e: f64, cap: f64) -> Matrix6<f64> {
+        let h = FD_HESSIAN_STEP;
+        let at = |i: usize, si: f64, j: usize, sj: f64| {
+            let mut y = *x;
+            y[i] += si * h[i];
+            y[j] += sj * h[j];
+            self.energy(&y, cap)
+        };
+        let mut hess = Matrix6::zeros();
+        for i in 0..6 {
+            let mut yp = *x;
+            yp[i] += h[i];
+            let mut ym = *x;
+            ym[i] -= h[i];
+            hess[(i, i)] =
+                (self.energy(&yp, cap) - 2.0 * e + self.energy(&ym, cap)) / (h[i] * h[i]);
+            for j in 0..i {
+                let v = (at(i, 1.0, j, 1.0) - at(i, 1.0, j, -1.0) - at(i, -1.0, j, 1.0)
+                    + at(i, -1.0, j, -1.0))
+                    / (4.0 * h[i] * h[j]);
+                hess[(i, j)] = v;
+                hess[(j, i)] = v;
+            }
+        }
+        hess
+    }
+
     /// Minimises [`Self::energy`] (friction limit `cap`) from `x0` with a modified Newton
     /// method: a finite-difference Hessian, shifted until positive definite (an unstable
     /// branch is left along its descent directions), each step capped at 2 mm and 0.05 rad and
@@ -409,18 +438,7 @@ impl SubstepProblem<'_> {
                 break;
             }
             let g = self.energy_gradient(&x, cap);
-            let mut hess = Matrix6::zeros();
-            for j in 0..6 {
-                let h = FD_HESSIAN_STEP[j];
-                let mut xp = x;
-                xp[j] += h;
-                let mut xm = x;
-                xm[j] -= h;
-                let col =
-                    (self.energy_gradient(&xp, cap) - self.energy_gradient(&xm, cap)) / (2.0 * h);
-                hess.set_column(j, &col);
-            }
-            let hess = 0.5 * (hess + hess.transpose());
+            let hess = self.energy_hessian(&x, e, cap);
             let scale: Vector6<f64> = Vector6::from_fn(|i, _| hess[(i, i)].abs().max(1e-9));
             let mut shift = 0.0;
             let mut dir = None;

@@ -190,6 +190,15 @@ pub struct ContactStats {
     pub sweeps: usize,
 }
 
+/// A membrane's solver state, see [`Membrane::snapshot`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MembraneSnapshot {
+    deflection_m: Vec<f64>,
+    obstacle_m: Vec<f64>,
+    contact_force_n: Vec<f64>,
+    stats: ContactStats,
+}
+
 /// One membrane: its grid, parameters, the current deflection and the obstacle.
 #[derive(Debug, Clone)]
 pub struct Membrane {
@@ -246,6 +255,62 @@ impl Membrane {
         self.obstacle_m.iter_mut().for_each(|p| *p = f64::NAN);
         self.contact_force_n.iter_mut().for_each(|f| *f = 0.0);
         self.stats = ContactStats::default();
+    }
+
+    /// The solver state (deflection, obstacle, contact forces, statistics), to put back with
+    /// [`Membrane::restore`] when a trial solve is discarded (cheaper than solving again).
+    pub fn snapshot(&self) -> MembraneSnapshot {
+        MembraneSnapshot {
+            deflection_m: self.deflection_m.clone(),
+            obstacle_m: self.obstacle_m.clone(),
+            contact_force_n: self.contact_force_n.clone(),
+            stats: self.stats,
+        }
+    }
+
+    /// Puts back a state taken by [`Membrane::snapshot`] of this membrane.
+    pub fn restore(&mut self, snapshot: &MembraneSnapshot) {
+        self.deflection_m.clone_from(&snapshot.deflection_m);
+        self.obstacle_m.clone_from(&snapshot.obstacle_m);
+        self.contact_force_n.clone_from(&snapshot.contact_force_n);
+        self.stats = snapshot.stats;
+    }
+
+    /// Node index of the mirror image of node `k` across the footprint's long axis
+    /// (`y -> -y`; the grid is symmetric about it).
+    fn mirror_index(&self, k: usize) -> usize {
+        let nx = self.grid.nx;
+        let (i, j) = (k % nx, k / nx);
+        (self.grid.ny - 1 - j) * nx + i
+    }
+
+    /// Whether `other` (a membrane on the same grid) holds this one's obstacle and
+    /// deflection mirrored across the long axis, to `tol_m`: the two bubbles of a grasp see
+    /// mirror images of a tool that is symmetric about the grasp plane, and then one solve
+    /// gives both.
+    pub fn mirrors(&self, other: &Membrane, tol_m: f64) -> bool {
+        if self.grid.nx != other.grid.nx || self.grid.ny != other.grid.ny {
+            return false;
+        }
+        let close = |a: f64, b: f64| (a.is_nan() && b.is_nan()) || (a - b).abs() <= tol_m;
+        self.grid.interior.iter().all(|&k| {
+            let m = self.mirror_index(k);
+            close(self.obstacle_m[k], other.obstacle_m[m])
+                && close(self.deflection_m[k], other.deflection_m[m])
+        })
+    }
+
+    /// Sets this membrane to the mirror image of `other` across the long axis (see
+    /// [`Membrane::mirrors`]): deflection, obstacle, contact forces and statistics.
+    pub fn copy_mirrored(&mut self, other: &Membrane) {
+        for k in 0..self.deflection_m.len() {
+            let m = self.mirror_index(k);
+            self.deflection_m[k] = other.deflection_m[m];
+            self.obstacle_m[k] = other.obstacle_m[m];
+            self.contact_force_n[k] = other.contact_force_n[m];
+        }
+        self.stats = other.stats;
+        self.stats.patch_centre_m.1 = -other.stats.patch_centre_m.1;
     }
 
     /// Gas stiffness `c = p_abs / V0`, Pa/m^3 (0 without a gas volume).
@@ -353,5 +418,69 @@ impl Membrane {
         stats.patch_radius_m = (stats.patch_area_m2 / std::f64::consts::PI).sqrt();
         self.stats = stats;
         stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+    use membrane_scene::GripperModel;
+
+    /// A membrane pressed by an off-centre, asymmetric obstacle (a tilted plane over a disc).
+    fn pressed(mirror: bool) -> Membrane {
+        let cfg = SimConfig::soft_bubble().unwrap();
+        let mut m = Membrane::new(&GripperModel::load_default().unwrap().bubble, cfg.membrane);
+        for &k in &m.grid.interior.clone() {
+            let (x, y) = m.grid.node_xy(k);
+            let y = if mirror { -y } else { y };
+            let (dx, dy) = (x - 0.01, y - 0.006);
+            if dx.hypot(dy) < 0.012 {
+                m.obstacle_m[k] = m.grid.rest_height_m[k] - 0.016 + 0.1 * dx + 0.2 * dy;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn one_solve_serves_a_mirrored_pair() {
+        let mut a = pressed(false);
+        let mut b = pressed(true);
+        assert!(a.mirrors(&b, 1e-12));
+        // Not a mirror of itself: the obstacle is off the long axis.
+        assert!(!a.mirrors(&a.clone(), 1e-12));
+        let sa = a.solve();
+        let sb = b.solve();
+        let mut c = pressed(true);
+        c.copy_mirrored(&a);
+        let sc = c.stats();
+        // The copy is the mirrored problem's solution to the solver's tolerance.
+        assert!(sa.grip_n > 1.0, "{sa:?}");
+        assert!(
+            (sc.grip_n - sb.grip_n).abs() < 1e-3 * sb.grip_n,
+            "{sc:?} {sb:?}"
+        );
+        assert!((sc.patch_centre_m.1 - sb.patch_centre_m.1).abs() < 1e-4);
+        assert!((sc.patch_centre_m.1 + sa.patch_centre_m.1).abs() < 1e-15);
+        let worst = c
+            .deflection_m
+            .iter()
+            .zip(&b.deflection_m)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn a_restored_snapshot_is_the_state_it_took() {
+        let mut m = pressed(false);
+        m.solve();
+        let saved = m.snapshot();
+        let before = (m.deflection_m.clone(), m.stats());
+        m.obstacle_m.iter_mut().for_each(|p| *p = f64::NAN);
+        m.solve();
+        assert_ne!(m.stats(), before.1);
+        m.restore(&saved);
+        assert_eq!((m.deflection_m.clone(), m.stats()), before);
     }
 }

@@ -23,6 +23,11 @@ use rand_distr::StandardNormal;
 /// action is stopped at the last equilibrium and reported as failed.
 pub const MAX_SPLITS: usize = 3;
 
+/// How closely the two bubbles' obstacles and deflections must mirror each other for one
+/// membrane solve to serve both, metres (rounding of the ray casts, far below the solver's
+/// tolerance).
+pub const MIRROR_TOLERANCE_M: f64 = 1e-12;
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -293,7 +298,11 @@ impl World {
                 config.camera,
             )
         };
-        let renderers = [renderer(Side::Left), renderer(Side::Right)];
+        // Both cameras share intrinsics and rest shape: trace the rays once.
+        let left = renderer(Side::Left);
+        let mut right = left.clone();
+        right.info = CameraInfo::pico_flexx(Side::Right.camera_frame_id());
+        let renderers = [left, right];
         // The finger plates' corners (around each footprint) in the grasp plane: what of the
         // hand can touch a surface first.
         let (a, b) = (
@@ -579,12 +588,18 @@ impl World {
         let gripper = &self.gripper;
         let width = self.width_m;
         let [left, right] = &mut self.membranes;
-        let solve = |m: &mut Membrane, side: Side| {
+        for (m, side) in [(&mut *left, Side::Left), (&mut *right, Side::Right)] {
             let x_fp_tool = gripper.x_grasp_footprint(side, width).inverse() * x_grasp_tool;
             set_obstacle(m, tool, &x_fp_tool);
-            m.solve()
-        };
-        let (a, b) = rayon::join(|| solve(left, Side::Left), || solve(right, Side::Right));
+        }
+        // A tool symmetric about the grasp plane gives the two bubbles mirror-image problems
+        // (to rounding): one solve serves both.
+        if left.mirrors(right, MIRROR_TOLERANCE_M) {
+            let a = left.solve();
+            right.copy_mirrored(left);
+            return 2.0 * a.grip_n;
+        }
+        let (a, b) = rayon::join(|| left.solve(), || right.solve());
         a.grip_n + b.grip_n
     }
 
@@ -813,6 +828,7 @@ impl World {
             self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
             return true;
         }
+        let saved = [self.membranes[0].snapshot(), self.membranes[1].snapshot()];
         let grip = self.update_membranes();
         if grip < self.config.grasp.min_grip_n {
             self.drop_tool();
@@ -916,7 +932,10 @@ impl World {
             }
             self.x_world_cmd = prev_cmd;
             self.width_m = prev_width;
-            self.update_membranes();
+            // The membranes as they were (the solve at the restored command and width).
+            for (m, s) in self.membranes.iter_mut().zip(&saved) {
+                m.restore(s);
+            }
             return false;
         }
         self.time_ns += (self.config.robot.substep_duration_s * 1e9) as u64;
