@@ -72,12 +72,12 @@ pub struct MembraneParams {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspParams {
-    /// Elastic in-plane shear displacement at the translational friction limit, metres
-    /// (the shear stiffness is `mu N / this`).
-    pub shear_at_slip_m: f64,
-    /// Elastic rotation at the torsional friction limit, radians (the torsional stiffness is
-    /// `mu N r_eff / this`).
-    pub torsion_at_slip_rad: f64,
+    /// Scale on the grasp's elastic shear and torsion stiffness derived from the membrane
+    /// solve ([`crate::membrane::Membrane::grasp_stiffness`]: the tensioned membrane between
+    /// the contact patch and the footprint rim, plus the gel's bulk shear); 1 uses the
+    /// derivation as is. Friction does not enter the stiffness: it only sets where sliding
+    /// starts.
+    pub stiffness_scale: f64,
     /// Scale on the torsional friction radius computed from the pressure distribution
     /// (the pressure-weighted mean distance from the patch centre, `2/3 r_c` for a uniformly
     /// loaded disc); 1 uses it as is.
@@ -256,8 +256,7 @@ impl SimConfig {
             ("membrane.tension_n_per_m", self.membrane.tension_n_per_m),
             ("membrane.grid_spacing_m", self.membrane.grid_spacing_m),
             ("membrane.tolerance_m", self.membrane.tolerance_m),
-            ("grasp.shear_at_slip_m", self.grasp.shear_at_slip_m),
-            ("grasp.torsion_at_slip_rad", self.grasp.torsion_at_slip_rad),
+            ("grasp.stiffness_scale", self.grasp.stiffness_scale),
             (
                 "grasp.torsion_radius_factor",
                 self.grasp.torsion_radius_factor,

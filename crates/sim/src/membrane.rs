@@ -178,6 +178,8 @@ pub struct ContactStats {
     /// centre, metres (`2/3 r_c` for a uniformly loaded disc). Torsional capacity is
     /// `mu N` times this.
     pub torsion_radius_m: f64,
+    /// Polar moment of the patch area about its centre, `sum h^2 |x - c|^2`, m^4.
+    pub patch_polar_moment_m4: f64,
     /// Rise of the gas pressure over its rest value, Pa.
     pub gas_rise_pa: f64,
     /// Largest inward deflection, metres.
@@ -188,6 +190,12 @@ pub struct ContactStats {
     pub max_penetration_m: f64,
     /// PSOR sweeps the solve took.
     pub sweeps: usize,
+}
+
+/// Arc length from apex to rim of a circular arc of height `h` over half-chord `a`, metres.
+fn cap_arc_m(a: f64, h: f64) -> f64 {
+    let r = (a * a + h * h) / (2.0 * h);
+    r * (a / r).clamp(-1.0, 1.0).asin()
 }
 
 /// A membrane's solver state, see [`Membrane::snapshot`].
@@ -313,6 +321,41 @@ impl Membrane {
         self.stats.patch_centre_m.1 = -other.stats.patch_centre_m.1;
     }
 
+    /// The elastic shear (N/m) and torsion (N m/rad) stiffness with which this membrane holds
+    /// a tool at the contact `stats` found, before any sliding.
+    ///
+    /// The free membrane between the patch (equivalent radius `r_c`) and the footprint rim
+    /// (radius `R`: the geometric mean of the cap's arc lengths from apex to rim along both
+    /// semi-axes) is a tensioned annulus. Moving the patch by `u` along the surface or turning
+    /// it by `theta` about the normal displaces the annulus with `v = u` or `v = theta r` on the
+    /// patch edge and `v = 0` on the rim; the tension's geometric stiffness `T/2 |grad v|^2`
+    /// then gives `k_s = 2 pi T / ln(R / r_c)` and
+    /// `k_r = 2 pi T r_c^2 (R^2 + r_c^2) / (R^2 - r_c^2)` (the harmonic fields of the annulus).
+    /// `T` is the membrane solve's tension (the model's pre-tension `p0 R / 2`; the gas rise
+    /// acts through the volume term, which widens the patch). A gel adds its bulk shear,
+    /// the Winkler stiffness over three (`G / t = E / 3t`) times the patch area (shear) or its
+    /// polar moment (torsion). Friction does not enter: it only bounds the elastic force.
+    pub fn grasp_stiffness(&self, stats: &ContactStats) -> (f64, f64) {
+        if stats.grip_n <= 0.0 || stats.patch_area_m2 <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let p = &self.params;
+        let tension = p.tension_n_per_m;
+        let g = self.grid.rest.geometry();
+        let r_rim = (cap_arc_m(g.semi_axis_long_m, g.apex_height_m)
+            * cap_arc_m(g.semi_axis_short_m, g.apex_height_m))
+        .sqrt();
+        // The patch never reaches the rim in practice; keep the annulus open if it does.
+        let r_c = stats.patch_radius_m.min(0.9 * r_rim);
+        let two_pi_t = 2.0 * std::f64::consts::PI * tension;
+        let (r2, c2) = (r_rim * r_rim, r_c * r_c);
+        let bulk_shear = p.local_stiffness_n_per_m3 / 3.0;
+        (
+            two_pi_t / (r_rim / r_c).ln() + bulk_shear * stats.patch_area_m2,
+            two_pi_t * c2 * (r2 + c2) / (r2 - c2) + bulk_shear * stats.patch_polar_moment_m4,
+        )
+    }
+
     /// Gas stiffness `c = p_abs / V0`, Pa/m^3 (0 without a gas volume).
     fn gas_stiffness(&self) -> f64 {
         let p = &self.params;
@@ -410,7 +453,9 @@ impl Membrane {
                 let f = self.contact_force_n[k];
                 if f > 0.0 {
                     let (x, y) = self.grid.node_xy(k);
-                    moment += f * (x - c.0).hypot(y - c.1);
+                    let r = (x - c.0).hypot(y - c.1);
+                    moment += f * r;
+                    stats.patch_polar_moment_m4 += h2 * r * r;
                 }
             }
             stats.torsion_radius_m = moment / stats.grip_n;

@@ -235,6 +235,8 @@ struct Held {
     env: EnvAnchor,
     forces: Forces,
     last_ink: Option<Vector2<f64>>,
+    /// The grasp's (shear, torsion) stiffness of the last accepted substep.
+    stiffness: Option<(f64, f64)>,
 }
 
 /// Running counts of the equilibrium solves, for diagnostics and benches.
@@ -449,6 +451,7 @@ impl World {
             env: EnvAnchor::default(),
             forces: Forces::default(),
             last_ink: None,
+            stiffness: None,
         });
         self.membranes.iter_mut().for_each(Membrane::reset);
         let grip = self.update_membranes();
@@ -836,9 +839,33 @@ impl World {
         }
         let stats = [self.membranes[0].stats(), self.membranes[1].stats()];
         let cfg = &self.config;
+        // Elastic stiffness from the membranes (both bubbles in parallel), not from friction.
+        let (k_shear, k_torsion) = {
+            let a = self.membranes[0].grasp_stiffness(&stats[0]);
+            let b = self.membranes[1].grasp_stiffness(&stats[1]);
+            (
+                cfg.grasp.stiffness_scale * (a.0 + b.0),
+                cfg.grasp.stiffness_scale * (a.1 + b.1),
+            )
+        };
         let Some(held) = self.held.as_mut() else {
             return true;
         };
+        let prev_anchor = held.anchor;
+        // Contact added by a tighter grasp takes no load: the stored elastic force (not the
+        // stored displacement) carries over when the stiffness grows, so squeezing does not
+        // unwind a twist. A looser grasp keeps the displacement and so sheds force.
+        if let Some((ks0, kr0)) = held.stiffness {
+            let q_p = Vector2::new(held.q.y_m, held.q.z_m);
+            let q_th = held.q.theta_rad;
+            if k_shear > ks0 && k_shear > 0.0 {
+                let e = q_p + rot2(q_th, held.anchor.material_tool);
+                held.anchor.material_tool = rot2(-q_th, e * (ks0 / k_shear) - q_p);
+            }
+            if k_torsion > kr0 && k_torsion > 0.0 {
+                held.anchor.theta_rad = q_th - (q_th - held.anchor.theta_rad) * (kr0 / k_torsion);
+            }
+        }
         let tool = &held.tool;
         let mu = tool.friction_membrane * cfg.grasp.friction_scale;
         // Torsional friction radius: the pressure-weighted mean distance from the patch
@@ -847,8 +874,6 @@ impl World {
             * (stats[0].torsion_radius_m * stats[0].grip_n
                 + stats[1].torsion_radius_m * stats[1].grip_n)
             / grip;
-        let k_shear = mu * grip / cfg.grasp.shear_at_slip_m;
-        let k_torsion = mu * grip * r_eff / cfg.grasp.torsion_at_slip_rad;
         let rot_cw = cmd.rotation.inverse();
         let g_c = rot_cw * Vector3::new(0.0, 0.0, -tool.mass_kg * GRAVITY_M_PER_S2);
         let plane = self.surface.as_ref().map(|s| {
@@ -930,6 +955,7 @@ impl World {
             if last {
                 self.counters.unconverged += 1;
             }
+            held.anchor = prev_anchor;
             self.x_world_cmd = prev_cmd;
             self.width_m = prev_width;
             // The membranes as they were (the solve at the restored command and width).
@@ -960,6 +986,7 @@ impl World {
         }
         held.q = InHandPose::new(x[0], x[1], x[2]);
         held.forces = forces;
+        held.stiffness = Some((k_shear, k_torsion));
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
         self.deposit_ink();
         true

@@ -215,9 +215,11 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
 }
 
 /// A tool held horizontally whose weight twists it about the grasp axis.
-fn twist_world(mass_factor: f64) -> (World, f64) {
+fn twist_world(mass_factor: f64) -> (World, f64, f64) {
     let mut cfg = SimConfig::soft_bubble().unwrap();
-    cfg.grasp.torsion_at_slip_rad = 0.05;
+    // A stiff grasp keeps the elastic twist small (a few degrees), so the weight's torque
+    // hardly changes as the tool turns.
+    cfg.grasp.stiffness_scale = 20.0;
     let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 5).unwrap();
     let lever = 0.05;
     // Grasp z horizontal (world -y), grasp y up.
@@ -234,6 +236,12 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
         .sum::<f64>()
         / grip;
     let capacity = 0.8 * grip * r_eff;
+    let k_torsion: f64 = [Side::Left, Side::Right]
+        .iter()
+        .zip(&stats)
+        .map(|(side, s)| world.membrane(*side).grasp_stiffness(s).1)
+        .sum::<f64>()
+        * world.config().grasp.stiffness_scale;
     let mass = mass_factor * capacity / (9.81 * lever);
     let mut tool = ToolBuilder::cylinder("probe", 0.14, 0.007)
         .mass_kg(mass)
@@ -243,14 +251,14 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
     world
         .grasp(tool, x, 0.03, InHandPose::new(0.0, 0.0, 0.0))
         .unwrap();
-    (world, capacity)
+    (world, capacity, capacity / k_torsion)
 }
 
 #[test]
 fn torsional_slip_exactly_above_the_patch_capacity() {
     // 3% below the capacity mu N r_eff (r_eff the pressure-weighted radius): the tool twists
-    // elastically (torsion_at_slip = 0.05).
-    let (mut below, cap) = twist_world(0.97);
+    // elastically, by the torque over the membranes' torsional stiffness.
+    let (mut below, cap, range) = twist_world(0.97);
     below
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
@@ -258,20 +266,76 @@ fn torsional_slip_exactly_above_the_patch_capacity() {
     assert!(!gt.slip_rotation && !gt.dropped, "{gt:?}");
     let th = gt.in_hand.unwrap().theta_rad.abs();
     assert!(
-        th < 0.05 && th > 0.03,
-        "elastic rotation {th} with capacity {cap}"
+        th < range && th > 0.8 * range,
+        "elastic rotation {th} with capacity {cap}, elastic range {range}"
     );
 
     // 3% above: the patch slips and the tool pivots beyond the elastic range.
-    let (mut above, _) = twist_world(1.03);
+    let (mut above, _, range) = twist_world(1.03);
     above
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
     let gt = above.ground_truth();
     let th = gt.in_hand.unwrap().theta_rad.abs();
-    assert!(gt.slip_rotation || th > 0.05, "{gt:?}");
-    assert!(th > 0.05, "theta {th}");
+    assert!(gt.slip_rotation || th > range, "{gt:?}");
+    assert!(th > range, "theta {th}");
     assert!(!gt.slip_translation);
+}
+
+/// The tool of [`twist_world`] at `factor` of its torsional capacity with membrane friction
+/// `mu`: its elastic in-hand rotation, radians.
+fn elastic_twist(mu: f64, factor: f64) -> f64 {
+    let (mut world, _, _) = twist_world(factor);
+    let mut tool = world.tool().unwrap().clone();
+    tool.friction_membrane = mu;
+    let x = world.x_world_grasp();
+    world.grasp(tool, x, 0.03, InHandPose::default()).unwrap();
+    world
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    let gt = world.ground_truth();
+    assert!(!gt.slip_rotation && !gt.dropped, "{gt:?}");
+    gt.in_hand.unwrap().theta_rad.abs()
+}
+
+#[test]
+fn friction_sets_where_sliding_starts_not_the_stiffness() {
+    // The same torque (half the capacity at mu 0.8) twists the tool by the same angle whatever
+    // the membrane friction, as long as it does not slide: stiffness comes from the membrane.
+    let low = elastic_twist(0.6, 0.5);
+    let high = elastic_twist(1.2, 0.5);
+    assert!(low > 0.01, "{low}");
+    assert!(
+        (low - high).abs() < 0.02 * low,
+        "mu 0.6: {low} rad, mu 1.2: {high} rad"
+    );
+}
+
+#[test]
+fn tightening_the_grasp_keeps_the_stored_twist() {
+    // Twisted elastically by its weight, then squeezed harder: the new contact takes no load,
+    // so the tool does not turn back.
+    let (mut world, _, _) = twist_world(0.6);
+    world
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    let before = world.ground_truth().in_hand.unwrap().theta_rad;
+    let grip_before = world.ground_truth().grip_n[0];
+    world
+        .execute(GripperAction::new(0.036, 0.0, 0.0, 0.0))
+        .unwrap();
+    let gt = world.ground_truth();
+    let after = gt.in_hand.unwrap().theta_rad;
+    assert!(
+        gt.grip_n[0] > 1.2 * grip_before,
+        "{grip_before} -> {:?}",
+        gt.grip_n
+    );
+    assert!(before.abs() > 0.01, "{before}");
+    assert!(
+        after.abs() > 0.97 * before.abs(),
+        "twist {before} rad before squeezing, {after} rad after"
+    );
 }
 
 #[test]

@@ -158,7 +158,8 @@ impl CompareReport {
         }
     }
 
-    /// The paper's four observations, each with whether it holds.
+    /// The paper's observations (deformation, in-hand rotation, slip onset, force slope, where
+    /// the tool slips), each with whether it holds.
     pub fn observations(&self) -> Vec<(String, bool)> {
         let b = self.soft_bubble.summary;
         let g = self.gelslim.summary;
@@ -192,6 +193,14 @@ impl CompareReport {
                     b.force_slope_n_per_m, g.force_slope_n_per_m
                 ),
                 b.force_slope_n_per_m < g.force_slope_n_per_m,
+            ),
+            (
+                format!(
+                    "tangential motion: the tool slips in the gelslim's grasp ({:?}) and not in \
+                     the bubble's ({:?})",
+                    g.slip_location, b.slip_location
+                ),
+                g.slip_location == SlipLocation::Hand && b.slip_location != SlipLocation::Hand,
             ),
         ]
     }
