@@ -168,7 +168,8 @@ impl MembraneGrid {
 pub struct ContactStats {
     /// Total normal force between membrane and tool (the grip force of this bubble), N.
     pub grip_n: f64,
-    /// Contact patch area (the active set), m^2.
+    /// Contact patch area: the active set, each node counted in proportion to its load up to
+    /// the patch's median load (grid-converged), m^2.
     pub patch_area_m2: f64,
     /// Equivalent patch radius `sqrt(A_c / pi)`, metres.
     pub patch_radius_m: f64,
@@ -356,6 +357,44 @@ impl Membrane {
         )
     }
 
+    /// The contact patch's area, each node in contact counted in proportion to its load up to
+    /// the patch's median load.
+    ///
+    /// Counting every node in contact fully does not converge with the grid: a coarse grid
+    /// counts whole cells along the edge and where a smooth tool grazes the membrane (the
+    /// ends of a cylinder pressed across the footprint), though those nodes carry almost no
+    /// load (1.16 -> 1.07 cm^2 from the 2 mm to the 1 mm grid at 4 mm squeeze, 2.76 -> 2.49 at
+    /// 8 mm). Weighting by load up to the median (the patch's typical pressure) gives the
+    /// same area on both grids within 3% at 8-12 mm squeeze (see `docs/simulator.md`).
+    ///
+    /// Returns the area (m^2) and its polar moment about `centre` (m^4) with those weights.
+    fn patch_area_weighted(&self, centre: (f64, f64)) -> (f64, f64) {
+        let h2 = self.grid.spacing_m * self.grid.spacing_m;
+        let mut loads: Vec<f64> = self
+            .grid
+            .interior
+            .iter()
+            .map(|&k| self.contact_force_n[k])
+            .filter(|f| *f > 0.0)
+            .collect();
+        if loads.is_empty() {
+            return (0.0, 0.0);
+        }
+        loads.sort_by(f64::total_cmp);
+        let median = loads[loads.len() / 2];
+        let (mut area, mut polar) = (0.0, 0.0);
+        for &k in &self.grid.interior {
+            let f = self.contact_force_n[k];
+            if f > 0.0 {
+                let wt = (f / median).min(1.0) * h2;
+                let (x, y) = self.grid.node_xy(k);
+                area += wt;
+                polar += wt * ((x - centre.0).powi(2) + (y - centre.1).powi(2));
+            }
+        }
+        (area, polar)
+    }
+
     /// Gas stiffness `c = p_abs / V0`, Pa/m^3 (0 without a gas volume).
     fn gas_stiffness(&self) -> f64 {
         let p = &self.params;
@@ -439,7 +478,6 @@ impl Membrane {
             if wk - p < 10.0 * tol && g > 0.0 {
                 self.contact_force_n[k] = g;
                 stats.grip_n += g;
-                stats.patch_area_m2 += h2;
                 let (x, y) = self.grid.node_xy(k);
                 cx += g * x;
                 cy += g * y;
@@ -447,6 +485,7 @@ impl Membrane {
         }
         if stats.grip_n > 0.0 {
             let c = (cx / stats.grip_n, cy / stats.grip_n);
+            (stats.patch_area_m2, stats.patch_polar_moment_m4) = self.patch_area_weighted(c);
             stats.patch_centre_m = c;
             let mut moment = 0.0;
             for &k in &self.grid.interior {
@@ -455,7 +494,6 @@ impl Membrane {
                     let (x, y) = self.grid.node_xy(k);
                     let r = (x - c.0).hypot(y - c.1);
                     moment += f * r;
-                    stats.patch_polar_moment_m4 += h2 * r * r;
                 }
             }
             stats.torsion_radius_m = moment / stats.grip_n;

@@ -678,3 +678,30 @@ fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
         "{reading:?} vs {f}"
     );
 }
+
+#[test]
+fn the_patch_area_converges_with_the_grid() {
+    // The calibration's 14 mm cylinder across the footprint on the 2 mm and the 1 mm grid.
+    let patch = |spacing_m: f64, squeeze: f64| {
+        let mut cfg = SimConfig::soft_bubble().unwrap();
+        cfg.membrane.grid_spacing_m = spacing_m;
+        let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 1).unwrap();
+        let tool = ToolBuilder::cylinder("marker", 0.2, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
+        world.place_tool(
+            tool,
+            width_for_squeeze(0.007, squeeze),
+            InHandPose::new(0.0, 0.0, FRAC_PI_2),
+        )[0]
+        .patch_area_m2
+    };
+    for squeeze in [0.008, 0.012] {
+        let (coarse, fine) = (patch(0.002, squeeze), patch(0.001, squeeze));
+        assert!(
+            ((coarse - fine) / fine).abs() < 0.05,
+            "squeeze {squeeze}: {coarse} m^2 on 2 mm, {fine} m^2 on 1 mm"
+        );
+    }
+}
