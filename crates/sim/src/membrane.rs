@@ -168,7 +168,8 @@ impl MembraneGrid {
 pub struct ContactStats {
     /// Total normal force between membrane and tool (the grip force of this bubble), N.
     pub grip_n: f64,
-    /// Contact patch area (the active set), m^2.
+    /// Contact patch area: the active set, each node counted in proportion to its load up to
+    /// the patch's median load (grid-converged), m^2.
     pub patch_area_m2: f64,
     /// Equivalent patch radius `sqrt(A_c / pi)`, metres.
     pub patch_radius_m: f64,
@@ -178,6 +179,8 @@ pub struct ContactStats {
     /// centre, metres (`2/3 r_c` for a uniformly loaded disc). Torsional capacity is
     /// `mu N` times this.
     pub torsion_radius_m: f64,
+    /// Polar moment of the patch area about its centre, `sum h^2 |x - c|^2`, m^4.
+    pub patch_polar_moment_m4: f64,
     /// Rise of the gas pressure over its rest value, Pa.
     pub gas_rise_pa: f64,
     /// Largest inward deflection, metres.
@@ -188,6 +191,21 @@ pub struct ContactStats {
     pub max_penetration_m: f64,
     /// PSOR sweeps the solve took.
     pub sweeps: usize,
+}
+
+/// Arc length from apex to rim of a circular arc of height `h` over half-chord `a`, metres.
+fn cap_arc_m(a: f64, h: f64) -> f64 {
+    let r = (a * a + h * h) / (2.0 * h);
+    r * (a / r).clamp(-1.0, 1.0).asin()
+}
+
+/// A membrane's solver state, see [`Membrane::snapshot`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MembraneSnapshot {
+    deflection_m: Vec<f64>,
+    obstacle_m: Vec<f64>,
+    contact_force_n: Vec<f64>,
+    stats: ContactStats,
 }
 
 /// One membrane: its grid, parameters, the current deflection and the obstacle.
@@ -246,6 +264,135 @@ impl Membrane {
         self.obstacle_m.iter_mut().for_each(|p| *p = f64::NAN);
         self.contact_force_n.iter_mut().for_each(|f| *f = 0.0);
         self.stats = ContactStats::default();
+    }
+
+    /// The solver state (deflection, obstacle, contact forces, statistics), to put back with
+    /// [`Membrane::restore`] when a trial solve is discarded (cheaper than solving again).
+    pub fn snapshot(&self) -> MembraneSnapshot {
+        MembraneSnapshot {
+            deflection_m: self.deflection_m.clone(),
+            obstacle_m: self.obstacle_m.clone(),
+            contact_force_n: self.contact_force_n.clone(),
+            stats: self.stats,
+        }
+    }
+
+    /// Puts back a state taken by [`Membrane::snapshot`] of this membrane.
+    pub fn restore(&mut self, snapshot: &MembraneSnapshot) {
+        self.deflection_m.clone_from(&snapshot.deflection_m);
+        self.obstacle_m.clone_from(&snapshot.obstacle_m);
+        self.contact_force_n.clone_from(&snapshot.contact_force_n);
+        self.stats = snapshot.stats;
+    }
+
+    /// Node index of the mirror image of node `k` across the footprint's long axis
+    /// (`y -> -y`; the grid is symmetric about it).
+    fn mirror_index(&self, k: usize) -> usize {
+        let nx = self.grid.nx;
+        let (i, j) = (k % nx, k / nx);
+        (self.grid.ny - 1 - j) * nx + i
+    }
+
+    /// Whether `other` (a membrane on the same grid) holds this one's obstacle and
+    /// deflection mirrored across the long axis, to `tol_m`: the two bubbles of a grasp see
+    /// mirror images of a tool that is symmetric about the grasp plane, and then one solve
+    /// gives both.
+    pub fn mirrors(&self, other: &Membrane, tol_m: f64) -> bool {
+        if self.grid.nx != other.grid.nx || self.grid.ny != other.grid.ny {
+            return false;
+        }
+        let close = |a: f64, b: f64| (a.is_nan() && b.is_nan()) || (a - b).abs() <= tol_m;
+        self.grid.interior.iter().all(|&k| {
+            let m = self.mirror_index(k);
+            close(self.obstacle_m[k], other.obstacle_m[m])
+                && close(self.deflection_m[k], other.deflection_m[m])
+        })
+    }
+
+    /// Sets this membrane to the mirror image of `other` across the long axis (see
+    /// [`Membrane::mirrors`]): deflection, obstacle, contact forces and statistics.
+    pub fn copy_mirrored(&mut self, other: &Membrane) {
+        for k in 0..self.deflection_m.len() {
+            let m = self.mirror_index(k);
+            self.deflection_m[k] = other.deflection_m[m];
+            self.obstacle_m[k] = other.obstacle_m[m];
+            self.contact_force_n[k] = other.contact_force_n[m];
+        }
+        self.stats = other.stats;
+        self.stats.patch_centre_m.1 = -other.stats.patch_centre_m.1;
+    }
+
+    /// The elastic shear (N/m) and torsion (N m/rad) stiffness with which this membrane holds
+    /// a tool at the contact `stats` found, before any sliding.
+    ///
+    /// The free membrane between the patch (equivalent radius `r_c`) and the footprint rim
+    /// (radius `R`: the geometric mean of the cap's arc lengths from apex to rim along both
+    /// semi-axes) is a tensioned annulus. Moving the patch by `u` along the surface or turning
+    /// it by `theta` about the normal displaces the annulus with `v = u` or `v = theta r` on the
+    /// patch edge and `v = 0` on the rim; the tension's geometric stiffness `T/2 |grad v|^2`
+    /// then gives `k_s = 2 pi T / ln(R / r_c)` and
+    /// `k_r = 2 pi T r_c^2 (R^2 + r_c^2) / (R^2 - r_c^2)` (the harmonic fields of the annulus).
+    /// `T` is the membrane solve's tension (the model's pre-tension `p0 R / 2`; the gas rise
+    /// acts through the volume term, which widens the patch). A gel adds its bulk shear,
+    /// the Winkler stiffness over three (`G / t = E / 3t`) times the patch area (shear) or its
+    /// polar moment (torsion). Friction does not enter: it only bounds the elastic force.
+    pub fn grasp_stiffness(&self, stats: &ContactStats) -> (f64, f64) {
+        if stats.grip_n <= 0.0 || stats.patch_area_m2 <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let p = &self.params;
+        let tension = p.tension_n_per_m;
+        let g = self.grid.rest.geometry();
+        let r_rim = (cap_arc_m(g.semi_axis_long_m, g.apex_height_m)
+            * cap_arc_m(g.semi_axis_short_m, g.apex_height_m))
+        .sqrt();
+        // The patch never reaches the rim in practice; keep the annulus open if it does.
+        let r_c = stats.patch_radius_m.min(0.9 * r_rim);
+        let two_pi_t = 2.0 * std::f64::consts::PI * tension;
+        let (r2, c2) = (r_rim * r_rim, r_c * r_c);
+        let bulk_shear = p.local_stiffness_n_per_m3 / 3.0;
+        (
+            two_pi_t / (r_rim / r_c).ln() + bulk_shear * stats.patch_area_m2,
+            two_pi_t * c2 * (r2 + c2) / (r2 - c2) + bulk_shear * stats.patch_polar_moment_m4,
+        )
+    }
+
+    /// The contact patch's area, each node in contact counted in proportion to its load up to
+    /// the patch's median load.
+    ///
+    /// Counting every node in contact fully does not converge with the grid: a coarse grid
+    /// counts whole cells along the edge and where a smooth tool grazes the membrane (the
+    /// ends of a cylinder pressed across the footprint), though those nodes carry almost no
+    /// load (1.16 -> 1.07 cm^2 from the 2 mm to the 1 mm grid at 4 mm squeeze, 2.76 -> 2.49 at
+    /// 8 mm). Weighting by load up to the median (the patch's typical pressure) gives the
+    /// same area on both grids within 3% at 8-12 mm squeeze (see `docs/simulator.md`).
+    ///
+    /// Returns the area (m^2) and its polar moment about `centre` (m^4) with those weights.
+    fn patch_area_weighted(&self, centre: (f64, f64)) -> (f64, f64) {
+        let h2 = self.grid.spacing_m * self.grid.spacing_m;
+        let mut loads: Vec<f64> = self
+            .grid
+            .interior
+            .iter()
+            .map(|&k| self.contact_force_n[k])
+            .filter(|f| *f > 0.0)
+            .collect();
+        if loads.is_empty() {
+            return (0.0, 0.0);
+        }
+        loads.sort_by(f64::total_cmp);
+        let median = loads[loads.len() / 2];
+        let (mut area, mut polar) = (0.0, 0.0);
+        for &k in &self.grid.interior {
+            let f = self.contact_force_n[k];
+            if f > 0.0 {
+                let wt = (f / median).min(1.0) * h2;
+                let (x, y) = self.grid.node_xy(k);
+                area += wt;
+                polar += wt * ((x - centre.0).powi(2) + (y - centre.1).powi(2));
+            }
+        }
+        (area, polar)
     }
 
     /// Gas stiffness `c = p_abs / V0`, Pa/m^3 (0 without a gas volume).
@@ -331,7 +478,6 @@ impl Membrane {
             if wk - p < 10.0 * tol && g > 0.0 {
                 self.contact_force_n[k] = g;
                 stats.grip_n += g;
-                stats.patch_area_m2 += h2;
                 let (x, y) = self.grid.node_xy(k);
                 cx += g * x;
                 cy += g * y;
@@ -339,13 +485,15 @@ impl Membrane {
         }
         if stats.grip_n > 0.0 {
             let c = (cx / stats.grip_n, cy / stats.grip_n);
+            (stats.patch_area_m2, stats.patch_polar_moment_m4) = self.patch_area_weighted(c);
             stats.patch_centre_m = c;
             let mut moment = 0.0;
             for &k in &self.grid.interior {
                 let f = self.contact_force_n[k];
                 if f > 0.0 {
                     let (x, y) = self.grid.node_xy(k);
-                    moment += f * (x - c.0).hypot(y - c.1);
+                    let r = (x - c.0).hypot(y - c.1);
+                    moment += f * r;
                 }
             }
             stats.torsion_radius_m = moment / stats.grip_n;
@@ -353,5 +501,69 @@ impl Membrane {
         stats.patch_radius_m = (stats.patch_area_m2 / std::f64::consts::PI).sqrt();
         self.stats = stats;
         stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+    use membrane_scene::GripperModel;
+
+    /// A membrane pressed by an off-centre, asymmetric obstacle (a tilted plane over a disc).
+    fn pressed(mirror: bool) -> Membrane {
+        let cfg = SimConfig::soft_bubble().unwrap();
+        let mut m = Membrane::new(&GripperModel::load_default().unwrap().bubble, cfg.membrane);
+        for &k in &m.grid.interior.clone() {
+            let (x, y) = m.grid.node_xy(k);
+            let y = if mirror { -y } else { y };
+            let (dx, dy) = (x - 0.01, y - 0.006);
+            if dx.hypot(dy) < 0.012 {
+                m.obstacle_m[k] = m.grid.rest_height_m[k] - 0.016 + 0.1 * dx + 0.2 * dy;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn one_solve_serves_a_mirrored_pair() {
+        let mut a = pressed(false);
+        let mut b = pressed(true);
+        assert!(a.mirrors(&b, 1e-12));
+        // Not a mirror of itself: the obstacle is off the long axis.
+        assert!(!a.mirrors(&a.clone(), 1e-12));
+        let sa = a.solve();
+        let sb = b.solve();
+        let mut c = pressed(true);
+        c.copy_mirrored(&a);
+        let sc = c.stats();
+        // The copy is the mirrored problem's solution to the solver's tolerance.
+        assert!(sa.grip_n > 1.0, "{sa:?}");
+        assert!(
+            (sc.grip_n - sb.grip_n).abs() < 1e-3 * sb.grip_n,
+            "{sc:?} {sb:?}"
+        );
+        assert!((sc.patch_centre_m.1 - sb.patch_centre_m.1).abs() < 1e-4);
+        assert!((sc.patch_centre_m.1 + sa.patch_centre_m.1).abs() < 1e-15);
+        let worst = c
+            .deflection_m
+            .iter()
+            .zip(&b.deflection_m)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn a_restored_snapshot_is_the_state_it_took() {
+        let mut m = pressed(false);
+        m.solve();
+        let saved = m.snapshot();
+        let before = (m.deflection_m.clone(), m.stats());
+        m.obstacle_m.iter_mut().for_each(|p| *p = f64::NAN);
+        m.solve();
+        assert_ne!(m.stats(), before.1);
+        m.restore(&saved);
+        assert_eq!((m.deflection_m.clone(), m.stats()), before);
     }
 }
