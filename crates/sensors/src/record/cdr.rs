@@ -173,6 +173,31 @@ impl<'a> CdrReader<'a> {
         }
         Ok(out)
     }
+
+    /// Bytes left after the current position.
+    pub fn remaining(&self) -> usize {
+        self.buf.len().saturating_sub(self.pos)
+    }
+
+    /// Reads a sequence's element count and checks that `count * min_element_bytes` fits in
+    /// the bytes left, so that no allocation is sized by a lying count.
+    pub fn seq_len(&mut self, min_element_bytes: usize, what: &str) -> CdrResult<usize> {
+        let n = self.u32()? as usize;
+        if n.saturating_mul(min_element_bytes.max(1)) > self.remaining() {
+            return Err(CdrError(format!(
+                "{what}: {n} elements exceed the {} bytes left",
+                self.remaining()
+            )));
+        }
+        Ok(n)
+    }
+
+    /// Reads a `string[]` sequence.
+    pub fn string_seq(&mut self) -> CdrResult<Vec<String>> {
+        // Every string is at least its 4-byte length.
+        let n = self.seq_len(4, "string[]")?;
+        (0..n).map(|_| self.string()).collect()
+    }
 }
 
 /// Writes CDR payloads (the test-side encoder for rosbag2-style recordings).
@@ -273,6 +298,19 @@ impl CdrWriter {
         }
     }
 
+    /// Writes a sequence's element count (the elements follow).
+    pub fn seq_len(&mut self, n: usize) {
+        self.u32(n as u32);
+    }
+
+    /// Writes a `string[]` sequence.
+    pub fn string_seq(&mut self, values: &[String]) {
+        self.seq_len(values.len());
+        for v in values {
+            self.string(v);
+        }
+    }
+
     /// The encapsulation header followed by the payload.
     pub fn finish(self) -> Vec<u8> {
         let mut out = self.header.to_vec();
@@ -333,5 +371,20 @@ mod tests {
         assert!(r.bytes().is_err());
         let mut r = CdrReader::new(&[0, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f]).unwrap();
         assert!(r.f64_seq().is_err());
+        let mut r = CdrReader::new(&[0, 1, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0]).unwrap();
+        assert!(r.string_seq().is_err());
+    }
+
+    #[test]
+    fn string_sequences_round_trip() {
+        let names = vec!["a".to_owned(), String::new(), "joint_1".to_owned()];
+        let mut w = CdrWriter::new_be();
+        w.string_seq(&names);
+        w.f64(3.0);
+        let bytes = w.finish();
+        let mut r = CdrReader::new(&bytes).unwrap();
+        assert_eq!(r.string_seq().unwrap(), names);
+        assert_eq!(r.f64().unwrap(), 3.0);
+        assert_eq!(r.remaining(), 0);
     }
 }

@@ -1,0 +1,412 @@
+//! `membrane ros2 ...`: the live ROS 2 backend's commands (`topics`, `record`, `sim-bridge`).
+//! The protocol, topics and options are described in `docs/ros2.md`.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use membrane_ros2::backend::{LEFT, RIGHT, Ros2Backend};
+use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
+use membrane_ros2::keyexpr::{self, KeyMode};
+use membrane_ros2::liveliness::{ADMIN_SPACE, Entity, EntityKind};
+use membrane_ros2::session::{self, SessionOptions};
+use membrane_ros2::{Node, Ros2Config};
+use membrane_sensors::record::{Recorder, RecorderOptions, topics};
+use membrane_sensors::{DepthCamera, WrenchSensor};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// Arguments of `membrane ros2`.
+#[derive(Debug, Args)]
+pub struct Ros2Args {
+    #[command(subcommand)]
+    command: Ros2Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Ros2Command {
+    /// List what is live on the Zenoh network: topics, types, publishers, subscribers, rates.
+    Topics(TopicsArgs),
+    /// Record the configured live topics into an MCAP dataset file.
+    Record(RecordArgs),
+    /// Publish the simulated world on the backend's topics and obey its commands.
+    SimBridge(SimBridgeArgs),
+}
+
+/// Session options shared by every `membrane ros2` command.
+#[derive(Debug, Clone, Args)]
+pub struct ConnectArgs {
+    /// The backend's TOML configuration (topics, deadlines, limits).
+    #[arg(long)]
+    pub ros2_config: Option<PathBuf>,
+    /// Zenoh endpoint to connect to (repeatable; default tcp/localhost:7447).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// A Zenoh JSON5 config file, applied first.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// ROS domain id (default: ROS_DOMAIN_ID, else the config's, else 0).
+    #[arg(long)]
+    pub domain: Option<u32>,
+    /// Key-expression layout: rmw_zenoh or ros2dds (zenoh-bridge-ros2dds).
+    #[arg(long)]
+    pub key_mode: Option<KeyMode>,
+    /// Stop after this many seconds (also on Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+#[derive(Debug, Args)]
+struct TopicsArgs {
+    #[command(flatten)]
+    connect: ConnectArgs,
+}
+
+#[derive(Debug, Args)]
+struct RecordArgs {
+    #[command(flatten)]
+    connect: ConnectArgs,
+    /// Output MCAP file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+struct SimBridgeArgs {
+    #[command(flatten)]
+    connect: ConnectArgs,
+    /// Simulator preset (soft-bubble, gelslim).
+    #[arg(long, default_value = "soft-bubble")]
+    preset: String,
+    /// Seed of the simulated world.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Depth frames per second per camera.
+    #[arg(long, default_value_t = 45.0)]
+    camera_hz: f64,
+    /// Wrench and robot-state samples per second.
+    #[arg(long, default_value_t = 500.0)]
+    state_hz: f64,
+}
+
+/// A node opened from the options, with the resolved config.
+pub struct Connected {
+    /// The configuration.
+    pub config: Ros2Config,
+    /// The node.
+    pub node: Arc<Node>,
+}
+
+impl ConnectArgs {
+    /// The TOML configuration with the command line applied.
+    pub fn config(&self) -> Result<Ros2Config> {
+        let mut config = match &self.ros2_config {
+            Some(path) => Ros2Config::from_file(path)?,
+            None => Ros2Config::default(),
+        };
+        let env = std::env::var(session::ROS_DOMAIN_ID).ok();
+        config.domain = Some(session::domain_id(
+            self.domain,
+            env.as_deref(),
+            config.domain,
+        )?);
+        if let Some(mode) = self.key_mode {
+            config.key_mode = mode;
+        }
+        Ok(config)
+    }
+
+    /// Opens the session and creates our node named `name`.
+    pub fn open(&self, name: &str) -> Result<Connected> {
+        let mut config = self.config()?;
+        config.node_name = name.to_owned();
+        let options = SessionOptions {
+            mode: None,
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+        };
+        let base = self.ros2_config.as_ref().and_then(|p| p.parent());
+        let resolved = session::resolve(&config.zenoh, base, &options);
+        eprintln!(
+            "zenoh: {} session, connect {:?}, listen {:?}, domain {}, {:?} keys",
+            resolved.mode,
+            resolved.connect,
+            resolved.listen,
+            config.domain.unwrap_or(0),
+            config.key_mode
+        );
+        let zenoh = resolved.open()?;
+        let node = Node::new(
+            zenoh,
+            config.domain.unwrap_or(0),
+            config.key_mode,
+            &config.namespace,
+            &config.node_name,
+        )?;
+        Ok(Connected { config, node })
+    }
+
+    fn deadline(&self) -> Result<Option<Instant>> {
+        match self.duration {
+            None => Ok(None),
+            Some(s) if s.is_finite() && s >= 0.0 => {
+                Ok(Some(Instant::now() + Duration::from_secs_f64(s)))
+            }
+            Some(s) => bail!("--duration {s} must be a non-negative number of seconds"),
+        }
+    }
+}
+
+/// Set by Ctrl-C.
+fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
+        .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+fn running(stop: &AtomicBool, deadline: Option<Instant>) -> bool {
+    !stop.load(Ordering::Relaxed) && deadline.is_none_or(|d| Instant::now() < d)
+}
+
+/// Runs a `membrane ros2` command.
+pub fn run(args: &Ros2Args) -> Result<()> {
+    match &args.command {
+        Ros2Command::Topics(a) => topics_cmd(a),
+        Ros2Command::Record(a) => record_cmd(a),
+        Ros2Command::SimBridge(a) => sim_bridge_cmd(a),
+    }
+}
+
+#[derive(Default)]
+struct TopicRow {
+    types: std::collections::BTreeSet<String>,
+    publishers: usize,
+    subscribers: usize,
+    samples: u64,
+}
+
+fn topics_cmd(args: &TopicsArgs) -> Result<()> {
+    let c = args.connect.open("membrane_topics")?;
+    let seconds = args.connect.duration.unwrap_or(2.0);
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--duration {seconds} must be positive");
+    }
+    let domain = c.node.domain();
+    let session = c.node.session();
+    let counts: Arc<Mutex<BTreeMap<String, (String, u64)>>> = Arc::default();
+    let k = Arc::clone(&counts);
+    let mode = c.node.key_mode();
+    let data_key = match mode {
+        KeyMode::RmwZenoh => format!("{domain}/**"),
+        KeyMode::Ros2Dds => "**".to_owned(),
+    };
+    let _sub = session
+        .declare_subscriber(data_key.clone())
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str();
+            let (topic, ty) = match keyexpr::parse_topic_key(key) {
+                Some(t) => (t.topic, t.ros_type),
+                None => (format!("/{key}"), "?".to_owned()),
+            };
+            let mut m = k.lock().unwrap_or_else(|e| e.into_inner());
+            let e = m.entry(topic).or_insert((ty, 0));
+            e.1 += 1;
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to {data_key}: {e}"))?;
+    let stop = interrupt_flag()?;
+    let start = Instant::now();
+    let end = start + Duration::from_secs_f64(seconds);
+    while running(&stop, Some(end)) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let mut rows: BTreeMap<String, TopicRow> = BTreeMap::new();
+    if mode == KeyMode::RmwZenoh {
+        let token_key = format!("{ADMIN_SPACE}/{domain}/**");
+        let replies = session
+            .liveliness()
+            .get(token_key.clone())
+            .timeout(Duration::from_secs(2))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("querying {token_key}: {e}"))?;
+        for reply in replies.iter() {
+            let Ok(sample) = reply.into_result() else {
+                continue;
+            };
+            let Ok(entity) = Entity::parse(sample.key_expr().as_str()) else {
+                continue;
+            };
+            if entity.node_name == c.node.name() {
+                continue;
+            }
+            if let Some(t) = entity.topic {
+                let row = rows.entry(t.name).or_default();
+                row.types.insert(t.ros_type);
+                match entity.kind {
+                    EntityKind::Publisher => row.publishers += 1,
+                    EntityKind::Subscription => row.subscribers += 1,
+                    _ => {}
+                }
+            }
+        }
+    }
+    for (topic, (ty, n)) in counts.lock().unwrap_or_else(|e| e.into_inner()).iter() {
+        let row = rows.entry(topic.clone()).or_default();
+        row.types.insert(ty.clone());
+        row.samples = *n;
+    }
+    println!(
+        "{:<48} {:<38} {:>4} {:>4} {:>9}",
+        "topic", "type", "pub", "sub", "rate_hz"
+    );
+    for (topic, row) in &rows {
+        let types: Vec<&str> = row
+            .types
+            .iter()
+            .map(String::as_str)
+            .filter(|t| *t != "?")
+            .collect();
+        println!(
+            "{:<48} {:<38} {:>4} {:>4} {:>9.1}",
+            topic,
+            if types.is_empty() {
+                "?".to_owned()
+            } else {
+                types.join(",")
+            },
+            row.publishers,
+            row.subscribers,
+            row.samples as f64 / elapsed
+        );
+    }
+    Ok(())
+}
+
+enum Rec {
+    Frame(&'static str, membrane_sensors::DepthFrame),
+    Wrench(membrane_sensors::WrenchSample),
+    Pose(u64, membrane_sensors::math::Pose3),
+}
+
+fn record_cmd(args: &RecordArgs) -> Result<()> {
+    let c = args.connect.open("membrane_record")?;
+    let deadline = args.connect.deadline()?;
+    let stop = interrupt_flag()?;
+    let backend = Arc::new(Ros2Backend::new(Arc::clone(&c.node), c.config.clone())?);
+    let mut rec = Recorder::create(&args.out, RecorderOptions::default())
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let (tx, rx) = mpsc::sync_channel::<Rec>(256);
+    let mut threads = Vec::new();
+    for (side, name) in [(LEFT, "left"), (RIGHT, "right")] {
+        let mut cam = match backend.camera(side) {
+            Ok(cam) => cam,
+            Err(e) => {
+                eprintln!("record: {name} camera skipped: {e}");
+                continue;
+            }
+        };
+        rec.camera_info(
+            &topics::bubble_camera_info(name),
+            membrane_ros2::node::unix_time_ns(),
+            cam.camera_info(),
+        )?;
+        let (tx, stop) = (tx.clone(), Arc::clone(&stop));
+        threads.push(std::thread::spawn(move || {
+            while running(&stop, deadline) {
+                if let Ok(f) = cam.capture() {
+                    if tx.send(Rec::Frame(name, f)).is_err() {
+                        break;
+                    }
+                }
+            }
+        }));
+    }
+    {
+        let mut ft = backend.wrench_sensor();
+        let (tx, stop) = (tx.clone(), Arc::clone(&stop));
+        threads.push(std::thread::spawn(move || {
+            while running(&stop, deadline) {
+                if let Ok(w) = ft.read() {
+                    if tx.send(Rec::Wrench(w)).is_err() {
+                        break;
+                    }
+                }
+            }
+        }));
+    }
+    {
+        let (b, tx, stop) = (Arc::clone(&backend), tx.clone(), Arc::clone(&stop));
+        threads.push(std::thread::spawn(move || {
+            let mut taken = 0;
+            while running(&stop, deadline) {
+                if let Some((pose, n)) = b.wait_pose(taken, Duration::from_millis(100)) {
+                    taken = n;
+                    let stamp = membrane_ros2::node::unix_time_ns();
+                    if tx.send(Rec::Pose(stamp, pose)).is_err() {
+                        break;
+                    }
+                }
+            }
+        }));
+    }
+    drop(tx);
+    let (parent, child) = (
+        c.config.pose.parent_frame.clone(),
+        c.config.pose.child_frame.clone(),
+    );
+    // The channel closes when every producer has stopped (deadline or Ctrl-C).
+    for item in rx {
+        match item {
+            Rec::Frame(side, f) => rec.depth_frame(&topics::bubble_depth(side), &f)?,
+            Rec::Wrench(w) => rec.wrench(topics::WRIST_WRENCH, &w)?,
+            Rec::Pose(stamp, p) => rec.transform(topics::TF, stamp, &parent, &child, &p)?,
+        }
+    }
+    for t in threads {
+        let _ = t.join();
+    }
+    let n = rec.message_count();
+    rec.finish()?;
+    let health = backend.health();
+    println!("recorded {n} messages into {}", args.out.display());
+    println!("{}", serde_json::to_string_pretty(&health)?);
+    Ok(())
+}
+
+fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
+    use membrane_scene::{GripperModel, Side};
+    use membrane_sim::{SimBackend, SimConfig, World};
+    let c = args.connect.open("membrane_sim_bridge")?;
+    let deadline = args.connect.deadline()?;
+    let stop = interrupt_flag()?;
+    let world = World::new(
+        SimConfig::preset(&args.preset)?,
+        GripperModel::soft_bubble(),
+        args.seed,
+    )?;
+    let sim = SimBackend::new(world);
+    let bounds = membrane_sensors::ActionBounds::drawing();
+    let devices = BridgeDevices {
+        left: Box::new(sim.camera(Side::Left)?),
+        right: Box::new(sim.camera(Side::Right)?),
+        wrench: Box::new(sim.wrench_sensor()),
+        robot: Box::new(sim.robot(bounds)),
+    };
+    let rates = BridgeRates {
+        camera_hz: args.camera_hz,
+        state_hz: args.state_hz,
+    };
+    let duration = deadline.map(|d| d.saturating_duration_since(Instant::now()));
+    let stats = bridge::run(&c.node, &c.config, devices, rates, duration, &stop)?;
+    println!("{}", serde_json::to_string(&stats)?);
+    Ok(())
+}

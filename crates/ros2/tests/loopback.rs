@@ -1,0 +1,503 @@
+//! The backend over real Zenoh sessions on loopback (127.0.0.1 only): publisher to subscriber,
+//! liveliness, stale streams, refused samples, and the bridge driving the backend end to end.
+//! Every wait is bounded.
+
+use membrane_ros2::backend::{LEFT, RIGHT, Ros2Backend};
+use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
+use membrane_ros2::liveliness::{Entity, EntityKind, Qos};
+use membrane_ros2::node::{Node, Received};
+use membrane_ros2::session::{SessionOptions, resolve};
+use membrane_ros2::{KeyMode, Ros2Config};
+use membrane_sensors::math::{Pose3, Vector3, planar_from_pose};
+use membrane_sensors::record::ros2::{
+    Header, Image, JointState, TfMessage, TransformStamped, WrenchStamped,
+};
+use membrane_sensors::{
+    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, Wrench,
+    WrenchSample, WrenchSensor,
+};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// Upper bound of every wait in these tests.
+const PATIENCE: Duration = Duration::from_secs(20);
+
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+/// Two peers on loopback, the second connected to the first.
+fn two_sessions() -> (zenoh::Session, zenoh::Session) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let a = resolve(
+        &Default::default(),
+        None,
+        &SessionOptions::peer(std::slice::from_ref(&endpoint), &[]),
+    )
+    .open()
+    .unwrap();
+    let b = resolve(
+        &Default::default(),
+        None,
+        &SessionOptions::peer(&[], &[endpoint]),
+    )
+    .open()
+    .unwrap();
+    (a, b)
+}
+
+fn wait_until(what: &str, mut f: impl FnMut() -> bool) {
+    let end = Instant::now() + PATIENCE;
+    while !f() {
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn wrench_msg(fz: f64) -> WrenchStamped {
+    WrenchStamped {
+        header: Header::new(1_000, "ft_sensor"),
+        force: [0.0, 0.0, fz],
+        torque: [0.0; 3],
+    }
+}
+
+#[test]
+fn messages_and_attachments_cross_loopback() {
+    let (a, b) = two_sessions();
+    let pub_node = Node::new(a, 11, KeyMode::RmwZenoh, "/", "talker").unwrap();
+    let sub_node = Node::new(b, 11, KeyMode::RmwZenoh, "/", "listener").unwrap();
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let g = Arc::clone(&got);
+    let _sub = sub_node
+        .subscribe::<WrenchStamped, _>("/netft_data", Qos::sensor_data(), move |r| {
+            if let Received::Message(m, info) = r {
+                g.lock().unwrap().push((m, info));
+            }
+        })
+        .unwrap();
+    let publisher = pub_node
+        .publisher::<WrenchStamped>("/netft_data", Qos::sensor_data())
+        .unwrap();
+    assert!(publisher.key().starts_with(
+        "11/netft_data/geometry_msgs::msg::dds_::WrenchStamped_/RIHS01_8dc3deaf06b2ab28"
+    ));
+    // Publish until the subscription is matched and has five samples.
+    let mut i = 0.0;
+    wait_until("five wrenches", || {
+        i += 1.0;
+        publisher.publish(&wrench_msg(i)).unwrap();
+        got.lock().unwrap().len() >= 5
+    });
+    let got = got.lock().unwrap();
+    let (m, info) = &got[0];
+    assert_eq!(m.header.frame_id, "ft_sensor");
+    let a0 = info.attachment.unwrap();
+    // Sequence numbers count up by one from the publisher's first sample.
+    for (k, (m, info)) in got.iter().enumerate() {
+        let att = info.attachment.unwrap();
+        assert_eq!(att.sequence_number, a0.sequence_number + k as i64);
+        assert_eq!(att.source_gid, a0.source_gid);
+        assert_eq!(m.force[2], att.sequence_number as f64);
+    }
+}
+
+#[test]
+fn liveliness_tokens_announce_node_publishers_and_subscriptions() {
+    let (a, b) = two_sessions();
+    let node = Node::new(a, 12, KeyMode::RmwZenoh, "/", "membrane").unwrap();
+    let _p = node
+        .publisher::<WrenchStamped>("/cmd_wrench", Qos::default())
+        .unwrap();
+    let _s = node
+        .subscribe::<Image, _>("/pico_flexx_left/image_depth", Qos::sensor_data(), |_| {})
+        .unwrap();
+    let mut kinds = Vec::new();
+    wait_until("three tokens", || {
+        let replies = b.liveliness().get("@ros2_lv/12/**").wait().unwrap();
+        kinds = replies
+            .iter()
+            .filter_map(|r| r.into_result().ok())
+            .map(|s| Entity::parse(s.key_expr().as_str()).unwrap())
+            .collect::<Vec<_>>();
+        kinds.len() >= 3
+    });
+    let names: Vec<(EntityKind, Option<String>)> = kinds
+        .iter()
+        .map(|e| (e.kind, e.topic.as_ref().map(|t| t.name.clone())))
+        .collect();
+    assert!(names.contains(&(EntityKind::Node, None)));
+    assert!(names.contains(&(EntityKind::Publisher, Some("/cmd_wrench".into()))));
+    assert!(names.contains(&(
+        EntityKind::Subscription,
+        Some("/pico_flexx_left/image_depth".into())
+    )));
+    assert!(kinds.iter().all(|e| e.node_name == "membrane"));
+}
+
+/// A fake robot side: publishes the inputs the backend needs at 200 Hz from a thread, the
+/// wrench only while `wrench_on`.
+struct FakeRobot {
+    node: Arc<Node>,
+    wrench_on: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl FakeRobot {
+    fn spawn(node: Arc<Node>, c: &Ros2Config) -> Self {
+        use membrane_sensors::record::ros2::CameraInfoMsg;
+        let info = CameraInfo::pinhole("cam", 4, 3, 100.0);
+        let n = &node;
+        let infos: Vec<_> = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                n.publisher::<CameraInfoMsg>(&cam.camera_info, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        let depths: Vec<_> = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                n.publisher::<Image>(&cam.depth, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        let wrench = n
+            .publisher::<WrenchStamped>(&c.wrench.topic, Qos::sensor_data())
+            .unwrap();
+        let tf = n
+            .publisher::<TfMessage>(&c.pose.topic, Qos::default())
+            .unwrap();
+        let joints = n
+            .publisher::<JointState>(&c.gripper.joint_states, Qos::default())
+            .unwrap();
+        let joint = c.gripper.joint.clone();
+        let wrench_on = Arc::new(AtomicBool::new(true));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (w_on, st) = (Arc::clone(&wrench_on), Arc::clone(&stop));
+        let thread = std::thread::spawn(move || {
+            let end = Instant::now() + PATIENCE * 3;
+            while !st.load(Ordering::Relaxed) && Instant::now() < end {
+                for (i, d) in infos.iter().zip(&depths) {
+                    i.publish(&CameraInfoMsg::from_camera_info(1, &info))
+                        .unwrap();
+                    d.publish(&Image::depth_16uc1(
+                        Header::new(1, "cam"),
+                        4,
+                        3,
+                        &[0.05; 12],
+                    ))
+                    .unwrap();
+                }
+                if w_on.load(Ordering::Relaxed) {
+                    wrench.publish(&wrench_msg(1.0)).unwrap();
+                }
+                tf.publish(&TfMessage {
+                    transforms: vec![TransformStamped {
+                        header: Header::new(1, "world"),
+                        child_frame_id: "grasp_frame".into(),
+                        translation: [0.1, 0.2, 0.3],
+                        rotation: [0.0, 0.0, 0.0, 1.0],
+                    }],
+                })
+                .unwrap();
+                joints
+                    .publish(&JointState {
+                        header: Header::new(1, ""),
+                        name: vec![joint.clone()],
+                        position: vec![0.02],
+                        ..JointState::default()
+                    })
+                    .unwrap();
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        });
+        Self {
+            node,
+            wrench_on,
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for FakeRobot {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A config with generous deadlines (a loaded 2-core machine) and a short settle timeout.
+fn test_config(domain: u32) -> Ros2Config {
+    let mut c = Ros2Config {
+        domain: Some(domain),
+        ..Ros2Config::default()
+    };
+    c.deadlines.depth_ms = 500;
+    c.deadlines.wrench_ms = 300;
+    c.deadlines.pose_ms = 500;
+    c.deadlines.gripper_ms = 500;
+    c.command.settle_timeout_s = 0.05;
+    c
+}
+
+#[test]
+fn a_stale_stream_makes_the_robot_hold() {
+    let (a, b) = two_sessions();
+    let config = test_config(13);
+    let fake_node = Node::new(a, 13, KeyMode::RmwZenoh, "/", "fake_robot").unwrap();
+    let targets = Arc::new(Mutex::new(Vec::new()));
+    let t = Arc::clone(&targets);
+    let _targets = fake_node
+        .subscribe::<membrane_sensors::record::ros2::PoseStamped, _>(
+            &config.command.target_pose,
+            Qos::default(),
+            move |r| {
+                if let Received::Message(m, _) = r {
+                    t.lock().unwrap().push(m);
+                }
+            },
+        )
+        .unwrap();
+    let fake = FakeRobot::spawn(fake_node, &config);
+    let backend = Ros2Backend::new(
+        Node::new(b, 13, KeyMode::RmwZenoh, "/", "membrane").unwrap(),
+        config.clone(),
+    )
+    .unwrap();
+    backend.wait_ready(PATIENCE).unwrap();
+    let mut robot = backend.robot(ActionBounds::drawing());
+    let pose = robot.grasp_pose().unwrap();
+    assert_eq!(pose.translation.vector, Vector3::new(0.1, 0.2, 0.3));
+    // A command while everything is fresh is sent (and ends any start-up hold).
+    wait_until("a command accepted", || {
+        robot.act(GripperAction::new(0.02, 0.001, 0.0, 0.0)).is_ok()
+    });
+    assert!(!backend.health().holding);
+    let sent = targets.lock().unwrap().len();
+    // The wrench stream stops: within its deadline plus the monitor period the robot holds.
+    fake.wrench_on.store(false, Ordering::Relaxed);
+    wait_until("a hold", || backend.health().holding);
+    let health = backend.health();
+    let wrench = health
+        .streams
+        .iter()
+        .find(|s| s.topic == config.wrench.topic)
+        .unwrap();
+    assert!(wrench.stale && wrench.stale_events >= 1);
+    assert!(health.holds >= 1);
+    // The hold target is the measured pose.
+    wait_until("the hold target", || targets.lock().unwrap().len() > sent);
+    let hold = targets.lock().unwrap().last().unwrap().clone();
+    assert_eq!(hold.position, [0.1, 0.2, 0.3]);
+    // Commands are refused while stale, naming the stream; no new target is sent.
+    let e = robot
+        .act(GripperAction::new(0.02, 0.001, 0.0, 0.0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("holding") && e.contains(&config.wrench.topic),
+        "{e}"
+    );
+    let mut ft = backend.wrench_sensor();
+    assert!(ft.read().is_err());
+    std::thread::sleep(Duration::from_millis(20));
+    assert_eq!(targets.lock().unwrap().len(), sent + 1);
+    // The stream comes back: commands go through again.
+    fake.wrench_on.store(true, Ordering::Relaxed);
+    wait_until("commands accepted again", || {
+        robot.act(GripperAction::new(0.02, 0.0, 0.0, 0.0)).is_ok()
+    });
+}
+
+#[test]
+fn malformed_payloads_and_wrong_types_are_counted_not_used() {
+    let (a, b) = two_sessions();
+    let config = test_config(14);
+    let fake_node = Node::new(a.clone(), 14, KeyMode::RmwZenoh, "/", "fake").unwrap();
+    let wrench_key = fake_node
+        .publisher::<WrenchStamped>(&config.wrench.topic, Qos::sensor_data())
+        .unwrap()
+        .key()
+        .to_owned();
+    let wrong_type = fake_node
+        .publisher::<WrenchStamped>(&config.left.depth, Qos::sensor_data())
+        .unwrap();
+    let colour = fake_node
+        .publisher::<Image>(&config.right.depth, Qos::sensor_data())
+        .unwrap();
+    let _fake = FakeRobot::spawn(fake_node, &config);
+    let backend = Ros2Backend::new(
+        Node::new(b, 14, KeyMode::RmwZenoh, "/", "membrane").unwrap(),
+        config.clone(),
+    )
+    .unwrap();
+    backend.wait_ready(PATIENCE).unwrap();
+    // Garbage on the wrench key, a WrenchStamped on the depth topic, an 8-bit colour image.
+    let garbage = a.declare_publisher(wrench_key).wait().unwrap();
+    let mut rgb = Image::depth_32fc1(Header::new(1, "cam"), 4, 3, &[0.05; 12]);
+    rgb.encoding = "rgb8".into();
+    wait_until("every fault counted", || {
+        garbage.put(vec![0u8, 1, 0, 0, 9]).wait().unwrap();
+        garbage.put(Vec::<u8>::new()).wait().unwrap();
+        wrong_type.publish(&wrench_msg(0.0)).unwrap();
+        colour.publish(&rgb).unwrap();
+        let h = backend.health();
+        let s = |t: &str| h.streams.iter().find(|s| s.topic == t).unwrap().clone();
+        s(&config.wrench.topic).malformed >= 2
+            && s(&config.left.depth).wrong_type >= 1
+            && s(&config.right.depth).rejected >= 1
+    });
+    // Only good frames come out.
+    let mut cam = backend.camera(RIGHT).unwrap();
+    for _ in 0..5 {
+        let frame = cam.capture().unwrap();
+        assert_eq!(frame.get(0, 0), Some(0.05));
+    }
+    assert_eq!(backend.camera(LEFT).unwrap().camera_info().width, 4);
+}
+
+/// A device set for the bridge: flat frames, a constant wrench, a perfectly tracking robot.
+#[derive(Clone)]
+struct Rig {
+    pose: Arc<Mutex<(Pose3, f64)>>,
+    executed: Arc<Mutex<Vec<GripperAction>>>,
+}
+
+struct RigCamera(CameraInfo, u64);
+impl DepthCamera for RigCamera {
+    fn camera_info(&self) -> &CameraInfo {
+        &self.0
+    }
+    fn capture(&mut self) -> membrane_sensors::Result<DepthFrame> {
+        self.1 += 1;
+        let mut f = DepthFrame::new(self.0.frame_id.clone(), 4, 3, vec![0.04; 12])?;
+        f.seq = self.1;
+        Ok(f)
+    }
+}
+
+struct RigWrench;
+impl WrenchSensor for RigWrench {
+    fn frame_id(&self) -> &str {
+        "ft_sensor"
+    }
+    fn read(&mut self) -> membrane_sensors::Result<WrenchSample> {
+        Ok(WrenchSample {
+            frame_id: "ft_sensor".into(),
+            seq: 0,
+            stamp_sensor_ns: 0,
+            stamp_host_ns: 0,
+            wrench: Wrench::new(Vector3::new(0.0, 0.0, -2.0), Vector3::zeros()),
+        })
+    }
+    fn bias(&mut self) -> membrane_sensors::Result<()> {
+        Ok(())
+    }
+}
+
+impl Robot for Rig {
+    fn grasp_pose(&mut self) -> membrane_sensors::Result<Pose3> {
+        Ok(self.pose.lock().unwrap().0)
+    }
+    fn gripper_width_m(&mut self) -> membrane_sensors::Result<f64> {
+        Ok(self.pose.lock().unwrap().1)
+    }
+    fn action_bounds(&self) -> ActionBounds {
+        ActionBounds::drawing()
+    }
+    fn execute(&mut self, action: BoundedAction) -> membrane_sensors::Result<()> {
+        let a = action.get();
+        self.executed.lock().unwrap().push(a);
+        let mut p = self.pose.lock().unwrap();
+        p.0 *= membrane_sensors::math::planar_pose(a.dy_m, a.dz_m, a.dphi_rad);
+        p.1 = a.grasp_width_m;
+        Ok(())
+    }
+}
+
+#[test]
+fn the_bridge_serves_the_backend_end_to_end() {
+    let (a, b) = two_sessions();
+    let mut config = test_config(15);
+    config.command.settle_timeout_s = 2.0;
+    let rig = Rig {
+        pose: Arc::new(Mutex::new((Pose3::translation(0.0, 0.0, 0.5), 0.03))),
+        executed: Arc::default(),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let bridge_node = Node::new(a, 15, KeyMode::RmwZenoh, "/", "sim_bridge").unwrap();
+    let (cfg, r, s) = (config.clone(), rig.clone(), Arc::clone(&stop));
+    let bridge = std::thread::spawn(move || {
+        let devices = BridgeDevices {
+            left: Box::new(RigCamera(CameraInfo::pinhole("left", 4, 3, 100.0), 0)),
+            right: Box::new(RigCamera(CameraInfo::pinhole("right", 4, 3, 100.0), 0)),
+            wrench: Box::new(RigWrench),
+            robot: Box::new(r),
+        };
+        bridge::run(
+            &bridge_node,
+            &cfg,
+            devices,
+            BridgeRates::default(),
+            Some(PATIENCE),
+            &s,
+        )
+    });
+    let backend = Ros2Backend::new(
+        Node::new(b, 15, KeyMode::RmwZenoh, "/", "membrane").unwrap(),
+        config,
+    )
+    .unwrap();
+    backend.wait_ready(PATIENCE).unwrap();
+    let mut left = backend.camera(LEFT).unwrap();
+    assert_eq!(left.camera_info().frame_id, "left");
+    let f1 = left.capture().unwrap();
+    let f2 = left.capture().unwrap();
+    assert!(f2.seq > f1.seq);
+    assert_eq!(f1.get(1, 1), Some(0.04));
+    let mut ft = backend.wrench_sensor();
+    assert_eq!(ft.read().unwrap().wrench.force_n.z, -2.0);
+    let mut robot = backend.robot(ActionBounds::drawing());
+    let before = robot.grasp_pose().unwrap();
+    let done = robot
+        .act(GripperAction::new(0.02, 0.004, -0.002, 0.0))
+        .unwrap();
+    assert_eq!(done.grasp_width_m, 0.02);
+    // The bridge executed it and the backend measured the new pose.
+    wait_until("the new pose measured", || {
+        robot.grasp_pose().is_ok_and(|p| {
+            let (dy, dz, _) = planar_from_pose(&(before.inverse() * p));
+            (dy - 0.004).abs() < 1e-9 && (dz + 0.002).abs() < 1e-9
+        })
+    });
+    wait_until("the new width measured", || {
+        robot
+            .gripper_width_m()
+            .is_ok_and(|w| (w - 0.02).abs() < 1e-9)
+    });
+    // A command beyond the per-step limit is shortened to it.
+    let far = before * membrane_sensors::math::planar_pose(0.5, 0.0, 0.0);
+    let mut r2 = backend.robot(ActionBounds::drawing());
+    r2.move_to(far).unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let stats = bridge.join().unwrap().unwrap();
+    assert!(stats.frames > 0 && stats.commands > 0);
+    assert!(backend.health().commands >= 2);
+    let executed = rig.executed.lock().unwrap();
+    let max_step = executed
+        .iter()
+        .map(|a| a.dy_m.hypot(a.dz_m))
+        .fold(0.0, f64::max);
+    assert!(
+        max_step <= Ros2Config::default().limits.max_step_m + 1e-9,
+        "{max_step}"
+    );
+}
