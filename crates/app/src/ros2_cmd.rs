@@ -3,14 +3,15 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use membrane_ros2::backend::{LEFT, RIGHT, Ros2Backend};
+use membrane_ros2::backend::Ros2Backend;
+use membrane_core::Side;
 use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
 use membrane_ros2::keyexpr::{self, KeyMode};
 use membrane_ros2::liveliness::{ADMIN_SPACE, Entity, EntityKind};
 use membrane_ros2::session::{self, SessionOptions};
 use membrane_ros2::{Node, Ros2Config};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
-use membrane_sensors::{DepthCamera, WrenchSensor};
+use membrane_core::{DepthCamera, WrenchSensor};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -292,9 +293,9 @@ fn topics_cmd(args: &TopicsArgs) -> Result<()> {
 }
 
 enum Rec {
-    Frame(&'static str, membrane_sensors::DepthFrame),
-    Wrench(membrane_sensors::WrenchSample),
-    Pose(u64, membrane_sensors::math::Pose3),
+    Frame(Side, membrane_core::DepthFrame),
+    Wrench(membrane_core::WrenchSample),
+    Pose(u64, membrane_core::math::Pose3),
 }
 
 fn record_cmd(args: &RecordArgs) -> Result<()> {
@@ -306,7 +307,8 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let (tx, rx) = mpsc::sync_channel::<Rec>(256);
     let mut threads = Vec::new();
-    for (side, name) in [(LEFT, "left"), (RIGHT, "right")] {
+    for side in Side::BOTH {
+        let name = side.name();
         let mut cam = match backend.camera(side) {
             Ok(cam) => cam,
             Err(e) => {
@@ -315,7 +317,7 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
             }
         };
         rec.camera_info(
-            &topics::bubble_camera_info(name),
+            &topics::bubble_camera_info(side),
             membrane_ros2::node::unix_time_ns(),
             cam.camera_info(),
         )?;
@@ -323,7 +325,7 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
         threads.push(std::thread::spawn(move || {
             while running(&stop, deadline) {
                 if let Ok(f) = cam.capture() {
-                    if tx.send(Rec::Frame(name, f)).is_err() {
+                    if tx.send(Rec::Frame(side, f)).is_err() {
                         break;
                     }
                 }
@@ -383,7 +385,7 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
 }
 
 fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
-    use membrane_scene::{GripperModel, Side};
+    use membrane_scene::GripperModel;
     use membrane_sim::{SimBackend, SimConfig, World};
     let c = args.connect.open("membrane_sim_bridge")?;
     let deadline = args.connect.deadline()?;
@@ -394,7 +396,7 @@ fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
         args.seed,
     )?;
     let sim = SimBackend::new(world);
-    let bounds = membrane_sensors::ActionBounds::drawing();
+    let bounds = membrane_core::ActionBounds::drawing();
     let devices = BridgeDevices {
         left: Box::new(sim.camera(Side::Left)?),
         right: Box::new(sim.camera(Side::Right)?),

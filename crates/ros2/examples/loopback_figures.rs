@@ -10,7 +10,8 @@
 //!
 //! `cargo run --release -p membrane-ros2 --example loopback_figures [-- SECONDS]`
 
-use membrane_ros2::backend::{LEFT, RIGHT, Ros2Backend};
+use membrane_ros2::backend::Ros2Backend;
+use membrane_core::Side;
 use membrane_ros2::liveliness::Qos;
 use membrane_ros2::node::Node;
 use membrane_ros2::session::{SessionOptions, resolve};
@@ -18,7 +19,7 @@ use membrane_ros2::{KeyMode, Ros2Config};
 use membrane_sensors::record::ros2::{
     CameraInfoMsg, Header, Image, JointState, TfMessage, TransformStamped, WrenchStamped,
 };
-use membrane_sensors::{CameraInfo, DepthCamera, WrenchSensor};
+use membrane_core::{CameraInfo, DepthCamera, WrenchSensor};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -162,7 +163,7 @@ fn main() -> anyhow::Result<()> {
     }
 
     // 1. Latency: publish one frame, wait for capture, 300 times.
-    let mut cam = backend.camera(LEFT)?;
+    let mut cam = backend.camera(Side::Left)?;
     while cam.capture().is_ok() {}
     let mut lat = Vec::new();
     for k in 0..300u64 {
@@ -189,7 +190,7 @@ fn main() -> anyhow::Result<()> {
     // 2. Throughput: 2 x 45 Hz cameras + 500 Hz wrench for `seconds`, consumed by the traits.
     let consumers_stop = Arc::new(AtomicBool::new(false));
     let mut consumers = Vec::new();
-    for side in [LEFT, RIGHT] {
+    for side in Side::BOTH {
         let mut cam = backend.camera(side)?;
         let s = Arc::clone(&consumers_stop);
         consumers.push(std::thread::spawn(move || {
@@ -304,10 +305,10 @@ fn main() -> anyhow::Result<()> {
         // Clear the hold for the next round with a fresh stream and one command.
         wrench_on.store(true, Ordering::Relaxed);
         std::thread::sleep(Duration::from_millis(20));
-        let mut r = backend.robot(membrane_sensors::ActionBounds::drawing());
-        let _ = membrane_sensors::Robot::act(
+        let mut r = backend.robot(membrane_core::ActionBounds::drawing());
+        let _ = membrane_core::Robot::act(
             &mut r,
-            membrane_sensors::GripperAction::new(0.02, 0.0, 0.0, 0.0),
+            membrane_core::GripperAction::new(0.02, 0.0, 0.0, 0.0),
         );
     }
     detect.sort_by(f64::total_cmp);
@@ -334,6 +335,5 @@ fn main() -> anyhow::Result<()> {
         "wrenches published in all: {sent}; final health: {}",
         serde_json::to_string(&backend.health())?
     );
-    let _ = RIGHT;
     Ok(())
 }

@@ -23,7 +23,7 @@ use crate::node::{Node, Publisher, Received, SampleInfo, Subscription, unix_time
 use crate::stream::{Stream, StreamStats};
 use membrane_core::math::{Pose3, UnitQuat, Vector3, planar_pose};
 use membrane_core::{
-    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, Wrench, WrenchSample,
+    Side, ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, Wrench, WrenchSample,
     WrenchSensor,
 };
 use membrane_sensors::record::decode::depth_pixels;
@@ -40,10 +40,8 @@ use std::time::{Duration, Instant};
 /// How often the monitor re-checks every stream's deadline.
 pub const MONITOR_PERIOD: Duration = Duration::from_millis(2);
 
-/// Index of the left camera (as `membrane_core::Side::Left`).
-pub const LEFT: usize = 0;
-/// Index of the right camera.
-pub const RIGHT: usize = 1;
+const LEFT: usize = 0;
+const RIGHT: usize = 1;
 
 /// The health of every stream and of the command path.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -559,15 +557,12 @@ impl Ros2Backend {
         }
     }
 
-    /// One camera (`LEFT` or `RIGHT`); needs its camera model, waited for up to the
-    /// camera-info deadline.
-    pub fn camera(&self, side: usize) -> Result<Ros2Camera> {
+    /// One bubble's camera; needs its camera model, waited for up to the camera-info
+    /// deadline.
+    pub fn camera(&self, side: Side) -> Result<Ros2Camera> {
         let s = &self.shared;
-        let stream = s.info.get(side).ok_or_else(|| Error::Config {
-            source_name: "ros2 backend".to_owned(),
-            field: "camera".to_owned(),
-            reason: format!("side {side} is neither left (0) nor right (1)"),
-        })?;
+        let side = side.index();
+        let stream = &s.info[side];
         let info = match stream.latest() {
             Some(i) => i,
             None => stream
@@ -639,20 +634,20 @@ impl Ros2Backend {
     /// When `topic`'s stream was found stale (for dead-stream detection times).
     pub fn stale_since(&self, topic: &str) -> Option<Instant> {
         let s = &self.shared;
-        [&s.depth[0], &s.depth[1], &s.wrench]
-            .into_iter()
-            .find(|st| st.stats().topic == topic)
-            .and_then(|st| st.stale_since())
-            .or_else(|| {
-                (s.pose.stats().topic == topic)
-                    .then(|| s.pose.stale_since())
-                    .flatten()
-            })
-            .or_else(|| {
-                (s.width.stats().topic == topic)
-                    .then(|| s.width.stale_since())
-                    .flatten()
-            })
+        let c = &s.config;
+        if topic == c.left.depth {
+            s.depth[LEFT].stale_since()
+        } else if topic == c.right.depth {
+            s.depth[RIGHT].stale_since()
+        } else if topic == c.wrench.topic {
+            s.wrench.stale_since()
+        } else if topic == c.pose.topic {
+            s.pose.stale_since()
+        } else if topic == c.gripper.joint_states {
+            s.width.stale_since()
+        } else {
+            None
+        }
     }
 }
 

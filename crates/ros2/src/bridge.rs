@@ -8,7 +8,7 @@
 //! gripper trajectory, executed by the robot as one relative action from its measured pose.
 
 use crate::config::{PoseKind, Ros2Config};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, Subscription, unix_time_ns};
 use membrane_core::math::{Pose3, planar_from_pose};
@@ -219,7 +219,10 @@ fn execute(robot: &mut dyn Robot, command: &Pending, bounds: ActionBounds) -> Re
         None => robot.gripper_width_m()?,
     };
     let (dy, dz, dphi) = match &command.pose {
-        Some(target) => planar_from_pose(&(measured.inverse() * target)),
+        Some(target) => {
+            let q = planar_from_pose(&(measured.inverse() * target));
+            (q.y_m, q.z_m, q.theta_rad)
+        }
         None => (0.0, 0.0, 0.0),
     };
     robot.execute(bounds.clamp(GripperAction::new(width, dy, dz, dphi)))?;

@@ -14,10 +14,6 @@
 //! `docs/ros2.md` lists topics, types and key expressions and how to run against rmw_zenoh.
 #![warn(missing_docs)]
 
-// The hardware traits and types live in `membrane-core`; until the split lands on this branch
-// they are reached through `membrane-sensors`, which re-exports the same modules.
-extern crate membrane_sensors as membrane_core;
-
 pub mod attachment;
 pub mod backend;
 pub mod bridge;

@@ -67,7 +67,7 @@ pub struct Stream<T> {
     deadline: Duration,
 }
 
-impl<T> std::fmt::Debug for Stream<T> {
+impl<T: Clone> std::fmt::Debug for Stream<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Stream")
             .field("stats", &self.stats())

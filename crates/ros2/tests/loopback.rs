@@ -2,17 +2,18 @@
 //! liveliness, stale streams, refused samples, and the bridge driving the backend end to end.
 //! Every wait is bounded.
 
-use membrane_ros2::backend::{LEFT, RIGHT, Ros2Backend};
+use membrane_ros2::backend::Ros2Backend;
+use membrane_core::Side;
 use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
 use membrane_ros2::liveliness::{Entity, EntityKind, Qos};
 use membrane_ros2::node::{Node, Received};
 use membrane_ros2::session::{SessionOptions, resolve};
 use membrane_ros2::{KeyMode, Ros2Config};
-use membrane_sensors::math::{Pose3, Vector3, planar_from_pose};
+use membrane_core::math::{Pose3, Vector3, planar_from_pose};
 use membrane_sensors::record::ros2::{
     Header, Image, JointState, TfMessage, TransformStamped, WrenchStamped,
 };
-use membrane_sensors::{
+use membrane_core::{
     ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, Wrench,
     WrenchSample, WrenchSensor,
 };
@@ -356,12 +357,12 @@ fn malformed_payloads_and_wrong_types_are_counted_not_used() {
             && s(&config.right.depth).rejected >= 1
     });
     // Only good frames come out.
-    let mut cam = backend.camera(RIGHT).unwrap();
+    let mut cam = backend.camera(Side::Right).unwrap();
     for _ in 0..5 {
         let frame = cam.capture().unwrap();
         assert_eq!(frame.get(0, 0), Some(0.05));
     }
-    assert_eq!(backend.camera(LEFT).unwrap().camera_info().width, 4);
+    assert_eq!(backend.camera(Side::Left).unwrap().camera_info().width, 4);
 }
 
 /// A device set for the bridge: flat frames, a constant wrench, a perfectly tracking robot.
@@ -376,7 +377,7 @@ impl DepthCamera for RigCamera {
     fn camera_info(&self) -> &CameraInfo {
         &self.0
     }
-    fn capture(&mut self) -> membrane_sensors::Result<DepthFrame> {
+    fn capture(&mut self) -> membrane_core::Result<DepthFrame> {
         self.1 += 1;
         let mut f = DepthFrame::new(self.0.frame_id.clone(), 4, 3, vec![0.04; 12])?;
         f.seq = self.1;
@@ -389,7 +390,7 @@ impl WrenchSensor for RigWrench {
     fn frame_id(&self) -> &str {
         "ft_sensor"
     }
-    fn read(&mut self) -> membrane_sensors::Result<WrenchSample> {
+    fn read(&mut self) -> membrane_core::Result<WrenchSample> {
         Ok(WrenchSample {
             frame_id: "ft_sensor".into(),
             seq: 0,
@@ -398,26 +399,26 @@ impl WrenchSensor for RigWrench {
             wrench: Wrench::new(Vector3::new(0.0, 0.0, -2.0), Vector3::zeros()),
         })
     }
-    fn bias(&mut self) -> membrane_sensors::Result<()> {
+    fn bias(&mut self) -> membrane_core::Result<()> {
         Ok(())
     }
 }
 
 impl Robot for Rig {
-    fn grasp_pose(&mut self) -> membrane_sensors::Result<Pose3> {
+    fn grasp_pose(&mut self) -> membrane_core::Result<Pose3> {
         Ok(self.pose.lock().unwrap().0)
     }
-    fn gripper_width_m(&mut self) -> membrane_sensors::Result<f64> {
+    fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
         Ok(self.pose.lock().unwrap().1)
     }
     fn action_bounds(&self) -> ActionBounds {
         ActionBounds::drawing()
     }
-    fn execute(&mut self, action: BoundedAction) -> membrane_sensors::Result<()> {
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         let a = action.get();
         self.executed.lock().unwrap().push(a);
         let mut p = self.pose.lock().unwrap();
-        p.0 *= membrane_sensors::math::planar_pose(a.dy_m, a.dz_m, a.dphi_rad);
+        p.0 *= membrane_core::math::planar_pose(a.dy_m, a.dz_m, a.dphi_rad);
         p.1 = a.grasp_width_m;
         Ok(())
     }
@@ -457,7 +458,7 @@ fn the_bridge_serves_the_backend_end_to_end() {
     )
     .unwrap();
     backend.wait_ready(PATIENCE).unwrap();
-    let mut left = backend.camera(LEFT).unwrap();
+    let mut left = backend.camera(Side::Left).unwrap();
     assert_eq!(left.camera_info().frame_id, "left");
     let f1 = left.capture().unwrap();
     let f2 = left.capture().unwrap();
@@ -474,7 +475,8 @@ fn the_bridge_serves_the_backend_end_to_end() {
     // The bridge executed it and the backend measured the new pose.
     wait_until("the new pose measured", || {
         robot.grasp_pose().is_ok_and(|p| {
-            let (dy, dz, _) = planar_from_pose(&(before.inverse() * p));
+            let q = planar_from_pose(&(before.inverse() * p));
+            let (dy, dz) = (q.y_m, q.z_m);
             (dy - 0.004).abs() < 1e-9 && (dz + 0.002).abs() < 1e-9
         })
     });
@@ -484,7 +486,7 @@ fn the_bridge_serves_the_backend_end_to_end() {
             .is_ok_and(|w| (w - 0.02).abs() < 1e-9)
     });
     // A command beyond the per-step limit is shortened to it.
-    let far = before * membrane_sensors::math::planar_pose(0.5, 0.0, 0.0);
+    let far = before * membrane_core::math::planar_pose(0.5, 0.0, 0.0);
     let mut r2 = backend.robot(ActionBounds::drawing());
     r2.move_to(far).unwrap();
     stop.store(true, Ordering::Relaxed);

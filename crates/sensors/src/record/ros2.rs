@@ -933,7 +933,7 @@ mod tests {
         check(Image::depth_16uc1(sample_header(), 3, 1, &[0.1, 0.25, 0.0]));
         check(CameraInfoMsg::from_camera_info(
             5,
-            &crate::frame::CameraInfo::pinhole("cam", 4, 3, 100.0),
+            &membrane_core::frame::CameraInfo::pinhole("cam", 4, 3, 100.0),
         ));
         check(WrenchStamped {
             header: sample_header(),
