@@ -3,15 +3,15 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use membrane_ros2::backend::Ros2Backend;
 use membrane_core::Side;
+use membrane_core::{DepthCamera, WrenchSensor};
+use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
 use membrane_ros2::keyexpr::{self, KeyMode};
 use membrane_ros2::liveliness::{ADMIN_SPACE, Entity, EntityKind};
 use membrane_ros2::session::{self, SessionOptions};
 use membrane_ros2::{Node, Ros2Config};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
-use membrane_core::{DepthCamera, WrenchSensor};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

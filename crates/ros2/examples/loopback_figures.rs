@@ -10,8 +10,9 @@
 //!
 //! `cargo run --release -p membrane-ros2 --example loopback_figures [-- SECONDS]`
 
-use membrane_ros2::backend::Ros2Backend;
 use membrane_core::Side;
+use membrane_core::{CameraInfo, DepthCamera, WrenchSensor};
+use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::liveliness::Qos;
 use membrane_ros2::node::Node;
 use membrane_ros2::session::{SessionOptions, resolve};
@@ -19,7 +20,6 @@ use membrane_ros2::{KeyMode, Ros2Config};
 use membrane_sensors::record::ros2::{
     CameraInfoMsg, Header, Image, JointState, TfMessage, TransformStamped, WrenchStamped,
 };
-use membrane_core::{CameraInfo, DepthCamera, WrenchSensor};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -44,7 +44,9 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn main() -> anyhow::Result<()> {
+type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn main() -> AnyResult<()> {
     let seconds: f64 = std::env::args()
         .nth(1)
         .map(|s| s.parse())
@@ -159,7 +161,9 @@ fn main() -> anyhow::Result<()> {
         for i in &info {
             i.publish(&info_msg)?;
         }
-        anyhow::ensure!(Instant::now() < deadline, "backend not ready");
+        if Instant::now() >= deadline {
+            return Err("backend not ready".into());
+        }
     }
 
     // 1. Latency: publish one frame, wait for capture, 300 times.

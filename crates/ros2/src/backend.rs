@@ -23,8 +23,8 @@ use crate::node::{Node, Publisher, Received, SampleInfo, Subscription, unix_time
 use crate::stream::{Stream, StreamStats};
 use membrane_core::math::{Pose3, UnitQuat, Vector3, planar_pose};
 use membrane_core::{
-    Side, ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, Wrench, WrenchSample,
-    WrenchSensor,
+    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, Side, Wrench,
+    WrenchSample, WrenchSensor,
 };
 use membrane_sensors::record::decode::depth_pixels;
 use membrane_sensors::record::ros2::{

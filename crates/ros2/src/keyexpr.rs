@@ -23,6 +23,7 @@ pub enum KeyMode {
     #[default]
     RmwZenoh,
     /// zenoh-bridge-ros2dds in front of a DDS system: the topic name only.
+    #[serde(rename = "ros2dds")]
     Ros2Dds,
 }
 

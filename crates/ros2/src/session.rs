@@ -218,8 +218,11 @@ mod tests {
 
     #[test]
     fn a_zenoh_config_file_is_read_and_bad_ones_are_errors() {
-        let dir = tempfile::tempdir().unwrap();
-        let good = dir.path().join("good.json5");
+        // No tempfile dev-dependency: it changes the features zenoh's dependencies build with.
+        let dir =
+            std::env::temp_dir().join(format!("membrane-ros2-session-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.json5");
         std::fs::write(
             &good,
             "{ mode: \"peer\", scouting: { multicast: { enabled: false } } }",
@@ -234,7 +237,7 @@ mod tests {
             },
         );
         r.zenoh_config().unwrap();
-        let bad = dir.path().join("bad.json5");
+        let bad = dir.join("bad.json5");
         std::fs::write(&bad, "{ mode: ").unwrap();
         let r = ResolvedSession {
             config_file: Some(bad.clone()),
@@ -242,6 +245,7 @@ mod tests {
         };
         let e = r.zenoh_config().unwrap_err().to_string();
         assert!(e.contains("bad.json5"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

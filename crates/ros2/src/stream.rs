@@ -110,12 +110,15 @@ impl<T: Clone> Stream<T> {
     pub fn push(&self, value: T, info: &SampleInfo) {
         let mut g = self.lock();
         if let Some(a) = info.attachment {
-            match g.last_sequence.insert(a.source_gid, a.sequence_number) {
+            match g.last_sequence.get(&a.source_gid).copied() {
                 Some(last) if a.sequence_number > last => {
                     g.stats.lost += (a.sequence_number - last - 1) as u64;
+                    g.last_sequence.insert(a.source_gid, a.sequence_number);
                 }
                 Some(_) => g.stats.out_of_order += 1,
-                None => {}
+                None => {
+                    g.last_sequence.insert(a.source_gid, a.sequence_number);
+                }
             }
         }
         g.latest = Some((value, info.received_at));
@@ -299,9 +302,9 @@ mod tests {
         assert!(s.check(t0 + Duration::from_millis(60)));
         assert_eq!(s.fresh(t0 + Duration::from_millis(60)), None);
         assert_eq!(s.latest(), Some(1.0));
+        assert_eq!(s.stale_since(), Some(t0 + Duration::from_millis(60)));
         // Two stale periods: the initial one is not an event, the one after a value is.
         assert_eq!(s.stats().stale_events, 1);
-        assert!(s.stale_since().is_some());
     }
 
     #[test]

@@ -2,20 +2,20 @@
 //! liveliness, stale streams, refused samples, and the bridge driving the backend end to end.
 //! Every wait is bounded.
 
-use membrane_ros2::backend::Ros2Backend;
 use membrane_core::Side;
+use membrane_core::math::{Pose3, Vector3, planar_from_pose};
+use membrane_core::{
+    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, Wrench,
+    WrenchSample, WrenchSensor,
+};
+use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
 use membrane_ros2::liveliness::{Entity, EntityKind, Qos};
 use membrane_ros2::node::{Node, Received};
 use membrane_ros2::session::{SessionOptions, resolve};
 use membrane_ros2::{KeyMode, Ros2Config};
-use membrane_core::math::{Pose3, Vector3, planar_from_pose};
 use membrane_sensors::record::ros2::{
     Header, Image, JointState, TfMessage, TransformStamped, WrenchStamped,
-};
-use membrane_core::{
-    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, Wrench,
-    WrenchSample, WrenchSensor,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -142,7 +142,8 @@ fn liveliness_tokens_announce_node_publishers_and_subscriptions() {
 /// A fake robot side: publishes the inputs the backend needs at 200 Hz from a thread, the
 /// wrench only while `wrench_on`.
 struct FakeRobot {
-    node: Arc<Node>,
+    /// Keeps the node (and its tokens) alive while the thread publishes.
+    _node: Arc<Node>,
     wrench_on: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -218,7 +219,7 @@ impl FakeRobot {
             }
         });
         Self {
-            node,
+            _node: node,
             wrench_on,
             stop,
             thread: Some(thread),
