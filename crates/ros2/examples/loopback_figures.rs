@@ -309,11 +309,8 @@ fn main() -> AnyResult<()> {
         // Clear the hold for the next round with a fresh stream and one command.
         wrench_on.store(true, Ordering::Relaxed);
         std::thread::sleep(Duration::from_millis(20));
-        let mut r = backend.robot(membrane_core::ActionBounds::drawing());
-        let _ = membrane_core::Robot::act(
-            &mut r,
-            membrane_core::GripperAction::new(0.02, 0.0, 0.0, 0.0),
-        );
+        let mut r = backend.robot();
+        let _ = membrane_core::Robot::set_width(&mut r, 0.02);
     }
     detect.sort_by(f64::total_cmp);
     hold.sort_by(f64::total_cmp);

@@ -6,8 +6,9 @@
 //! pose (`/tf` or a `PoseStamped` topic) and the gripper's joint state. Published: the
 //! commanded grasp pose (`geometry_msgs/msg/PoseStamped`) and the gripper width
 //! (`trajectory_msgs/msg/JointTrajectory`). Every command is clamped by the task's
-//! [`ActionBounds`] (the trait's [`BoundedAction`]), then by a per-step motion limit relative
-//! to the measured pose and by the workspace box of the TOML.
+//! action bounds (the trait takes a [`BoundedAction`]), then by the robot's [`RobotLimits`] from
+//! the TOML (width range, per-step motion, workspace box) from the last commanded pose, and
+//! finally kept within one step of the measured pose.
 //!
 //! Faults: each stream has a deadline. A monitor thread checks them every
 //! [`MONITOR_PERIOD`]; while any input is stale the robot holds (the measured pose is sent as
@@ -23,7 +24,7 @@ use crate::node::{Node, Publisher, Received, SampleInfo, Subscription, unix_time
 use crate::stream::{Stream, StreamStats};
 use membrane_core::math::{Pose3, UnitQuat, Vector3, planar_pose};
 use membrane_core::{
-    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, Side, Wrench,
+    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, Wrench,
     WrenchSample, WrenchSensor,
 };
 use membrane_sensors::record::decode::depth_pixels;
@@ -78,6 +79,7 @@ struct Shared {
     wrench: Stream<WrenchSample>,
     pose: Stream<Pose3>,
     width: Stream<f64>,
+    limits: RobotLimits,
     commander: Mutex<Commander>,
     stop: AtomicBool,
 }
@@ -168,13 +170,7 @@ impl Shared {
         target: &Pose3,
         width_m: Option<f64>,
     ) -> Result<()> {
-        let t = target.translation.vector;
-        let q = target.rotation.quaternion();
-        c.pose.publish(&PoseStamped {
-            header: Header::new(unix_time_ns(), self.config.command.frame_id.clone()),
-            position: [t.x, t.y, t.z],
-            orientation: [q.i, q.j, q.k, q.w],
-        })?;
+        // The width goes first: a receiver that executes on the pose then has both.
         if let Some(w) = width_m {
             let g = &self.config.gripper;
             c.gripper.publish(&JointTrajectory {
@@ -187,6 +183,13 @@ impl Shared {
                 }],
             })?;
         }
+        let t = target.translation.vector;
+        let q = target.rotation.quaternion();
+        c.pose.publish(&PoseStamped {
+            header: Header::new(unix_time_ns(), self.config.command.frame_id.clone()),
+            position: [t.x, t.y, t.z],
+            orientation: [q.i, q.j, q.k, q.w],
+        })?;
         c.target = Some(*target);
         c.commands += 1;
         Ok(())
@@ -207,34 +210,36 @@ impl Shared {
         Ok(())
     }
 
-    /// The per-step limit (relative to the measured pose) and the workspace box.
-    fn limit(&self, measured: &Pose3, desired: &Pose3) -> Pose3 {
-        let l = &self.config.limits;
+    /// The last guard before a target is sent: at most one step (`max_step_m`,
+    /// `max_step_rad`) from the **measured** pose, so that an impedance controller lagging
+    /// behind its targets (in contact) is never pulled further than one step, and inside the
+    /// workspace box.
+    fn guard(&self, measured: &Pose3, desired: &Pose3) -> Pose3 {
+        let l = &self.limits;
         let mut dt = desired.translation.vector - measured.translation.vector;
-        if dt.norm() > l.max_step_m {
-            dt *= l.max_step_m / dt.norm();
+        if dt.norm() > l.max_step_m() {
+            dt *= l.max_step_m() / dt.norm();
         }
         let mut p = measured.translation.vector + dt;
+        let (lo, hi) = (l.workspace_min_world_m(), l.workspace_max_world_m());
         for i in 0..3 {
-            p[i] = p[i].clamp(l.workspace_min_m[i], l.workspace_max_m[i]);
+            p[i] = p[i].clamp(lo[i], hi[i]);
         }
         let dr = desired.rotation * measured.rotation.inverse();
         let dr = match dr.axis_angle() {
-            Some((axis, angle)) if angle > l.max_step_rad => {
-                UnitQuat::from_axis_angle(&axis, l.max_step_rad)
+            Some((axis, angle)) if angle > l.max_step_rad() => {
+                UnitQuat::from_axis_angle(&axis, l.max_step_rad())
             }
             _ => dr,
         };
         Pose3::from_parts(p.into(), dr * measured.rotation)
     }
 
+    /// The width clamped to the range; a non-finite width becomes the smallest one, as
+    /// [`RobotLimits::limit`] does.
     fn clamp_width(&self, w: f64) -> f64 {
-        let l = &self.config.limits;
-        if w.is_nan() {
-            0.5 * (l.width_min_m + l.width_max_m)
-        } else {
-            w.clamp(l.width_min_m, l.width_max_m)
-        }
+        let [lo, hi] = self.limits.width_range_m();
+        if w.is_finite() { w.clamp(lo, hi) } else { lo }
     }
 
     fn refuse_if_stale(&self) -> membrane_core::Result<()> {
@@ -250,15 +255,21 @@ impl Shared {
         ))
     }
 
-    /// Sends one limited target and waits for the measured pose and width to reach it.
-    fn command(&self, desired: Pose3, width_m: Option<f64>) -> membrane_core::Result<()> {
+    /// Sends one guarded target and waits for the measured pose and width to reach it;
+    /// `limited` says that the caller's limits already changed the command.
+    fn command(
+        &self,
+        desired: Pose3,
+        width_m: Option<f64>,
+        limited: bool,
+    ) -> membrane_core::Result<()> {
         self.refuse_if_stale()?;
         let now = Instant::now();
         let measured = self
             .pose
             .fresh(now)
             .ok_or_else(|| device_err("ros2 robot", "grasp pose stale"))?;
-        let target = self.limit(&measured, &desired);
+        let target = self.guard(&measured, &desired);
         let width = width_m.map(|w| self.clamp_width(w));
         {
             let mut c = self.lock_commander();
@@ -266,7 +277,7 @@ impl Shared {
             let changed = (target.translation.vector - desired.translation.vector).norm() > 1e-12
                 || target.rotation.angle_to(&desired.rotation) > 1e-12
                 || matches!((width, width_m), (Some(a), Some(b)) if a != b);
-            if changed {
+            if changed || limited {
                 c.clamped += 1;
             }
             self.publish_target(&mut c, &target, width)
@@ -335,6 +346,7 @@ impl Ros2Backend {
     /// Subscribes to every input and declares the command publishers on `node`.
     pub fn new(node: Arc<Node>, config: Ros2Config) -> Result<Self> {
         config.validate("ros2 config")?;
+        let limits = config.limits.robot_limits()?;
         let d = &config.deadlines;
         let commander = Commander {
             pose: node.publisher(&config.command.target_pose, Qos::default())?,
@@ -357,6 +369,7 @@ impl Ros2Backend {
             wrench: Stream::new(&config.wrench.topic, ms(d.wrench_ms)),
             pose: Stream::new(&config.pose.topic, ms(d.pose_ms)),
             width: Stream::new(&config.gripper.joint_states, ms(d.gripper_ms)),
+            limits,
             commander: Mutex::new(commander),
             stop: AtomicBool::new(false),
             config,
@@ -591,11 +604,10 @@ impl Ros2Backend {
         }
     }
 
-    /// The robot, clamping actions to `bounds`.
-    pub fn robot(&self, bounds: ActionBounds) -> Ros2Robot {
+    /// The robot, enforcing the TOML's `[limits]` ([`Robot::limits`]) on every command.
+    pub fn robot(&self) -> Ros2Robot {
         Ros2Robot {
             shared: Arc::clone(&self.shared),
-            bounds,
         }
     }
 
@@ -824,70 +836,33 @@ impl WrenchSensor for Ros2Wrench {
 /// The arm and gripper over ROS 2.
 pub struct Ros2Robot {
     shared: Arc<Shared>,
-    bounds: ActionBounds,
 }
 
 impl Ros2Robot {
-    /// Blocking move to an absolute grasp pose, in steps of at most the per-step limit, inside
-    /// the workspace box.
-    pub fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
-        let l = &self.shared.config.limits;
-        let measured = self
-            .shared
+    fn measured(&self) -> membrane_core::Result<Pose3> {
+        self.shared
             .pose
             .fresh(Instant::now())
-            .ok_or_else(|| device_err("ros2 robot", "grasp pose stale"))?;
-        let dist = (x_world_grasp.translation.vector - measured.translation.vector).norm();
-        let angle = x_world_grasp.rotation.angle_to(&measured.rotation);
-        let steps = (dist / l.max_step_m)
-            .max(angle / l.max_step_rad)
-            .ceil()
-            .max(1.0) as usize;
-        for i in 1..=steps {
-            let s = i as f64 / steps as f64;
-            let target = measured.lerp_slerp(&x_world_grasp, s);
-            self.shared.command(target, None)?;
-        }
-        Ok(())
+            .ok_or_else(|| device_err(&self.shared.config.pose.topic, "grasp pose stale"))
     }
 
-    /// Blocking move of the gripper to `width_m` (clamped to the width range).
-    pub fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
-        self.shared.refuse_if_stale()?;
-        let target = {
+    /// The pose the next command starts from: the last target, or the measured pose after a
+    /// hold or before the first command.
+    fn base(&self) -> membrane_core::Result<Pose3> {
+        let last = {
             let c = self.shared.lock_commander();
-            c.target
+            if c.holding { None } else { c.target }
         };
-        let pose = match target {
-            Some(p) => p,
-            None => self
-                .shared
-                .pose
-                .fresh(Instant::now())
-                .ok_or_else(|| device_err("ros2 robot", "grasp pose stale"))?,
-        };
-        self.shared.command(pose, Some(width_m))
-    }
-
-    /// Stops: the measured pose becomes the target, no new targets until the next command.
-    pub fn hold(&mut self) -> membrane_core::Result<()> {
-        self.shared
-            .hold()
-            .map_err(|e| device_err("ros2 robot", e.to_string()))
-    }
-
-    /// The limits every command is clamped to.
-    pub fn limits(&self) -> &crate::config::LimitsConfig {
-        &self.shared.config.limits
+        match last {
+            Some(p) => Ok(p),
+            None => self.measured(),
+        }
     }
 }
 
 impl Robot for Ros2Robot {
     fn grasp_pose(&mut self) -> membrane_core::Result<Pose3> {
-        self.shared
-            .pose
-            .fresh(Instant::now())
-            .ok_or_else(|| device_err(&self.shared.config.pose.topic, "grasp pose stale"))
+        self.measured()
     }
 
     fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
@@ -899,29 +874,65 @@ impl Robot for Ros2Robot {
         })
     }
 
-    fn action_bounds(&self) -> ActionBounds {
-        self.bounds
+    /// The TOML's `[limits]`.
+    fn limits(&self) -> RobotLimits {
+        self.shared.limits
     }
 
-    /// The grasp frame moves by `(dy, dz)` and turns by `dphi` in its own frame, from the last
-    /// commanded pose (the measured one after a hold); then the per-step limit and the
-    /// workspace box apply; blocks until settled.
+    /// The grasp frame moves by `(dy, dz)` and turns by `dphi` in its own frame from the last
+    /// commanded pose (the measured one after a hold), after [`RobotLimits::limit`] from that
+    /// pose, as the simulated robot does; the target is then guarded to one step from the
+    /// measured pose and the workspace box. Blocks until settled.
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
-        let a = action.get();
         self.shared.refuse_if_stale()?;
-        let base = {
-            let c = self.shared.lock_commander();
-            if c.holding { None } else { c.target }
-        };
-        let base = match base {
-            Some(p) => p,
-            None => self
-                .shared
-                .pose
-                .fresh(Instant::now())
-                .ok_or_else(|| device_err("ros2 robot", "grasp pose stale"))?,
-        };
-        let desired = base * planar_pose(a.dy_m, a.dz_m, a.dphi_rad);
-        self.shared.command(desired, Some(a.grasp_width_m))
+        let base = self.base()?;
+        let a = action.get();
+        let limited = self.shared.limits.limit(&base, &a);
+        let desired = base * planar_pose(limited.dy_m, limited.dz_m, limited.dphi_rad);
+        self.shared
+            .command(desired, Some(limited.grasp_width_m), limited != a)
+    }
+
+    /// A straight walk from the measured pose in steps of at most the per-step limit; a target
+    /// outside the workspace box is an error and nothing is sent.
+    fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
+        let l = self.shared.limits;
+        if !l.contains(&x_world_grasp.translation.vector) {
+            return Err(membrane_core::Error::InvalidParameter {
+                field: "x_world_grasp".to_owned(),
+                reason: format!(
+                    "target {:?} is outside the robot's workspace",
+                    x_world_grasp.translation.vector.as_slice()
+                ),
+            });
+        }
+        self.shared.refuse_if_stale()?;
+        let measured = self.measured()?;
+        let dist = (x_world_grasp.translation.vector - measured.translation.vector).norm();
+        let angle = x_world_grasp.rotation.angle_to(&measured.rotation);
+        let steps = (dist / l.max_step_m())
+            .max(angle / l.max_step_rad())
+            .ceil()
+            .clamp(1.0, 1e6) as usize;
+        for i in 1..=steps {
+            let s = i as f64 / steps as f64;
+            let target = measured.lerp_slerp(&x_world_grasp, s);
+            self.shared.command(target, None, false)?;
+        }
+        Ok(())
+    }
+
+    /// Moves the gripper only (the last target is sent again with the width).
+    fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
+        self.shared.refuse_if_stale()?;
+        let pose = self.base()?;
+        self.shared.command(pose, Some(width_m), false)
+    }
+
+    /// The measured pose becomes the target; no new targets until the next command.
+    fn hold(&mut self) -> membrane_core::Result<()> {
+        self.shared
+            .hold()
+            .map_err(|e| device_err("ros2 robot", e.to_string()))
     }
 }

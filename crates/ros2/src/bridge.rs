@@ -5,13 +5,19 @@
 //! Published, as the real drivers do: depth images (`32FC1`, invalid pixels 0) and a camera
 //! model per frame (`pico_flexx_driver`), wrenches (`netft_utils`), the grasp pose on `/tf`
 //! (or as a `PoseStamped`) and the gripper's joint state. Obeyed: the target pose and the
-//! gripper trajectory, executed by the robot as one relative action from its measured pose.
+//! gripper trajectory, executed by the robot as one relative action ([`Robot::execute`]) from
+//! the previous target (the measured pose before the first), so a simulated robot moves its
+//! command exactly as under a direct `execute`: the backend sends the width first and the pose
+//! second, and the bridge executes on the pose (a width alone after [`WIDTH_ALONE_AFTER`]).
+//!
+//! The robot given to the bridge should have limits that do not bind (for example
+//! `RobotLimits::reach`): the backend has applied the real ones before it sent the command.
 
 use crate::config::{PoseKind, Ros2Config};
 use crate::error::Result;
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, Subscription, unix_time_ns};
-use membrane_core::math::{Pose3, planar_from_pose};
+use membrane_core::math::{Pose3, planar_from_pose, planar_pose};
 use membrane_core::{ActionBounds, DepthCamera, DepthFrame, GripperAction, Robot, WrenchSensor};
 use membrane_sensors::record::ros2::{
     CameraInfoMsg, Header, Image, JointState, JointTrajectory, PoseStamped, TfMessage,
@@ -20,6 +26,9 @@ use membrane_sensors::record::ros2::{
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// How long a width command waits for a pose target before it is executed alone.
+pub const WIDTH_ALONE_AFTER: Duration = Duration::from_millis(20);
 
 /// Rates of the published streams.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,6 +77,7 @@ pub struct BridgeStats {
 struct Pending {
     pose: Option<Pose3>,
     width_m: Option<f64>,
+    width_since: Option<Instant>,
 }
 
 struct Outputs {
@@ -145,8 +155,9 @@ pub fn run(
                     let last = m.points.last();
                     if let (Some(i), Some(pt)) = (i, last) {
                         if let Some(pos) = pt.positions.get(i).filter(|v| v.is_finite()) {
-                            p.lock().unwrap_or_else(|e| e.into_inner()).width_m =
-                                Some(g.width_offset_m + g.width_per_position * pos);
+                            let mut p = p.lock().unwrap_or_else(|e| e.into_inner());
+                            p.width_m = Some(g.width_offset_m + g.width_per_position * pos);
+                            p.width_since = Some(Instant::now());
                         }
                     }
                 }
@@ -164,15 +175,24 @@ pub fn run(
     let mut next_frame = start;
     let mut next_state = start;
     // Wide bounds: the commands are absolute and were already limited by the backend.
-    let wide = ActionBounds {
-        low: GripperAction::new(0.0, -1e3, -1e3, -1e3),
-        high: GripperAction::new(1e3, 1e3, 1e3, 1e3),
-    };
+    let wide = ActionBounds::new(
+        GripperAction::new(0.0, -1e3, -1e3, -1e3),
+        GripperAction::new(1e3, 1e3, 1e3, 1e3),
+    )?;
+    let mut reference: Option<Pose3> = None;
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
         let now = Instant::now();
-        let command = std::mem::take(&mut *pending.lock().unwrap_or_else(|e| e.into_inner()));
-        if command.pose.is_some() || command.width_m.is_some() {
-            let r = execute(devices.robot.as_mut(), &command, wide);
+        let command = {
+            let mut p = pending.lock().unwrap_or_else(|e| e.into_inner());
+            let width_due = p.width_since.is_some_and(|t| now - t >= WIDTH_ALONE_AFTER);
+            if p.pose.is_some() || width_due {
+                Some(std::mem::take(&mut *p))
+            } else {
+                None
+            }
+        };
+        if let Some(command) = command {
+            let r = execute(devices.robot.as_mut(), &command, &mut reference, wide);
             stats.commands += 1;
             if r.is_err() {
                 stats.device_errors += 1;
@@ -212,19 +232,29 @@ pub fn run(
     Ok(stats)
 }
 
-fn execute(robot: &mut dyn Robot, command: &Pending, bounds: ActionBounds) -> Result<()> {
-    let measured = robot.grasp_pose()?;
+/// One relative action from `reference` (the previous target) to the command's pose.
+fn execute(
+    robot: &mut dyn Robot,
+    command: &Pending,
+    reference: &mut Option<Pose3>,
+    bounds: ActionBounds,
+) -> Result<()> {
+    let base = match reference {
+        Some(p) => *p,
+        None => robot.grasp_pose()?,
+    };
     let width = match command.width_m {
         Some(w) => w,
         None => robot.gripper_width_m()?,
     };
     let (dy, dz, dphi) = match &command.pose {
         Some(target) => {
-            let q = planar_from_pose(&(measured.inverse() * target));
+            let q = planar_from_pose(&(base.inverse() * target));
             (q.y_m, q.z_m, q.theta_rad)
         }
         None => (0.0, 0.0, 0.0),
     };
+    *reference = Some(base * planar_pose(dy, dz, dphi));
     robot.execute(bounds.clamp(GripperAction::new(width, dy, dz, dphi)))?;
     Ok(())
 }

@@ -9,6 +9,8 @@
 
 use crate::error::{Error, Result};
 use crate::keyexpr::{KeyMode, validate_topic};
+use membrane_core::RobotLimits;
+use membrane_core::math::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -283,6 +285,20 @@ impl Default for LimitsConfig {
             width_min_m: 0.0,
             width_max_m: 0.1,
         }
+    }
+}
+
+impl LimitsConfig {
+    /// The same limits as the core's [`RobotLimits`], which every [`membrane_core::Robot`]
+    /// enforces; an error names the first invalid field.
+    pub fn robot_limits(&self) -> Result<RobotLimits> {
+        Ok(RobotLimits::new(
+            Vector3::from(self.workspace_min_m),
+            Vector3::from(self.workspace_max_m),
+            self.max_step_m,
+            self.max_step_rad,
+            [self.width_min_m, self.width_max_m],
+        )?)
     }
 }
 

@@ -5,8 +5,8 @@
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3, planar_from_pose};
 use membrane_core::{
-    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, Wrench,
-    WrenchSample, WrenchSensor,
+    ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot,
+    RobotLimits, Wrench, WrenchSample, WrenchSensor,
 };
 use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
@@ -275,12 +275,14 @@ fn a_stale_stream_makes_the_robot_hold() {
     )
     .unwrap();
     backend.wait_ready(PATIENCE).unwrap();
-    let mut robot = backend.robot(ActionBounds::drawing());
+    let mut robot = backend.robot();
     let pose = robot.grasp_pose().unwrap();
     assert_eq!(pose.translation.vector, Vector3::new(0.1, 0.2, 0.3));
     // A command while everything is fresh is sent (and ends any start-up hold).
     wait_until("a command accepted", || {
-        robot.act(GripperAction::new(0.02, 0.001, 0.0, 0.0)).is_ok()
+        robot
+            .execute(bounds().clamp(GripperAction::new(0.02, 0.001, 0.0, 0.0)))
+            .is_ok()
     });
     assert!(!backend.health().holding);
     let sent = targets.lock().unwrap().len();
@@ -301,7 +303,7 @@ fn a_stale_stream_makes_the_robot_hold() {
     assert_eq!(hold.position, [0.1, 0.2, 0.3]);
     // Commands are refused while stale, naming the stream; no new target is sent.
     let e = robot
-        .act(GripperAction::new(0.02, 0.001, 0.0, 0.0))
+        .execute(bounds().clamp(GripperAction::new(0.02, 0.001, 0.0, 0.0)))
         .unwrap_err()
         .to_string();
     assert!(
@@ -315,7 +317,9 @@ fn a_stale_stream_makes_the_robot_hold() {
     // The stream comes back: commands go through again.
     fake.wrench_on.store(true, Ordering::Relaxed);
     wait_until("commands accepted again", || {
-        robot.act(GripperAction::new(0.02, 0.0, 0.0, 0.0)).is_ok()
+        robot
+            .execute(bounds().clamp(GripperAction::new(0.02, 0.0, 0.0, 0.0)))
+            .is_ok()
     });
 }
 
@@ -412,8 +416,8 @@ impl Robot for Rig {
     fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
         Ok(self.pose.lock().unwrap().1)
     }
-    fn action_bounds(&self) -> ActionBounds {
-        ActionBounds::drawing()
+    fn limits(&self) -> RobotLimits {
+        RobotLimits::reach(10.0).unwrap()
     }
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         let a = action.get();
@@ -423,6 +427,26 @@ impl Robot for Rig {
         p.1 = a.grasp_width_m;
         Ok(())
     }
+    fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
+        self.pose.lock().unwrap().0 = x_world_grasp;
+        Ok(())
+    }
+    fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
+        self.pose.lock().unwrap().1 = width_m;
+        Ok(())
+    }
+    fn hold(&mut self) -> membrane_core::Result<()> {
+        Ok(())
+    }
+}
+
+/// The drawing task's action box (the paper's).
+fn bounds() -> ActionBounds {
+    ActionBounds::new(
+        GripperAction::new(0.010, 0.0, -0.005, -0.1),
+        GripperAction::new(0.040, 0.020, 0.005, 0.1),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -467,12 +491,11 @@ fn the_bridge_serves_the_backend_end_to_end() {
     assert_eq!(f1.get(1, 1), Some(0.04));
     let mut ft = backend.wrench_sensor();
     assert_eq!(ft.read().unwrap().wrench.force_n.z, -2.0);
-    let mut robot = backend.robot(ActionBounds::drawing());
+    let mut robot = backend.robot();
     let before = robot.grasp_pose().unwrap();
-    let done = robot
-        .act(GripperAction::new(0.02, 0.004, -0.002, 0.0))
+    robot
+        .execute(bounds().clamp(GripperAction::new(0.02, 0.004, -0.002, 0.0)))
         .unwrap();
-    assert_eq!(done.grasp_width_m, 0.02);
     // The bridge executed it and the backend measured the new pose.
     wait_until("the new pose measured", || {
         robot.grasp_pose().is_ok_and(|p| {
@@ -488,7 +511,7 @@ fn the_bridge_serves_the_backend_end_to_end() {
     });
     // A command beyond the per-step limit is shortened to it.
     let far = before * membrane_core::math::planar_pose(0.5, 0.0, 0.0);
-    let mut r2 = backend.robot(ActionBounds::drawing());
+    let mut r2 = backend.robot();
     r2.move_to(far).unwrap();
     stop.store(true, Ordering::Relaxed);
     let stats = bridge.join().unwrap().unwrap();

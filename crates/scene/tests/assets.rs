@@ -184,11 +184,8 @@ fn mass_and_inertia_are_physical() {
 #[test]
 fn gripper_and_surfaces_load() {
     let g = GripperModel::load_default().unwrap();
-    let nominal = GripperModel::soft_bubble();
-    assert!(
-        (g.x_grasp_ft.translation.vector - nominal.x_grasp_ft.translation.vector).norm() < 1e-12
-    );
-    assert!((g.bubble.camera_depth_m - nominal.bubble.camera_depth_m).abs() < 1e-12);
+    assert!((g.x_grasp_ft.translation.vector - Vector3::new(0.0, 0.0, -0.12)).norm() < 1e-12);
+    assert!((g.bubble.camera_depth_m - 0.08).abs() < 1e-12);
     let board = Surface::load("whiteboard").unwrap();
     assert_eq!(board.extent_m, [0.86, 0.56]);
     assert!((board.normal_world - Vector3::z()).norm() < 1e-12);
@@ -196,12 +193,20 @@ fn gripper_and_surfaces_load() {
     assert!(board.friction > 0.0);
     let table = Surface::load("table").unwrap();
     assert!(table.extent_m[0] >= 1.0 && table.extent_m[1] >= 0.6);
-    assert!(table.height_m(&Point3::new(0.1, 0.2, 0.05)) - 0.05 < 1e-12);
+    // The top face is the plane z = 0: heights are signed distances along +z.
+    assert!((table.height_m(&Point3::new(0.1, 0.2, 0.05)) - 0.05).abs() < 1e-12);
+    assert!((table.height_m(&Point3::new(-0.3, 0.1, -0.02)) + 0.02).abs() < 1e-12);
+    assert_eq!(table.extent_m, [1.2, 0.8]);
+    assert_eq!(table.friction, 0.5);
+    assert_eq!(board.friction, 0.3);
     assert!(table.contains_projection(&Point3::new(0.5, 0.3, 1.0)));
     assert!(!table.contains_projection(&Point3::new(0.7, 0.0, 0.0)));
     let marker = catalogue().tool("expo_chisel").unwrap().clone();
     let mu = board.friction_with(&marker);
-    assert!(mu > 0.0 && mu < 1.0);
+    assert!(
+        (mu - (0.3 * marker.friction_environment).sqrt()).abs() < 1e-15,
+        "{mu}"
+    );
     let e = Surface::load("floor").unwrap_err().to_string();
     assert!(e.contains("floor.urdf") && e.contains("cannot read"), "{e}");
 }

@@ -1,5 +1,10 @@
 //! One full transition of the simulated world: an action executed in substeps, then two ToF
 //! frames and one F/T sample; plus its parts (membrane solves, mechanics, rendering).
+//!
+//! `random/drawing` and `random/pivoting` run seeded random actions drawn uniformly from the
+//! paper's action spaces on the tasks' start states
+//! (`membrane_sim::experiments::random_actions`). Each iteration is one episode of
+//! [`EPISODE`] transitions (fewer if the tool drops): divide the time by it.
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
@@ -9,15 +14,24 @@ use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
-use membrane_scene::GripperModel;
-use membrane_sim::{SimConfig, Surface, World, tools};
+use membrane_scene::{GripperModel, ToolBuilder};
+use membrane_sim::experiments::random_actions::{Task, run_transitions};
+use membrane_sim::{SimConfig, Surface, World};
 use std::hint::black_box;
 
 /// A marker grasped fingertips-down with `width_m`, pressed on the whiteboard.
 fn drawing_world(width_m: f64) -> World {
-    let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1).unwrap();
-    world.set_surface(Some(Surface::whiteboard(0.0)));
-    let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+    let mut world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        1,
+    )
+    .unwrap();
+    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .mass_kg(0.015)
+        .build()
+        .unwrap();
     let x =
         Pose3::translation(0.0, 0.0, 0.066) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
     world
@@ -29,7 +43,27 @@ fn drawing_world(width_m: f64) -> World {
     world
 }
 
+/// Transitions per benchmarked episode (the paper's pivoting collection runs five).
+const EPISODE: usize = 5;
+
 fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("random");
+    for (name, task) in [("drawing", Task::Drawing), ("pivoting", Task::Pivoting)] {
+        let starts = [task.start(0).unwrap(), task.start(1).unwrap()];
+        let mut seed = 0u64;
+        group.bench_function(name, |b| {
+            b.iter_batched(
+                || {
+                    seed += 1;
+                    let start = &starts[(seed % 2) as usize];
+                    (start.clone(), task.random_actions(EPISODE, seed))
+                },
+                |(mut w, actions)| black_box(run_transitions(&mut w, &actions).unwrap()),
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
     // A drawing-sized action: 10 mm along the board, 2 mm down, 1 deg, width change 2 mm.
     let base = drawing_world(0.032);
     let action = GripperAction::new(0.034, 0.010, 0.002, 1.0f64.to_radians());

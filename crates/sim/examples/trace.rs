@@ -1,15 +1,18 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
+use membrane_cli::outln;
 use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
-use membrane_scene::GripperModel;
-use membrane_sim::{SimConfig, Surface, World, tools};
+use membrane_scene::{GripperModel, ToolBuilder};
+use membrane_sim::{SimConfig, Surface, World};
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {
-        let mut world = World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), 1)?;
-        world.set_surface(Some(Surface::whiteboard(0.0)));
-        let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+        let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 1)?;
+        world.set_surface(Some(Surface::load("whiteboard")?));
+        let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()?;
         let x = Pose3::translation(0.0, 0.0, 0.066)
             * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
         world.grasp(marker, x, w0, InHandPose::default())?;
@@ -17,7 +20,7 @@ fn main() -> anyhow::Result<()> {
         let t = std::time::Instant::now();
         world.execute(GripperAction::new(w1, 0.010, 0.002, 1.0f64.to_radians()))?;
         let gt = world.ground_truth();
-        println!(
+        outln!(
             "width {w0}: {:?} {:?} env {:?} theta {:?}",
             t.elapsed(),
             world.solver_counters(),
@@ -26,4 +29,8 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

@@ -1,22 +1,39 @@
-//! Physics checks of the simulator (issue 3, "Done when").
+//! Physics checks of the simulator: calibration, balance, friction limits, equilibrium of
+//! every reported state, validation of commands, contact of the hand with the surface.
 
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
-use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
-use membrane_scene::GripperModel;
+use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, RobotLimits, WrenchSensor};
+use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{SimBackend, SimConfig, Surface, World, tools};
+use membrane_sim::{Oracle, SimConfig, Surface, World};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
-    World::new(SimConfig::soft_bubble(), GripperModel::soft_bubble(), seed).unwrap()
+    World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        seed,
+    )
+    .unwrap()
 }
 
 /// Commanded width that squeezes a tool of radius `r` by `squeeze` per bubble.
 fn width_for_squeeze(r: f64, squeeze: f64) -> f64 {
-    let g = GripperModel::soft_bubble();
+    let g = GripperModel::load_default().unwrap();
     (2.0 * r - 2.0 * squeeze - g.apex_gap_at_zero_width_m) / g.apex_gap_per_width
+}
+
+/// The drawing task's action bounds, from `assets/config/tasks/drawing.toml`.
+fn drawing_bounds() -> ActionBounds {
+    #[derive(serde::Deserialize)]
+    struct Task {
+        action_bounds: ActionBounds,
+    }
+    let path = membrane_scene::assets_dir().join("config/tasks/drawing.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    toml::from_str::<Task>(&text).unwrap().action_bounds
 }
 
 fn fingertips_down(height: f64) -> Pose3 {
@@ -33,7 +50,10 @@ fn calibration_table_of_simulator_md() {
     ];
     for (squeeze, bulge, grip, gas, patch) in reference {
         let mut world = bubble_world(1);
-        let tool = tools::cylinder_tool("marker", 0.2, 0.007, 0.02);
+        let tool = ToolBuilder::cylinder("marker", 0.2, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let s = world.place_tool(
             tool,
             width_for_squeeze(0.007, squeeze),
@@ -52,7 +72,10 @@ fn calibration_table_of_simulator_md() {
 fn no_penetration_and_imprint_matches_squeeze() {
     for squeeze in [0.004, 0.010] {
         let mut world = bubble_world(2);
-        let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+        let tool = ToolBuilder::cylinder("marker", 0.14, 0.007)
+            .mass_kg(0.02)
+            .build()
+            .unwrap();
         let stats = world.place_tool(
             tool,
             width_for_squeeze(0.007, squeeze),
@@ -104,8 +127,11 @@ fn undeformed_rendering_is_the_rest_shape() {
 #[test]
 fn force_balance_at_equilibrium() {
     let mut world = bubble_world(4);
-    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
-    world.set_surface(Some(Surface::table(0.0)));
+    let tool = ToolBuilder::capsule("probe", 0.14, 0.007)
+        .mass_kg(0.05)
+        .build()
+        .unwrap();
+    world.set_surface(Some(Surface::load("table").unwrap()));
     world
         .grasp(
             tool,
@@ -153,7 +179,10 @@ fn force_balance_at_equilibrium() {
 #[test]
 fn press_onto_surface_reaches_the_force_from_just_above() {
     let mut world = bubble_world(6);
-    let tool = tools::capsule_tool("probe", 0.14, 0.007, 0.05);
+    let tool = ToolBuilder::capsule("probe", 0.14, 0.007)
+        .mass_kg(0.05)
+        .build()
+        .unwrap();
     // Without a tool or a surface it refuses.
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
     world
@@ -165,13 +194,16 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
         )
         .unwrap();
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
-    world.set_surface(Some(Surface::table(0.0)));
-    let force = world.press_onto_surface(3.0, 0.001, 0.001, 25).unwrap();
+    world.set_surface(Some(Surface::load("table").unwrap()));
+    let step = 0.0005;
+    let force = world.press_onto_surface(3.0, 0.001, step, 50).unwrap();
     let gt = world.ground_truth();
     assert!(!gt.dropped);
     assert!((force - gt.env_force_world_n.z).abs() < 1e-9);
-    // 1 mm steps against a finite stiffness: the force lands within one step of the target.
-    assert!((3.0..8.0).contains(&force), "{force} N");
+    // The robot's impedance is the softest element in series, so one step adds at most
+    // k_z * step to the force: it lands within one step of the target.
+    let k_z = world.config().robot.stiffness_z_n_per_m;
+    assert!(force >= 3.0 && force < 3.0 + k_z * step, "{force} N");
     // Biased just above the table, the F/T reads the table's push (passed up to the wrist),
     // not the weight of hand and tool.
     let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
@@ -184,13 +216,16 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
 
 /// A tool held horizontally whose weight twists it about the grasp axis.
 fn twist_world(mass_factor: f64) -> (World, f64) {
-    let mut cfg = SimConfig::soft_bubble();
+    let mut cfg = SimConfig::soft_bubble().unwrap();
     cfg.grasp.torsion_at_slip_rad = 0.05;
-    let mut world = World::new(cfg, GripperModel::soft_bubble(), 5).unwrap();
+    let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 5).unwrap();
     let lever = 0.05;
     // Grasp z horizontal (world -y), grasp y up.
     let x = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * FRAC_PI_2);
-    let probe = tools::cylinder_tool("probe", 0.14, 0.007, 0.01);
+    let probe = ToolBuilder::cylinder("probe", 0.14, 0.007)
+        .mass_kg(0.01)
+        .build()
+        .unwrap();
     let stats = world.place_tool(probe, 0.03, InHandPose::new(0.0, 0.0, 0.0));
     let grip: f64 = stats.iter().map(|s| s.grip_n).sum();
     let r_eff: f64 = stats
@@ -200,7 +235,10 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
         / grip;
     let capacity = 0.8 * grip * r_eff;
     let mass = mass_factor * capacity / (9.81 * lever);
-    let mut tool = tools::cylinder_tool("probe", 0.14, 0.007, mass);
+    let mut tool = ToolBuilder::cylinder("probe", 0.14, 0.007)
+        .mass_kg(mass)
+        .build()
+        .unwrap();
     tool.com_tool = membrane_core::math::Point3::new(0.0, 0.0, lever);
     world
         .grasp(tool, x, 0.03, InHandPose::new(0.0, 0.0, 0.0))
@@ -210,8 +248,9 @@ fn twist_world(mass_factor: f64) -> (World, f64) {
 
 #[test]
 fn torsional_slip_exactly_above_the_patch_capacity() {
-    // 5% below the capacity mu N r_eff: the tool twists elastically (torsion_at_slip = 0.05).
-    let (mut below, cap) = twist_world(0.95);
+    // 3% below the capacity mu N r_eff (r_eff the pressure-weighted radius): the tool twists
+    // elastically (torsion_at_slip = 0.05).
+    let (mut below, cap) = twist_world(0.97);
     below
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
@@ -223,8 +262,8 @@ fn torsional_slip_exactly_above_the_patch_capacity() {
         "elastic rotation {th} with capacity {cap}"
     );
 
-    // Above: the patch slips and the tool pivots beyond the elastic range.
-    let (mut above, _) = twist_world(1.3);
+    // 3% above: the patch slips and the tool pivots beyond the elastic range.
+    let (mut above, _) = twist_world(1.03);
     above
         .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
         .unwrap();
@@ -238,7 +277,10 @@ fn torsional_slip_exactly_above_the_patch_capacity() {
 #[test]
 fn tool_drops_when_the_grip_is_lost() {
     let mut world = bubble_world(6);
-    let tool = tools::cylinder_tool("marker", 0.14, 0.007, 0.02);
+    let tool = ToolBuilder::cylinder("marker", 0.14, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
     world
         .grasp(
             tool.clone(),
@@ -269,7 +311,10 @@ fn tool_drops_when_the_grip_is_lost() {
     assert!(world.dropped());
     // Too wide to touch the tool at all is an error, not a grasp.
     let err = world.grasp(
-        tools::cylinder_tool("thin", 0.1, 0.002, 0.01),
+        ToolBuilder::cylinder("thin", 0.1, 0.002)
+            .mass_kg(0.01)
+            .build()
+            .unwrap(),
         Pose3::identity(),
         0.0,
         InHandPose::default(),
@@ -281,8 +326,11 @@ fn tool_drops_when_the_grip_is_lost() {
 fn same_seed_same_run_and_backend_handles() {
     let run_once = |seed: u64| {
         let mut world = bubble_world(seed);
-        world.set_surface(Some(Surface::whiteboard(0.0)));
-        let marker = tools::marker("marker", 0.13, 0.007, 0.01);
+        world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+        let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()
+            .unwrap();
         world
             .grasp(
                 marker,
@@ -291,8 +339,10 @@ fn same_seed_same_run_and_backend_handles() {
                 InHandPose::new(0.0, 0.0, 0.0),
             )
             .unwrap();
-        let backend = SimBackend::new(world);
-        let mut robot = backend.robot(ActionBounds::drawing());
+        let oracle = Oracle::new(world);
+        let backend = oracle.backend();
+        let mut robot = backend.robot(RobotLimits::reach(2.0).unwrap());
+        let bounds = drawing_bounds();
         let mut left = backend.camera(Side::Left).unwrap();
         let mut right = backend.camera(Side::Right).unwrap();
         let mut ft = backend.wrench_sensor();
@@ -301,7 +351,7 @@ fn same_seed_same_run_and_backend_handles() {
         let mut wrenches = Vec::new();
         for _ in 0..3 {
             robot
-                .act(GripperAction::new(0.025, 0.004, 0.002, 0.0))
+                .execute(bounds.clamp(GripperAction::new(0.025, 0.004, 0.002, 0.0)))
                 .unwrap();
             frames.push(left.capture().unwrap());
             frames.push(right.capture().unwrap());
@@ -310,7 +360,7 @@ fn same_seed_same_run_and_backend_handles() {
         assert_eq!(left.camera_info().frame_id, "pico_flexx_left_optical_frame");
         assert_eq!(frames[1].frame_id, "pico_flexx_right_optical_frame");
         assert_eq!(wrenches[0].frame_id, "ft_sensor");
-        let ink = backend.world().unwrap().ink_mask().unwrap().count();
+        let ink = oracle.ink_mask().unwrap().unwrap().count();
         (frames, wrenches, ink)
     };
     let (fa, wa, ink_a) = run_once(11);
@@ -327,9 +377,25 @@ fn same_seed_same_run_and_backend_handles() {
     assert!(bits(&fa) != bits(&fc), "different seeds, same frames");
     // The marker pressed on the board and drew.
     assert!(ink_a > 5, "ink {ink_a}");
-    // Noise is about 1% of the distance.
-    let d = fa[0].get(112, 85).unwrap();
-    assert!(d.is_finite() && d > 0.05 && d < 0.15, "{d}");
+}
+
+#[test]
+fn depth_noise_is_one_percent_of_the_distance() {
+    let mut world = bubble_world(13);
+    let clean = world.render(Side::Left, false);
+    let noisy = world.render(Side::Left, true);
+    let (mut sum2, mut n) = (0.0, 0usize);
+    for (c, d) in clean.depth_m.iter().zip(&noisy.depth_m) {
+        if c.is_finite() && d.is_finite() {
+            let rel = f64::from(d - c) / f64::from(*c);
+            sum2 += rel * rel;
+            n += 1;
+        }
+    }
+    let sigma = (sum2 / n as f64).sqrt();
+    // ~20000 valid pixels: the sample deviation is within 2% of the true 1%.
+    assert!(n > 10_000, "{n}");
+    assert!((sigma - 0.01).abs() < 0.0002, "relative noise {sigma}");
 }
 
 #[test]
@@ -349,4 +415,202 @@ fn sensor_comparison_observations_hold() {
             assert!(json[key][field].is_number(), "{key}.{field}");
         }
     }
+}
+
+/// A marker under a loose grasp, pressed on the board and dragged in `step_m` steps: the case
+/// where the marker tips over in the hand.
+fn loose_drag(step_m: f64, steps: usize) -> (World, Vec<membrane_sim::world::ActionReport>) {
+    let mut world = bubble_world(21);
+    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .build()
+        .unwrap();
+    world
+        .grasp(marker, fingertips_down(0.066), 0.025, InHandPose::default())
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.025, 0.0, 0.003, 0.0))
+        .unwrap();
+    let mut reports = Vec::new();
+    for _ in 0..steps {
+        reports.push(
+            world
+                .execute(GripperAction::new(0.025, step_m, 0.0, 0.0))
+                .unwrap(),
+        );
+    }
+    (world, reports)
+}
+
+#[test]
+fn every_reported_state_is_an_equilibrium() {
+    let tol = membrane_sim::mechanics::SOLVER_TOLERANCE_N;
+    for step in [0.001, 0.00025] {
+        let (world, reports) = loose_drag(step, (0.012 / step) as usize);
+        let counters = world.solver_counters();
+        let failed = reports.iter().filter(|r| r.failed).count() as u64;
+        assert_eq!(counters.failed_actions, failed);
+        for r in &reports {
+            assert!(r.worst_residual_n < tol, "{r:?}");
+            assert!(r.failed || r.completed_fraction == 1.0, "{r:?}");
+        }
+        let gt = world.ground_truth();
+        assert_eq!(gt.converged, !gt.last_action.failed);
+    }
+}
+
+#[test]
+fn a_dragged_marker_trails_its_tip() {
+    // Dragging along +y of the grasp frame (the board's friction pushes the tip back), the
+    // tip trails: the marker tilts so that its tip is behind the grasp, never ahead of it, and
+    // the tilt grows smoothly (no step turns it by more than a step's worth of rotation).
+    let step = 0.00025;
+    let (world, _) = loose_drag(step, 0);
+    let mut world = world;
+    let mut last_theta = world.ground_truth().in_hand.unwrap().theta_rad;
+    for _ in 0..48 {
+        world
+            .execute(GripperAction::new(0.025, step, 0.0, 0.0))
+            .unwrap();
+        let gt = world.ground_truth();
+        let q = gt.in_hand.unwrap();
+        let tip_w = gt.x_world_tool.unwrap() * membrane_core::math::Point3::new(0.0, 0.0, 0.065);
+        let tip_g = gt.x_world_grasp.inverse() * tip_w;
+        assert!(tip_g.y <= 1e-4, "tip {tip_g} ahead of the grasp, {q:?}");
+        // A rigid rotation about the grasp centre that keeps the tip in place turns the
+        // marker by step / 65 mm; allow twice that per step.
+        assert!(
+            (q.theta_rad - last_theta).abs() < 2.0 * step / 0.065,
+            "jump from {last_theta} to {}",
+            q.theta_rad
+        );
+        last_theta = q.theta_rad;
+    }
+}
+
+#[test]
+fn commands_are_validated_at_the_door() {
+    let mut world = bubble_world(22);
+    world.set_surface(Some(Surface::load("table").unwrap()));
+    let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+        .build()
+        .unwrap();
+    world
+        .grasp(marker, fingertips_down(0.2), 0.03, InHandPose::default())
+        .unwrap();
+    let before = world.ground_truth();
+    let max = world.config().robot;
+    for bad in [
+        GripperAction::new(0.03, f64::NAN, 0.0, 0.0),
+        GripperAction::new(0.03, 0.0, f64::NAN, 0.0),
+        GripperAction::new(f64::NAN, 0.0, 0.0, 0.0),
+        GripperAction::new(0.03, f64::INFINITY, 0.0, 0.0),
+        GripperAction::new(0.03, 0.0, 0.0, 1e9),
+        GripperAction::new(0.03, 0.0, 0.0, 100.0),
+        GripperAction::new(0.03, 0.0, 1.0, 0.0),
+        GripperAction::new(1.0, 0.0, 0.0, 0.0),
+        GripperAction::new(-0.01, 0.0, 0.0, 0.0),
+        GripperAction::new(max.max_width_m + 1e-3, 0.0, 0.0, 0.0),
+    ] {
+        let err = world.execute(bad).unwrap_err();
+        assert!(err.to_string().contains("action."), "{err}");
+        assert_eq!(world.ground_truth(), before, "{bad:?} changed the world");
+    }
+    // A substep cap that a valid action exceeds is an error too.
+    let mut cfg = SimConfig::soft_bubble().unwrap();
+    cfg.robot.max_substeps = 5;
+    let mut small = World::new(cfg, GripperModel::load_default().unwrap(), 1).unwrap();
+    assert!(
+        small
+            .execute(GripperAction::new(0.0, 0.01, 0.0, 0.0))
+            .is_err()
+    );
+    assert!(
+        small
+            .execute(GripperAction::new(0.0, 0.005, 0.0, 0.0))
+            .is_ok()
+    );
+}
+
+#[test]
+fn the_membrane_stops_at_the_plate() {
+    // A width far beyond the squeeze a 14 mm marker allows: the fingers stall where the tool
+    // meets the plates; no node deflects past its rest height and the tool is not pushed
+    // through the plate.
+    let mut cfg = SimConfig::soft_bubble().unwrap();
+    cfg.robot.max_width_m = 0.2;
+    let mut world = World::new(cfg, GripperModel::load_default().unwrap(), 23).unwrap();
+    let marker = ToolBuilder::cylinder("marker", 0.14, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
+    world
+        .grasp(marker, fingertips_down(0.3), 0.03, InHandPose::default())
+        .unwrap();
+    let report = world
+        .execute(GripperAction::new(0.1, 0.0, 0.0, 0.0))
+        .unwrap();
+    assert!(report.width_stopped, "{report:?}");
+    let g = world.gripper().bubble;
+    // The stop: apex gap / 2 + apex height = the tool's radius.
+    let gripper = world.gripper().clone();
+    let offset = 0.5 * gripper.apex_gap_m(world.width_m()) + g.apex_height_m;
+    assert!((offset - 0.007).abs() < 1e-9, "plate at {offset}");
+    for side in Side::BOTH {
+        let m = world.membrane(side);
+        for &k in &m.grid.interior {
+            assert!(m.deflection_m[k] <= m.grid.rest_height_m[k] + 1e-12);
+        }
+        let s = m.stats();
+        assert!(s.max_penetration_m < 1e-6, "{s:?}");
+        assert!(s.max_inward_m <= g.apex_height_m + 1e-12, "{s:?}");
+    }
+}
+
+#[test]
+fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
+    // A tool held across the fingers (along grasp y) does not reach beyond the fingertips:
+    // driving the hand down into the table stops the fingertips at the surface.
+    let mut world = bubble_world(24);
+    world.set_surface(Some(Surface::load("table").unwrap()));
+    let tool = ToolBuilder::cylinder("bar", 0.05, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
+    let a = world.gripper().bubble.semi_axis_long_m;
+    let height = a + 0.01;
+    world
+        .grasp(
+            tool,
+            fingertips_down(height),
+            0.03,
+            InHandPose::new(0.0, 0.0, FRAC_PI_2),
+        )
+        .unwrap();
+    world
+        .execute(GripperAction::new(0.03, 0.0, 0.0, 0.0))
+        .unwrap();
+    world.bias_ft();
+    let report = world
+        .execute(GripperAction::new(0.03, 0.0, 0.03, 0.0))
+        .unwrap();
+    assert!(!report.failed, "{report:?}");
+    let gt = world.ground_truth();
+    let tips = gt.x_world_grasp * membrane_core::math::Point3::new(0.0, 0.0, a);
+    // Penalty contact: the fingertips sink only by force / stiffness.
+    let f = gt.hand_env_force_world_n.z;
+    let k = world.config().environment.normal_stiffness_n_per_m;
+    assert!(tips.z > -f / k - 1e-4, "fingertips at {tips}");
+    // The command went 20 mm past the surface: the impedance carries k_z * 20 mm.
+    let k_z = world.config().robot.stiffness_z_n_per_m;
+    assert!((f - k_z * 0.02).abs() < 0.05 * k_z * 0.02, "{f} N");
+    // The wrist reads it.
+    let x_world_ft = gt.x_world_grasp * world.gripper().x_grasp_ft;
+    let reading = x_world_ft.rotation * world.true_wrench().force_n;
+    let hand = -world.config().ft.hand_mass_kg * 9.81;
+    let tool_w = -0.02 * 9.81;
+    assert!(
+        (reading.z - (f + hand + tool_w)).abs() < 1e-3,
+        "{reading:?} vs {f}"
+    );
 }
