@@ -2,9 +2,12 @@
 //!
 //! The binary's commands are `inspect` (summaries of MCAP recordings, ours and ROS 2 bags),
 //! `netft-emulator` (the ATI Net F/T RDT protocol served on UDP), `record-sim` (a recording of
-//! the simulated sensors, the sample MCAP file) and `version`. Output, errors
+//! the simulated sensors, the sample MCAP file), `ros2 topics|record|sim-bridge` (the live ROS 2
+//! backend over Zenoh) and `version`. Output, errors
 //! and broken pipes go through `membrane-cli`, like every binary and example of the workspace.
 #![warn(missing_docs)]
+
+pub mod ros2_sim;
 
 /// The workspace crates this build of `membrane` links, in layering order (the `[dependencies]`
 /// of this package that are workspace crates; a test keeps the list in step with the manifest).
@@ -14,6 +17,7 @@ pub const CRATES: &[&str] = &[
     "membrane-sensors",
     "membrane-scene",
     "membrane-sim",
+    "membrane-ros2",
 ];
 
 /// What `membrane version` prints: the version, then the workspace crates of the build (all at

@@ -3,10 +3,11 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
+use membrane_cli::outln;
 use membrane_core::Side;
 use membrane_core::{DepthCamera, WrenchSensor};
 use membrane_ros2::backend::Ros2Backend;
-use membrane_ros2::bridge::{self, BridgeDevices, BridgeRates};
+use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::keyexpr::{self, KeyMode};
 use membrane_ros2::liveliness::{ADMIN_SPACE, Entity, EntityKind};
 use membrane_ros2::session::{self, SessionOptions};
@@ -84,7 +85,10 @@ struct SimBridgeArgs {
     /// Simulator preset (soft-bubble, gelslim).
     #[arg(long, default_value = "soft-bubble")]
     preset: String,
-    /// Seed of the simulated world.
+    /// Tool of the catalogue, grasped fingertips-down a few millimetres above the table.
+    #[arg(long, default_value = "bullet_marker")]
+    tool: String,
+    /// Seed of the simulator's sensor noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Depth frames per second per camera.
@@ -265,9 +269,13 @@ fn topics_cmd(args: &TopicsArgs) -> Result<()> {
         row.types.insert(ty.clone());
         row.samples = *n;
     }
-    println!(
+    outln!(
         "{:<48} {:<38} {:>4} {:>4} {:>9}",
-        "topic", "type", "pub", "sub", "rate_hz"
+        "topic",
+        "type",
+        "pub",
+        "sub",
+        "rate_hz"
     );
     for (topic, row) in &rows {
         let types: Vec<&str> = row
@@ -276,7 +284,7 @@ fn topics_cmd(args: &TopicsArgs) -> Result<()> {
             .map(String::as_str)
             .filter(|t| *t != "?")
             .collect();
-        println!(
+        outln!(
             "{:<48} {:<38} {:>4} {:>4} {:>9.1}",
             topic,
             if types.is_empty() {
@@ -379,36 +387,29 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
     let n = rec.message_count();
     rec.finish()?;
     let health = backend.health();
-    println!("recorded {n} messages into {}", args.out.display());
-    println!("{}", serde_json::to_string_pretty(&health)?);
+    outln!("recorded {n} messages into {}", args.out.display());
+    outln!("{}", serde_json::to_string_pretty(&health)?);
     Ok(())
 }
 
 fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
-    use membrane_scene::GripperModel;
-    use membrane_sim::{SimBackend, SimConfig, World};
+    let oracle = membrane_app::ros2_sim::BridgeWorld {
+        preset: args.preset.clone(),
+        tool: args.tool.clone(),
+        seed: args.seed,
+        ..Default::default()
+    }
+    .build()?;
+    let devices = membrane_app::ros2_sim::bridge_devices(&oracle)?;
     let c = args.connect.open("membrane_sim_bridge")?;
     let deadline = args.connect.deadline()?;
     let stop = interrupt_flag()?;
-    let world = World::new(
-        SimConfig::preset(&args.preset)?,
-        GripperModel::soft_bubble(),
-        args.seed,
-    )?;
-    let sim = SimBackend::new(world);
-    let bounds = membrane_core::ActionBounds::drawing();
-    let devices = BridgeDevices {
-        left: Box::new(sim.camera(Side::Left)?),
-        right: Box::new(sim.camera(Side::Right)?),
-        wrench: Box::new(sim.wrench_sensor()),
-        robot: Box::new(sim.robot(bounds)),
-    };
     let rates = BridgeRates {
         camera_hz: args.camera_hz,
         state_hz: args.state_hz,
     };
     let duration = deadline.map(|d| d.saturating_duration_since(Instant::now()));
     let stats = bridge::run(&c.node, &c.config, devices, rates, duration, &stop)?;
-    println!("{}", serde_json::to_string(&stats)?);
+    outln!("{}", serde_json::to_string(&stats)?);
     Ok(())
 }

@@ -8,7 +8,7 @@
 //! (`trajectory_msgs/msg/JointTrajectory`). Every command is clamped by the task's
 //! action bounds (the trait takes a [`BoundedAction`]), then by the robot's [`RobotLimits`] from
 //! the TOML (width range, per-step motion, workspace box) from the last commanded pose, and
-//! finally kept within one step of the measured pose.
+//! finally kept within [`GUARD_STEPS`] steps of the measured pose.
 //!
 //! Faults: each stream has a deadline. A monitor thread checks them every
 //! [`MONITOR_PERIOD`]; while any input is stale the robot holds (the measured pose is sent as
@@ -40,6 +40,10 @@ use std::time::{Duration, Instant};
 
 /// How often the monitor re-checks every stream's deadline.
 pub const MONITOR_PERIOD: Duration = Duration::from_millis(2);
+
+/// How many per-step limits a target may lie from the measured pose (see [`Robot::execute`] of
+/// [`Ros2Robot`]).
+pub const GUARD_STEPS: f64 = 2.0;
 
 const LEFT: usize = 0;
 const RIGHT: usize = 1;
@@ -203,22 +207,27 @@ impl Shared {
         }
         c.holding = true;
         c.holds += 1;
-        // The last measured pose, however old: the controller stays where the arm is.
+        // The last measured pose, however old: the controller stays where the arm is. Before
+        // our first command the controller holds its own target: nothing is sent.
+        if c.target.is_none() {
+            return Ok(());
+        }
         if let Some(measured) = self.pose.latest() {
             self.publish_target(&mut c, &measured, None)?;
         }
         Ok(())
     }
 
-    /// The last guard before a target is sent: at most one step (`max_step_m`,
+    /// The last guard before a target is sent: at most [`GUARD_STEPS`] steps (`max_step_m`,
     /// `max_step_rad`) from the **measured** pose, so that an impedance controller lagging
-    /// behind its targets (in contact) is never pulled further than one step, and inside the
-    /// workspace box.
+    /// behind its targets (pressing into a surface) is never pulled further, and inside the
+    /// workspace box. Within that the commands are the simulated robot's.
     fn guard(&self, measured: &Pose3, desired: &Pose3) -> Pose3 {
         let l = &self.limits;
+        let (max_m, max_rad) = (GUARD_STEPS * l.max_step_m(), GUARD_STEPS * l.max_step_rad());
         let mut dt = desired.translation.vector - measured.translation.vector;
-        if dt.norm() > l.max_step_m() {
-            dt *= l.max_step_m() / dt.norm();
+        if dt.norm() > max_m {
+            dt *= max_m / dt.norm();
         }
         let mut p = measured.translation.vector + dt;
         let (lo, hi) = (l.workspace_min_world_m(), l.workspace_max_world_m());
@@ -227,9 +236,7 @@ impl Shared {
         }
         let dr = desired.rotation * measured.rotation.inverse();
         let dr = match dr.axis_angle() {
-            Some((axis, angle)) if angle > l.max_step_rad() => {
-                UnitQuat::from_axis_angle(&axis, l.max_step_rad())
-            }
+            Some((axis, angle)) if angle > max_rad => UnitQuat::from_axis_angle(&axis, max_rad),
             _ => dr,
         };
         Pose3::from_parts(p.into(), dr * measured.rotation)
@@ -881,8 +888,8 @@ impl Robot for Ros2Robot {
 
     /// The grasp frame moves by `(dy, dz)` and turns by `dphi` in its own frame from the last
     /// commanded pose (the measured one after a hold), after [`RobotLimits::limit`] from that
-    /// pose, as the simulated robot does; the target is then guarded to one step from the
-    /// measured pose and the workspace box. Blocks until settled.
+    /// pose, as the simulated robot does; the target is then kept within [`GUARD_STEPS`] steps
+    /// of the measured pose and inside the workspace box. Blocks until settled.
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         self.shared.refuse_if_stale()?;
         let base = self.base()?;

@@ -350,6 +350,13 @@ fn malformed_payloads_and_wrong_types_are_counted_not_used() {
     let garbage = a.declare_publisher(wrench_key).wait().unwrap();
     let mut rgb = Image::depth_32fc1(Header::new(1, "cam"), 4, 3, &[0.05; 12]);
     rgb.encoding = "rgb8".into();
+    // A well-formed wrench in another representation (PL_CDR_LE): a wrong encoding.
+    let mut pl_cdr = {
+        use membrane_sensors::record::cdr::Endian;
+        use membrane_sensors::record::ros2::Message;
+        wrench_msg(1.0).encode_cdr(Endian::Little)
+    };
+    pl_cdr[1] = 0x03;
     wait_until("every fault counted", || {
         garbage.put(vec![0u8, 1, 0, 0, 9]).wait().unwrap();
         garbage.put(Vec::<u8>::new()).wait().unwrap();
@@ -360,6 +367,15 @@ fn malformed_payloads_and_wrong_types_are_counted_not_used() {
         s(&config.wrench.topic).malformed >= 2
             && s(&config.left.depth).wrong_type >= 1
             && s(&config.right.depth).rejected >= 1
+    });
+    wait_until("the wrong encoding counted", || {
+        garbage.put(pl_cdr.clone()).wait().unwrap();
+        let h = backend.health();
+        let s = h.streams.iter().find(|s| s.topic == config.wrench.topic);
+        s.unwrap()
+            .last_fault
+            .as_deref()
+            .is_some_and(|f| f.contains("representation"))
     });
     // Only good frames come out.
     let mut cam = backend.camera(Side::Right).unwrap();

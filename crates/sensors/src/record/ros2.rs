@@ -979,6 +979,80 @@ mod tests {
         });
     }
 
+    /// Wrong encodings are errors naming the representation; every single-byte corruption of
+    /// a valid payload of every type decodes or is an error, never a panic.
+    #[test]
+    fn wrong_encodings_and_corrupted_payloads_are_errors_not_panics() {
+        fn check<M: Message>(msg: M) {
+            let good = msg.encode_cdr(Endian::Little);
+            // PL_CDR (BE, LE), delimited and parameter-list XCDR2, an unknown id.
+            for id in [
+                [0x00, 0x02],
+                [0x00, 0x03],
+                [0x00, 0x08],
+                [0x00, 0x0b],
+                [0x12, 0x34],
+            ] {
+                let mut bad = good.clone();
+                bad[..2].copy_from_slice(&id);
+                let e = M::decode_cdr(&bad).err().map(|e| e.to_string());
+                assert!(
+                    e.as_deref().is_some_and(|e| e.contains("representation")),
+                    "{} with id {id:02x?}: {e:?}",
+                    M::TYPE_NAME
+                );
+            }
+            for i in 4..good.len() {
+                for v in [0x00, 0x7f, 0x80, 0xff] {
+                    let mut bad = good.clone();
+                    bad[i] = v;
+                    let _ = M::decode_cdr(&bad);
+                    bad.truncate(i + 1);
+                    let _ = M::decode_cdr(&bad);
+                }
+            }
+        }
+        check(Image::depth_16uc1(sample_header(), 3, 2, &[0.1; 6]));
+        check(CameraInfoMsg::from_camera_info(
+            5,
+            &membrane_core::frame::CameraInfo::pinhole("cam", 4, 3, 100.0),
+        ));
+        check(WrenchStamped {
+            header: sample_header(),
+            force: [1.0; 3],
+            torque: [0.5; 3],
+        });
+        check(PoseStamped {
+            header: sample_header(),
+            position: [0.5; 3],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        });
+        check(TfMessage {
+            transforms: vec![TransformStamped {
+                header: sample_header(),
+                child_frame_id: "grasp_frame".into(),
+                translation: [1.0, 2.0, 3.0],
+                rotation: [0.0, 0.0, 0.0, 1.0],
+            }],
+        });
+        check(JointState {
+            header: sample_header(),
+            name: vec!["finger_joint".into()],
+            position: vec![0.01],
+            velocity: vec![0.0],
+            effort: vec![2.0],
+        });
+        check(JointTrajectory {
+            header: Header::default(),
+            joint_names: vec!["finger_joint".into()],
+            points: vec![JointTrajectoryPoint {
+                positions: vec![0.02],
+                time_from_start: Duration::from_ns(500_000_000),
+                ..JointTrajectoryPoint::default()
+            }],
+        });
+    }
+
     #[test]
     fn pose_stamped_matches_hand_computed_bytes() {
         let msg = PoseStamped {

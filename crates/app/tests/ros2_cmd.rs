@@ -1,0 +1,117 @@
+//! `membrane ros2 sim-bridge --duration` serving the simulated world on loopback, and
+//! `membrane ros2 record --duration` recording it into an MCAP file that `membrane inspect`
+//! reads; `membrane ros2 topics` lists what the bridge publishes.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn membrane() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_membrane"))
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live.mcap");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut bridge = membrane()
+        .args(["ros2", "sim-bridge", "--listen", &endpoint, "--domain", "7"])
+        .args(["--duration", "8", "--camera-hz", "20", "--state-hz", "200"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The bridge prints its session line once the world is built and the session is open.
+    let mut stderr = BufReader::new(bridge.stderr.take().unwrap());
+    let mut line = String::new();
+    stderr.read_line(&mut line).unwrap();
+    assert!(line.starts_with("zenoh: peer session"), "{line}");
+    assert!(line.contains(&endpoint), "{line}");
+
+    let topics = membrane()
+        .args(["ros2", "topics", "--connect", &endpoint, "--domain", "7"])
+        .args(["--duration", "1"])
+        .output()
+        .unwrap();
+    let listing = String::from_utf8_lossy(&topics.stdout);
+    assert!(topics.status.success(), "{listing}");
+    for (topic, ty) in [
+        ("/pico_flexx_left/image_depth", "sensor_msgs/msg/Image"),
+        ("/netft_data", "geometry_msgs/msg/WrenchStamped"),
+        ("/tf", "tf2_msgs/msg/TFMessage"),
+    ] {
+        assert!(
+            listing.lines().any(|l| l.contains(topic) && l.contains(ty)),
+            "{topic} {ty} missing from\n{listing}"
+        );
+    }
+
+    let started = Instant::now();
+    let record = membrane()
+        .args(["ros2", "record", "--connect", &endpoint, "--domain", "7"])
+        .args(["--duration", "2", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&record.stdout);
+    assert!(
+        record.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&record.stderr)
+    );
+    assert!(started.elapsed() < Duration::from_secs(8));
+    assert!(text.starts_with("recorded "), "{text}");
+
+    let inspect = membrane()
+        .args(["inspect", out.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(inspect.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let channels = v["channels"].as_array().unwrap();
+    let messages = |topic: &str| {
+        channels
+            .iter()
+            .find(|c| c["topic"] == topic)
+            .map(|c| {
+                assert_eq!(c["messages"], c["decoded"], "{topic}");
+                c["messages"].as_u64().unwrap()
+            })
+            .unwrap_or(0)
+    };
+    for topic in [
+        "/bubble_left/depth",
+        "/bubble_right/depth",
+        "/wrist_ft/wrench",
+        "/bubble_left/camera_info",
+    ] {
+        assert!(messages(topic) > 0, "{topic}: {channels:?}");
+    }
+    assert!(messages("/wrist_ft/wrench") > messages("/bubble_left/depth"));
+
+    // The bridge ends by itself at its --duration and prints its counters.
+    let end = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = bridge.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < end,
+            "the bridge did not stop at its --duration"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success());
+    let mut stats = String::new();
+    std::io::Read::read_to_string(&mut bridge.stdout.take().unwrap(), &mut stats).unwrap();
+    let stats: serde_json::Value = serde_json::from_str(stats.trim()).unwrap();
+    assert!(stats["frames"].as_u64().unwrap() > 0, "{stats}");
+}
