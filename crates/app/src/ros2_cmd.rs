@@ -332,10 +332,10 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
         let (tx, stop) = (tx.clone(), Arc::clone(&stop));
         threads.push(std::thread::spawn(move || {
             while running(&stop, deadline) {
-                if let Ok(f) = cam.capture() {
-                    if tx.send(Rec::Frame(side, f)).is_err() {
-                        break;
-                    }
+                if let Ok(f) = cam.capture()
+                    && tx.send(Rec::Frame(side, f)).is_err()
+                {
+                    break;
                 }
             }
         }));
@@ -345,10 +345,10 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
         let (tx, stop) = (tx.clone(), Arc::clone(&stop));
         threads.push(std::thread::spawn(move || {
             while running(&stop, deadline) {
-                if let Ok(w) = ft.read() {
-                    if tx.send(Rec::Wrench(w)).is_err() {
-                        break;
-                    }
+                if let Ok(w) = ft.read()
+                    && tx.send(Rec::Wrench(w)).is_err()
+                {
+                    break;
                 }
             }
         }));

@@ -498,16 +498,16 @@ impl Ros2Backend {
                 &g.joint_states,
                 Qos::default(),
                 move |r| {
-                    if let Some((m, info)) = take(r) {
-                        if let Some(i) = m.name.iter().position(|n| *n == g.joint) {
-                            match m.position.get(i) {
-                                Some(p) if p.is_finite() => s
-                                    .width
-                                    .push(g.width_offset_m + g.width_per_position * p, &info),
-                                _ => s
-                                    .width
-                                    .reject(format!("joint {} has no finite position", g.joint)),
-                            }
+                    if let Some((m, info)) = take(r)
+                        && let Some(i) = m.name.iter().position(|n| *n == g.joint)
+                    {
+                        match m.position.get(i) {
+                            Some(p) if p.is_finite() => s
+                                .width
+                                .push(g.width_offset_m + g.width_per_position * p, &info),
+                            _ => s
+                                .width
+                                .reject(format!("joint {} has no finite position", g.joint)),
                         }
                     }
                 },
@@ -687,13 +687,13 @@ fn depth_frame(
     seq: u64,
 ) -> std::result::Result<DepthFrame, String> {
     let (w, h) = (img.width as usize, img.height as usize);
-    if let Some(m) = model {
-        if (m.width, m.height) != (w, h) {
-            return Err(format!(
-                "image {w}x{h} does not match its camera model {}x{}",
-                m.width, m.height
-            ));
-        }
+    if let Some(m) = model
+        && (m.width, m.height) != (w, h)
+    {
+        return Err(format!(
+            "image {w}x{h} does not match its camera model {}x{}",
+            m.width, m.height
+        ));
     }
     let depth = depth_pixels(
         &img.encoding,

@@ -135,14 +135,11 @@ pub fn run(
             &config.command.target_pose,
             Qos::default(),
             move |r| {
-                if let Received::Message(m, _) = r {
-                    if m.header.frame_id.trim_start_matches('/') == frame.trim_start_matches('/') {
-                        if let Some(pose) =
-                            crate::backend::pose_from_parts(m.position, m.orientation)
-                        {
-                            p.lock().unwrap_or_else(|e| e.into_inner()).pose = Some(pose);
-                        }
-                    }
+                if let Received::Message(m, _) = r
+                    && m.header.frame_id.trim_start_matches('/') == frame.trim_start_matches('/')
+                    && let Some(pose) = crate::backend::pose_from_parts(m.position, m.orientation)
+                {
+                    p.lock().unwrap_or_else(|e| e.into_inner()).pose = Some(pose);
                 }
             },
         )?;
@@ -153,12 +150,12 @@ pub fn run(
                 if let Received::Message(m, _) = r {
                     let i = m.joint_names.iter().position(|n| *n == g.joint);
                     let last = m.points.last();
-                    if let (Some(i), Some(pt)) = (i, last) {
-                        if let Some(pos) = pt.positions.get(i).filter(|v| v.is_finite()) {
-                            let mut p = p.lock().unwrap_or_else(|e| e.into_inner());
-                            p.width_m = Some(g.width_offset_m + g.width_per_position * pos);
-                            p.width_since = Some(Instant::now());
-                        }
+                    if let (Some(i), Some(pt)) = (i, last)
+                        && let Some(pos) = pt.positions.get(i).filter(|v| v.is_finite())
+                    {
+                        let mut p = p.lock().unwrap_or_else(|e| e.into_inner());
+                        p.width_m = Some(g.width_offset_m + g.width_per_position * pos);
+                        p.width_since = Some(Instant::now());
                     }
                 }
             })?;

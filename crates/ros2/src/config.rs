@@ -401,8 +401,10 @@ impl Ros2Config {
             self.command.settle_tolerance_width_m,
         )?;
         positive("gripper.motion_s", self.gripper.motion_s)?;
-        if !(self.gripper.width_per_position.is_finite() && self.gripper.width_per_position != 0.0)
-            || !self.gripper.width_offset_m.is_finite()
+        let g = &self.gripper;
+        if !(g.width_per_position.is_finite()
+            && g.width_per_position != 0.0
+            && g.width_offset_m.is_finite())
         {
             return Err(err(
                 "gripper.width_per_position",

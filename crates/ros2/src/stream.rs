@@ -218,10 +218,10 @@ impl<T: Clone> Stream<T> {
         let end = Instant::now() + timeout;
         let mut g = self.lock();
         loop {
-            if g.count > after {
-                if let Some((v, _)) = &g.latest {
-                    return Some((v.clone(), g.count));
-                }
+            if g.count > after
+                && let Some((v, _)) = &g.latest
+            {
+                return Some((v.clone(), g.count));
             }
             let now = Instant::now();
             if now >= end {
