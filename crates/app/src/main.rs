@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod inspect_cmd;
 mod netft_cmd;
 mod record_cmd;
+mod ros2_cmd;
 
 /// Tactile manipulation with Soft Bubble sensors.
 #[derive(Parser)]
@@ -26,6 +27,8 @@ enum Command {
     NetftEmulator(netft_cmd::NetftEmulatorArgs),
     /// Record the simulated sensors while a grasped tool is pressed onto the table (a sample MCAP).
     RecordSim(record_cmd::RecordSimArgs),
+    /// The live ROS 2 backend over Zenoh: `topics`, `record`, `sim-bridge`.
+    Ros2(ros2_cmd::Ros2Args),
 }
 
 fn run() -> anyhow::Result<()> {
@@ -35,6 +38,7 @@ fn run() -> anyhow::Result<()> {
         Command::Inspect(args) => inspect_cmd::run(&args)?,
         Command::NetftEmulator(args) => netft_cmd::run(&args)?,
         Command::RecordSim(args) => record_cmd::run(&args)?,
+        Command::Ros2(args) => ros2_cmd::run(&args)?,
     }
     Ok(())
 }
