@@ -1,0 +1,373 @@
+//! Training on in-memory maps: MSE on normalised maps, Adam, seeded 80/20 split, early stopping,
+//! the weights of the lowest validation loss kept.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::{Device, ModuleT, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{self, CheckpointConfig, Normalisation, TrainingProvenance};
+use crate::{Architecture, Autoencoder, LatentError, MAP_COLS, MAP_LEN, MAP_ROWS, MAP_SIDES, check_finite};
+
+/// Training settings (defaults: the paper's Adam, batch 64, 80/20 split).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The model.
+    pub architecture: Architecture,
+    /// Most epochs.
+    pub max_epochs: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Adam beta 1.
+    pub beta1: f64,
+    /// Adam beta 2.
+    pub beta2: f64,
+    /// Adam epsilon.
+    pub eps: f64,
+    /// Fraction of the maps held out for validation.
+    pub val_fraction: f64,
+    /// Stop after this many epochs without a new validation minimum.
+    pub patience: usize,
+    /// A new minimum must be below the best by this fraction of it.
+    pub min_rel_improvement: f64,
+    /// Seed of the split, the initialisation and the shuffles.
+    pub seed: u64,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            architecture: Architecture::shipped(),
+            max_epochs: 300,
+            batch_size: 64,
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            val_fraction: 0.2,
+            patience: 20,
+            min_rel_improvement: 1e-3,
+            seed: 0,
+            progress: false,
+        }
+    }
+}
+
+impl TrainConfig {
+    fn validate(&self) -> Result<(), LatentError> {
+        let bad = |field, reason: &str| Err(LatentError::Config { field, reason: reason.into() });
+        if self.max_epochs == 0 {
+            return bad("max_epochs", "must be at least 1");
+        }
+        if self.batch_size < 2 {
+            return bad("batch_size", "must be at least 2 (batch norm)");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad("lr", "must be finite and positive");
+        }
+        if !((0.0..1.0).contains(&self.beta1) && (0.0..1.0).contains(&self.beta2)) {
+            return bad("beta1/beta2", "must be in [0, 1)");
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return bad("eps", "must be finite and positive");
+        }
+        if !(self.val_fraction > 0.0 && self.val_fraction < 1.0) {
+            return bad("val_fraction", "must be in (0, 1)");
+        }
+        if !(self.min_rel_improvement.is_finite() && self.min_rel_improvement >= 0.0) {
+            return bad("min_rel_improvement", "must be finite and non-negative");
+        }
+        Ok(())
+    }
+}
+
+/// One epoch's figures.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    /// 1-based.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's steps (normalised units; the batch norms in training
+    /// mode).
+    pub train_mse: f64,
+    /// Validation MSE (normalised units, evaluation mode).
+    pub val_mse: f64,
+    /// Validation MSE of the maps [m^2].
+    pub val_map_mse_m2: f64,
+    /// Wall time of the epoch's training steps [s].
+    pub train_seconds: f64,
+    /// Wall time of the epoch (training and validation) [s].
+    pub seconds: f64,
+}
+
+/// The outcome of [`train()`]: the model with its best validation weights.
+#[derive(Debug)]
+pub struct TrainReport {
+    /// The model, holding the weights of the best validation epoch.
+    pub model: Autoencoder,
+    /// Checkpoint config (architecture, normalisation, provenance, versions).
+    pub config: CheckpointConfig,
+    /// Per-epoch figures.
+    pub epochs: Vec<EpochMetrics>,
+    /// Training maps / validation maps.
+    pub split: (usize, usize),
+    /// Indices (into the maps given to [`train()`]) of the validation maps.
+    pub val_indices: Vec<usize>,
+    /// Wall time [s].
+    pub wall_s: f64,
+}
+
+impl TrainReport {
+    /// The best epoch's figures.
+    pub fn best(&self) -> EpochMetrics {
+        let best = self.config.training.as_ref().map_or(1, |t| t.best_epoch);
+        self.epochs[best - 1]
+    }
+
+    /// Writes the weights and the JSON config (see [`checkpoint`]).
+    pub fn save_checkpoint(&self, weights: &Path) -> Result<(), LatentError> {
+        checkpoint::save(&self.model, &self.config, weights)
+    }
+
+    /// Writes `epoch,train_mse,val_mse,val_map_mse_m2,train_seconds,seconds`, one row per epoch.
+    pub fn write_csv(&self, path: &Path) -> Result<(), LatentError> {
+        let io = |source| LatentError::Io { path: path.display().to_string(), source };
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+        writeln!(f, "epoch,train_mse,val_mse,val_map_mse_m2,train_seconds,seconds").map_err(io)?;
+        for e in &self.epochs {
+            writeln!(
+                f,
+                "{},{:.6e},{:.6e},{:.6e},{:.3},{:.3}",
+                e.epoch, e.train_mse, e.val_mse, e.val_map_mse_m2, e.train_seconds, e.seconds
+            )
+                .map_err(io)?;
+        }
+        f.flush().map_err(io)
+    }
+
+    /// Draws the training and validation loss per epoch (log scale) with the kept epoch marked
+    /// (text in the repository's DejaVu Sans, registered as plotters' `sans-serif`).
+    pub static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+
+fn plot_losses(&self, path: &Path) -> Result<(), LatentError> {
+        plot_losses(&self.epochs, self.best().epoch, path)
+    }
+}
+
+static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+
+fn plot_losses(epochs: &[EpochMetrics], best: usize, path: &Path) -> Result<(), LatentError> {
+    use plotters::prelude::*;
+    let err = |e: String| LatentError::Plot { path: path.display().to_string(), reason: e };
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| err("the shipped font does not parse".into()))?;
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let values = epochs.iter().flat_map(|e| [e.train_mse, e.val_mse]).filter(|v| *v > 0.0 && v.is_finite());
+    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = if lo <= hi { (lo * 0.8, hi * 1.25) } else { (1e-3, 1.0) };
+    let n = epochs.len().max(2);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("tactile autoencoder: MSE (normalised maps)", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(1usize..n, (lo..hi).log_scale())
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc("MSE")
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    let series = [("train (batch-norm training mode)", &BLUE, false), ("validation", &RED, true)];
+    for (label, color, val) in series {
+        let color = *color;
+        chart
+            .draw_series(LineSeries::new(
+                epochs.iter().map(|e| (e.epoch, if val { e.val_mse } else { e.train_mse })),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| err(e.to_string()))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    if let Some(b) = epochs.iter().find(|e| e.epoch == best) {
+        chart
+            .draw_series(std::iter::once(Circle::new((b.epoch, b.val_mse), 5, BLACK.filled())))
+            .map_err(|e| err(e.to_string()))?
+            .label("kept weights")
+            .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))
+}
+
+/// Sum of squared errors of the model (evaluation mode) on normalised maps.
+fn eval_sse(model: &Autoencoder, maps: &[f32], device: &Device) -> Result<f64, LatentError> {
+    let mut sse = 0.0;
+    for chunk in maps.chunks(MAP_LEN * 256) {
+        let n = chunk.len() / MAP_LEN;
+        let x = Tensor::from_slice(chunk, (n, MAP_SIDES, MAP_ROWS, MAP_COLS), device)?;
+        let y = model.forward_t(&x, false)?;
+        sse += f64::from((y - &x)?.sqr()?.sum_all()?.to_scalar::<f32>()?);
+    }
+    Ok(sse)
+}
+
+/// Trains an autoencoder on `maps` (`n x 2 x 20 x 25`, metres, any order; `n >= 4`).
+///
+/// The split, the initialisation and the shuffles follow `config.seed`; the normalisation is
+/// the training maps' mean and standard deviation; the returned model holds the weights of the
+/// epoch with the lowest validation MSE.
+pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<TrainReport, LatentError> {
+    let start = Instant::now();
+    config.validate()?;
+    if maps.len() % MAP_LEN != 0 || maps.len() < 4 * MAP_LEN {
+        return Err(LatentError::Length {
+            what: "training maps",
+            len: maps.len(),
+            expected: format!("a multiple of {MAP_LEN}, at least 4 maps"),
+        });
+    }
+    check_finite("training maps", maps)?;
+    let n = maps.len() / MAP_LEN;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut rng);
+    let n_val = ((n as f64 * config.val_fraction).round() as usize).clamp(1, n - 2);
+    let (val_idx, train_idx) = order.split_at(n_val);
+    let gather = |idx: &[usize]| -> Vec<f32> {
+        idx.iter().flat_map(|&i| maps[i * MAP_LEN..(i + 1) * MAP_LEN].iter().copied()).collect()
+    };
+    let mut train_maps = gather(train_idx);
+    let mut val_maps = gather(val_idx);
+    let norm = Normalisation::from_maps(&train_maps);
+    let inv = 1.0 / norm.std_m;
+    for v in train_maps.iter_mut().chain(val_maps.iter_mut()) {
+        *v = (*v - norm.mean_m) * inv;
+    }
+    let n_train = train_idx.len();
+    let val_indices = val_idx.to_vec();
+
+    let model = Autoencoder::new(&config.architecture, config.seed, device)?;
+    let params = ParamsAdamW {
+        lr: config.lr,
+        beta1: config.beta1,
+        beta2: config.beta2,
+        eps: config.eps,
+        // Plain Adam as in the paper (candle's AdamW default is 0.01).
+        weight_decay: 0.0,
+    };
+    let mut opt = AdamW::new(model.varmap().all_vars(), params)?;
+
+    let steps_per_epoch = n_train / config.batch_size + usize::from(n_train % config.batch_size >= 2);
+    let bar = if config.progress {
+        let bar = ProgressBar::new((config.max_epochs * steps_per_epoch) as u64);
+        if let Ok(style) = ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}") {
+            bar.set_style(style);
+        }
+        bar.set_prefix("latent");
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+
+    let mut epochs: Vec<EpochMetrics> = Vec::new();
+    let mut best: Option<(usize, f64, BTreeMap<String, Tensor>)> = None;
+    let mut batch = vec![0.0f32; config.batch_size * MAP_LEN];
+    let mut perm: Vec<usize> = (0..n_train).collect();
+    for epoch in 1..=config.max_epochs {
+        let t0 = Instant::now();
+        perm.shuffle(&mut rng);
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for (step, idx) in perm.chunks(config.batch_size).enumerate() {
+            if idx.len() < 2 {
+                continue; // a batch norm needs two samples
+            }
+            let b = idx.len();
+            for (dst, &i) in batch.chunks_exact_mut(MAP_LEN).zip(idx) {
+                dst.copy_from_slice(&train_maps[i * MAP_LEN..(i + 1) * MAP_LEN]);
+            }
+            let x = Tensor::from_slice(&batch[..b * MAP_LEN], (b, MAP_SIDES, MAP_ROWS, MAP_COLS), device)?;
+            let y = model.forward_t(&x, true)?;
+            let loss = (y - &x)?.sqr()?.mean_all()?;
+            opt.backward_step(&loss)?;
+            let l = f64::from(loss.to_scalar::<f32>()?);
+            if !l.is_finite() {
+                return Err(LatentError::Config { field: "lr", reason: format!("training diverged at epoch {epoch} (loss {l})") });
+            }
+            sum += l * b as f64;
+            count += b;
+            bar.inc(1);
+            if step % 8 == 0 {
+                let best_msg = best.as_ref().map_or(String::new(), |(e, v, _)| format!(" best {v:.4e}@{e}"));
+                bar.set_message(format!("epoch {epoch} train {:.4e}{best_msg}", sum / count as f64));
+            }
+        }
+        let train_seconds = t0.elapsed().as_secs_f64();
+        let val_mse = eval_sse(&model, &val_maps, device)? / val_maps.len() as f64;
+        let metrics = EpochMetrics {
+            epoch,
+            train_mse: sum / count.max(1) as f64,
+            val_mse,
+            val_map_mse_m2: val_mse * f64::from(norm.std_m).powi(2),
+            train_seconds,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        epochs.push(metrics);
+        let improved = match &best {
+            None => true,
+            Some((_, b, _)) => val_mse < b * (1.0 - config.min_rel_improvement),
+        };
+        if improved {
+            // Deep copies: the optimiser updates the variables in place.
+            let snapshot = model.tensors()?.into_iter().map(|(k, t)| t.copy().map(|t| (k, t))).collect::<Result<_, _>>()?;
+            best = Some((epoch, val_mse, snapshot));
+        }
+        bar.set_message(format!(
+            "epoch {epoch} train {:.4e} val {val_mse:.4e} best {:.4e}@{}",
+            metrics.train_mse,
+            best.as_ref().map_or(val_mse, |b| b.1),
+            best.as_ref().map_or(epoch, |b| b.0)
+        ));
+        if best.as_ref().is_some_and(|(e, _, _)| epoch - e >= config.patience) {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    let (best_epoch, best_val, snapshot) = best.ok_or_else(|| LatentError::Config {
+        field: "max_epochs",
+        reason: "no epoch ran".into(),
+    })?;
+    model.set_tensors(&snapshot)?;
+    let provenance = TrainingProvenance {
+        data_hash: checkpoint::data_hash(maps),
+        n_maps: n,
+        seed: config.seed,
+        best_epoch,
+        val_mse: best_val,
+        val_map_mse_m2: best_val * f64::from(norm.std_m).powi(2),
+    };
+    let config = CheckpointConfig::new(&config.architecture, norm, Some(provenance));
+    Ok(TrainReport { model, config, epochs, split: (n_train, n_val), val_indices, wall_s: start.elapsed().as_secs_f64() })
+}

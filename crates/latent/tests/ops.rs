@@ -1,0 +1,124 @@
+//! The custom convolution ops against candle's kernels and against finite differences, on
+//! small non-square maps with strides 1 and 2 (where candle 0.11.1's own padded stride-2 conv2d
+//! backward fails).
+
+use anyhow::Result;
+use candle_core::{Device, Tensor, Var};
+use membrane_latent::kernels::ConvGeometry;
+use membrane_latent::ops;
+
+fn seeded(shape: &[usize], seed: u64) -> Result<Tensor> {
+    let n: usize = shape.iter().product();
+    let mut s = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+    let v: Vec<f32> = (0..n)
+        .map(|_| {
+            s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect();
+    Ok(Tensor::from_vec(v, shape, &Device::Cpu)?)
+}
+
+fn max_abs_diff(a: &Tensor, b: &Tensor) -> Result<f32> {
+    Ok((a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?)
+}
+
+/// Geometries: (big h, big w, kernel, stride, pad).
+const CASES: [(usize, usize, usize, usize, usize); 4] = [(7, 5, 5, 2, 2), (5, 8, 3, 1, 1), (6, 9, 5, 2, 2), (4, 7, 3, 2, 0)];
+
+#[test]
+fn forward_and_gradients_match_candle() -> Result<()> {
+    for (i, &(bh, bw, k, s, p)) in CASES.iter().enumerate() {
+        let g = ConvGeometry::conv(bh, bw, k, s, p)?;
+        let (n, cb, cs) = (2, 3, 4);
+        let big = Var::from_tensor(&seeded(&[n, cb, bh, bw], 10 + i as u64)?)?;
+        let small = Var::from_tensor(&seeded(&[n, cs, g.small_h, g.small_w], 20 + i as u64)?)?;
+        let w = Var::from_tensor(&seeded(&[cs, cb, k, k], 30 + i as u64)?)?;
+        let r_small = seeded(&[n, cs, g.small_h, g.small_w], 40 + i as u64)?;
+        let r_big = seeded(&[n, cb, bh, bw], 50 + i as u64)?;
+
+        // Convolution.
+        let ours = ops::conv2d(&big, &w, &g)?;
+        let theirs = ops::candle_conv2d(&big, &w, &g)?;
+        assert_eq!(ours.dims(), theirs.dims());
+        assert!(max_abs_diff(&ours, &theirs)? < 1e-5, "conv forward {g:?}");
+        let go = (ours * &r_small)?.sum_all()?.backward()?;
+        let gt = (theirs * &r_small)?.sum_all()?.backward()?;
+        for (what, v) in [("input", &big), ("weight", &w)] {
+            let (a, b) = (go.get(v).unwrap(), gt.get(v).unwrap());
+            assert!(max_abs_diff(a, b)? < 1e-4, "conv {what} gradient {g:?}");
+        }
+
+        // Transposed convolution.
+        let ours = ops::conv_transpose2d(&small, &w, &g)?;
+        let theirs = ops::candle_conv_transpose2d(&small, &w, &g)?;
+        assert_eq!(ours.dims(), &[n, cb, bh, bw]);
+        assert_eq!(ours.dims(), theirs.dims());
+        assert!(max_abs_diff(&ours, &theirs)? < 1e-5, "tconv forward {g:?}");
+        let go = (ours * &r_big)?.sum_all()?.backward()?;
+        let gt = (theirs * &r_big)?.sum_all()?.backward()?;
+        for (what, v) in [("input", &small), ("weight", &w)] {
+            let (a, b) = (go.get(v).unwrap(), gt.get(v).unwrap());
+            assert!(max_abs_diff(a, b)? < 1e-4, "tconv {what} gradient {g:?}");
+        }
+    }
+    Ok(())
+}
+
+/// Central differences of `loss` against the autograd gradient of `v`, on a few entries.
+fn check_fd(v: &Var, grad: &Tensor, loss: &dyn Fn() -> Result<f64>) -> Result<()> {
+    let base = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+    let grad = grad.flatten_all()?.to_vec1::<f32>()?;
+    let shape = v.dims().to_vec();
+    let h = 1e-2f32;
+    for idx in (0..base.len()).step_by((base.len() / 7).max(1)) {
+        let mut plus = base.clone();
+        plus[idx] += h;
+        v.set(&Tensor::from_vec(plus, shape.as_slice(), &Device::Cpu)?)?;
+        let lp = loss()?;
+        let mut minus = base.clone();
+        minus[idx] -= h;
+        v.set(&Tensor::from_vec(minus, shape.as_slice(), &Device::Cpu)?)?;
+        let lm = loss()?;
+        v.set(&Tensor::from_vec(base.clone(), shape.as_slice(), &Device::Cpu)?)?;
+        let fd = (lp - lm) / (2.0 * f64::from(h));
+        let ad = f64::from(grad[idx]);
+        assert!((fd - ad).abs() < 2e-3 * (1.0 + ad.abs()), "entry {idx}: finite difference {fd} vs autograd {ad}");
+    }
+    Ok(())
+}
+
+#[test]
+fn gradients_match_finite_differences() -> Result<()> {
+    // Asymmetric padding on a non-square map: pad top 1, left 2.
+    let g = ConvGeometry { pad_top: 1, pad_left: 2, ..ConvGeometry::conv(7, 10, 5, 2, 2)? };
+    g.validate()?;
+    let (n, cb, cs) = (2, 2, 3);
+    let big = Var::from_tensor(&seeded(&[n, cb, g.big_h, g.big_w], 1)?)?;
+    let small = Var::from_tensor(&seeded(&[n, cs, g.small_h, g.small_w], 2)?)?;
+    let w = Var::from_tensor(&seeded(&[cs, cb, 5, 5], 3)?)?;
+    let r_small = seeded(&[n, cs, g.small_h, g.small_w], 4)?;
+    let r_big = seeded(&[n, cb, g.big_h, g.big_w], 5)?;
+    // A non-linear loss so the gradient depends on the point.
+    let conv_loss = || -> Result<Tensor> { Ok((ops::conv2d(&big, &w, &g)? * &r_small)?.sqr()?.sum_all()?) };
+    let tconv_loss = || -> Result<Tensor> { Ok((ops::conv_transpose2d(&small, &w, &g)? * &r_big)?.sqr()?.sum_all()?) };
+    let grads = conv_loss()?.backward()?;
+    let scalar = |t: Tensor| -> Result<f64> { Ok(f64::from(t.to_scalar::<f32>()?)) };
+    check_fd(&big, grads.get(&big).unwrap(), &|| scalar(conv_loss()?))?;
+    check_fd(&w, grads.get(&w).unwrap(), &|| scalar(conv_loss()?))?;
+    let grads = tconv_loss()?.backward()?;
+    check_fd(&small, grads.get(&small).unwrap(), &|| scalar(tconv_loss()?))?;
+    check_fd(&w, grads.get(&w).unwrap(), &|| scalar(tconv_loss()?))?;
+    Ok(())
+}
+
+#[test]
+fn wrong_shapes_are_errors() -> Result<()> {
+    let g = ConvGeometry::conv(7, 5, 5, 2, 2)?;
+    let x = seeded(&[1, 3, 7, 6], 1)?;
+    let w = seeded(&[4, 3, 5, 5], 2)?;
+    assert!(ops::conv2d(&x, &w, &g).is_err());
+    let x = seeded(&[1, 2, 7, 5], 1)?;
+    assert!(ops::conv2d(&x, &w, &g).is_err());
+    Ok(())
+}
