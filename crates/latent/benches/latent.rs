@@ -1,3 +1,4 @@
+#![allow(missing_docs)] // criterion_group! defines undocumented functions
 //! `cargo bench -p membrane-latent --bench latent`: one training epoch (3200 maps, batch 64)
 //! of the shipped model, one training step of each width choice, and the controller's decode of
 //! 200 latents (K = 100 x T = 2) for each width choice.
@@ -6,7 +7,9 @@ use candle_core::{Device, ModuleT, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use criterion::{Criterion, criterion_group, criterion_main};
 use membrane_latent::checkpoint::Normalisation;
-use membrane_latent::{Architecture, Autoencoder, Codec, LATENT_DIM, MAP_LEN, Workspace, synthetic};
+use membrane_latent::{
+    Architecture, Autoencoder, Codec, LATENT_DIM, MAP_LEN, Workspace, synthetic,
+};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -26,7 +29,10 @@ fn step(model: &Autoencoder, opt: &mut AdamW, x: &Tensor) {
 }
 
 fn optimiser(model: &Autoencoder) -> AdamW {
-    let params = ParamsAdamW { weight_decay: 0.0, ..ParamsAdamW::default() };
+    let params = ParamsAdamW {
+        weight_decay: 0.0,
+        ..ParamsAdamW::default()
+    };
     AdamW::new(model.varmap().all_vars(), params).unwrap()
 }
 
@@ -34,13 +40,18 @@ fn training(c: &mut Criterion) {
     let dev = Device::Cpu;
     let maps = synthetic::imprint_maps(3200, 1);
     let norm = Normalisation::from_maps(&maps);
-    let maps: Vec<f32> = maps.iter().map(|v| (v - norm.mean_m) / norm.std_m).collect();
+    let maps: Vec<f32> = maps
+        .iter()
+        .map(|v| (v - norm.mean_m) / norm.std_m)
+        .collect();
     let batches: Vec<Tensor> = maps
         .chunks(64 * MAP_LEN)
         .map(|b| Tensor::from_slice(b, (b.len() / MAP_LEN, 2, 20, 25), &dev).unwrap())
         .collect();
     let mut group = c.benchmark_group("train");
-    group.sample_size(10).measurement_time(Duration::from_secs(20));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
     let model = Autoencoder::new(&Architecture::shipped(), 0, &dev).unwrap();
     let mut opt = optimiser(&model);
     group.bench_function("epoch_3200_maps_shipped", |b| {
@@ -53,7 +64,9 @@ fn training(c: &mut Criterion) {
     for (name, arch) in choices() {
         let model = Autoencoder::new(&arch, 0, &dev).unwrap();
         let mut opt = optimiser(&model);
-        group.bench_function(format!("step_batch64_{name}"), |b| b.iter(|| step(&model, &mut opt, &batches[0])));
+        group.bench_function(format!("step_batch64_{name}"), |b| {
+            b.iter(|| step(&model, &mut opt, &batches[0]))
+        });
     }
     group.finish();
 }
@@ -61,14 +74,27 @@ fn training(c: &mut Criterion) {
 fn decoding(c: &mut Criterion) {
     let dev = Device::Cpu;
     let mut group = c.benchmark_group("decode");
-    let latents: Vec<f32> = (0..200 * LATENT_DIM).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+    let latents: Vec<f32> = (0..200 * LATENT_DIM)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+        .collect();
     for (name, arch) in choices() {
         let model = Autoencoder::new(&arch, 0, &dev).unwrap();
-        let codec = Codec::new(&model, Normalisation { mean_m: 1e-3, std_m: 2e-3 }).unwrap();
+        let codec = Codec::new(
+            &model,
+            Normalisation {
+                mean_m: 1e-3,
+                std_m: 2e-3,
+            },
+        )
+        .unwrap();
         let mut ws = Workspace::new();
         let mut out = vec![0.0f32; 200 * MAP_LEN];
         group.bench_function(format!("codec_200_{name}"), |b| {
-            b.iter(|| codec.decode_into(black_box(&latents), &mut out, &mut ws).unwrap())
+            b.iter(|| {
+                codec
+                    .decode_into(black_box(&latents), &mut out, &mut ws)
+                    .unwrap()
+            })
         });
         if name == "compact12" {
             let z = Tensor::from_slice(&latents, (200, LATENT_DIM), &dev).unwrap();
@@ -78,7 +104,11 @@ fn decoding(c: &mut Criterion) {
             let maps = synthetic::imprint_maps(1, 2);
             let mut zz = vec![0.0f32; LATENT_DIM];
             group.bench_function(format!("codec_encode_1_{name}"), |b| {
-                b.iter(|| codec.encode_into(black_box(&maps), &mut zz, &mut ws).unwrap())
+                b.iter(|| {
+                    codec
+                        .encode_into(black_box(&maps), &mut zz, &mut ws)
+                        .unwrap()
+                })
             });
         }
     }

@@ -12,7 +12,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use candle_core::Device;
-use membrane_latent::{Architecture, Codec, LATENT_DIM, MAP_LEN, TrainConfig, Workspace, synthetic, train};
+use membrane_latent::{
+    Architecture, Codec, LATENT_DIM, MAP_LEN, TrainConfig, Workspace, synthetic, train,
+};
 
 fn arch(name: &str) -> Result<Architecture> {
     if name == "paper" {
@@ -38,13 +40,22 @@ fn main() -> Result<()> {
         }
     }
     if names.is_empty() {
-        names = ["compact8", "compact12", "compact16"].map(String::from).to_vec();
+        names = ["compact8", "compact12", "compact16"]
+            .map(String::from)
+            .to_vec();
     }
     let maps = synthetic::imprint_maps(n_maps, 0);
-    let latents: Vec<f32> = (0..200 * LATENT_DIM).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+    let latents: Vec<f32> = (0..200 * LATENT_DIM)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+        .collect();
     for name in names {
         let architecture = arch(&name)?;
-        let config = TrainConfig { architecture: architecture.clone(), max_epochs, progress: true, ..TrainConfig::default() };
+        let config = TrainConfig {
+            architecture: architecture.clone(),
+            max_epochs,
+            progress: true,
+            ..TrainConfig::default()
+        };
         let report = train(&maps, &config, &Device::Cpu)?;
         if let Some(dir) = &out {
             std::fs::create_dir_all(dir)?;
@@ -58,15 +69,22 @@ fn main() -> Result<()> {
         let mut times: Vec<f64> = (0..101)
             .map(|_| {
                 let t0 = Instant::now();
-                codec.decode_into(&latents, &mut decoded, &mut ws).map(|_| t0.elapsed().as_secs_f64() * 1e3)
+                codec
+                    .decode_into(&latents, &mut decoded, &mut ws)
+                    .map(|_| t0.elapsed().as_secs_f64() * 1e3)
             })
             .collect::<Result<_, _>>()?;
         times.sort_by(f64::total_cmp);
         let best = report.best();
-        let mean_epoch_s = report.epochs.iter().map(|e| e.seconds).sum::<f64>() / report.epochs.len() as f64;
+        let mean_epoch_s =
+            report.epochs.iter().map(|e| e.seconds).sum::<f64>() / report.epochs.len() as f64;
         // Training steps only, the first epoch left out when there are more (as the PyTorch
         // script does).
-        let timed = if report.epochs.len() > 1 { &report.epochs[1..] } else { &report.epochs[..] };
+        let timed = if report.epochs.len() > 1 {
+            &report.epochs[1..]
+        } else {
+            &report.epochs[..]
+        };
         let train_epoch_s = timed.iter().map(|e| e.train_seconds).sum::<f64>() / timed.len() as f64;
         println!(
             "{}",

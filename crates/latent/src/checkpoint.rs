@@ -30,7 +30,10 @@ pub struct Normalisation {
 impl Normalisation {
     /// The identity (for tests).
     pub fn identity() -> Self {
-        Self { mean_m: 0.0, std_m: 1.0 }
+        Self {
+            mean_m: 0.0,
+            std_m: 1.0,
+        }
     }
 
     /// Mean and standard deviation over `maps` (floored at 1e-9 m so a flat dataset stays
@@ -38,8 +41,15 @@ impl Normalisation {
     pub fn from_maps(maps: &[f32]) -> Self {
         let n = maps.len().max(1) as f64;
         let mean = maps.iter().map(|v| f64::from(*v)).sum::<f64>() / n;
-        let var = maps.iter().map(|v| (f64::from(*v) - mean).powi(2)).sum::<f64>() / n;
-        Self { mean_m: mean as f32, std_m: var.sqrt().max(1e-9) as f32 }
+        let var = maps
+            .iter()
+            .map(|v| (f64::from(*v) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        Self {
+            mean_m: mean as f32,
+            std_m: var.sqrt().max(1e-9) as f32,
+        }
     }
 }
 
@@ -83,12 +93,26 @@ pub const FORMAT: &str = "membrane-latent";
 
 impl CheckpointConfig {
     /// A config for `arch` written by this version.
-    pub fn new(arch: &Architecture, normalisation: Normalisation, training: Option<TrainingProvenance>) -> Self {
+    pub fn new(
+        arch: &Architecture,
+        normalisation: Normalisation,
+        training: Option<TrainingProvenance>,
+    ) -> Self {
         let versions = BTreeMap::from([
-            ("membrane-latent".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            (
+                "membrane-latent".to_string(),
+                env!("CARGO_PKG_VERSION").to_string(),
+            ),
             ("candle-core".to_string(), "0.11".to_string()),
         ]);
-        Self { format: FORMAT.into(), format_version: 1, architecture: arch.clone(), normalisation, training, versions }
+        Self {
+            format: FORMAT.into(),
+            format_version: 1,
+            architecture: arch.clone(),
+            normalisation,
+            training,
+            versions,
+        }
     }
 }
 
@@ -110,21 +134,36 @@ pub fn config_path(weights: &Path) -> PathBuf {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LatentError + '_ {
-    move |source| LatentError::Io { path: path.display().to_string(), source }
+    move |source| LatentError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 fn ck_err(path: &Path, reason: impl Into<String>) -> LatentError {
-    LatentError::Checkpoint { path: path.display().to_string(), reason: reason.into() }
+    LatentError::Checkpoint {
+        path: path.display().to_string(),
+        reason: reason.into(),
+    }
 }
 
 /// Writes `weights` (safetensors) and its JSON config.
-pub fn save(model: &Autoencoder, config: &CheckpointConfig, weights: &Path) -> Result<(), LatentError> {
+pub fn save(
+    model: &Autoencoder,
+    config: &CheckpointConfig,
+    weights: &Path,
+) -> Result<(), LatentError> {
     if &config.architecture != model.architecture() {
-        return Err(ck_err(weights, "config architecture differs from the model's"));
+        return Err(ck_err(
+            weights,
+            "config architecture differs from the model's",
+        ));
     }
     let tensors: HashMap<String, Tensor> = model.tensors()?.into_iter().collect();
-    candle_core::safetensors::save(&tensors, weights).map_err(|e| ck_err(weights, format!("writing: {e}")))?;
-    let json = serde_json::to_string_pretty(config).map_err(|e| ck_err(weights, format!("config: {e}")))?;
+    candle_core::safetensors::save(&tensors, weights)
+        .map_err(|e| ck_err(weights, format!("writing: {e}")))?;
+    let json = serde_json::to_string_pretty(config)
+        .map_err(|e| ck_err(weights, format!("config: {e}")))?;
     let cpath = config_path(weights);
     std::fs::write(&cpath, json + "\n").map_err(io_err(&cpath))
 }
@@ -132,40 +171,75 @@ pub fn save(model: &Autoencoder, config: &CheckpointConfig, weights: &Path) -> R
 /// Reads a checkpoint: the JSON config beside `weights`, then every tensor, checked by name,
 /// dtype and shape against the config's architecture. A truncated or malformed file, a missing,
 /// extra or misshapen tensor are errors naming the file and the tensor.
-pub fn load(weights: &Path, device: &Device) -> Result<(Autoencoder, CheckpointConfig), LatentError> {
+pub fn load(
+    weights: &Path,
+    device: &Device,
+) -> Result<(Autoencoder, CheckpointConfig), LatentError> {
     let cpath = config_path(weights);
     let text = std::fs::read_to_string(&cpath).map_err(io_err(&cpath))?;
-    let config: CheckpointConfig = serde_json::from_str(&text).map_err(|e| ck_err(&cpath, format!("config: {e}")))?;
+    let config: CheckpointConfig =
+        serde_json::from_str(&text).map_err(|e| ck_err(&cpath, format!("config: {e}")))?;
     if config.format != FORMAT || config.format_version != 1 {
-        return Err(ck_err(&cpath, format!("format {} version {}, expected {FORMAT} 1", config.format, config.format_version)));
+        return Err(ck_err(
+            &cpath,
+            format!(
+                "format {} version {}, expected {FORMAT} 1",
+                config.format, config.format_version
+            ),
+        ));
     }
     let norm = config.normalisation;
     if !(norm.std_m.is_finite() && norm.std_m > 0.0 && norm.mean_m.is_finite()) {
-        return Err(ck_err(&cpath, format!("normalisation {norm:?} must be finite with std_m > 0")));
+        return Err(ck_err(
+            &cpath,
+            format!("normalisation {norm:?} must be finite with std_m > 0"),
+        ));
     }
     let arch = &config.architecture;
-    let expected = arch.parameter_shapes().map_err(|e| ck_err(&cpath, e.to_string()))?;
+    let expected = arch
+        .parameter_shapes()
+        .map_err(|e| ck_err(&cpath, e.to_string()))?;
     let bytes = std::fs::read(weights).map_err(io_err(weights))?;
     let st = safetensors::SafeTensors::deserialize(&bytes)
         .map_err(|e| ck_err(weights, format!("truncated or malformed safetensors: {e}")))?;
-    let mut names: Vec<String> = st.names().into_iter().cloned().collect();
+    let mut names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
     names.sort();
-    if let Some(extra) = names.iter().find(|n| !expected.iter().any(|(e, _, _)| e == *n)) {
-        return Err(ck_err(weights, format!("unexpected tensor {extra} for architecture {arch:?}")));
+    if let Some(extra) = names
+        .iter()
+        .find(|n| !expected.iter().any(|(e, _, _)| e == *n))
+    {
+        return Err(ck_err(
+            weights,
+            format!("unexpected tensor {extra} for architecture {arch:?}"),
+        ));
     }
     let mut tensors = BTreeMap::new();
     for (name, shape, _) in &expected {
-        let view = st.tensor(name).map_err(|_| ck_err(weights, format!("missing tensor {name}")))?;
+        let view = st
+            .tensor(name)
+            .map_err(|_| ck_err(weights, format!("missing tensor {name}")))?;
         if view.dtype() != safetensors::Dtype::F32 {
-            return Err(ck_err(weights, format!("tensor {name} is {:?}, expected F32", view.dtype())));
+            return Err(ck_err(
+                weights,
+                format!("tensor {name} is {:?}, expected F32", view.dtype()),
+            ));
         }
         if view.shape() != shape.as_slice() {
-            return Err(ck_err(weights, format!("tensor {name} has shape {:?}, the architecture needs {shape:?}", view.shape())));
+            return Err(ck_err(
+                weights,
+                format!(
+                    "tensor {name} has shape {:?}, the architecture needs {shape:?}",
+                    view.shape()
+                ),
+            ));
         }
         let t = Tensor::from_raw_buffer(view.data(), DType::F32, shape, device)?;
         let values = t.flatten_all()?.to_vec1::<f32>()?;
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(ck_err(weights, format!("tensor {name} has a non-finite value at {i}")));
+            return Err(ck_err(
+                weights,
+                format!("tensor {name} has a non-finite value at {i}"),
+            ));
         }
         tensors.insert(name.clone(), t);
     }
@@ -175,12 +249,23 @@ pub fn load(weights: &Path, device: &Device) -> Result<(Autoencoder, CheckpointC
 }
 
 /// [`load`], and an error unless the checkpoint has architecture `expected`.
-pub fn load_expecting(weights: &Path, expected: &Architecture, device: &Device) -> Result<(Autoencoder, CheckpointConfig), LatentError> {
+pub fn load_expecting(
+    weights: &Path,
+    expected: &Architecture,
+    device: &Device,
+) -> Result<(Autoencoder, CheckpointConfig), LatentError> {
     let cpath = config_path(weights);
     let text = std::fs::read_to_string(&cpath).map_err(io_err(&cpath))?;
-    let config: CheckpointConfig = serde_json::from_str(&text).map_err(|e| ck_err(&cpath, format!("config: {e}")))?;
+    let config: CheckpointConfig =
+        serde_json::from_str(&text).map_err(|e| ck_err(&cpath, format!("config: {e}")))?;
     if &config.architecture != expected {
-        return Err(ck_err(&cpath, format!("architecture {:?}, expected {expected:?}", config.architecture)));
+        return Err(ck_err(
+            &cpath,
+            format!(
+                "architecture {:?}, expected {expected:?}",
+                config.architecture
+            ),
+        ));
     }
     load(weights, device)
 }

@@ -66,7 +66,9 @@ impl Workspace {
 }
 
 fn tensor_vec(t: &BTreeMapRef, name: &str) -> Result<Vec<f32>, LatentError> {
-    let tensor = t.get(name).ok_or_else(|| LatentError::Architecture { reason: format!("missing tensor {name}") })?;
+    let tensor = t.get(name).ok_or_else(|| LatentError::Architecture {
+        reason: format!("missing tensor {name}"),
+    })?;
     Ok(tensor.flatten_all()?.to_vec1::<f32>()?)
 }
 
@@ -78,8 +80,17 @@ fn bn_fold(t: &BTreeMapRef, prefix: &str) -> Result<(Vec<f32>, Vec<f32>), Latent
     let beta = tensor_vec(t, &format!("{prefix}.bias"))?;
     let mean = tensor_vec(t, &format!("{prefix}.running_mean"))?;
     let var = tensor_vec(t, &format!("{prefix}.running_var"))?;
-    let s: Vec<f32> = gamma.iter().zip(&var).map(|(g, v)| g / (v + 1e-5).sqrt()).collect();
-    let shift = beta.iter().zip(&mean).zip(&s).map(|((b, m), s)| b - m * s).collect();
+    let s: Vec<f32> = gamma
+        .iter()
+        .zip(&var)
+        .map(|(g, v)| g / (v + 1e-5).sqrt())
+        .collect();
+    let shift = beta
+        .iter()
+        .zip(&mean)
+        .zip(&s)
+        .map(|((b, m), s)| b - m * s)
+        .collect();
     Ok((s, shift))
 }
 
@@ -100,7 +111,13 @@ impl Codec {
             for (row, sc) in weight.chunks_exact_mut(cin * kk).zip(&s) {
                 row.iter_mut().for_each(|w| *w *= sc);
             }
-            encoder.push(Layer { geometry: g, c_small: c, c_big: cin, weight, bias: shift });
+            encoder.push(Layer {
+                geometry: g,
+                c_small: c,
+                c_big: cin,
+                weight,
+                bias: shift,
+            });
             cin = c;
         }
         let encoder: [Layer; 3] = encoder.try_into().map_err(|_| LatentError::Architecture {
@@ -113,7 +130,11 @@ impl Codec {
         let mut dec_linear_b = tensor_vec(&t, "decoder.linear.bias")?;
         let (s0, t0) = bn_fold(&t, "decoder.bn0")?;
         let pix0 = g1.small_len();
-        for (row, (w, b)) in dec_linear_w.chunks_exact_mut(arch.latent_dim).zip(dec_linear_b.iter_mut()).enumerate() {
+        for (row, (w, b)) in dec_linear_w
+            .chunks_exact_mut(arch.latent_dim)
+            .zip(dec_linear_b.iter_mut())
+            .enumerate()
+        {
             let c = row / pix0;
             w.iter_mut().for_each(|v| *v *= s0[c]);
             *b = *b * s0[c] + t0[c];
@@ -125,7 +146,10 @@ impl Codec {
         }
         let mut w2 = tensor_vec(&t, "decoder.tconv2.weight")?;
         w2.iter_mut().for_each(|w| *w *= norm.std_m);
-        let b2 = tensor_vec(&t, "decoder.tconv2.bias")?.iter().map(|b| b * norm.std_m + norm.mean_m).collect();
+        let b2 = tensor_vec(&t, "decoder.tconv2.bias")?
+            .iter()
+            .map(|b| b * norm.std_m + norm.mean_m)
+            .collect();
         Ok(Self {
             norm,
             encoder,
@@ -133,8 +157,20 @@ impl Codec {
             enc_linear_b: tensor_vec(&t, "encoder.linear.bias")?,
             dec_linear_w,
             dec_linear_b,
-            tconv1: Layer { geometry: g1, c_small: d0, c_big: d1, weight: w1, bias: t1 },
-            tconv2: Layer { geometry: g2, c_small: d1, c_big: MAP_SIDES, weight: w2, bias: b2 },
+            tconv1: Layer {
+                geometry: g1,
+                c_small: d0,
+                c_big: d1,
+                weight: w1,
+                bias: t1,
+            },
+            tconv2: Layer {
+                geometry: g2,
+                c_small: d1,
+                c_big: MAP_SIDES,
+                weight: w2,
+                bias: b2,
+            },
             arch,
         })
     }
@@ -151,21 +187,38 @@ impl Codec {
 
     /// Decodes `latents` (K x latent_dim) into `out` (K x 2 x 20 x 25, metres). Allocates
     /// nothing once `ws` has been sized by a call with at least 16 samples.
-    pub fn decode_into(&self, latents: &[f32], out: &mut [f32], ws: &mut Workspace) -> Result<(), LatentError> {
+    pub fn decode_into(
+        &self,
+        latents: &[f32],
+        out: &mut [f32],
+        ws: &mut Workspace,
+    ) -> Result<(), LatentError> {
         let l = self.arch.latent_dim;
         if latents.len() % l != 0 {
-            return Err(LatentError::Length { what: "latents", len: latents.len(), expected: format!("a multiple of {l}") });
+            return Err(LatentError::Length {
+                what: "latents",
+                len: latents.len(),
+                expected: format!("a multiple of {l}"),
+            });
         }
         let k = latents.len() / l;
         if out.len() != k * MAP_LEN {
-            return Err(LatentError::Length { what: "decoded maps", len: out.len(), expected: format!("{}", k * MAP_LEN) });
+            return Err(LatentError::Length {
+                what: "decoded maps",
+                len: out.len(),
+                expected: format!("{}", k * MAP_LEN),
+            });
         }
         let (t1, t2) = (&self.tconv1, &self.tconv2);
         let flat0 = self.dec_linear_b.len();
         let big1 = t1.c_big * t1.geometry.big_len();
-        let cols = (t1.geometry.col_rows(t1.c_big) * t1.geometry.small_len()).max(t2.geometry.col_rows(t2.c_big) * t2.geometry.small_len());
+        let cols = (t1.geometry.col_rows(t1.c_big) * t1.geometry.small_len())
+            .max(t2.geometry.col_rows(t2.c_big) * t2.geometry.small_len());
         ws.ensure(flat0.max(MAP_LEN) * CHUNK, big1 * CHUNK, cols * CHUNK);
-        for (z, o) in latents.chunks(l * CHUNK).zip(out.chunks_mut(MAP_LEN * CHUNK)) {
+        for (z, o) in latents
+            .chunks(l * CHUNK)
+            .zip(out.chunks_mut(MAP_LEN * CHUNK))
+        {
             let b = z.len() / l;
             // Linear (bn0 folded) + ReLU: h0 [flat0][b].
             let h0 = &mut ws.a[..flat0 * b];
@@ -189,11 +242,28 @@ impl Codec {
     }
 
     /// `big = act(col2im(W^T small) + bias)` for `b` samples stored batch-innermost.
-    fn tconv_batched(layer: &Layer, b: usize, small: &[f32], big: &mut [f32], cols: &mut [f32], relu: bool) {
+    fn tconv_batched(
+        layer: &Layer,
+        b: usize,
+        small: &[f32],
+        big: &mut [f32],
+        cols: &mut [f32],
+        relu: bool,
+    ) {
         let g = &layer.geometry;
         let rows = g.col_rows(layer.c_big);
         let cols = &mut cols[..rows * g.small_len() * b];
-        kernels::gemm(rows, g.small_len() * b, layer.c_small, &layer.weight, true, small, false, cols, false);
+        kernels::gemm(
+            rows,
+            g.small_len() * b,
+            layer.c_small,
+            &layer.weight,
+            true,
+            small,
+            false,
+            cols,
+            false,
+        );
         big.fill(0.0);
         kernels::col2im_add_batched(g, layer.c_big, b, cols, big);
         for (plane, bias) in big.chunks_exact_mut(g.big_len() * b).zip(&layer.bias) {
@@ -207,17 +277,41 @@ impl Codec {
 
     /// Encodes `maps` (K x 2 x 20 x 25, metres) into `latents` (K x latent_dim). Allocates
     /// nothing once `ws` has been sized by an earlier call.
-    pub fn encode_into(&self, maps: &[f32], latents: &mut [f32], ws: &mut Workspace) -> Result<(), LatentError> {
+    pub fn encode_into(
+        &self,
+        maps: &[f32],
+        latents: &mut [f32],
+        ws: &mut Workspace,
+    ) -> Result<(), LatentError> {
         let l = self.arch.latent_dim;
         if maps.len() % MAP_LEN != 0 {
-            return Err(LatentError::Length { what: "maps", len: maps.len(), expected: format!("a multiple of {MAP_LEN}") });
+            return Err(LatentError::Length {
+                what: "maps",
+                len: maps.len(),
+                expected: format!("a multiple of {MAP_LEN}"),
+            });
         }
         let k = maps.len() / MAP_LEN;
         if latents.len() != k * l {
-            return Err(LatentError::Length { what: "latents", len: latents.len(), expected: format!("{}", k * l) });
+            return Err(LatentError::Length {
+                what: "latents",
+                len: latents.len(),
+                expected: format!("{}", k * l),
+            });
         }
-        let biggest = self.encoder.iter().map(|e| e.c_small * e.geometry.small_len()).max().unwrap_or(0).max(MAP_LEN);
-        let cols = self.encoder.iter().map(|e| e.geometry.col_rows(e.c_big) * e.geometry.small_len()).max().unwrap_or(0);
+        let biggest = self
+            .encoder
+            .iter()
+            .map(|e| e.c_small * e.geometry.small_len())
+            .max()
+            .unwrap_or(0)
+            .max(MAP_LEN);
+        let cols = self
+            .encoder
+            .iter()
+            .map(|e| e.geometry.col_rows(e.c_big) * e.geometry.small_len())
+            .max()
+            .unwrap_or(0);
         ws.ensure(biggest, biggest, cols);
         let inv_std = 1.0 / self.norm.std_m;
         for (x, z) in maps.chunks_exact(MAP_LEN).zip(latents.chunks_exact_mut(l)) {
@@ -229,15 +323,35 @@ impl Codec {
                 let g = &e.geometry;
                 let out_len = e.c_small * g.small_len();
                 let cols = &mut ws.cols[..g.col_rows(e.c_big) * g.small_len()];
-                kernels::conv_forward(g, e.c_big, e.c_small, &ws.a[..len], &e.weight, &mut ws.b[..out_len], cols);
+                kernels::conv_forward(
+                    g,
+                    e.c_big,
+                    e.c_small,
+                    &ws.a[..len],
+                    &e.weight,
+                    &mut ws.b[..out_len],
+                    cols,
+                );
                 for (plane, bias) in ws.b[..out_len].chunks_exact_mut(g.small_len()).zip(&e.bias) {
                     plane.iter_mut().for_each(|v| *v = (*v + bias).max(0.0));
                 }
                 std::mem::swap(&mut ws.a, &mut ws.b);
                 len = out_len;
             }
-            kernels::gemm(l, 1, len, &self.enc_linear_w, false, &ws.a[..len], false, z, false);
-            z.iter_mut().zip(&self.enc_linear_b).for_each(|(v, b)| *v += b);
+            kernels::gemm(
+                l,
+                1,
+                len,
+                &self.enc_linear_w,
+                false,
+                &ws.a[..len],
+                false,
+                z,
+                false,
+            );
+            z.iter_mut()
+                .zip(&self.enc_linear_b)
+                .for_each(|(v, b)| *v += b);
         }
         Ok(())
     }

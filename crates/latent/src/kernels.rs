@@ -149,9 +149,14 @@ impl ConvGeometry {
     /// PyTorch's `output_padding` per axis (rows, columns) for the transposed convolution:
     /// `big - ((small - 1) stride - 2 pad + kernel)`, zero when that is negative.
     pub fn output_padding(&self) -> (usize, usize) {
-        let base_h = ((self.small_h - 1) * self.stride_h + self.kernel_h).saturating_sub(2 * self.pad_top);
-        let base_w = ((self.small_w - 1) * self.stride_w + self.kernel_w).saturating_sub(2 * self.pad_left);
-        (self.big_h.saturating_sub(base_h), self.big_w.saturating_sub(base_w))
+        let base_h =
+            ((self.small_h - 1) * self.stride_h + self.kernel_h).saturating_sub(2 * self.pad_top);
+        let base_w =
+            ((self.small_w - 1) * self.stride_w + self.kernel_w).saturating_sub(2 * self.pad_left);
+        (
+            self.big_h.saturating_sub(base_h),
+            self.big_w.saturating_sub(base_w),
+        )
     }
 
     /// Rows of the column matrix for `c_big` big-map channels: `c_big * kernel_h * kernel_w`.
@@ -177,10 +182,24 @@ impl ConvGeometry {
     /// The small-map positions `o` whose window tap `k` lands inside a big axis of length
     /// `big` (`o * stride + k - pad` in `0..big`), as a half-open range.
     #[inline]
-    fn valid_range(small: usize, big: usize, stride: usize, pad: usize, k: usize) -> (usize, usize) {
+    fn valid_range(
+        small: usize,
+        big: usize,
+        stride: usize,
+        pad: usize,
+        k: usize,
+    ) -> (usize, usize) {
         // o * stride + k >= pad  and  o * stride + k < big + pad.
-        let lo = if pad > k { (pad - k).div_ceil(stride) } else { 0 };
-        let hi = if big + pad > k { (big + pad - k).div_ceil(stride).min(small) } else { 0 };
+        let lo = if pad > k {
+            (pad - k).div_ceil(stride)
+        } else {
+            0
+        };
+        let hi = if big + pad > k {
+            (big + pad - k).div_ceil(stride).min(small)
+        } else {
+            0
+        };
         (lo.min(hi), hi)
     }
 }
@@ -266,7 +285,13 @@ pub fn col2im_add(g: &ConvGeometry, c_big: usize, cols: &[f32], big: &mut [f32])
 
 /// [`col2im_add`] for `batch` samples stored batch-innermost: `cols` is
 /// `[c_big * kh * kw][small pixel][batch]`, `big` is `[c_big][big pixel][batch]`.
-pub fn col2im_add_batched(g: &ConvGeometry, c_big: usize, batch: usize, cols: &[f32], big: &mut [f32]) {
+pub fn col2im_add_batched(
+    g: &ConvGeometry,
+    c_big: usize,
+    batch: usize,
+    cols: &[f32],
+    big: &mut [f32],
+) {
     let (sh, sw) = (g.small_h, g.small_w);
     let n_small = sh * sw * batch;
     let plane_len = g.big_len() * batch;
@@ -326,7 +351,11 @@ pub fn gemm(
         MatRef::from_row_major_slice(b, k, n)
     };
     let c = MatMut::from_row_major_slice_mut(c, m, n);
-    let accum = if accumulate { Accum::Add } else { Accum::Replace };
+    let accum = if accumulate {
+        Accum::Add
+    } else {
+        Accum::Replace
+    };
     matmul(c, accum, a, b, 1.0f32, Par::Seq);
 }
 
@@ -344,10 +373,24 @@ pub fn conv_forward(
     small: &mut [f32],
     cols: &mut [f32],
 ) {
-    let (nb, ns, kr) = (c_big * g.big_len(), c_small * g.small_len(), g.col_rows(c_big));
+    let (nb, ns, kr) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+    );
     for (x, y) in big.chunks_exact(nb).zip(small.chunks_exact_mut(ns)) {
         im2col(g, c_big, x, cols);
-        gemm(c_small, g.small_len(), kr, weight, false, cols, false, y, false);
+        gemm(
+            c_small,
+            g.small_len(),
+            kr,
+            weight,
+            false,
+            cols,
+            false,
+            y,
+            false,
+        );
     }
 }
 
@@ -363,9 +406,23 @@ pub fn conv_transpose_forward(
     big: &mut [f32],
     cols: &mut [f32],
 ) {
-    let (nb, ns, kr) = (c_big * g.big_len(), c_small * g.small_len(), g.col_rows(c_big));
+    let (nb, ns, kr) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+    );
     for (x, y) in small.chunks_exact(ns).zip(big.chunks_exact_mut(nb)) {
-        gemm(kr, g.small_len(), c_small, weight, true, x, false, cols, false);
+        gemm(
+            kr,
+            g.small_len(),
+            c_small,
+            weight,
+            true,
+            x,
+            false,
+            cols,
+            false,
+        );
         y.fill(0.0);
         col2im_add(g, c_big, cols, y);
     }
@@ -382,11 +439,25 @@ pub fn weight_grad(
     d_weight: &mut [f32],
     cols: &mut [f32],
 ) {
-    let (nb, ns, kr) = (c_big * g.big_len(), c_small * g.small_len(), g.col_rows(c_big));
+    let (nb, ns, kr) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+    );
     d_weight.fill(0.0);
     for (x, s) in big.chunks_exact(nb).zip(small.chunks_exact(ns)) {
         im2col(g, c_big, x, cols);
-        gemm(c_small, kr, g.small_len(), s, false, cols, true, d_weight, true);
+        gemm(
+            c_small,
+            kr,
+            g.small_len(),
+            s,
+            false,
+            cols,
+            true,
+            d_weight,
+            true,
+        );
     }
 }
 
@@ -406,7 +477,11 @@ mod tests {
                             for kj in 0..g.kernel_w {
                                 let iy = (oy * g.stride_h + ki) as isize - g.pad_top as isize;
                                 let ix = (ox * g.stride_w + kj) as isize - g.pad_left as isize;
-                                if iy < 0 || ix < 0 || iy >= g.big_h as isize || ix >= g.big_w as isize {
+                                if iy < 0
+                                    || ix < 0
+                                    || iy >= g.big_h as isize
+                                    || ix >= g.big_w as isize
+                                {
                                     continue;
                                 }
                                 acc += big[(c * g.big_h + iy as usize) * g.big_w + ix as usize]
@@ -423,13 +498,22 @@ mod tests {
 
     fn pseudo(n: usize, seed: u32) -> Vec<f32> {
         (0..n)
-            .map(|i| (((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 8) % 1000) as f32 / 500.0 - 1.0)
+            .map(|i| {
+                (((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 8) % 1000) as f32
+                    / 500.0
+                    - 1.0
+            })
             .collect()
     }
 
     #[test]
     fn conv_forward_matches_the_direct_sum_on_non_square_strided_maps() {
-        for (bh, bw, k, s, p) in [(20, 25, 5, 2, 2), (10, 13, 5, 2, 2), (7, 4, 3, 1, 1), (9, 6, 3, 2, 0)] {
+        for (bh, bw, k, s, p) in [
+            (20, 25, 5, 2, 2),
+            (10, 13, 5, 2, 2),
+            (7, 4, 3, 1, 1),
+            (9, 6, 3, 2, 0),
+        ] {
             let g = ConvGeometry::conv(bh, bw, k, s, p).unwrap();
             let (cb, cs) = (3, 2);
             let big = pseudo(cb * g.big_len(), 1);
@@ -447,7 +531,11 @@ mod tests {
     #[test]
     fn col2im_is_the_adjoint_of_im2col() {
         // <im2col(x), c> == <x, col2im(c)> for any x, c.
-        let g = ConvGeometry { pad_top: 1, pad_left: 2, ..ConvGeometry::conv(10, 13, 5, 2, 2).unwrap() };
+        let g = ConvGeometry {
+            pad_top: 1,
+            pad_left: 2,
+            ..ConvGeometry::conv(10, 13, 5, 2, 2).unwrap()
+        };
         g.validate().unwrap();
         let cb = 2;
         let x = pseudo(cb * g.big_len(), 3);
@@ -458,7 +546,10 @@ mod tests {
         col2im_add(&g, cb, &c, &mut back);
         let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| f64::from(a * b)).sum();
         let rhs: f64 = x.iter().zip(&back).map(|(a, b)| f64::from(a * b)).sum();
-        assert!((lhs - rhs).abs() < 1e-3 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+        assert!(
+            (lhs - rhs).abs() < 1e-3 * lhs.abs().max(1.0),
+            "{lhs} vs {rhs}"
+        );
     }
 
     #[test]

@@ -118,7 +118,11 @@ pub enum LatentError {
 /// Checks that outside data is finite.
 pub(crate) fn check_finite(what: &'static str, data: &[f32]) -> Result<(), LatentError> {
     match data.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(LatentError::NonFinite { what, index, value: data[index] }),
+        Some(index) => Err(LatentError::NonFinite {
+            what,
+            index,
+            value: data[index],
+        }),
         None => Ok(()),
     }
 }

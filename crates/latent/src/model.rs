@@ -76,9 +76,27 @@ impl Architecture {
     pub fn encoder_geometries(&self) -> Result<[ConvGeometry; 3], LatentError> {
         self.check()?;
         let pad = self.kernel / 2;
-        let g0 = ConvGeometry::conv(MAP_ROWS, MAP_COLS, self.kernel, self.encoder_strides[0], pad)?;
-        let g1 = ConvGeometry::conv(g0.small_h, g0.small_w, self.kernel, self.encoder_strides[1], pad)?;
-        let g2 = ConvGeometry::conv(g1.small_h, g1.small_w, self.kernel, self.encoder_strides[2], pad)?;
+        let g0 = ConvGeometry::conv(
+            MAP_ROWS,
+            MAP_COLS,
+            self.kernel,
+            self.encoder_strides[0],
+            pad,
+        )?;
+        let g1 = ConvGeometry::conv(
+            g0.small_h,
+            g0.small_w,
+            self.kernel,
+            self.encoder_strides[1],
+            pad,
+        )?;
+        let g2 = ConvGeometry::conv(
+            g1.small_h,
+            g1.small_w,
+            self.kernel,
+            self.encoder_strides[2],
+            pad,
+        )?;
         Ok([g0, g1, g2])
     }
 
@@ -87,9 +105,20 @@ impl Architecture {
     pub fn decoder_geometries(&self) -> Result<[ConvGeometry; 2], LatentError> {
         self.check()?;
         let pad = self.kernel / 2;
-        let last = ConvGeometry::conv(MAP_ROWS, MAP_COLS, self.kernel, self.decoder_strides[1], pad)?;
-        let first =
-            ConvGeometry::conv(last.small_h, last.small_w, self.kernel, self.decoder_strides[0], pad)?;
+        let last = ConvGeometry::conv(
+            MAP_ROWS,
+            MAP_COLS,
+            self.kernel,
+            self.decoder_strides[1],
+            pad,
+        )?;
+        let first = ConvGeometry::conv(
+            last.small_h,
+            last.small_w,
+            self.kernel,
+            self.decoder_strides[0],
+            pad,
+        )?;
         Ok([first, last])
     }
 
@@ -116,7 +145,10 @@ impl Architecture {
     pub fn encode_macs(&self) -> Result<usize, LatentError> {
         let g = self.encoder_geometries()?;
         let [e0, e1, e2] = self.encoder_channels;
-        Ok(g[0].macs(e0, MAP_SIDES) + g[1].macs(e1, e0) + g[2].macs(e2, e1) + self.latent_dim * self.encoder_flat()?)
+        Ok(g[0].macs(e0, MAP_SIDES)
+            + g[1].macs(e1, e0)
+            + g[2].macs(e2, e1)
+            + self.latent_dim * self.encoder_flat()?)
     }
 
     fn check(&self) -> Result<(), LatentError> {
@@ -145,36 +177,65 @@ impl Architecture {
         let [e0, e1, e2] = self.encoder_channels;
         let [d0, d1] = self.decoder_channels;
         let mut out = Vec::new();
-        let mut bn = |out: &mut Vec<(String, Vec<usize>, usize)>, p: &str, c: usize| {
+        let bn = |out: &mut Vec<(String, Vec<usize>, usize)>, p: &str, c: usize| {
             for name in ["weight", "bias", "running_mean", "running_var"] {
                 out.push((format!("{p}.{name}"), vec![c], 0));
             }
         };
         let mut cin = MAP_SIDES;
         for (i, c) in [e0, e1, e2].into_iter().enumerate() {
-            out.push((format!("encoder.conv{}.weight", i + 1), vec![c, cin, k, k], cin * k * k));
+            out.push((
+                format!("encoder.conv{}.weight", i + 1),
+                vec![c, cin, k, k],
+                cin * k * k,
+            ));
             bn(&mut out, &format!("encoder.bn{}", i + 1), c);
             cin = c;
         }
         let ef = self.encoder_flat()?;
-        out.push(("encoder.linear.weight".into(), vec![self.latent_dim, ef], ef));
+        out.push((
+            "encoder.linear.weight".into(),
+            vec![self.latent_dim, ef],
+            ef,
+        ));
         out.push(("encoder.linear.bias".into(), vec![self.latent_dim], ef));
         let df = self.decoder_flat()?;
-        out.push(("decoder.linear.weight".into(), vec![df, self.latent_dim], self.latent_dim));
+        out.push((
+            "decoder.linear.weight".into(),
+            vec![df, self.latent_dim],
+            self.latent_dim,
+        ));
         out.push(("decoder.linear.bias".into(), vec![df], self.latent_dim));
         bn(&mut out, "decoder.bn0", d0);
         // PyTorch's ConvTranspose2d weight is [in, out, kh, kw]; its default init takes the fan-in
         // from dimension 1.
-        out.push(("decoder.tconv1.weight".into(), vec![d0, d1, k, k], d1 * k * k));
+        out.push((
+            "decoder.tconv1.weight".into(),
+            vec![d0, d1, k, k],
+            d1 * k * k,
+        ));
         bn(&mut out, "decoder.bn1", d1);
-        out.push(("decoder.tconv2.weight".into(), vec![d1, MAP_SIDES, k, k], MAP_SIDES * k * k));
-        out.push(("decoder.tconv2.bias".into(), vec![MAP_SIDES], MAP_SIDES * k * k));
+        out.push((
+            "decoder.tconv2.weight".into(),
+            vec![d1, MAP_SIDES, k, k],
+            MAP_SIDES * k * k,
+        ));
+        out.push((
+            "decoder.tconv2.bias".into(),
+            vec![MAP_SIDES],
+            MAP_SIDES * k * k,
+        ));
         Ok(out)
     }
 }
 
 fn bn_config() -> BatchNormConfig {
-    BatchNormConfig { eps: 1e-5, remove_mean: true, affine: true, momentum: 0.1 }
+    BatchNormConfig {
+        eps: 1e-5,
+        remove_mean: true,
+        affine: true,
+        momentum: 0.1,
+    }
 }
 
 /// The encoder: maps `[n, 2, 20, 25]` (normalised) to latents `[n, latent_dim]`.
@@ -192,7 +253,9 @@ impl Encoder {
         let mut convs = Vec::new();
         let mut cin = MAP_SIDES;
         for (i, (c, g)) in arch.encoder_channels.iter().zip(geometries).enumerate() {
-            let w = vb.pp(format!("conv{}", i + 1)).get((*c, cin, k, k), "weight")?;
+            let w = vb
+                .pp(format!("conv{}", i + 1))
+                .get((*c, cin, k, k), "weight")?;
             let bn = candle_nn::batch_norm(*c, bn_config(), vb.pp(format!("bn{}", i + 1)))?;
             convs.push((w, g, bn));
             cin = *c;
@@ -233,7 +296,10 @@ impl Decoder {
         let w1 = vb.pp("tconv1").get((d0, d1, k, k), "weight")?;
         let bn1 = candle_nn::batch_norm(d1, bn_config(), vb.pp("bn1"))?;
         let w2 = vb.pp("tconv2").get((d1, MAP_SIDES, k, k), "weight")?;
-        let b2 = vb.pp("tconv2").get(MAP_SIDES, "bias")?.reshape((1, MAP_SIDES, 1, 1))?;
+        let b2 = vb
+            .pp("tconv2")
+            .get(MAP_SIDES, "bias")?
+            .reshape((1, MAP_SIDES, 1, 1))?;
         Ok(Self {
             linear,
             bn0,
@@ -248,9 +314,16 @@ impl ModuleT for Decoder {
     fn forward_t(&self, z: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let n = z.dim(0)?;
         let (c, h, w) = self.shape0;
-        let x = self.linear.forward(z)?.reshape((n, c, h, w))?.apply_t(&self.bn0, train)?.relu()?;
+        let x = self
+            .linear
+            .forward(z)?
+            .reshape((n, c, h, w))?
+            .apply_t(&self.bn0, train)?
+            .relu()?;
         let (w1, g1, bn1) = &self.tconv1;
-        let x = ops::conv_transpose2d(&x, w1, g1)?.apply_t(bn1, train)?.relu()?;
+        let x = ops::conv_transpose2d(&x, w1, g1)?
+            .apply_t(bn1, train)?
+            .relu()?;
         let (w2, g2, b2) = &self.tconv2;
         ops::conv_transpose2d(&x, w2, g2)?.broadcast_add(b2)
     }
@@ -267,7 +340,10 @@ pub struct Autoencoder {
 
 impl std::fmt::Debug for Autoencoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Autoencoder").field("arch", &self.arch).field("device", &self.device).finish()
+        f.debug_struct("Autoencoder")
+            .field("arch", &self.arch)
+            .field("device", &self.device)
+            .finish()
     }
 }
 
@@ -278,9 +354,12 @@ impl Autoencoder {
         let varmap = VarMap::new();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         {
-            let mut data = varmap.data().lock().map_err(|_| LatentError::Architecture {
-                reason: "parameter map lock poisoned".into(),
-            })?;
+            let mut data = varmap
+                .data()
+                .lock()
+                .map_err(|_| LatentError::Architecture {
+                    reason: "parameter map lock poisoned".into(),
+                })?;
             for (name, shape, fan_in) in arch.parameter_shapes()? {
                 let len: usize = shape.iter().product();
                 let values: Vec<f32> = if fan_in == 0 {
@@ -297,11 +376,21 @@ impl Autoencoder {
         Self::from_varmap(arch, varmap, device)
     }
 
-    fn from_varmap(arch: &Architecture, varmap: VarMap, device: &Device) -> Result<Self, LatentError> {
+    fn from_varmap(
+        arch: &Architecture,
+        varmap: VarMap,
+        device: &Device,
+    ) -> Result<Self, LatentError> {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
         let encoder = Encoder::new(arch, vb.pp("encoder"))?;
         let decoder = Decoder::new(arch, vb.pp("decoder"))?;
-        Ok(Self { arch: arch.clone(), varmap, encoder, decoder, device: device.clone() })
+        Ok(Self {
+            arch: arch.clone(),
+            varmap,
+            encoder,
+            decoder,
+            device: device.clone(),
+        })
     }
 
     /// The architecture.
@@ -332,25 +421,42 @@ impl Autoencoder {
 
     /// Current values of every parameter and buffer, by PyTorch key.
     pub fn tensors(&self) -> Result<BTreeMap<String, Tensor>, LatentError> {
-        let data = self.varmap.data().lock().map_err(|_| LatentError::Architecture {
-            reason: "parameter map lock poisoned".into(),
-        })?;
-        Ok(data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect())
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| LatentError::Architecture {
+                reason: "parameter map lock poisoned".into(),
+            })?;
+        Ok(data
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect())
     }
 
     /// Overwrites every parameter and buffer; the names and shapes must match exactly.
     pub fn set_tensors(&self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LatentError> {
-        let data = self.varmap.data().lock().map_err(|_| LatentError::Architecture {
-            reason: "parameter map lock poisoned".into(),
-        })?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| LatentError::Architecture {
+                reason: "parameter map lock poisoned".into(),
+            })?;
         let bad = |reason: String| LatentError::Architecture { reason };
         if let Some(extra) = tensors.keys().find(|k| !data.contains_key(*k)) {
             return Err(bad(format!("unexpected tensor {extra}")));
         }
         for (name, var) in data.iter() {
-            let t = tensors.get(name).ok_or_else(|| bad(format!("missing tensor {name}")))?;
+            let t = tensors
+                .get(name)
+                .ok_or_else(|| bad(format!("missing tensor {name}")))?;
             if t.dims() != var.dims() {
-                return Err(bad(format!("tensor {name} has shape {:?}, expected {:?}", t.dims(), var.dims())));
+                return Err(bad(format!(
+                    "tensor {name} has shape {:?}, expected {:?}",
+                    t.dims(),
+                    var.dims()
+                )));
             }
             var.set(&t.to_dtype(DType::F32)?.to_device(&self.device)?)?;
         }
@@ -361,7 +467,11 @@ impl Autoencoder {
 impl Autoencoder {
     /// Encodes maps in metres (`[n, 1000]` or `[n, 2, 20, 25]`) into latents `[n, latent]`, in
     /// evaluation mode (running statistics untouched; differentiable in the maps).
-    pub fn encode_metres(&self, maps_m: &Tensor, norm: &crate::Normalisation) -> Result<Tensor, LatentError> {
+    pub fn encode_metres(
+        &self,
+        maps_m: &Tensor,
+        norm: &crate::Normalisation,
+    ) -> Result<Tensor, LatentError> {
         let n = maps_m.dim(0)?;
         let x = maps_m.reshape((n, MAP_SIDES, MAP_ROWS, MAP_COLS))?;
         let x = ((x - f64::from(norm.mean_m))? / f64::from(norm.std_m))?;
@@ -370,9 +480,16 @@ impl Autoencoder {
 
     /// Decodes latents `[n, latent]` into maps in metres `[n, 1000]`, in evaluation mode
     /// (running statistics untouched; differentiable in the latents).
-    pub fn decode_metres(&self, latents: &Tensor, norm: &crate::Normalisation) -> Result<Tensor, LatentError> {
+    pub fn decode_metres(
+        &self,
+        latents: &Tensor,
+        norm: &crate::Normalisation,
+    ) -> Result<Tensor, LatentError> {
         let n = latents.dim(0)?;
-        let y = self.decoder.forward_t(latents, false)?.reshape((n, crate::MAP_LEN))?;
+        let y = self
+            .decoder
+            .forward_t(latents, false)?
+            .reshape((n, crate::MAP_LEN))?;
         Ok(((y * f64::from(norm.std_m))? + f64::from(norm.mean_m))?)
     }
 }

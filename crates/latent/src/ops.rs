@@ -73,14 +73,20 @@ impl CustomOp2 for Conv2dOp {
         let (n, cb) = map_dims(l1, g.big_h, g.big_w, self.name())?;
         let (cs, cbw) = weight_dims(g, l2, self.name())?;
         if cb != cbw {
-            candle_core::bail!("{}: input has {cb} channels, weight expects {cbw}", self.name())
+            candle_core::bail!(
+                "{}: input has {cb} channels, weight expects {cbw}",
+                self.name()
+            )
         }
         let x = f32_slice(s1, l1, self.name())?;
         let w = f32_slice(s2, l2, self.name())?;
         let mut out = vec![0.0f32; n * cs * g.small_len()];
         let mut cols = vec![0.0f32; g.col_rows(cb) * g.small_len()];
         kernels::conv_forward(g, cb, cs, x, w, &mut out, &mut cols);
-        Ok((CpuStorage::F32(out), Shape::from((n, cs, g.small_h, g.small_w))))
+        Ok((
+            CpuStorage::F32(out),
+            Shape::from((n, cs, g.small_h, g.small_w)),
+        ))
     }
 
     fn bwd(
@@ -113,7 +119,10 @@ impl CustomOp2 for ConvTranspose2dOp {
         let (n, cs) = map_dims(l1, g.small_h, g.small_w, self.name())?;
         let (csw, cb) = weight_dims(g, l2, self.name())?;
         if cs != csw {
-            candle_core::bail!("{}: input has {cs} channels, weight expects {csw}", self.name())
+            candle_core::bail!(
+                "{}: input has {cs} channels, weight expects {csw}",
+                self.name()
+            )
         }
         let x = f32_slice(s1, l1, self.name())?;
         let w = f32_slice(s2, l2, self.name())?;
@@ -160,7 +169,10 @@ impl CustomOp2 for WeightGradOp {
         let mut dw = vec![0.0f32; cs * g.col_rows(cb)];
         let mut cols = vec![0.0f32; g.col_rows(cb) * g.small_len()];
         kernels::weight_grad(g, cb, cs, big, small, &mut dw, &mut cols);
-        Ok((CpuStorage::F32(dw), Shape::from((cs, cb, g.kernel_h, g.kernel_w))))
+        Ok((
+            CpuStorage::F32(dw),
+            Shape::from((cs, cb, g.kernel_h, g.kernel_w)),
+        ))
     }
 }
 
@@ -176,7 +188,8 @@ pub fn conv2d(x: &Tensor, w: &Tensor, g: &ConvGeometry) -> candle_core::Result<T
 /// Transposed convolution small -> big: our kernels on the CPU, candle's elsewhere.
 pub fn conv_transpose2d(x: &Tensor, w: &Tensor, g: &ConvGeometry) -> candle_core::Result<Tensor> {
     if x.device().is_cpu() {
-        x.contiguous()?.apply_op2(&w.contiguous()?, ConvTranspose2dOp(*g))
+        x.contiguous()?
+            .apply_op2(&w.contiguous()?, ConvTranspose2dOp(*g))
     } else {
         candle_conv_transpose2d(x, w, g)
     }
@@ -198,7 +211,10 @@ fn pad_or_crop(x: &Tensor, dim: usize, before: usize, after: isize) -> candle_co
 /// unpadded candle `conv2d` (square strides only).
 pub fn candle_conv2d(x: &Tensor, w: &Tensor, g: &ConvGeometry) -> candle_core::Result<Tensor> {
     if g.stride_h != g.stride_w {
-        candle_core::bail!("candle's conv2d has one stride, geometry has {:?}", (g.stride_h, g.stride_w))
+        candle_core::bail!(
+            "candle's conv2d has one stride, geometry has {:?}",
+            (g.stride_h, g.stride_w)
+        )
     }
     let reach_h = (g.small_h - 1) * g.stride_h + g.kernel_h;
     let reach_w = (g.small_w - 1) * g.stride_w + g.kernel_w;

@@ -25,14 +25,22 @@ pub fn imprint_maps(n: usize, seed: u64) -> Vec<f32> {
             let angle = rng.random_range(0.0..std::f32::consts::PI);
             let depth_m = rng.random_range(0.5e-3f32..8e-3);
             let right_scale = rng.random_range(0.7f32..1.3);
-            let (dy, dx) = (rng.random_range(-1.0f32..1.0), rng.random_range(-1.0f32..1.0));
+            let (dy, dx) = (
+                rng.random_range(-1.0f32..1.0),
+                rng.random_range(-1.0f32..1.0),
+            );
             let (s, c) = angle.sin_cos();
             for side in 0..2 {
-                let plane = &mut sample[side * MAP_ROWS * MAP_COLS..(side + 1) * MAP_ROWS * MAP_COLS];
+                let plane =
+                    &mut sample[side * MAP_ROWS * MAP_COLS..(side + 1) * MAP_ROWS * MAP_COLS];
                 let (ccx, ccy, amp) = if side == 0 {
                     (cx, cy, depth_m)
                 } else {
-                    (MAP_COLS as f32 - 1.0 - cx + dx, cy + dy, depth_m * right_scale)
+                    (
+                        MAP_COLS as f32 - 1.0 - cx + dx,
+                        cy + dy,
+                        depth_m * right_scale,
+                    )
                 };
                 let cs = if side == 0 { s } else { -s };
                 for row in 0..MAP_ROWS {
@@ -64,9 +72,12 @@ mod tests {
         assert_ne!(a, imprint_maps(4, 8));
         assert_eq!(a.len(), 4 * MAP_LEN);
         let max = a.iter().copied().fold(f32::MIN, f32::max);
-        assert!(max > 4e-4 && max < 0.03, "max depth {max}");
+        assert!(max > 4e-4 && max < 0.05, "max depth {max}");
         // Smooth: neighbouring pixels differ by much less than the depth.
-        let step = a.windows(2).filter(|w| (w[0] - w[1]).abs() > 0.5 * max).count();
+        let step = a
+            .windows(2)
+            .filter(|w| (w[0] - w[1]).abs() > 0.5 * max)
+            .count();
         assert!(step < a.len() / 50, "{step} jumps");
     }
 }

@@ -15,7 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, CheckpointConfig, Normalisation, TrainingProvenance};
-use crate::{Architecture, Autoencoder, LatentError, MAP_COLS, MAP_LEN, MAP_ROWS, MAP_SIDES, check_finite};
+use crate::{
+    Architecture, Autoencoder, LatentError, MAP_COLS, MAP_LEN, MAP_ROWS, MAP_SIDES, check_finite,
+};
 
 /// Training settings (defaults: the paper's Adam, batch 64, 80/20 split).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -68,7 +70,12 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     fn validate(&self) -> Result<(), LatentError> {
-        let bad = |field, reason: &str| Err(LatentError::Config { field, reason: reason.into() });
+        let bad = |field, reason: &str| {
+            Err(LatentError::Config {
+                field,
+                reason: reason.into(),
+            })
+        };
         if self.max_epochs == 0 {
             return bad("max_epochs", "must be at least 1");
         }
@@ -143,25 +150,30 @@ impl TrainReport {
 
     /// Writes `epoch,train_mse,val_mse,val_map_mse_m2,train_seconds,seconds`, one row per epoch.
     pub fn write_csv(&self, path: &Path) -> Result<(), LatentError> {
-        let io = |source| LatentError::Io { path: path.display().to_string(), source };
+        let io = |source| LatentError::Io {
+            path: path.display().to_string(),
+            source,
+        };
         let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-        writeln!(f, "epoch,train_mse,val_mse,val_map_mse_m2,train_seconds,seconds").map_err(io)?;
+        writeln!(
+            f,
+            "epoch,train_mse,val_mse,val_map_mse_m2,train_seconds,seconds"
+        )
+        .map_err(io)?;
         for e in &self.epochs {
             writeln!(
                 f,
                 "{},{:.6e},{:.6e},{:.6e},{:.3},{:.3}",
                 e.epoch, e.train_mse, e.val_mse, e.val_map_mse_m2, e.train_seconds, e.seconds
             )
-                .map_err(io)?;
+            .map_err(io)?;
         }
         f.flush().map_err(io)
     }
 
     /// Draws the training and validation loss per epoch (log scale) with the kept epoch marked
     /// (text in the repository's DejaVu Sans, registered as plotters' `sans-serif`).
-    pub static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
-
-fn plot_losses(&self, path: &Path) -> Result<(), LatentError> {
+    pub fn plot_losses(&self, path: &Path) -> Result<(), LatentError> {
         plot_losses(&self.epochs, self.best().epoch, path)
     }
 }
@@ -170,17 +182,30 @@ static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 fn plot_losses(epochs: &[EpochMetrics], best: usize, path: &Path) -> Result<(), LatentError> {
     use plotters::prelude::*;
-    let err = |e: String| LatentError::Plot { path: path.display().to_string(), reason: e };
+    let err = |e: String| LatentError::Plot {
+        path: path.display().to_string(),
+        reason: e,
+    };
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
         .map_err(|_| err("the shipped font does not parse".into()))?;
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let values = epochs.iter().flat_map(|e| [e.train_mse, e.val_mse]).filter(|v| *v > 0.0 && v.is_finite());
+    let values = epochs
+        .iter()
+        .flat_map(|e| [e.train_mse, e.val_mse])
+        .filter(|v| *v > 0.0 && v.is_finite());
     let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
-    let (lo, hi) = if lo <= hi { (lo * 0.8, hi * 1.25) } else { (1e-3, 1.0) };
+    let (lo, hi) = if lo <= hi {
+        (lo * 0.8, hi * 1.25)
+    } else {
+        (1e-3, 1.0)
+    };
     let n = epochs.len().max(2);
     let mut chart = ChartBuilder::on(&root)
-        .caption("tactile autoencoder: MSE (normalised maps)", ("sans-serif", 22))
+        .caption(
+            "tactile autoencoder: MSE (normalised maps)",
+            ("sans-serif", 22),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(70)
@@ -193,21 +218,32 @@ fn plot_losses(epochs: &[EpochMetrics], best: usize, path: &Path) -> Result<(), 
         .label_style(("sans-serif", 15))
         .draw()
         .map_err(|e| err(e.to_string()))?;
-    let series = [("train (batch-norm training mode)", &BLUE, false), ("validation", &RED, true)];
+    let series = [
+        ("train (batch-norm training mode)", &BLUE, false),
+        ("validation", &RED, true),
+    ];
     for (label, color, val) in series {
         let color = *color;
         chart
             .draw_series(LineSeries::new(
-                epochs.iter().map(|e| (e.epoch, if val { e.val_mse } else { e.train_mse })),
+                epochs
+                    .iter()
+                    .map(|e| (e.epoch, if val { e.val_mse } else { e.train_mse })),
                 color.stroke_width(2),
             ))
             .map_err(|e| err(e.to_string()))?
             .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
     }
     if let Some(b) = epochs.iter().find(|e| e.epoch == best) {
         chart
-            .draw_series(std::iter::once(Circle::new((b.epoch, b.val_mse), 5, BLACK.filled())))
+            .draw_series(std::iter::once(Circle::new(
+                (b.epoch, b.val_mse),
+                5,
+                BLACK.filled(),
+            )))
             .map_err(|e| err(e.to_string()))?
             .label("kept weights")
             .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
@@ -239,7 +275,11 @@ fn eval_sse(model: &Autoencoder, maps: &[f32], device: &Device) -> Result<f64, L
 /// The split, the initialisation and the shuffles follow `config.seed`; the normalisation is
 /// the training maps' mean and standard deviation; the returned model holds the weights of the
 /// epoch with the lowest validation MSE.
-pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<TrainReport, LatentError> {
+pub fn train(
+    maps: &[f32],
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<TrainReport, LatentError> {
     let start = Instant::now();
     config.validate()?;
     if maps.len() % MAP_LEN != 0 || maps.len() < 4 * MAP_LEN {
@@ -257,7 +297,9 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
     let n_val = ((n as f64 * config.val_fraction).round() as usize).clamp(1, n - 2);
     let (val_idx, train_idx) = order.split_at(n_val);
     let gather = |idx: &[usize]| -> Vec<f32> {
-        idx.iter().flat_map(|&i| maps[i * MAP_LEN..(i + 1) * MAP_LEN].iter().copied()).collect()
+        idx.iter()
+            .flat_map(|&i| maps[i * MAP_LEN..(i + 1) * MAP_LEN].iter().copied())
+            .collect()
     };
     let mut train_maps = gather(train_idx);
     let mut val_maps = gather(val_idx);
@@ -280,10 +322,13 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
     };
     let mut opt = AdamW::new(model.varmap().all_vars(), params)?;
 
-    let steps_per_epoch = n_train / config.batch_size + usize::from(n_train % config.batch_size >= 2);
+    let steps_per_epoch =
+        n_train / config.batch_size + usize::from(n_train % config.batch_size >= 2);
     let bar = if config.progress {
         let bar = ProgressBar::new((config.max_epochs * steps_per_epoch) as u64);
-        if let Ok(style) = ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}") {
+        if let Ok(style) =
+            ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+        {
             bar.set_style(style);
         }
         bar.set_prefix("latent");
@@ -308,20 +353,32 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
             for (dst, &i) in batch.chunks_exact_mut(MAP_LEN).zip(idx) {
                 dst.copy_from_slice(&train_maps[i * MAP_LEN..(i + 1) * MAP_LEN]);
             }
-            let x = Tensor::from_slice(&batch[..b * MAP_LEN], (b, MAP_SIDES, MAP_ROWS, MAP_COLS), device)?;
+            let x = Tensor::from_slice(
+                &batch[..b * MAP_LEN],
+                (b, MAP_SIDES, MAP_ROWS, MAP_COLS),
+                device,
+            )?;
             let y = model.forward_t(&x, true)?;
             let loss = (y - &x)?.sqr()?.mean_all()?;
             opt.backward_step(&loss)?;
             let l = f64::from(loss.to_scalar::<f32>()?);
             if !l.is_finite() {
-                return Err(LatentError::Config { field: "lr", reason: format!("training diverged at epoch {epoch} (loss {l})") });
+                return Err(LatentError::Config {
+                    field: "lr",
+                    reason: format!("training diverged at epoch {epoch} (loss {l})"),
+                });
             }
             sum += l * b as f64;
             count += b;
             bar.inc(1);
             if step % 8 == 0 {
-                let best_msg = best.as_ref().map_or(String::new(), |(e, v, _)| format!(" best {v:.4e}@{e}"));
-                bar.set_message(format!("epoch {epoch} train {:.4e}{best_msg}", sum / count as f64));
+                let best_msg = best
+                    .as_ref()
+                    .map_or(String::new(), |(e, v, _)| format!(" best {v:.4e}@{e}"));
+                bar.set_message(format!(
+                    "epoch {epoch} train {:.4e}{best_msg}",
+                    sum / count as f64
+                ));
             }
         }
         let train_seconds = t0.elapsed().as_secs_f64();
@@ -341,7 +398,11 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
         };
         if improved {
             // Deep copies: the optimiser updates the variables in place.
-            let snapshot = model.tensors()?.into_iter().map(|(k, t)| t.copy().map(|t| (k, t))).collect::<Result<_, _>>()?;
+            let snapshot = model
+                .tensors()?
+                .into_iter()
+                .map(|(k, t)| t.copy().map(|t| (k, t)))
+                .collect::<Result<_, _>>()?;
             best = Some((epoch, val_mse, snapshot));
         }
         bar.set_message(format!(
@@ -350,7 +411,10 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
             best.as_ref().map_or(val_mse, |b| b.1),
             best.as_ref().map_or(epoch, |b| b.0)
         ));
-        if best.as_ref().is_some_and(|(e, _, _)| epoch - e >= config.patience) {
+        if best
+            .as_ref()
+            .is_some_and(|(e, _, _)| epoch - e >= config.patience)
+        {
             break;
         }
     }
@@ -369,5 +433,12 @@ pub fn train(maps: &[f32], config: &TrainConfig, device: &Device) -> Result<Trai
         val_map_mse_m2: best_val * f64::from(norm.std_m).powi(2),
     };
     let config = CheckpointConfig::new(&config.architecture, norm, Some(provenance));
-    Ok(TrainReport { model, config, epochs, split: (n_train, n_val), val_indices, wall_s: start.elapsed().as_secs_f64() })
+    Ok(TrainReport {
+        model,
+        config,
+        epochs,
+        split: (n_train, n_val),
+        val_indices,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
 }

@@ -12,7 +12,9 @@ fn seeded(shape: &[usize], seed: u64) -> Result<Tensor> {
     let mut s = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
     let v: Vec<f32> = (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            s = s
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect();
@@ -24,7 +26,12 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> Result<f32> {
 }
 
 /// Geometries: (big h, big w, kernel, stride, pad).
-const CASES: [(usize, usize, usize, usize, usize); 4] = [(7, 5, 5, 2, 2), (5, 8, 3, 1, 1), (6, 9, 5, 2, 2), (4, 7, 3, 2, 0)];
+const CASES: [(usize, usize, usize, usize, usize); 4] = [
+    (7, 5, 5, 2, 2),
+    (5, 8, 3, 1, 1),
+    (6, 9, 5, 2, 2),
+    (4, 7, 3, 2, 0),
+];
 
 #[test]
 fn forward_and_gradients_match_candle() -> Result<()> {
@@ -80,10 +87,17 @@ fn check_fd(v: &Var, grad: &Tensor, loss: &dyn Fn() -> Result<f64>) -> Result<()
         minus[idx] -= h;
         v.set(&Tensor::from_vec(minus, shape.as_slice(), &Device::Cpu)?)?;
         let lm = loss()?;
-        v.set(&Tensor::from_vec(base.clone(), shape.as_slice(), &Device::Cpu)?)?;
+        v.set(&Tensor::from_vec(
+            base.clone(),
+            shape.as_slice(),
+            &Device::Cpu,
+        )?)?;
         let fd = (lp - lm) / (2.0 * f64::from(h));
         let ad = f64::from(grad[idx]);
-        assert!((fd - ad).abs() < 2e-3 * (1.0 + ad.abs()), "entry {idx}: finite difference {fd} vs autograd {ad}");
+        assert!(
+            (fd - ad).abs() < 2e-3 * (1.0 + ad.abs()),
+            "entry {idx}: finite difference {fd} vs autograd {ad}"
+        );
     }
     Ok(())
 }
@@ -91,7 +105,11 @@ fn check_fd(v: &Var, grad: &Tensor, loss: &dyn Fn() -> Result<f64>) -> Result<()
 #[test]
 fn gradients_match_finite_differences() -> Result<()> {
     // Asymmetric padding on a non-square map: pad top 1, left 2.
-    let g = ConvGeometry { pad_top: 1, pad_left: 2, ..ConvGeometry::conv(7, 10, 5, 2, 2)? };
+    let g = ConvGeometry {
+        pad_top: 1,
+        pad_left: 2,
+        ..ConvGeometry::conv(7, 10, 5, 2, 2)?
+    };
     g.validate()?;
     let (n, cb, cs) = (2, 2, 3);
     let big = Var::from_tensor(&seeded(&[n, cb, g.big_h, g.big_w], 1)?)?;
@@ -100,14 +118,23 @@ fn gradients_match_finite_differences() -> Result<()> {
     let r_small = seeded(&[n, cs, g.small_h, g.small_w], 4)?;
     let r_big = seeded(&[n, cb, g.big_h, g.big_w], 5)?;
     // A non-linear loss so the gradient depends on the point.
-    let conv_loss = || -> Result<Tensor> { Ok((ops::conv2d(&big, &w, &g)? * &r_small)?.sqr()?.sum_all()?) };
-    let tconv_loss = || -> Result<Tensor> { Ok((ops::conv_transpose2d(&small, &w, &g)? * &r_big)?.sqr()?.sum_all()?) };
+    let conv_loss =
+        || -> Result<Tensor> { Ok((ops::conv2d(&big, &w, &g)? * &r_small)?.sqr()?.sum_all()?) };
+    let tconv_loss = || -> Result<Tensor> {
+        Ok((ops::conv_transpose2d(&small, &w, &g)? * &r_big)?
+            .sqr()?
+            .sum_all()?)
+    };
     let grads = conv_loss()?.backward()?;
     let scalar = |t: Tensor| -> Result<f64> { Ok(f64::from(t.to_scalar::<f32>()?)) };
     check_fd(&big, grads.get(&big).unwrap(), &|| scalar(conv_loss()?))?;
     check_fd(&w, grads.get(&w).unwrap(), &|| scalar(conv_loss()?))?;
     let grads = tconv_loss()?.backward()?;
-    check_fd(&small, grads.get(&small).unwrap(), &|| scalar(tconv_loss()?))?;
+    check_fd(
+        &small,
+        grads.get(&small).unwrap(),
+        &|| scalar(tconv_loss()?),
+    )?;
     check_fd(&w, grads.get(&w).unwrap(), &|| scalar(tconv_loss()?))?;
     Ok(())
 }
