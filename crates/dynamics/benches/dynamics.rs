@@ -29,7 +29,9 @@ fn bench(c: &mut Criterion) {
         epochs: 1,
         ..PretrainConfig::default()
     };
-    let pointnet = PointNet::pretrain(&set, &pcfg, &Device::Cpu, |_, _| {}).expect("pointnet").0;
+    let pointnet = PointNet::pretrain(&set, &pcfg, &Device::Cpu, |_, _| {})
+        .expect("pointnet")
+        .0;
     let cfg = TrainConfig {
         epochs: 1,
         ..TrainConfig::default()
@@ -44,7 +46,9 @@ fn bench(c: &mut Criterion) {
             latents: Some(&latents),
             pointnet: &pointnet,
         };
-        let m = train_model(kind, input, &cfg, &Device::Cpu, &mut |_| {}).expect("train").0;
+        let m = train_model(kind, input, &cfg, &Device::Cpu, &mut |_| {})
+            .expect("train")
+            .0;
         models.push(Box::new(m));
     }
     models.push(Box::new(FixedModel::new(StateKind::Latent)));
@@ -54,7 +58,9 @@ fn bench(c: &mut Criterion) {
     for m in &mut models {
         m.set_tool(&data.tools[0]).expect("tool");
         let sd = m.state_kind().state_dim();
-        let state: Vec<f32> = (0..rows * sd).map(|i| ((i as f32) * 0.01).sin() * 0.1).collect();
+        let state: Vec<f32> = (0..rows * sd)
+            .map(|i| ((i as f32) * 0.01).sin() * 0.1)
+            .collect();
         let action: Vec<f32> = (0..rows * 4).map(|i| 0.01 * (i % 4) as f32).collect();
         let mut next = vec![0.0f32; rows * sd];
         let name = m.name().to_string();

@@ -124,7 +124,10 @@ fn layout(kind: LearnedKind) -> (Vec<String>, Vec<String>) {
 
 fn expected_tensors(kind: LearnedKind, arch: &Architecture) -> Vec<(String, Vec<usize>)> {
     let mut out = PointNet::expected_shapes(&arch.pointnet, "pointnet");
-    out.push(("tool_head.weight".into(), vec![EMBEDDING_DIM, arch.pointnet.feature_dim]));
+    out.push((
+        "tool_head.weight".into(),
+        vec![EMBEDDING_DIM, arch.pointnet.feature_dim],
+    ));
     out.push(("tool_head.bias".into(), vec![EMBEDDING_DIM]));
     let mut dims = vec![arch.input_dim];
     dims.extend(&arch.hidden);
@@ -138,7 +141,11 @@ fn expected_tensors(kind: LearnedKind, arch: &Architecture) -> Vec<(String, Vec<
     out
 }
 
-fn write_safetensors(path: &Path, named: &[(String, Tensor)], format: &str) -> Result<BTreeMap<String, Vec<usize>>> {
+fn write_safetensors(
+    path: &Path,
+    named: &[(String, Tensor)],
+    format: &str,
+) -> Result<BTreeMap<String, Vec<usize>>> {
     let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (name, t) in named {
         let v = flat(t)?;
@@ -166,25 +173,41 @@ fn write_safetensors(path: &Path, named: &[(String, Tensor)], format: &str) -> R
 }
 
 /// Reads a safetensors file and checks it holds exactly `expected` (names, f32, shapes).
-fn read_checked(path: &Path, expected: &[(String, Vec<usize>)]) -> Result<BTreeMap<String, Tensor>> {
+fn read_checked(
+    path: &Path,
+    expected: &[(String, Vec<usize>)],
+) -> Result<BTreeMap<String, Tensor>> {
     let bytes = std::fs::read(path).map_err(|source| Error::Io {
         path: path.display().to_string(),
         source,
     })?;
-    let st = SafeTensors::deserialize(&bytes)
-        .map_err(|e| ckpt_err(path, format!("not a complete safetensors file (truncated or corrupt): {e}")))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+        ckpt_err(
+            path,
+            format!("not a complete safetensors file (truncated or corrupt): {e}"),
+        )
+    })?;
     let mut out = BTreeMap::new();
     for (name, shape) in expected {
-        let view = st
-            .tensor(name)
-            .map_err(|_| ckpt_err(path, format!("tensor {name} missing: the file holds another architecture")))?;
+        let view = st.tensor(name).map_err(|_| {
+            ckpt_err(
+                path,
+                format!("tensor {name} missing: the file holds another architecture"),
+            )
+        })?;
         if view.dtype() != Dtype::F32 {
-            return Err(ckpt_err(path, format!("tensor {name} is {:?}, expected F32", view.dtype())));
+            return Err(ckpt_err(
+                path,
+                format!("tensor {name} is {:?}, expected F32", view.dtype()),
+            ));
         }
         if view.shape() != shape.as_slice() {
             return Err(ckpt_err(
                 path,
-                format!("tensor {name} has shape {:?}, the architecture needs {shape:?}", view.shape()),
+                format!(
+                    "tensor {name} has shape {:?}, the architecture needs {shape:?}",
+                    view.shape()
+                ),
             ));
         }
         let values: Vec<f32> = view
@@ -193,14 +216,24 @@ fn read_checked(path: &Path, expected: &[(String, Vec<usize>)]) -> Result<BTreeM
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect();
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(ckpt_err(path, format!("tensor {name}: non-finite value at {i}")));
+            return Err(ckpt_err(
+                path,
+                format!("tensor {name}: non-finite value at {i}"),
+            ));
         }
         let t = Tensor::from_vec(values, shape.as_slice(), &Device::Cpu)
             .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))?;
         out.insert(name.clone(), t);
     }
-    if let Some(extra) = st.names().into_iter().find(|n| !expected.iter().any(|(e, _)| e == *n)) {
-        return Err(ckpt_err(path, format!("unexpected tensor {extra}: the file holds another architecture")));
+    if let Some(extra) = st
+        .names()
+        .into_iter()
+        .find(|n| !expected.iter().any(|(e, _)| e == *n))
+    {
+        return Err(ckpt_err(
+            path,
+            format!("unexpected tensor {extra}: the file holds another architecture"),
+        ));
     }
     Ok(out)
 }
@@ -272,7 +305,11 @@ pub fn load(weights: &Path, expected: Option<LearnedKind>) -> Result<LearnedDyna
     if let Some(e) = expected
         && e != kind
     {
-        return bad(format!("holds a {} model, expected {}", kind.name(), e.name()));
+        return bad(format!(
+            "holds a {} model, expected {}",
+            kind.name(),
+            e.name()
+        ));
     }
     let a = &cfg.architecture;
     if a.input_dim != kind.input_dim()
@@ -353,7 +390,11 @@ pub struct PointNetCheckpoint {
 }
 
 /// Writes a pre-trained PointNet trunk (`trunk.*` tensors) and its config.
-pub fn save_pointnet(net: &PointNet, report: &crate::pointnet::PretrainReport, weights: &Path) -> Result<()> {
+pub fn save_pointnet(
+    net: &PointNet,
+    report: &crate::pointnet::PretrainReport,
+    weights: &Path,
+) -> Result<()> {
     let mut named = Vec::new();
     net.named("trunk", &mut named);
     write_safetensors(weights, &named, POINTNET_FORMAT)?;
@@ -377,7 +418,10 @@ pub fn load_pointnet(weights: &Path) -> Result<(PointNet, crate::pointnet::Pretr
     let cfg_path = config_path(weights);
     let cfg: PointNetCheckpoint = read_json(&cfg_path)?;
     if cfg.format != POINTNET_FORMAT || cfg.format_version != FORMAT_VERSION {
-        return Err(ckpt_err(&cfg_path, format!("format {:?}, expected {POINTNET_FORMAT:?}", cfg.format)));
+        return Err(ckpt_err(
+            &cfg_path,
+            format!("format {:?}, expected {POINTNET_FORMAT:?}", cfg.format),
+        ));
     }
     let mut tensors = read_checked(weights, &PointNet::expected_shapes(&cfg.config, "trunk"))?;
     let mut take = |name: &str| -> Result<Tensor> {
@@ -385,5 +429,8 @@ pub fn load_pointnet(weights: &Path) -> Result<(PointNet, crate::pointnet::Pretr
             .remove(name)
             .ok_or_else(|| ckpt_err(weights, format!("tensor {name} missing")))
     };
-    Ok((PointNet::from_named(&cfg.config, "trunk", &mut take)?, cfg.report))
+    Ok((
+        PointNet::from_named(&cfg.config, "trunk", &mut take)?,
+        cfg.report,
+    ))
 }

@@ -80,7 +80,10 @@ impl LinearCodec {
     pub fn decode_into(&self, z: &[f32], maps: &mut [f32]) {
         maps.copy_from_slice(&self.mean);
         for (i, &zi) in z.iter().enumerate().take(LATENT_DIM) {
-            for (m, &b) in maps.iter_mut().zip(&self.basis[i * MAP_LEN..(i + 1) * MAP_LEN]) {
+            for (m, &b) in maps
+                .iter_mut()
+                .zip(&self.basis[i * MAP_LEN..(i + 1) * MAP_LEN])
+            {
                 *m += zi * b;
             }
         }

@@ -99,7 +99,10 @@ impl TrainConfig {
             return bad("betas must lie in [0, 1)");
         }
         let w = self.loss;
-        if [w.a1, w.a2, w.a3].iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+        if [w.a1, w.a2, w.a3]
+            .iter()
+            .any(|a| !(a.is_finite() && *a >= 0.0))
+        {
             return bad("loss.a1, loss.a2, loss.a3 must be finite and non-negative");
         }
         if self.hidden.contains(&0) {

@@ -122,7 +122,11 @@ impl Transitions {
                 ),
             });
         }
-        if let Some(i) = self.tool.iter().position(|&t| t as usize >= self.tools.len()) {
+        if let Some(i) = self
+            .tool
+            .iter()
+            .position(|&t| t as usize >= self.tools.len())
+        {
             return Err(Error::Dataset {
                 reason: format!(
                     "transition {i} names tool {} of {}",
@@ -177,8 +181,10 @@ impl Transitions {
             })
             .collect();
         let episode_offset = self.episode.iter().max().map_or(0, |e| e + 1);
-        self.tool.extend(other.tool.iter().map(|&t| remap[t as usize]));
-        self.episode.extend(other.episode.iter().map(|e| e + episode_offset));
+        self.tool
+            .extend(other.tool.iter().map(|&t| remap[t as usize]));
+        self.episode
+            .extend(other.episode.iter().map(|e| e + episode_offset));
         self.step.extend_from_slice(&other.step);
         self.maps_t.extend_from_slice(&other.maps_t);
         self.maps_next.extend_from_slice(&other.maps_next);
@@ -307,7 +313,9 @@ pub fn synthetic_linear(
     use crate::LATENT_DIM as L;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut mat = |rows: usize, cols: usize, scale: f32| -> Vec<f32> {
-        (0..rows * cols).map(|_| rng.random_range(-scale..scale)).collect()
+        (0..rows * cols)
+            .map(|_| rng.random_range(-scale..scale))
+            .collect()
     };
     // A contraction (spectral radius below one) so long episodes stay bounded.
     let a = mat(L, L, 0.6 / (L as f32).sqrt());
@@ -349,17 +357,21 @@ pub fn synthetic_linear(
             let mut z_next = vec![0.0f32; L];
             for i in 0..L {
                 z_next[i] = (0..L).map(|j| a[i * L + j] * z[j]).sum::<f32>()
-                    + (0..ACTION_DIM).map(|j| b[i * ACTION_DIM + j] * act[j]).sum::<f32>();
+                    + (0..ACTION_DIM)
+                        .map(|j| b[i * ACTION_DIM + j] * act[j])
+                        .sum::<f32>();
             }
             let wrench = |z: &[f32]| -> Vec<f32> {
                 (0..WRENCH_DIM)
-                    .map(|i| {
-                        (0..L).map(|j| c[i * L + j] * z[j]).sum::<f32>()
-                    })
+                    .map(|i| (0..L).map(|j| c[i * L + j] * z[j]).sum::<f32>())
                     .collect()
             };
             let pose_next = crate::robot_model::next_grasp_pose_vector6(&pose, &act);
-            let q_next = [q[0] + 0.1 * act[1], q[1] - 0.1 * act[2], q[2] + 0.5 * act[3]];
+            let q_next = [
+                q[0] + 0.1 * act[1],
+                q[1] - 0.1 * act[2],
+                q[2] + 0.5 * act[3],
+            ];
             out.tool.push(tool);
             out.episode.push(e as u32);
             out.step.push(t as u32);

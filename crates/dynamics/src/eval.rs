@@ -101,7 +101,10 @@ pub fn horizon_errors(
             model.predict(&state, &action, &mut next)?;
             let mut maps_err = 0.0f64;
             if let (Some(codec), true) = (input.codec, latent) {
-                let z: Vec<f32> = next.chunks_exact(sd).flat_map(|s| s[..bd].to_vec()).collect();
+                let z: Vec<f32> = next
+                    .chunks_exact(sd)
+                    .flat_map(|s| s[..bd].to_vec())
+                    .collect();
                 let zt = Tensor::from_vec(z, (k, LATENT_DIM), &Device::Cpu).ctx("latents")?;
                 let maps = crate::nn::flat(&codec.decode(&zt).ctx("decoding predictions")?)?;
                 for (m, c) in maps.chunks_exact(MAP_LEN).zip(&group) {
@@ -126,7 +129,10 @@ pub fn horizon_errors(
                 };
                 sum[0] += block_err;
                 sum[2] += mse(&s[bd..bd + WRENCH_DIM], &data.wrench_next[r * 6..r * 6 + 6]);
-                sum[3] += mse(&s[bd + WRENCH_DIM..], &data.pose_next[r * POSE_DIM..(r + 1) * POSE_DIM]);
+                sum[3] += mse(
+                    &s[bd + WRENCH_DIM..],
+                    &data.pose_next[r * POSE_DIM..(r + 1) * POSE_DIM],
+                );
             }
             sum[1] += maps_err;
             std::mem::swap(&mut state, &mut next);
@@ -157,5 +163,9 @@ pub fn one_step(model: &mut dyn DynamicsModel, input: EvalInput<'_>) -> Result<S
 }
 
 fn mse(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>() / a.len().max(1) as f64
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(x - y).powi(2))
+        .sum::<f64>()
+        / a.len().max(1) as f64
 }

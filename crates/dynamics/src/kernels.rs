@@ -1,9 +1,8 @@
 //! Inference-time dense layers: `y = x W^T + b` over a batch of rows, written into
 //! caller-owned buffers, so the controller's hot loop allocates nothing.
 //!
-//! The product goes through the `gemm` crate (the one candle's CPU backend uses, with runtime
-//! dispatch to the CPU's vector units). Its entry point takes raw pointers: [`gemm_rows`] is the
-//! one place in this crate with `unsafe`, and it checks every length before the call.
+//! The product is a register-blocked loop in safe Rust (the `gemm` crate that candle uses
+//! allocates packing buffers on every call, which the hot loop must not).
 
 /// One dense layer stored for inference: the weight transposed (`in x out`, row-major) so that
 /// the batch product reads both operands row-major.
@@ -19,7 +18,12 @@ pub(crate) struct Dense {
 
 impl Dense {
     /// From a PyTorch-layout weight `W` (`out x in`, row-major) and an optional bias.
-    pub(crate) fn from_torch(out_dim: usize, in_dim: usize, w: &[f32], bias: Option<&[f32]>) -> Self {
+    pub(crate) fn from_torch(
+        out_dim: usize,
+        in_dim: usize,
+        w: &[f32],
+        bias: Option<&[f32]>,
+    ) -> Self {
         let mut w_t = vec![0.0f32; in_dim * out_dim];
         for o in 0..out_dim {
             for i in 0..in_dim {
@@ -49,7 +53,14 @@ impl Dense {
             }
             None => out.fill(0.0),
         }
-        gemm_rows(&x[..rows * self.in_dim], rows, self.in_dim, &self.w_t, self.out_dim, out);
+        gemm_rows(
+            &x[..rows * self.in_dim],
+            rows,
+            self.in_dim,
+            &self.w_t,
+            self.out_dim,
+            out,
+        );
         if relu {
             for v in out.iter_mut() {
                 *v = v.max(0.0);
@@ -58,7 +69,13 @@ impl Dense {
     }
 }
 
-/// `c += a b` for row-major `a` (`m x k`), `b` (`k x n`), `c` (`m x n`), single-threaded.
+/// Rows per register block.
+const MR: usize = 4;
+/// Columns per register block (two SSE vectors, one AVX vector).
+const NR: usize = 8;
+
+/// `c += a b` for row-major `a` (`m x k`), `b` (`k x n`), `c` (`m x n`), single-threaded, in
+/// safe Rust: 4 x 8 register blocks that the compiler vectorises; no allocation.
 ///
 /// # Panics
 /// If a slice length does not match its shape.
@@ -66,36 +83,58 @@ pub(crate) fn gemm_rows(a: &[f32], m: usize, k: usize, b: &[f32], n: usize, c: &
     assert_eq!(a.len(), m * k, "gemm lhs length");
     assert_eq!(b.len(), k * n, "gemm rhs length");
     assert_eq!(c.len(), m * n, "gemm dst length");
-    if m == 0 || n == 0 || k == 0 {
+    let n_full = n / NR * NR;
+    let mut r = 0;
+    while r + MR <= m {
+        let rows: [&[f32]; MR] = std::array::from_fn(|i| &a[(r + i) * k..(r + i + 1) * k]);
+        let mut col = 0;
+        while col < n_full {
+            let mut acc = [[0.0f32; NR]; MR];
+            for (kk, brow) in b.chunks_exact(n).enumerate() {
+                let w: &[f32; NR] = brow[col..col + NR].try_into().expect("block width");
+                for i in 0..MR {
+                    let x = rows[i][kk];
+                    for j in 0..NR {
+                        acc[i][j] += x * w[j];
+                    }
+                }
+            }
+            for (i, acc_row) in acc.iter().enumerate() {
+                let out = &mut c[(r + i) * n + col..(r + i) * n + col + NR];
+                for (o, v) in out.iter_mut().zip(acc_row) {
+                    *o += v;
+                }
+            }
+            col += NR;
+        }
+        for i in 0..MR {
+            tail_columns(rows[i], b, n, n_full, &mut c[(r + i) * n..(r + i + 1) * n]);
+        }
+        r += MR;
+    }
+    for row in r..m {
+        let x = &a[row * k..(row + 1) * k];
+        let out = &mut c[row * n..(row + 1) * n];
+        for (kk, brow) in b.chunks_exact(n).enumerate() {
+            let xv = x[kk];
+            for (o, w) in out[..n_full].iter_mut().zip(&brow[..n_full]) {
+                *o += xv * w;
+            }
+        }
+        tail_columns(x, b, n, n_full, out);
+    }
+}
+
+/// Columns `from..n` of one output row.
+fn tail_columns(x: &[f32], b: &[f32], n: usize, from: usize, out: &mut [f32]) {
+    if from == n {
         return;
     }
-    let (k_i, n_i) = (k as isize, n as isize);
-    // SAFETY: the three slices hold exactly m*k, k*n and m*n f32 values (checked above), and the
-    // strides describe row-major matrices of those shapes, so every index gemm forms stays in
-    // bounds; `c` is borrowed mutably, so it aliases neither operand.
-    #[allow(unsafe_code)]
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n_i,
-            true,
-            a.as_ptr(),
-            1,
-            k_i,
-            b.as_ptr(),
-            1,
-            n_i,
-            1.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
+    for (kk, brow) in b.chunks_exact(n).enumerate() {
+        let xv = x[kk];
+        for (o, w) in out[from..].iter_mut().zip(&brow[from..]) {
+            *o += xv * w;
+        }
     }
 }
 
@@ -139,7 +178,11 @@ impl DenseStack {
                 layer.forward(s1, rows, s0, relu);
             }
         }
-        let last = if n % 2 == 1 { &self.scratch[0] } else { &self.scratch[1] };
+        let last = if n % 2 == 1 {
+            &self.scratch[0]
+        } else {
+            &self.scratch[1]
+        };
         &last[..rows * self.out_dim()]
     }
 }
@@ -150,7 +193,12 @@ mod tests {
 
     #[test]
     fn dense_matches_naive() {
-        let (m, k, n) = (7, 5, 3);
+        for (m, k, n) in [(7, 5, 3), (9, 13, 21), (4, 3, 16), (1, 1, 1)] {
+            check(m, k, n);
+        }
+    }
+
+    fn check(m: usize, k: usize, n: usize) {
         let w: Vec<f32> = (0..n * k).map(|i| (i as f32 * 0.37).sin()).collect();
         let b: Vec<f32> = (0..n).map(|i| i as f32 * 0.1 - 0.2).collect();
         let x: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.11).cos()).collect();

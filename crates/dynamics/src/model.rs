@@ -3,7 +3,9 @@
 use membrane_sensors::math::{planar_from_pose, planar_pose};
 
 use crate::robot_model::next_grasp_pose_vector6;
-use crate::{ACTION_DIM, Error, LATENT_DIM, POSE_DIM, Result, TOOL_POSE_DIM, ToolCloud, WRENCH_DIM};
+use crate::{
+    ACTION_DIM, Error, LATENT_DIM, POSE_DIM, Result, TOOL_POSE_DIM, ToolCloud, WRENCH_DIM,
+};
 
 /// What the first block of a model's state holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -69,7 +71,11 @@ pub(crate) fn check_batch(
         got,
     };
     if action.len() % ACTION_DIM != 0 {
-        return Err(shape("action", action.len().div_ceil(ACTION_DIM) * ACTION_DIM, action.len()));
+        return Err(shape(
+            "action",
+            action.len().div_ceil(ACTION_DIM) * ACTION_DIM,
+            action.len(),
+        ));
     }
     let k = action.len() / ACTION_DIM;
     if state.len() != k * state_dim {

@@ -6,9 +6,9 @@ use candle_core::{Device, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::Result;
 use crate::error::CandleContext;
 use crate::kernels::Dense;
-use crate::Result;
 
 /// A linear layer `y = x W^T + b` with `W` in PyTorch layout (`out x in`).
 #[derive(Debug, Clone)]
@@ -43,9 +43,11 @@ impl LinearT {
             .ctx("init")?;
         let mut vars = vec![wv.clone()];
         let b = if bias {
-            let b: Vec<f32> = (0..out_dim).map(|_| rng.random_range(-bound..bound)).collect();
-            let bv = Var::from_tensor(&Tensor::from_vec(b, out_dim, device).ctx("init")?)
-                .ctx("init")?;
+            let b: Vec<f32> = (0..out_dim)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            let bv =
+                Var::from_tensor(&Tensor::from_vec(b, out_dim, device).ctx("init")?).ctx("init")?;
             vars.push(bv.clone());
             Some(bv.as_tensor().clone())
         } else {
@@ -138,7 +140,11 @@ impl Mlp {
 
     pub(crate) fn snapshot(&self) -> Result<Self> {
         Ok(Self {
-            layers: self.layers.iter().map(LinearT::snapshot).collect::<Result<_>>()?,
+            layers: self
+                .layers
+                .iter()
+                .map(LinearT::snapshot)
+                .collect::<Result<_>>()?,
         })
     }
 

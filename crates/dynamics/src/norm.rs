@@ -48,7 +48,11 @@ impl Normaliser {
         let std = var
             .iter()
             .map(|&v| {
-                let s = if rows > 0 { (v / rows as f64).sqrt() as f32 } else { 1.0 };
+                let s = if rows > 0 {
+                    (v / rows as f64).sqrt() as f32
+                } else {
+                    1.0
+                };
                 if s.is_finite() && s > MIN_STD { s } else { 1.0 }
             })
             .collect();

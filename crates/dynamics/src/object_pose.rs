@@ -46,7 +46,10 @@ pub fn object_pose_loss(q1: [f32; 3], q2: [f32; 3], points_tool: &[[f32; 3]]) ->
     let place = |q: [f32; 3], p: [f32; 3]| -> [f64; 2] {
         let (s, c) = f64::from(q[2]).sin_cos();
         let (py, pz) = (f64::from(p[1]), f64::from(p[2]));
-        [f64::from(q[0]) + c * py - s * pz, f64::from(q[1]) + s * py + c * pz]
+        [
+            f64::from(q[0]) + c * py - s * pz,
+            f64::from(q[1]) + s * py + c * pz,
+        ]
     };
     let n = points_tool.len().max(1) as f64;
     points_tool
@@ -66,7 +69,9 @@ pub fn object_pose_loss_stats(q1: [f32; 3], q2: [f32; 3], s: &PoseLossStats) -> 
     let (dc, ds) = (t1.cos() - t2.cos(), t1.sin() - t2.sin());
     let (my, mz) = (f64::from(s.mean_y_m), f64::from(s.mean_z_m));
     let rm = [dc * my - ds * mz, ds * my + dc * mz];
-    dy * dy + dz * dz + 2.0 * (dy * rm[0] + dz * rm[1])
+    dy * dy
+        + dz * dz
+        + 2.0 * (dy * rm[0] + dz * rm[1])
         + 2.0 * (1.0 - (t1 - t2).cos()) * f64::from(s.mean_r2_m2)
 }
 
@@ -100,7 +105,11 @@ mod tests {
         let pts: Vec<[f32; 3]> = (0..40)
             .map(|i| {
                 let a = i as f32 * 0.3;
-                [0.01 * a.cos(), 0.01 * a.sin() + 0.002, -0.07 + 0.0035 * i as f32]
+                [
+                    0.01 * a.cos(),
+                    0.01 * a.sin() + 0.002,
+                    -0.07 + 0.0035 * i as f32,
+                ]
             })
             .collect();
         let s = PoseLossStats::of(&pts);
@@ -112,12 +121,25 @@ mod tests {
             let a = object_pose_loss(q1, q2, &pts);
             let b = object_pose_loss_stats(q1, q2, &s);
             assert!((a - b).abs() < 1e-9 + 1e-5 * a, "{a} {b}");
-            let t = |q: [f32; 3]| Tensor::from_slice(&q, (1, 3), &candle_core::Device::Cpu).unwrap();
-            let st = Tensor::from_slice(&[s.mean_y_m, s.mean_z_m, s.mean_r2_m2], (1, 3), &candle_core::Device::Cpu)
-                .unwrap();
-            let c = f64::from(object_pose_loss_tensor(&t(q1), &t(q2), &st).unwrap().to_scalar::<f32>().unwrap());
+            let t =
+                |q: [f32; 3]| Tensor::from_slice(&q, (1, 3), &candle_core::Device::Cpu).unwrap();
+            let st = Tensor::from_slice(
+                &[s.mean_y_m, s.mean_z_m, s.mean_r2_m2],
+                (1, 3),
+                &candle_core::Device::Cpu,
+            )
+            .unwrap();
+            let c = f64::from(
+                object_pose_loss_tensor(&t(q1), &t(q2), &st)
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap(),
+            );
             assert!((a - c).abs() < 1e-7 + 1e-4 * a, "{a} {c}");
         }
-        assert_eq!(object_pose_loss([0.1, 0.2, 0.3], [0.1, 0.2, 0.3], &pts), 0.0);
+        assert_eq!(
+            object_pose_loss([0.1, 0.2, 0.3], [0.1, 0.2, 0.3], &pts),
+            0.0
+        );
     }
 }

@@ -38,11 +38,18 @@ pub fn parse_off(text: &str, path: &str) -> Result<Mesh> {
     };
     let nums: Vec<&str> = counts.split_whitespace().collect();
     if nums.len() < 2 {
-        return Err(err(counts_line, format!("expected `vertices faces edges`, found {counts:?}")));
+        return Err(err(
+            counts_line,
+            format!("expected `vertices faces edges`, found {counts:?}"),
+        ));
     }
     let parse_count = |s: &str| {
-        s.parse::<usize>()
-            .map_err(|_| err(counts_line, format!("count {s:?} is not a non-negative integer")))
+        s.parse::<usize>().map_err(|_| {
+            err(
+                counts_line,
+                format!("count {s:?} is not a non-negative integer"),
+            )
+        })
     };
     let (nv, nf) = (parse_count(nums[0])?, parse_count(nums[1])?);
     // Bound the reservation by the text size so a lying header cannot exhaust memory.
@@ -59,9 +66,17 @@ pub fn parse_off(text: &str, path: &str) -> Result<Mesh> {
             .take(3)
             .map(|s| s.parse::<f32>())
             .collect::<std::result::Result<_, _>>()
-            .map_err(|_| err(line, format!("vertex {k}: expected three numbers, found {l:?}")))?;
+            .map_err(|_| {
+                err(
+                    line,
+                    format!("vertex {k}: expected three numbers, found {l:?}"),
+                )
+            })?;
         if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
-            return Err(err(line, format!("vertex {k}: expected three finite numbers, found {l:?}")));
+            return Err(err(
+                line,
+                format!("vertex {k}: expected three finite numbers, found {l:?}"),
+            ));
         }
         mesh.vertices.push([v[0], v[1], v[2]]);
     }
@@ -78,10 +93,16 @@ pub fn parse_off(text: &str, path: &str) -> Result<Mesh> {
             .split_first()
             .ok_or_else(|| err(line, format!("face {k}: empty line")))?;
         if n < 3 || rest.len() < n {
-            return Err(err(line, format!("face {k}: needs at least 3 of {n} vertex indices")));
+            return Err(err(
+                line,
+                format!("face {k}: needs at least 3 of {n} vertex indices"),
+            ));
         }
         if let Some(&bad) = rest[..n].iter().find(|&&i| i >= nv) {
-            return Err(err(line, format!("face {k}: vertex index {bad} past {nv} vertices")));
+            return Err(err(
+                line,
+                format!("face {k}: vertex index {bad} past {nv} vertices"),
+            ));
         }
         for j in 1..n - 1 {
             mesh.triangles
@@ -134,7 +155,10 @@ pub fn load_modelnet(
     classes.sort();
     if classes.is_empty() {
         return Err(Error::Dataset {
-            reason: format!("{}: no class folders (expected ROOT/<class>/train/*.off)", root.display()),
+            reason: format!(
+                "{}: no class folders (expected ROOT/<class>/train/*.off)",
+                root.display()
+            ),
         });
     }
     let sub = match split {
@@ -157,9 +181,11 @@ pub fn load_modelnet(
         files.sort();
         for file in files.into_iter().take(max_per_class) {
             let mesh = read_off(&file)?;
-            let mut cloud = mesh.sample_surface(points, rng.random()).map_err(|e| Error::Dataset {
-                reason: format!("{}: {e}", file.display()),
-            })?;
+            let mut cloud =
+                mesh.sample_surface(points, rng.random())
+                    .map_err(|e| Error::Dataset {
+                        reason: format!("{}: {e}", file.display()),
+                    })?;
             let radius = rng.random_range(0.05f32..0.15);
             normalise_radius(&mut cloud, radius);
             set.clouds.push(cloud);
@@ -216,6 +242,11 @@ mod tests {
         let short: String = CUBE.lines().take(8).collect::<Vec<_>>().join("\n");
         let e = parse_off(&short, "short.off").unwrap_err().to_string();
         assert!(e.contains("short.off") && e.contains("vertices"), "{e}");
-        assert!(parse_off("PLY\n", "p.off").unwrap_err().to_string().contains("line 1"));
+        assert!(
+            parse_off("PLY\n", "p.off")
+                .unwrap_err()
+                .to_string()
+                .contains("line 1")
+        );
     }
 }

@@ -270,7 +270,10 @@ impl PointNet {
     }
 
     /// The expected tensor names and shapes under `prefix`.
-    pub(crate) fn expected_shapes(config: &PointNetConfig, prefix: &str) -> Vec<(String, Vec<usize>)> {
+    pub(crate) fn expected_shapes(
+        config: &PointNetConfig,
+        prefix: &str,
+    ) -> Vec<(String, Vec<usize>)> {
         let mut out = Vec::new();
         let mut prev = 3;
         for (i, &w) in config.point_widths.iter().enumerate() {
@@ -278,7 +281,10 @@ impl PointNet {
             out.push((format!("{prefix}.point.{}.bias", 2 * i), vec![w]));
             prev = w;
         }
-        out.push((format!("{prefix}.feature.weight"), vec![config.feature_dim, prev]));
+        out.push((
+            format!("{prefix}.feature.weight"),
+            vec![config.feature_dim, prev],
+        ));
         out.push((format!("{prefix}.feature.bias"), vec![config.feature_dim]));
         out
     }
@@ -317,4 +323,3 @@ impl PointNet {
         Ok(out)
     }
 }
-

@@ -31,8 +31,12 @@ impl Mesh {
     pub fn merge(&mut self, other: &Mesh) {
         let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(&other.vertices);
-        self.triangles
-            .extend(other.triangles.iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        self.triangles.extend(
+            other
+                .triangles
+                .iter()
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
     }
 
     /// `n` points sampled uniformly on the surface (area-weighted triangle choice, uniform
@@ -55,7 +59,10 @@ impl Mesh {
             .find(|t| t.iter().any(|&i| i as usize >= self.vertices.len()))
         {
             return Err(Error::Dataset {
-                reason: format!("triangle {t:?} indexes past {} vertices", self.vertices.len()),
+                reason: format!(
+                    "triangle {t:?} indexes past {} vertices",
+                    self.vertices.len()
+                ),
             });
         }
         let mut cumulative = Vec::with_capacity(self.triangles.len());
@@ -73,14 +80,18 @@ impl Mesh {
         let mut out = Vec::with_capacity(n);
         for _ in 0..n {
             let r = rng.random_range(0.0..total);
-            let i = cumulative.partition_point(|&c| c < r).min(self.triangles.len() - 1);
+            let i = cumulative
+                .partition_point(|&c| c < r)
+                .min(self.triangles.len() - 1);
             let [a, b, c] = self.triangles[i].map(|j| self.vertices[j as usize]);
             let (mut u, mut v) = (rng.random::<f32>(), rng.random::<f32>());
             if u + v > 1.0 {
                 u = 1.0 - u;
                 v = 1.0 - v;
             }
-            out.push(std::array::from_fn(|k| a[k] + u * (b[k] - a[k]) + v * (c[k] - a[k])));
+            out.push(std::array::from_fn(|k| {
+                a[k] + u * (b[k] - a[k]) + v * (c[k] - a[k])
+            }));
         }
         Ok(out)
     }
@@ -118,7 +129,8 @@ pub fn cone(sides: usize, radius: f32, top_radius: f32, z0: f32, z1: f32) -> Mes
     }
     for i in 0..sides {
         let a = i as f32 * std::f32::consts::TAU / sides as f32;
-        m.vertices.push([top_radius * a.cos(), top_radius * a.sin(), z1]);
+        m.vertices
+            .push([top_radius * a.cos(), top_radius * a.sin(), z1]);
     }
     for i in 0..n {
         let j = (i + 1) % n;
@@ -176,17 +188,29 @@ pub fn procedural_mesh(class: usize, rng: &mut ChaCha8Rng) -> Mesh {
     let mut mesh = match class {
         0 => {
             let l = len(rng);
-            extrude(&regular_polygon(32, rng.random_range(0.004..0.03)), -l / 2.0, l / 2.0)
+            extrude(
+                &regular_polygon(32, rng.random_range(0.004..0.03)),
+                -l / 2.0,
+                l / 2.0,
+            )
         }
         1 => {
             let sides = [3, 5, 6][rng.random_range(0..3)];
             let l = len(rng);
-            extrude(&regular_polygon(sides, rng.random_range(0.005..0.03)), -l / 2.0, l / 2.0)
+            extrude(
+                &regular_polygon(sides, rng.random_range(0.005..0.03)),
+                -l / 2.0,
+                l / 2.0,
+            )
         }
         2 => {
             let r = rng.random_range(0.008f32..0.04);
             let h = rng.random_range(0.03f32..0.2);
-            let top = if rng.random_bool(0.5) { 0.0 } else { r * rng.random_range(0.1..0.5) };
+            let top = if rng.random_bool(0.5) {
+                0.0
+            } else {
+                r * rng.random_range(0.1..0.5)
+            };
             cone(32, r, top, -h / 2.0, h / 2.0)
         }
         3 => {
@@ -258,7 +282,12 @@ mod tests {
         let c = procedural_set(2, 50, 8).unwrap();
         assert_ne!(a.clouds, c.clouds);
         // Tool scale: every point within 0.3 m of the origin.
-        assert!(a.clouds.iter().flatten().all(|p| p.iter().all(|v| v.abs() < 0.3)));
+        assert!(
+            a.clouds
+                .iter()
+                .flatten()
+                .all(|p| p.iter().all(|v| v.abs() < 0.3))
+        );
     }
 
     #[test]

@@ -191,7 +191,9 @@ impl Setup<'_> {
         wrench: &Tensor,
     ) -> candle_core::Result<Prediction> {
         let t = &self.t;
-        let feats = t.tool_feats.index_select(&t.tool.index_select(ids, 0)?, 0)?;
+        let feats = t
+            .tool_feats
+            .index_select(&t.tool.index_select(ids, 0)?, 0)?;
         let embed = head.forward(&feats)?;
         let x = Tensor::cat(&[state_n, &embed, &t.action_n.index_select(ids, 0)?], 1)?;
         let o = mlp
@@ -225,7 +227,9 @@ impl Setup<'_> {
         let block_next = t.block_next.index_select(ids, 0)?;
         let (state_term, latent_mse) = match self.kind.state_kind() {
             StateKind::Latent => {
-                let codec = self.codec.ok_or_else(|| candle_core::Error::Msg("no codec".into()))?;
+                let codec = self
+                    .codec
+                    .ok_or_else(|| candle_core::Error::Msg("no codec".into()))?;
                 let maps = codec.decode(&p.block)?;
                 let target = t
                     .maps_next
@@ -235,7 +239,9 @@ impl Setup<'_> {
                 (mse(&maps, &target)?, mse(&p.block, &block_next)?)
             }
             StateKind::ToolPose => {
-                let stats = t.tool_stats.index_select(&t.tool.index_select(ids, 0)?, 0)?;
+                let stats = t
+                    .tool_stats
+                    .index_select(&t.tool.index_select(ids, 0)?, 0)?;
                 let l = object_pose_loss_tensor(&p.block, &block_next, &stats)?;
                 (l.clone(), l)
             }
@@ -251,7 +257,12 @@ impl Setup<'_> {
     }
 
     /// The objective of a batch of chains (`steps[j]` = row ids of step j).
-    fn chain_loss(&self, head: &LinearT, mlp: &Mlp, steps: &[Tensor]) -> candle_core::Result<Tensor> {
+    fn chain_loss(
+        &self,
+        head: &LinearT,
+        mlp: &Mlp,
+        steps: &[Tensor],
+    ) -> candle_core::Result<Tensor> {
         let t = &self.t;
         let ids0 = &steps[0];
         let mut state_n = t.state_n.index_select(ids0, 0)?;
@@ -279,7 +290,13 @@ impl Setup<'_> {
         total / steps.len() as f64
     }
 
-    fn validate(&self, head: &LinearT, mlp: &Mlp, val: &[usize], device: &Device) -> Result<ValLosses> {
+    fn validate(
+        &self,
+        head: &LinearT,
+        mlp: &Mlp,
+        val: &[usize],
+        device: &Device,
+    ) -> Result<ValLosses> {
         let mut sums = [0.0f64; 5];
         for chunk in val.chunks(256) {
             let ids = ids_tensor(chunk, device)?;
@@ -341,7 +358,12 @@ pub fn train_model(
             ),
         });
     }
-    if let Some(&i) = input.train.iter().chain(input.val).find(|&&i| i >= data.len()) {
+    if let Some(&i) = input
+        .train
+        .iter()
+        .chain(input.val)
+        .find(|&&i| i >= data.len())
+    {
         return Err(Error::Dataset {
             reason: format!("row {i} past {} transitions", data.len()),
         });
@@ -354,7 +376,10 @@ pub fn train_model(
             let l = input.latents.ok_or_else(|| Error::Dataset {
                 reason: format!("{} needs the latents of the maps", kind.name()),
             })?;
-            if input.codec.is_none() || l.t.len() != n * LATENT_DIM || l.next.len() != n * LATENT_DIM {
+            if input.codec.is_none()
+                || l.t.len() != n * LATENT_DIM
+                || l.next.len() != n * LATENT_DIM
+            {
                 return Err(Error::Dataset {
                     reason: format!("{} needs a codec and n x 15 latents", kind.name()),
                 });
@@ -369,13 +394,28 @@ pub fn train_model(
         .zip(data.action.chunks_exact(ACTION_DIM))
         .flat_map(|(p, a)| next_grasp_pose_vector6(p, a))
         .collect();
-    let state = hcat(&[(block_t, bd), (&data.wrench_t, WRENCH_DIM), (&data.pose_t, POSE_DIM)], n);
+    let state = hcat(
+        &[
+            (block_t, bd),
+            (&data.wrench_t, WRENCH_DIM),
+            (&data.pose_t, POSE_DIM),
+        ],
+        n,
+    );
     let centre = kind.has_bias();
     let state_norm = Normaliser::fit(&rows(&state, sd, input.train), sd, centre);
-    let action_norm = Normaliser::fit(&rows(&data.action, ACTION_DIM, input.train), ACTION_DIM, centre);
+    let action_norm = Normaliser::fit(
+        &rows(&data.action, ACTION_DIM, input.train),
+        ACTION_DIM,
+        centre,
+    );
     let mut input_norm = state_norm.clone();
-    input_norm.mean.extend(std::iter::repeat_n(0.0, EMBEDDING_DIM));
-    input_norm.std.extend(std::iter::repeat_n(1.0, EMBEDDING_DIM));
+    input_norm
+        .mean
+        .extend(std::iter::repeat_n(0.0, EMBEDDING_DIM));
+    input_norm
+        .std
+        .extend(std::iter::repeat_n(1.0, EMBEDDING_DIM));
     input_norm.mean.extend(&action_norm.mean);
     input_norm.std.extend(&action_norm.std);
 
@@ -474,7 +514,10 @@ pub fn train_model(
     };
     if units.is_empty() {
         return Err(Error::Dataset {
-            reason: format!("no chain of {} consecutive training transitions", cfg.multi_step),
+            reason: format!(
+                "no chain of {} consecutive training transitions",
+                cfg.multi_step
+            ),
         });
     }
     let mut best: Option<(usize, ValLosses, LinearT, Mlp)> = None;
@@ -495,7 +538,10 @@ pub fn train_model(
         let val = setup.validate(&head, &mlp, input.val, device)?;
         if !val.loss.is_finite() {
             return Err(Error::Dataset {
-                reason: format!("{}: validation loss is not finite at epoch {epoch}", kind.name()),
+                reason: format!(
+                    "{}: validation loss is not finite at epoch {epoch}",
+                    kind.name()
+                ),
             });
         }
         let is_best = best.as_ref().is_none_or(|b| val.loss < b.1.loss);
@@ -522,7 +568,11 @@ pub fn train_model(
     })?;
     let parts = LearnedParts {
         kind,
-        hidden: if kind.has_bias() { cfg.hidden.clone() } else { Vec::new() },
+        hidden: if kind.has_bias() {
+            cfg.hidden.clone()
+        } else {
+            Vec::new()
+        },
         pointnet: input.pointnet.clone(),
         head: best_head,
         mlp: best_mlp,
@@ -532,7 +582,9 @@ pub fn train_model(
     };
     let meta = ModelMeta {
         training_data_hash: data.subset(input.train).hash_hex(),
-        codec: input.codec.map_or_else(|| "none".to_string(), |c| c.describe()),
+        codec: input
+            .codec
+            .map_or_else(|| "none".to_string(), |c| c.describe()),
         loss: cfg.loss,
         best_epoch,
     };

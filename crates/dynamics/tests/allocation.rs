@@ -52,7 +52,9 @@ fn warm_queries_do_not_allocate() {
         epochs: 1,
         ..PretrainConfig::default()
     };
-    let pointnet = PointNet::pretrain(&set, &pcfg, &Device::Cpu, |_, _| {}).unwrap().0;
+    let pointnet = PointNet::pretrain(&set, &pcfg, &Device::Cpu, |_, _| {})
+        .unwrap()
+        .0;
     let cfg = TrainConfig {
         epochs: 1,
         ..TrainConfig::default()
@@ -70,7 +72,11 @@ fn warm_queries_do_not_allocate() {
             latents: Some(&latents),
             pointnet: &pointnet,
         };
-        models.push(Box::new(train_model(kind, input, &cfg, &Device::Cpu, &mut |_| {}).unwrap().0));
+        models.push(Box::new(
+            train_model(kind, input, &cfg, &Device::Cpu, &mut |_| {})
+                .unwrap()
+                .0,
+        ));
     }
     let k = 200;
     for m in &mut models {
@@ -83,8 +89,14 @@ fn warm_queries_do_not_allocate() {
         let before = ALLOCS.load(Ordering::Relaxed);
         for _ in 0..3 {
             m.predict(&state, &action, &mut next).unwrap();
-            m.predict(&state[..sd * 10], &action[..40], &mut next[..sd * 10]).unwrap();
+            m.predict(&state[..sd * 10], &action[..40], &mut next[..sd * 10])
+                .unwrap();
         }
-        assert_eq!(ALLOCS.load(Ordering::Relaxed), before, "{} allocated", m.name());
+        assert_eq!(
+            ALLOCS.load(Ordering::Relaxed),
+            before,
+            "{} allocated",
+            m.name()
+        );
     }
 }

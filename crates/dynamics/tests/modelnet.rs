@@ -15,7 +15,10 @@ const TETRA: &str = "OFF4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0
 #[test]
 fn reads_the_layout_it_wrote() {
     let dir = tempfile::tempdir().unwrap();
-    for (class, texts) in [("box", vec![cube(1.0), cube(2.0)]), ("tetra", vec![TETRA.to_string()])] {
+    for (class, texts) in [
+        ("box", vec![cube(1.0), cube(2.0)]),
+        ("tetra", vec![TETRA.to_string()]),
+    ] {
         for split in ["train", "test"] {
             let d = dir.path().join(class).join(split);
             std::fs::create_dir_all(&d).unwrap();
@@ -30,14 +33,23 @@ fn reads_the_layout_it_wrote() {
     assert!(set.clouds.iter().all(|c| c.len() == 64));
     // Centred and at tool scale.
     for c in &set.clouds {
-        let far = c.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()).fold(0.0, f32::max);
+        let far = c
+            .iter()
+            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
+            .fold(0.0, f32::max);
         assert!((0.049..=0.151).contains(&far), "{far}");
     }
     let limited = load_modelnet(dir.path(), ModelNetSplit::Test, 1, 8, 3).unwrap();
     assert_eq!(limited.labels, vec![0, 1]);
 
     // A broken file is named with its line.
-    std::fs::write(dir.path().join("tetra/train/tetra_0001.off"), "OFF\n4 4 0\n0 0 0\n1 0\n").unwrap();
-    let e = load_modelnet(dir.path(), ModelNetSplit::Train, 10, 8, 3).unwrap_err().to_string();
+    std::fs::write(
+        dir.path().join("tetra/train/tetra_0001.off"),
+        "OFF\n4 4 0\n0 0 0\n1 0\n",
+    )
+    .unwrap();
+    let e = load_modelnet(dir.path(), ModelNetSplit::Train, 10, 8, 3)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("tetra_0001.off") && e.contains("line 4"), "{e}");
 }
