@@ -3,6 +3,7 @@
 
 mod bench;
 mod compare_sensors;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -29,6 +30,27 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Train the tool embedding and the dynamics models (and baselines' evaluation) of every task.
+    Train {
+        /// Dataset files (MCAP) written by `collect`.
+        #[arg(long, num_args = 1..)]
+        data: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Training configuration (TOML: `[pointnet]`, `[dynamics]`, `[dynamics.loss]`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Few epochs and small sets: a smoke run.
+        #[arg(long)]
+        quick: bool,
+        /// Train on two seeded synthetic linear tasks instead of `--data`.
+        #[arg(long)]
+        synthetic: bool,
+        /// Pre-train the PointNet on ModelNet40 from this OFF directory (default: procedural shapes).
+        #[arg(long)]
+        modelnet: Option<PathBuf>,
+    },
 }
 
 /// The workspace root, from this crate's manifest directory.
@@ -43,5 +65,20 @@ fn main() -> anyhow::Result<()> {
         Command::CompareSensors { out } => compare_sensors::run(
             out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
         ),
+        Command::Train {
+            data,
+            out,
+            config,
+            quick,
+            synthetic,
+            modelnet,
+        } => train::run(train::Args {
+            data,
+            out,
+            config,
+            quick,
+            synthetic,
+            modelnet,
+        }),
     }
 }

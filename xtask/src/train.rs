@@ -1,0 +1,503 @@
+//! `cargo xtask train --data DATA.mcap... --out DIR [--config FILE] [--quick] [--synthetic]`:
+//! pre-trains the PointNet, trains the learned dynamics models of every task (bubble dynamics,
+//! linear, object-pose) over the shared latent, evaluates them with the fixed and Jacobian
+//! baselines one step and 1..5 steps ahead on held-out sequences, and writes per model a
+//! checkpoint, a per-epoch CSV and a loss-curve PNG, per task a horizon plot, and
+//! `DIR/summary.json`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use candle_core::Device;
+use indicatif::{ProgressBar, ProgressStyle};
+use membrane_dynamics::config::LearningConfig;
+use membrane_dynamics::data::synthetic_linear;
+use membrane_dynamics::eval::{EvalInput, StepErrors, horizon_errors};
+use membrane_dynamics::shapes::procedural_set;
+use membrane_dynamics::train::{
+    EpochStats, Latents, TrainInput, TrainReport, encode_latents, train_model,
+};
+use membrane_dynamics::{
+    DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind, LinearCodec, PointNet,
+    StateKind, Transitions, checkpoint, off,
+};
+use plotters::prelude::*;
+use serde_json::{Value, json};
+
+static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+/// Longest horizon of the rollout evaluation.
+const MAX_HORIZON: usize = 5;
+
+/// Arguments of `train`.
+pub struct Args {
+    pub data: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub config: Option<PathBuf>,
+    pub quick: bool,
+    pub synthetic: bool,
+    pub modelnet: Option<PathBuf>,
+}
+
+/// One task's transitions as the reader delivers them, converted by [`to_transitions`].
+pub struct TaskData {
+    pub task: String,
+    pub transitions: Transitions,
+}
+
+/// The one conversion from dataset records into the dynamics crate's training struct: the
+/// recorded per-transition arrays (already f32) are appended row by row; invalid map pixels
+/// (NaN) become 0 (no deformation); transitions whose tool-pose estimate failed (NaN) are
+/// dropped and counted.
+pub fn to_transitions(
+    records: impl IntoIterator<Item = Record>,
+    tools: &BTreeMap<String, Vec<[f32; 3]>>,
+) -> Result<(Transitions, usize)> {
+    let mut out = Transitions::default();
+    let mut dropped = 0usize;
+    for (name, points) in tools {
+        out.tools.push(membrane_dynamics::ToolCloud {
+            name: name.clone(),
+            points_tool: points.clone(),
+        });
+    }
+    for r in records {
+        if r.estimate_t
+            .iter()
+            .chain(&r.estimate_t1)
+            .any(|v| !v.is_finite())
+        {
+            dropped += 1;
+            continue;
+        }
+        let tool = out
+            .tools
+            .iter()
+            .position(|t| t.name == r.tool)
+            .with_context(|| format!("transition of tool {:?} without its block header", r.tool))?;
+        out.tool.push(tool as u32);
+        out.episode.push(r.episode);
+        out.step.push(r.step);
+        let clean = |v: &[f32]| {
+            v.iter()
+                .map(|x| if x.is_finite() { *x } else { 0.0 })
+                .collect::<Vec<_>>()
+        };
+        out.maps_t.extend(clean(&r.pooled_t));
+        out.maps_next.extend(clean(&r.pooled_t1));
+        out.wrench_t.extend_from_slice(&r.wrench_t);
+        out.wrench_next.extend_from_slice(&r.wrench_t1);
+        out.pose_t.extend_from_slice(&r.pose_t);
+        out.pose_next.extend_from_slice(&r.pose_t1);
+        out.action.extend_from_slice(&r.action);
+        out.tool_pose_t.extend_from_slice(&r.estimate_t);
+        out.tool_pose_next.extend_from_slice(&r.estimate_t1);
+    }
+    out.validate()?;
+    Ok((out, dropped))
+}
+
+/// The fields of one recorded transition that training reads (the dataset reader's
+/// `Transition`, see docs/formats.md).
+pub struct Record {
+    pub tool: String,
+    pub episode: u32,
+    pub step: u32,
+    pub pooled_t: Vec<f32>,
+    pub pooled_t1: Vec<f32>,
+    pub wrench_t: [f32; 6],
+    pub wrench_t1: [f32; 6],
+    pub pose_t: [f32; 6],
+    pub pose_t1: [f32; 6],
+    pub action: [f32; 4],
+    pub estimate_t: [f32; 3],
+    pub estimate_t1: [f32; 3],
+}
+
+fn load_datasets(paths: &[PathBuf]) -> Result<Vec<TaskData>> {
+    if let Some(p) = paths.first() {
+        bail!(
+            "{}: reading recorded datasets needs the dataset reader of membrane-sensors \
+             (record::dataset), which this branch does not have yet; use --synthetic",
+            p.display()
+        );
+    }
+    bail!("no --data files given (or use --synthetic)")
+}
+
+fn synthetic_tasks(codec: &LinearCodec, quick: bool) -> Vec<TaskData> {
+    let (episodes, steps) = if quick { (40, 10) } else { (200, 20) };
+    ["synthetic-a", "synthetic-b"]
+        .iter()
+        .enumerate()
+        .map(|(i, task)| TaskData {
+            task: task.to_string(),
+            transitions: synthetic_linear(codec, episodes, steps, 100 + i as u64),
+        })
+        .collect()
+}
+
+fn bar(len: u64, name: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(name.to_string());
+    pb
+}
+
+fn step_json(e: &StepErrors) -> Value {
+    json!({
+        "horizon": e.horizon,
+        "samples": e.samples,
+        "latent_mse": e.latent_mse,
+        "map_mse_m2": e.map_mse_m2,
+        "pose_loss_m2": e.pose_loss_m2,
+        "wrench_mse": e.wrench_mse,
+        "grasp_pose_mse": e.grasp_pose_mse,
+    })
+}
+
+fn val_json(one: &StepErrors, horizon: &[StepErrors], report: Option<&TrainReport>) -> Value {
+    let mut v = json!({
+        "val_wrench_mse": one.wrench_mse,
+        "val_grasp_pose_mse": one.grasp_pose_mse,
+        "horizon": horizon.iter().map(step_json).collect::<Vec<_>>(),
+    });
+    if let Some(l) = one.latent_mse {
+        v["val_latent_mse"] = json!(l);
+    }
+    if let Some(m) = one.map_mse_m2 {
+        v["val_map_mse_m2"] = json!(m);
+    }
+    if let Some(p) = one.pose_loss_m2 {
+        v["val_pose_loss"] = json!(p);
+    }
+    if let Some(r) = report {
+        v["best_epoch"] = json!(r.best_epoch);
+        v["epochs"] = json!(r.epochs.len());
+        v["val_loss"] = json!(r.best.loss);
+        v["train_wall_s"] = json!(r.wall_s);
+    }
+    v
+}
+
+fn write_csv(path: &Path, epochs: &[EpochStats]) -> Result<()> {
+    let mut s = String::from(
+        "epoch,train_loss,val_loss,val_latent_mse,val_map_mse_m2,val_pose_loss,val_wrench_mse,val_grasp_pose_mse,best\n",
+    );
+    let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:e}"));
+    for e in epochs {
+        s += &format!(
+            "{},{:e},{:e},{},{},{},{:e},{:e},{}\n",
+            e.epoch,
+            e.train_loss,
+            e.val.loss,
+            opt(e.val.latent_mse),
+            opt(e.val.map_mse_m2),
+            opt(e.val.pose_loss_m2),
+            e.val.wrench_mse,
+            e.val.grasp_pose_mse,
+            e.is_best
+        );
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for v in values.filter(|v| v.is_finite() && *v > 0.0) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (1e-12, 1.0);
+    }
+    (lo * 0.5, (hi * 2.0).max(lo * 4.0))
+}
+
+fn plot_losses(path: &Path, title: &str, epochs: &[EpochStats]) -> Result<()> {
+    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (lo, hi) = log_range(epochs.iter().flat_map(|e| [e.train_loss, e.val.loss]));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..(epochs.len().max(2) - 1) as f64, (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc("loss")
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    let series: [(&str, RGBColor, fn(&EpochStats) -> f64); 2] = [
+        ("train", RGBColor(31, 119, 180), |e| e.train_loss),
+        ("validation", RGBColor(214, 39, 40), |e| e.val.loss),
+    ];
+    for (label, colour, f) in series {
+        chart
+            .draw_series(LineSeries::new(
+                epochs.iter().map(|e| (e.epoch as f64, f(e))),
+                colour.stroke_width(2),
+            ))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn plot_horizon(
+    path: &Path,
+    title: &str,
+    curves: &[(String, Vec<f64>)],
+    y_desc: &str,
+) -> Result<()> {
+    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (lo, hi) = log_range(curves.iter().flat_map(|c| c.1.iter().copied()));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.8f64..MAX_HORIZON as f64 + 0.2, (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("horizon [steps]")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    let colours = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+    ];
+    for ((name, ys), colour) in curves.iter().zip(colours.iter().cycle()) {
+        let colour = *colour;
+        let pts: Vec<(f64, f64)> = ys
+            .iter()
+            .enumerate()
+            .map(|(h, &y)| ((h + 1) as f64, y))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, colour.filled())))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Runs the training job.
+pub fn run(args: Args) -> Result<()> {
+    let start = Instant::now();
+    let mut cfg = match &args.config {
+        Some(p) => LearningConfig::from_file(p)?,
+        None => LearningConfig::default(),
+    };
+    if args.quick {
+        cfg.pointnet.epochs = cfg.pointnet.epochs.min(3);
+        cfg.dynamics.epochs = cfg.dynamics.epochs.min(15);
+        cfg.dynamics.patience = cfg.dynamics.patience.min(5);
+    }
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow::anyhow!("the shipped font does not parse"))?;
+    let device = Device::Cpu;
+
+    // Data and the shared latent. Until the autoencoder of membrane-latent is wired in here,
+    // the latent is the synthetic data's own linear codec.
+    let codec = LinearCodec::random(11, 0.002, 0.001);
+    let tasks = if args.synthetic {
+        synthetic_tasks(&codec, args.quick)
+    } else {
+        load_datasets(&args.data)?
+    };
+    let mut all_maps = Transitions::default();
+    for t in &tasks {
+        all_maps.append(&t.transitions);
+    }
+    let latent_val_mse = {
+        let l = encode_latents(&codec, &all_maps, &device)?;
+        let (_, val) = all_maps.split(cfg.dynamics.val_fraction, cfg.dynamics.seed);
+        reconstruction_mse(&codec, &all_maps, &l, &val)?
+    };
+
+    // PointNet.
+    let set = match &args.modelnet {
+        Some(root) => off::load_modelnet(
+            root,
+            off::ModelNetSplit::Train,
+            if args.quick { 10 } else { 100 },
+            cfg.pointnet.network.points,
+            cfg.pointnet.seed,
+        )?,
+        None => procedural_set(
+            if args.quick { 12 } else { 60 },
+            cfg.pointnet.network.points,
+            cfg.pointnet.seed,
+        )?,
+    };
+    let pb = bar(cfg.pointnet.epochs as u64, "pointnet");
+    let (pointnet, pre) = PointNet::pretrain(&set, &cfg.pointnet, &device, |e, loss| {
+        pb.set_position(e as u64 + 1);
+        pb.set_message(format!("cross-entropy {loss:.3}"));
+    })?;
+    pb.finish_with_message(format!("val accuracy {:.2}", pre.val_accuracy));
+    checkpoint::save_pointnet(&pointnet, &pre, &out.join("pointnet.safetensors"))?;
+
+    let mut per_task = BTreeMap::new();
+    for task in &tasks {
+        let data = &task.transitions;
+        let dir = out.join(&task.task);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let latents: Latents = encode_latents(&codec, data, &device)?;
+        let (train, val) = data.split(cfg.dynamics.val_fraction, cfg.dynamics.seed);
+        let eval = EvalInput {
+            data,
+            rows: &val,
+            latents: Some(&latents),
+            codec: Some(&codec as &dyn LatentCodec),
+        };
+        let mut models = BTreeMap::new();
+        let mut curves_map = Vec::new();
+        let mut curves_pose = Vec::new();
+        let mut record = |name: &str,
+                          model: &mut dyn DynamicsModel,
+                          report: Option<&TrainReport>|
+         -> Result<Value> {
+            let one = horizon_errors(model, eval, 1)?.remove(0);
+            let horizon = horizon_errors(model, eval, MAX_HORIZON)?;
+            match model.state_kind() {
+                StateKind::Latent => curves_map.push((
+                    name.to_string(),
+                    horizon.iter().filter_map(|e| e.map_mse_m2).collect(),
+                )),
+                StateKind::ToolPose => curves_pose.push((
+                    name.to_string(),
+                    horizon.iter().filter_map(|e| e.pose_loss_m2).collect(),
+                )),
+            }
+            Ok(val_json(&one, &horizon, report))
+        };
+        for kind in LearnedKind::ALL {
+            let name = kind.name();
+            let pb = bar(cfg.dynamics.epochs as u64, &format!("{}/{name}", task.task));
+            let input = TrainInput {
+                data,
+                train: &train,
+                val: &val,
+                codec: Some(&codec),
+                latents: Some(&latents),
+                pointnet: &pointnet,
+            };
+            let (mut model, report) = train_model(kind, input, &cfg.dynamics, &device, &mut |e| {
+                pb.set_position(e.epoch as u64 + 1);
+                pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
+            })?;
+            pb.finish_with_message(format!(
+                "best val {:.3e} at epoch {}",
+                report.best.loss, report.best_epoch
+            ));
+            checkpoint::save(&model, &dir.join(format!("{name}.safetensors")))?;
+            write_csv(&dir.join(format!("{name}.csv")), &report.epochs)?;
+            plot_losses(
+                &dir.join(format!("{name}-loss.png")),
+                &format!("{} / {name}", task.task),
+                &report.epochs,
+            )?;
+            models.insert(name.to_string(), record(name, &mut model, Some(&report))?);
+        }
+        models.insert(
+            "fixed".into(),
+            record("fixed", &mut FixedModel::new(StateKind::Latent), None)?,
+        );
+        models.insert(
+            "jacobian".into(),
+            record("jacobian", &mut JacobianModel::default(), None)?,
+        );
+        plot_horizon(
+            &dir.join("horizon-maps.png"),
+            &format!("{}: decoded map error", task.task),
+            &curves_map,
+            "map MSE [m^2]",
+        )?;
+        plot_horizon(
+            &dir.join("horizon-pose.png"),
+            &format!("{}: object-pose loss", task.task),
+            &curves_pose,
+            "pose loss [m^2]",
+        )?;
+        per_task.insert(
+            task.task.clone(),
+            json!({
+                "transitions": data.len(),
+                "train": train.len(),
+                "val": val.len(),
+                "models": models,
+            }),
+        );
+    }
+    // Top-level "models": the first task's (with one task, exactly its figures); every task
+    // under "tasks".
+    let first_models = per_task
+        .values()
+        .next()
+        .map(|t| t["models"].clone())
+        .unwrap_or(json!({}));
+    let summary = json!({
+        "latent": {"val_mse": latent_val_mse, "codec": codec.describe()},
+        "pointnet": {"classes": pre.classes, "val_accuracy": pre.val_accuracy, "train_accuracy": pre.train_accuracy},
+        "models": first_models,
+        "tasks": per_task,
+        "wall_s": start.elapsed().as_secs_f64(),
+    });
+    let path = out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn reconstruction_mse(
+    codec: &LinearCodec,
+    data: &Transitions,
+    l: &Latents,
+    rows: &[usize],
+) -> Result<f64> {
+    let mut maps = vec![0.0f32; membrane_dynamics::MAP_LEN];
+    let mut sum = 0.0f64;
+    for &r in rows {
+        codec.decode_into(&l.t[r * 15..r * 15 + 15], &mut maps);
+        sum += maps
+            .iter()
+            .zip(&data.maps_t[r * 1000..r * 1000 + 1000])
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum::<f64>()
+            / 1000.0;
+    }
+    Ok(sum / rows.len().max(1) as f64)
+}
