@@ -1,6 +1,6 @@
 //! The batched dynamics interface and the analytic baselines.
 
-use membrane_sensors::math::{planar_from_pose, planar_pose};
+use membrane_core::math::{planar_from_pose, planar_pose};
 
 use crate::robot_model::next_grasp_pose_vector6;
 use crate::{
@@ -184,10 +184,10 @@ impl DynamicsModel for JacobianModel {
                 // x_world_tool fixed: H(q') = H(a)^-1 H(q).
                 let h_q = planar_pose(f64::from(s[0]), f64::from(s[1]), f64::from(s[2]));
                 let h_a = planar_pose(f64::from(a[1]), f64::from(a[2]), f64::from(a[3]));
-                let (y, z, theta) = planar_from_pose(&(h_a.inverse() * h_q));
-                n[0] = y as f32;
-                n[1] = z as f32;
-                n[2] = theta as f32;
+                let q = planar_from_pose(&(h_a.inverse() * h_q));
+                n[0] = q.y_m as f32;
+                n[1] = q.z_m as f32;
+                n[2] = q.theta_rad as f32;
             } else {
                 n[..TOOL_POSE_DIM].copy_from_slice(&s[..TOOL_POSE_DIM]);
             }

@@ -1,10 +1,10 @@
 //! The deterministic robot action model `f_robot_action` (a rigid, perfectly tracking robot).
 //!
-//! This module stands in for `membrane_core::robot_model` until that crate exists; the
-//! function has the same signature and semantics so the switch is an import change.
+//! This module stands in for `membrane_core::robot_model` until core provides it; the function
+//! has the contract's signature and semantics, so the switch is an import change.
 
-use membrane_sensors::action::GripperAction;
-use membrane_sensors::math::{Pose3, Vector6, planar_pose, pose_from_vector6, pose_to_vector6};
+use membrane_core::action::GripperAction;
+use membrane_core::math::{Pose3, Vector6, planar_pose, pose_from_vector6, pose_to_vector6};
 
 /// The grasp pose after `action`: the grasp frame moves by `(dy, dz)` in its own y-z plane and
 /// turns by `dphi` about its own x axis, exactly as commanded (`x_world_grasp * H(dy, dz, dphi)`).
@@ -30,7 +30,7 @@ pub fn next_grasp_pose_vector6(pose: &[f32], action: &[f32]) -> [f32; 6] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use membrane_sensors::math::Vector3;
+    use membrane_core::math::Vector3;
 
     #[test]
     fn moves_in_the_grasp_frame() {
