@@ -2,11 +2,15 @@
 //! arguments and calls them.
 
 mod bench;
+mod collect;
 mod compare_sensors;
+mod merge;
+mod plot;
 mod train;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 /// Project automation for membrane.
 #[derive(Parser)]
@@ -23,6 +27,16 @@ enum Command {
         /// Only this package, e.g. `membrane-mppi`.
         #[arg(long, short)]
         package: Option<String>,
+    },
+    /// Collect a training dataset (MCAP) for a task in the simulator.
+    Collect(collect::CollectArgs),
+    /// Merge collect shards into one file (equal to an unsharded run with the same seed).
+    Merge {
+        /// The merged file.
+        out: PathBuf,
+        /// The shard files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
     },
     /// Re-run the paper's Sec. 4.1 sensor comparison (Soft Bubble vs GelSlim) in the simulator.
     CompareSensors {
@@ -59,9 +73,11 @@ pub fn project_root() -> PathBuf {
     dir.parent().unwrap_or(dir).to_path_buf()
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench { package } => bench::run(package.as_deref()),
+        Command::Collect(args) => collect::run(args),
+        Command::Merge { out, inputs } => merge::run(&out, &inputs),
         Command::CompareSensors { out } => compare_sensors::run(
             out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
         ),
@@ -81,4 +97,8 @@ fn main() -> anyhow::Result<()> {
             modelnet,
         }),
     }
+}
+
+fn main() -> ExitCode {
+    membrane_cli::exit(run())
 }

@@ -15,8 +15,10 @@
 //! membranes, deformation), reads the biased F/T sensor, estimates the pose with each tool's
 //! settings (`assets/config/observation.toml` or `--config`; contact projection included), and prints per tool the
 //! median and 90th percentile of the orientation error, of the position error across the tool
-//! axis and of the full position error, plus the states without an imprint and those whose
-//! wrench did not show the contact (a tool that slid up a loose grasp).
+//! axis and of the full position error, plus the failed grasps (the width cannot hold the tool,
+//! or it dropped while pressed), the states without an imprint (the estimate failed) and those
+//! whose wrench did not show the contact (a tool that slid up a loose grasp). Each tool's poses
+//! are seeded by the catalogue's per-tool seed (`tool_seed(seed, name)`).
 //!
 //! `--free` holds the tool in free air instead (`World::place_tool`: membranes solved, no
 //! mechanics, no contact): there the position along the axis of a tool whose section is
@@ -26,6 +28,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use membrane_cli::outln;
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::Wrench;
@@ -38,6 +41,7 @@ use membrane_observation::{
     Deformation, ObservationConfig, ObservationInput, ObservationModel, ObservationSettings,
     RestSurface,
 };
+use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel};
 use membrane_sim::{SimConfig, Surface, World};
 use rand::{Rng, SeedableRng};
@@ -107,7 +111,7 @@ struct Args {
     /// imprint, as in the paper).
     #[arg(long)]
     axis_points: Option<usize>,
-    /// Observation settings file (default: the built-in `assets/config/observation.toml`).
+    /// Observation settings file (default: `config/observation.toml` of the assets directory).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Project onto the contact along the surface normal instead of along the tool axis.
@@ -132,13 +136,19 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.poses == 0 {
+        anyhow::bail!("--poses must be at least 1");
+    }
+    if let Some(path) = &args.json {
+        membrane_cli::check_output_file("--json", path)?;
+    }
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
-    let gripper = GripperModel::soft_bubble();
+    let gripper = GripperModel::load_default()?;
     let settings = match &args.config {
         Some(path) => ObservationSettings::load(path)?,
-        None => ObservationSettings::builtin(),
+        None => ObservationSettings::load_default()?,
     };
     settings.check_tools(catalogue.tools().iter().map(|t| t.name.as_str()))?;
     // The command line's overrides, on top of each tool's settings.
@@ -158,11 +168,11 @@ fn main() -> anyhow::Result<()> {
     };
     let mut rows = Vec::new();
     let (mut all_th, mut all_perp, mut all_pos) = (Vec::new(), Vec::new(), Vec::new());
-    println!(
-        "| tool | n | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
+    outln!(
+        "| tool | n | failed grasp | no imprint | not in contact | theta med [deg] | theta p90 | across-axis med [mm] | across p90 | position med [mm] | position p90 |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    let mut world = World::new(SimConfig::soft_bubble(), gripper.clone(), args.seed)?;
+    outln!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), args.seed)?;
     let window = CropWindow::default();
     // The reference: the untouched membranes, ten noisy frames averaged, as on the robot.
     let mut rest = Vec::new();
@@ -178,6 +188,7 @@ fn main() -> anyhow::Result<()> {
         ));
     }
     let gripper = world.gripper().clone();
+    let table = Surface::load("table")?;
     for tool in catalogue.tools() {
         let config = configure(settings.config_for(&tool.name));
         let model = if args.synthetic {
@@ -190,9 +201,9 @@ fn main() -> anyhow::Result<()> {
                 config,
             )?
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ tool.name.len() as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(tool_seed(args.seed, &tool.name));
         let (mut th, mut perp, mut pos) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut missing, mut free) = (0, 0);
+        let (mut failed_grasps, mut missing, mut free) = (0, 0, 0);
         for i in 0..args.poses {
             let (y, z, theta) = (
                 rng.random_range(-0.008..0.008),
@@ -230,12 +241,12 @@ fn main() -> anyhow::Result<()> {
                         plane_grasp: None,
                     })
                 } else {
-                    world.set_surface(Some(Surface::table(0.0)));
+                    world.set_surface(Some(table.clone()));
                     press_onto_table(&mut world, tool, width, q, force_n)?
                 };
                 let Some(trial) = trial else {
                     world.release();
-                    missing += 1;
+                    failed_grasps += 1;
                     continue;
                 };
                 let mut m = Vec::new();
@@ -286,12 +297,23 @@ fn main() -> anyhow::Result<()> {
             quantile(&mut pos, 0.5),
             quantile(&mut pos, 0.9),
         ];
-        println!(
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            tool.name, args.poses, missing, free, r[0], r[1], r[2], r[3], r[4], r[5]
+        outln!(
+            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            tool.name,
+            args.poses,
+            failed_grasps,
+            missing,
+            free,
+            r[0],
+            r[1],
+            r[2],
+            r[3],
+            r[4],
+            r[5]
         );
         rows.push(serde_json::json!({
-            "tool": tool.name, "poses": args.poses, "no_imprint": missing, "not_in_contact": free,
+            "tool": tool.name, "poses": args.poses, "failed_grasp": failed_grasps,
+            "no_imprint": missing, "not_in_contact": free,
             "theta_deg": {"median": r[0], "p90": r[1]},
             "across_axis_mm": {"median": r[2], "p90": r[3]},
             "position_mm": {"median": r[4], "p90": r[5]},
@@ -302,7 +324,7 @@ fn main() -> anyhow::Result<()> {
         quantile(&mut all_perp, 0.5),
         quantile(&mut all_pos, 0.5),
     ];
-    println!(
+    outln!(
         "\nall tools: median theta {:.2} deg, across-axis {:.2} mm, position {:.2} mm ({} estimates)",
         all[0],
         all[1],
@@ -314,7 +336,12 @@ fn main() -> anyhow::Result<()> {
             "pooled": args.pooled, "synthetic": args.synthetic, "seed": args.seed, "tools": rows,
             "median": {"theta_deg": all[0], "across_axis_mm": all[1], "position_mm": all[2]},
         });
-        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
+        std::fs::write(path, serde_json::to_string_pretty(&out)? + "\n")
+            .with_context(|| format!("writing --json {}", path.display()))?;
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

@@ -11,6 +11,7 @@
 //! identical, so edit this table, not the generated files. A hand-written tool URDF needs only
 //! to follow `docs/formats.md`; it does not have to come from here.
 
+use membrane_cli::outln;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::path::{Path, PathBuf};
 
@@ -685,10 +686,11 @@ impl Part {
     }
 }
 
-/// Every generated file, relative to the assets directory, with its contents.
-pub fn generate() -> Vec<(PathBuf, Vec<u8>)> {
+/// Every generated file, relative to the assets directory, with its contents. The bubble's
+/// rest shape follows the gripper URDF (`urdf/gripper.urdf` under `assets_dir()`).
+pub fn generate() -> anyhow::Result<Vec<(PathBuf, Vec<u8>)>> {
     let mut files = Vec::new();
-    let bubble = membrane_scene::GripperModel::soft_bubble().bubble;
+    let bubble = membrane_scene::GripperModel::load_default()?.bubble;
     let rest = bubble_rest(
         bubble.semi_axis_long_m,
         bubble.semi_axis_short_m,
@@ -714,7 +716,7 @@ pub fn generate() -> Vec<(PathBuf, Vec<u8>)> {
             }
         }
     }
-    files
+    Ok(files)
 }
 
 fn tool_urdf(spec: &Spec) -> String {
@@ -790,8 +792,8 @@ fn tool_urdf(spec: &Spec) -> String {
 }
 
 /// Writes the generated files under `dir`.
-pub fn write_all(dir: &Path) -> std::io::Result<usize> {
-    let files = generate();
+pub fn write_all(dir: &Path) -> anyhow::Result<usize> {
+    let files = generate()?;
     for (rel, bytes) in &files {
         let path = dir.join(rel);
         if let Some(parent) = path.parent() {
@@ -803,11 +805,18 @@ pub fn write_all(dir: &Path) -> std::io::Result<usize> {
 }
 
 #[allow(dead_code)]
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     let dir = std::env::args_os()
         .nth(1)
         .map_or_else(membrane_scene::assets_dir, PathBuf::from);
-    let n = write_all(&dir)?;
-    println!("wrote {n} files under {}", dir.display());
+    let n = anyhow::Context::with_context(write_all(&dir), || {
+        format!("writing the assets under {}", dir.display())
+    })?;
+    outln!("wrote {n} files under {}", dir.display());
     Ok(())
+}
+
+#[allow(dead_code)]
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }

@@ -1,17 +1,20 @@
-//! Prints the membrane calibration table of SIMULATOR.md for the soft-bubble preset.
+//! Prints the membrane calibration table of `docs/simulator.md` for the soft-bubble preset.
+use membrane_cli::outln;
 use membrane_core::InHandPose;
 use membrane_core::Side;
-use membrane_scene::GripperModel;
-use membrane_sim::{SimConfig, World, tools};
+use membrane_scene::{GripperModel, ToolBuilder};
+use membrane_sim::{SimConfig, World};
 
-fn main() -> anyhow::Result<()> {
-    let mut cfg = SimConfig::soft_bubble();
+fn run() -> anyhow::Result<()> {
+    let mut cfg = SimConfig::soft_bubble()?;
     if let Some(h) = std::env::args().nth(1) {
-        cfg.membrane.grid_spacing_m = h.parse()?;
+        cfg.membrane.grid_spacing_m = h
+            .parse()
+            .map_err(|e| anyhow::anyhow!("grid spacing {h:?} (metres) is not a number: {e}"))?;
     }
-    let gripper = GripperModel::soft_bubble();
+    let gripper = GripperModel::load_default()?;
     for theta in [0.0, std::f64::consts::FRAC_PI_2] {
-        println!("theta {theta}");
+        outln!("theta {theta}");
         for squeeze in [0.004, 0.008, 0.012] {
             let mut world = World::new(cfg.clone(), gripper.clone(), 1)?;
             let r = 0.007;
@@ -19,12 +22,12 @@ fn main() -> anyhow::Result<()> {
             let width = (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width;
             let t0 = std::time::Instant::now();
             world.place_tool(
-                tools::cylinder_tool("m", 0.2, r, 0.02),
+                ToolBuilder::cylinder("m", 0.2, r).mass_kg(0.02).build()?,
                 width,
                 InHandPose::new(0.0, 0.0, theta),
             );
             let s = world.membrane(Side::Left).stats();
-            println!(
+            outln!(
                 "squeeze {:.0} mm: in {:.2} mm bulge {:.2} mm grip {:.2} N gas {:.2} kPa patch {:.2} cm2 sweeps {} ({:?})",
                 squeeze * 1e3,
                 s.max_inward_m * 1e3,
@@ -38,4 +41,8 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_cli::exit(run())
 }
