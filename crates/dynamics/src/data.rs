@@ -17,18 +17,6 @@ pub struct ToolCloud {
 }
 
 impl ToolCloud {
-    /// A cloud from a scene tool model (its sampled surface points).
-    pub fn from_scene(tool: &membrane_scene::ToolModel) -> Self {
-        Self {
-            name: tool.name.clone(),
-            points_tool: tool
-                .points_tool
-                .iter()
-                .map(|p| [p.x as f32, p.y as f32, p.z as f32])
-                .collect(),
-        }
-    }
-
     /// Checks that the cloud is non-empty and finite.
     pub fn validate(&self) -> Result<()> {
         let err = |reason: &str| Error::ToolCloud {

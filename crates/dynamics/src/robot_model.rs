@@ -1,20 +1,14 @@
-//! The deterministic robot action model `f_robot_action` (a rigid, perfectly tracking robot).
-//!
-//! This module stands in for `membrane_core::robot_model` until core provides it; the function
-//! has the contract's signature and semantics, so the switch is an import change.
+//! The robot action model on the batched models' 6-vectors: a thin adapter over
+//! [`membrane_core::robot_model::next_grasp_pose`], the one definition the tasks, the data
+//! collection and the controller share.
 
 use membrane_core::action::GripperAction;
-use membrane_core::math::{Pose3, Vector6, planar_pose, pose_from_vector6, pose_to_vector6};
-
-/// The grasp pose after `action`: the grasp frame moves by `(dy, dz)` in its own y-z plane and
-/// turns by `dphi` about its own x axis, exactly as commanded (`x_world_grasp * H(dy, dz, dphi)`).
-/// The width is absolute and does not move the grasp frame.
-pub fn next_grasp_pose(x_world_grasp: &Pose3, action: &GripperAction) -> Pose3 {
-    x_world_grasp * planar_pose(action.dy_m, action.dz_m, action.dphi_rad)
-}
+use membrane_core::math::{Vector6, pose_from_vector6, pose_to_vector6};
+use membrane_core::robot_model::next_grasp_pose;
 
 /// [`next_grasp_pose`] on the paper's 6-vectors (position + axis-angle, f32), as the batched
-/// models store poses.
+/// models store poses. `pose` holds at least 6 values and `action` at least 4
+/// (`[grasp width, dy, dz, dphi]`).
 pub fn next_grasp_pose_vector6(pose: &[f32], action: &[f32]) -> [f32; 6] {
     let v = Vector6::from_iterator(pose.iter().take(6).map(|&x| f64::from(x)));
     let a = GripperAction::new(
@@ -30,27 +24,10 @@ pub fn next_grasp_pose_vector6(pose: &[f32], action: &[f32]) -> [f32; 6] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use membrane_core::math::Vector3;
+    use membrane_core::math::{Pose3, Vector3};
 
     #[test]
-    fn moves_in_the_grasp_frame() {
-        // Grasp frame turned 90 deg about world z: its y axis is world -x.
-        let x = Pose3::new(
-            Vector3::new(1.0, 2.0, 3.0),
-            Vector3::z() * std::f64::consts::FRAC_PI_2,
-        );
-        let next = next_grasp_pose(&x, &GripperAction::new(0.02, 0.1, 0.0, 0.0));
-        let d = next.translation.vector - x.translation.vector;
-        assert!((d - Vector3::new(0.0, 0.1, 0.0)).norm() > 0.05);
-        assert!((d - (x.rotation * Vector3::new(0.0, 0.1, 0.0))).norm() < 1e-12);
-        // A pure rotation keeps the position.
-        let turned = next_grasp_pose(&x, &GripperAction::new(0.02, 0.0, 0.0, 0.3));
-        assert!((turned.translation.vector - x.translation.vector).norm() < 1e-12);
-        assert!((turned.rotation.angle_to(&x.rotation) - 0.3).abs() < 1e-12);
-    }
-
-    #[test]
-    fn vector6_form_matches() {
+    fn vector6_form_matches_core() {
         let x = Pose3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.2, -0.1, 0.4));
         let a = GripperAction::new(0.03, 0.004, -0.002, 0.05);
         let want = pose_to_vector6(&next_grasp_pose(&x, &a));
@@ -60,5 +37,7 @@ mod tests {
         for i in 0..6 {
             assert!((f64::from(got[i]) - want[i]).abs() < 1e-5, "{i}");
         }
+        // The action moves the pose (the check above is not vacuous).
+        assert!((f64::from(got[1]) - v[1]).abs() > 1e-3);
     }
 }
