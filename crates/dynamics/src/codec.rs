@@ -1,6 +1,6 @@
 //! The tactile latent as the dynamics sees it: an encoder from pooled maps to the 15-d latent
-//! and a differentiable decoder back. The trained autoencoder of `membrane-latent` implements
-//! it; [`LinearCodec`] is an orthonormal linear codec for synthetic data and tests.
+//! and a differentiable decoder back. [`AutoencoderCodec`] wraps the trained autoencoder of
+//! `membrane-latent`; [`LinearCodec`] is an orthonormal linear codec for synthetic data and tests.
 
 use candle_core::{DType, Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -109,5 +109,66 @@ impl LatentCodec for LinearCodec {
 
     fn describe(&self) -> String {
         "linear-codec".to_string()
+    }
+}
+
+/// The trained tactile autoencoder of `membrane-latent` as the dynamics' codec, always in
+/// evaluation mode (batch-norm running statistics never move; its weights are not in any
+/// dynamics optimiser, so they stay frozen while the dynamics trains through the decoder).
+#[derive(Debug)]
+pub struct AutoencoderCodec {
+    model: membrane_latent::Autoencoder,
+    norm: membrane_latent::Normalisation,
+    description: String,
+}
+
+impl AutoencoderCodec {
+    /// Wraps `model` with the map normalisation it was trained with; `description` (e.g. the
+    /// checkpoint's architecture and data hash) goes into the dynamics checkpoints.
+    pub fn new(
+        model: membrane_latent::Autoencoder,
+        norm: membrane_latent::Normalisation,
+        description: impl Into<String>,
+    ) -> Self {
+        Self {
+            model,
+            norm,
+            description: description.into(),
+        }
+    }
+
+    /// The wrapped autoencoder.
+    pub fn model(&self) -> &membrane_latent::Autoencoder {
+        &self.model
+    }
+
+    /// The map normalisation.
+    pub fn normalisation(&self) -> membrane_latent::Normalisation {
+        self.norm
+    }
+}
+
+fn latent_err(e: membrane_latent::LatentError) -> candle_core::Error {
+    match e {
+        membrane_latent::LatentError::Candle(c) => c,
+        other => candle_core::Error::Msg(other.to_string()),
+    }
+}
+
+impl LatentCodec for AutoencoderCodec {
+    fn encode(&self, maps: &Tensor) -> candle_core::Result<Tensor> {
+        self.model
+            .encode_metres(maps, &self.norm)
+            .map_err(latent_err)
+    }
+
+    fn decode(&self, latent: &Tensor) -> candle_core::Result<Tensor> {
+        self.model
+            .decode_metres(latent, &self.norm)
+            .map_err(latent_err)
+    }
+
+    fn describe(&self) -> String {
+        self.description.clone()
     }
 }

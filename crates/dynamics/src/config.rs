@@ -19,6 +19,12 @@ pub struct LossWeights {
     /// Weight of the grasp-pose term; at 0 the grasp pose comes from the robot action model
     /// alone (the paper's choice).
     pub a3: f64,
+    /// Divide each term by its no-change error on the training rows (maps, wrench and object
+    /// pose of `t` taken as those of `t+1`; grasp pose of the robot action model), so the
+    /// weights compare relative errors whatever the units: map errors in m^2 are about 1e-8,
+    /// wrench errors in N^2 about 1, and in raw units Adam's epsilon swamps the map gradient.
+    /// `false`: the paper's raw-unit sum.
+    pub normalise_terms: bool,
 }
 
 impl Default for LossWeights {
@@ -27,6 +33,7 @@ impl Default for LossWeights {
             a1: 1.0,
             a2: 1e-4,
             a3: 0.0,
+            normalise_terms: true,
         }
     }
 }

@@ -34,7 +34,7 @@ pub mod robot_model;
 pub mod shapes;
 pub mod train;
 
-pub use codec::{LatentCodec, LinearCodec};
+pub use codec::{AutoencoderCodec, LatentCodec, LinearCodec};
 pub use config::{LearningConfig, LossWeights, TrainConfig};
 pub use data::{ToolCloud, Transitions};
 pub use error::{Error, Result};

@@ -39,7 +39,8 @@ impl StateKind {
 /// [`StateKind::state_dim`]), `action` holds `K x 4`, `next_state` holds `K x state_dim` and
 /// is fully overwritten; K is `action.len() / 4`. A length that breaks this is an
 /// [`Error::BatchShape`] and leaves `next_state` untouched. Row `k` of the output depends only
-/// on row `k` of the inputs. Once a model has seen a batch of size K, further calls with at most
+/// on row `k` of the inputs (up to the rounding of the batched matrix products, which group a
+/// row's sums differently at different K). Once a model has seen a batch of size K, further calls with at most
 /// K samples allocate nothing.
 pub trait DynamicsModel: Send {
     /// The model's name (`bubble-dynamics`, `linear`, `object-pose`, `fixed`, `jacobian`).

@@ -21,7 +21,7 @@ use crate::error::CandleContext;
 use crate::learned::{LearnedDynamics, LearnedKind, LearnedParts, ModelMeta};
 use crate::nn::{LinearT, Mlp};
 use crate::norm::Normaliser;
-use crate::object_pose::{PoseLossStats, object_pose_loss_tensor};
+use crate::object_pose::{PoseLossStats, object_pose_loss_stats, object_pose_loss_tensor};
 use crate::pointnet::PointNet;
 use crate::robot_model::next_grasp_pose_vector6;
 use crate::{
@@ -178,6 +178,57 @@ struct Setup<'a> {
     cfg: &'a TrainConfig,
     codec: Option<&'a dyn LatentCodec>,
     t: Tensors,
+    /// Divisors of the state, wrench and grasp-pose terms (see `LossWeights::normalise_terms`).
+    scales: [f64; 3],
+}
+
+/// The no-change errors of the training rows: state term (decoded maps or object pose),
+/// wrench, grasp pose against the robot action model; 1 where a term has no spread.
+fn term_scales(
+    data: &Transitions,
+    rows_idx: &[usize],
+    kind: LearnedKind,
+    pose_model: &[f32],
+    normalise: bool,
+) -> [f64; 3] {
+    if !normalise || rows_idx.is_empty() {
+        return [1.0; 3];
+    }
+    let mse = |a: &[f32], b: &[f32], d: usize| -> f64 {
+        let mut s = 0.0;
+        for &i in rows_idx {
+            for j in 0..d {
+                s += f64::from(a[i * d + j] - b[i * d + j]).powi(2);
+            }
+        }
+        s / (rows_idx.len() * d) as f64
+    };
+    let state = match kind.state_kind() {
+        StateKind::Latent => mse(&data.maps_t, &data.maps_next, MAP_LEN),
+        StateKind::ToolPose => {
+            let stats: Vec<PoseLossStats> = data
+                .tools
+                .iter()
+                .map(|t| PoseLossStats::of(&t.points_tool))
+                .collect();
+            let q = |a: &[f32], i: usize| [a[i * 3], a[i * 3 + 1], a[i * 3 + 2]];
+            rows_idx
+                .iter()
+                .map(|&i| {
+                    object_pose_loss_stats(
+                        q(&data.tool_pose_t, i),
+                        q(&data.tool_pose_next, i),
+                        &stats[data.tool[i] as usize],
+                    )
+                })
+                .sum::<f64>()
+                / rows_idx.len() as f64
+        }
+    };
+    let wrench = mse(&data.wrench_t, &data.wrench_next, WRENCH_DIM);
+    let pose = mse(pose_model, &data.pose_next, POSE_DIM);
+    let floor = |v: f64| if v.is_finite() && v > 1e-20 { v } else { 1.0 };
+    [floor(state), floor(wrench), floor(pose)]
 }
 
 impl Setup<'_> {
@@ -249,9 +300,10 @@ impl Setup<'_> {
         let w = mse(&p.wrench, &t.wrench_next.index_select(ids, 0)?)?;
         let r = mse(&p.pose, &t.pose_next.index_select(ids, 0)?)?;
         let l = self.cfg.loss;
-        let mut obj = ((&state_term * l.a1)? + (&w * l.a2)?)?;
+        let [s1, s2, s3] = self.scales;
+        let mut obj = ((&state_term * (l.a1 / s1))? + (&w * (l.a2 / s2))?)?;
         if self.correct {
-            obj = (obj + (&r * l.a3)?)?;
+            obj = (obj + (&r * (l.a3 / s3))?)?;
         }
         Ok([obj, state_term, latent_mse, w, r])
     }
@@ -453,6 +505,13 @@ pub fn train_model(
         stats.extend([s.mean_y_m, s.mean_z_m, s.mean_r2_m2]);
     }
     let fd = input.pointnet.feature_dim();
+    let scales = term_scales(
+        data,
+        input.train,
+        kind,
+        &pose_model,
+        cfg.loss.normalise_terms,
+    );
     let row_t = |v: &[f32]| tensor(v.to_vec(), v.len(), device);
     let t = Tensors {
         state_n: tensor(normalise(&state, &state_norm), sd, device)?,
@@ -483,6 +542,7 @@ pub fn train_model(
         correct: cfg.loss.a3 > 0.0 && kind.has_pose_output(),
         cfg,
         codec: input.codec,
+        scales,
         t,
     };
 

@@ -110,7 +110,14 @@ fn check_contract(model: &mut dyn DynamicsModel, f: &Fixture) {
                 &mut one,
             )
             .unwrap();
-        assert_eq!(one, next[r * sd..(r + 1) * sd], "{} row {r}", model.name());
+        // The same function of the row; the blocked GEMM may round a lone row differently.
+        for (a, b) in one.iter().zip(&next[r * sd..(r + 1) * sd]) {
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                "{} row {r}: {a} vs {b}",
+                model.name()
+            );
+        }
     }
     let mut untouched = vec![7.0f32; k * sd];
     for (s, a) in [(&state[1..], &action[..]), (&state[..], &action[1..])] {
