@@ -1,11 +1,12 @@
 //! `cargo xtask train --data DATA.mcap... --out DIR [--config FILE] [--quick] [--synthetic]`:
-//! pre-trains the PointNet, trains the learned dynamics models of every task (bubble dynamics,
+//! reads the datasets of `cargo xtask collect` (grouped by task), trains the shared tactile
+//! autoencoder on all their maps, pre-trains the PointNet, trains the learned dynamics models of every task (bubble dynamics,
 //! linear, object-pose) over the shared latent, evaluates them with the fixed and Jacobian
 //! baselines one step and 1..5 steps ahead on held-out sequences, and writes per model a
 //! checkpoint, a per-epoch CSV and a loss-curve PNG, per task a horizon plot, and
 //! `DIR/summary.json`.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -20,9 +21,10 @@ use membrane_dynamics::train::{
     EpochStats, Latents, TrainInput, TrainReport, encode_latents, train_model,
 };
 use membrane_dynamics::{
-    DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind, LinearCodec, PointNet,
-    StateKind, Transitions, checkpoint, off,
+    AutoencoderCodec, DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind,
+    LinearCodec, PointNet, StateKind, Transitions, checkpoint, off,
 };
+use membrane_sensors::record::dataset::DatasetReader;
 use plotters::prelude::*;
 use serde_json::{Value, json};
 
@@ -100,7 +102,7 @@ pub fn to_transitions(
 }
 
 /// The fields of one recorded transition that training reads (the dataset reader's
-/// `Transition`, see docs/formats.md).
+/// `Transition`, see docs/formats.md), with a run-wide episode id.
 pub struct Record {
     pub tool: String,
     pub episode: u32,
@@ -116,15 +118,88 @@ pub struct Record {
     pub estimate_t1: [f32; 3],
 }
 
-fn load_datasets(paths: &[PathBuf]) -> Result<Vec<TaskData>> {
-    if let Some(p) = paths.first() {
-        bail!(
-            "{}: reading recorded datasets needs the dataset reader of membrane-sensors \
-             (record::dataset), which this branch does not have yet; use --synthetic",
-            p.display()
-        );
+/// The task a tool kind belongs to (`marker` tools draw, `pivot` tools pivot).
+fn task_of(kind: &str) -> String {
+    match kind {
+        "marker" => "drawing".into(),
+        "pivot" => "pivoting".into(),
+        other => other.into(),
     }
-    bail!("no --data files given (or use --synthetic)")
+}
+
+/// One task's records and tools, as read from the files.
+#[derive(Default)]
+struct TaskRecords {
+    records: Vec<Record>,
+    tools: BTreeMap<String, Vec<[f32; 3]>>,
+}
+
+/// Reads every dataset file (written by `cargo xtask collect`), groups the transitions by task
+/// (from the tool kind of each block header) and converts them. Episodes are numbered run-wide
+/// by (file, tool, block, episode), so files never merge episodes.
+fn load_datasets(paths: &[PathBuf]) -> Result<(Vec<TaskData>, BTreeMap<String, usize>)> {
+    if paths.is_empty() {
+        bail!("no --data files given (or use --synthetic)");
+    }
+    let mut by_task: BTreeMap<String, TaskRecords> = BTreeMap::new();
+    let mut episodes: HashMap<(usize, String, u64, u32), u32> = HashMap::new();
+    for (file, path) in paths.iter().enumerate() {
+        let mut reader = DatasetReader::open(path)
+            .with_context(|| format!("opening dataset {}", path.display()))?;
+        while let Some(t) = reader.next() {
+            let t = t.with_context(|| format!("reading dataset {}", path.display()))?;
+            let tool = reader.tools().get(&t.tool).with_context(|| {
+                format!(
+                    "{}: transition {} of tool {:?} before its block header",
+                    path.display(),
+                    t.index,
+                    t.tool
+                )
+            })?;
+            let entry = by_task.entry(task_of(&tool.kind)).or_default();
+            if !entry.tools.contains_key(&t.tool) {
+                let points = tool
+                    .points_tool
+                    .chunks_exact(3)
+                    .map(|p| [p[0], p[1], p[2]])
+                    .collect();
+                entry.tools.insert(t.tool.clone(), points);
+            }
+            let next_id = episodes.len() as u32;
+            let episode = *episodes
+                .entry((file, t.tool.clone(), t.block, t.episode))
+                .or_insert(next_id);
+            entry.records.push(Record {
+                tool: t.tool,
+                episode,
+                step: t.step,
+                pooled_t: t.pooled_t,
+                pooled_t1: t.pooled_t1,
+                wrench_t: t.wrench_t,
+                wrench_t1: t.wrench_t1,
+                pose_t: t.pose_t,
+                pose_t1: t.pose_t1,
+                action: t.action,
+                estimate_t: t.estimate_t,
+                estimate_t1: t.estimate_t1,
+            });
+        }
+    }
+    let mut tasks = Vec::new();
+    let mut dropped = BTreeMap::new();
+    for (task, rec) in by_task {
+        let (transitions, d) =
+            to_transitions(rec.records, &rec.tools).with_context(|| format!("task {task}"))?;
+        if transitions.len() < 10 {
+            bail!(
+                "task {task}: only {} usable transitions (need at least 10)",
+                transitions.len()
+            );
+        }
+        dropped.insert(task.clone(), d);
+        tasks.push(TaskData { task, transitions });
+    }
+    Ok((tasks, dropped))
 }
 
 fn synthetic_tasks(codec: &LinearCodec, quick: bool) -> Vec<TaskData> {
@@ -137,6 +212,53 @@ fn synthetic_tasks(codec: &LinearCodec, quick: bool) -> Vec<TaskData> {
             transitions: synthetic_linear(codec, episodes, steps, 100 + i as u64),
         })
         .collect()
+}
+
+/// Trains the shared tactile autoencoder on the maps at t and t+1 of every task, writes its
+/// checkpoint, CSV and loss curve, and returns it as the dynamics' codec with its figures.
+fn train_latent(
+    tasks: &[TaskData],
+    quick: bool,
+    out: &Path,
+    device: &Device,
+) -> Result<(AutoencoderCodec, Value)> {
+    let mut maps = Vec::new();
+    for t in tasks {
+        maps.extend_from_slice(&t.transitions.maps_t);
+        maps.extend_from_slice(&t.transitions.maps_next);
+    }
+    let mut cfg = membrane_latent::TrainConfig {
+        progress: true,
+        ..Default::default()
+    };
+    if quick {
+        cfg.max_epochs = cfg.max_epochs.min(8);
+        cfg.patience = cfg.patience.min(3);
+    }
+    let report = membrane_latent::train(&maps, &cfg, device)?;
+    let weights = out.join("latent.safetensors");
+    report.save_checkpoint(&weights)?;
+    report.write_csv(&out.join("latent.csv"))?;
+    report.plot_losses(&out.join("latent-loss.png"))?;
+    let best = report.best();
+    let arch = report.config.architecture.clone();
+    let figures = json!({
+        "val_mse": best.val_map_mse_m2,
+        "val_mse_normalised": best.val_mse,
+        "best_epoch": best.epoch,
+        "epochs": report.epochs.len(),
+        "maps": report.split.0 + report.split.1,
+        "architecture": arch,
+        "decode_macs": arch.decode_macs()?,
+        "train_wall_s": report.wall_s,
+    });
+    let description = format!(
+        "membrane-latent {} {}",
+        serde_json::to_string(&arch)?,
+        membrane_latent::checkpoint::data_hash(&maps)
+    );
+    let codec = AutoencoderCodec::new(report.model, report.config.normalisation, description);
+    Ok((codec, figures))
 }
 
 fn bar(len: u64, name: &str) -> ProgressBar {
@@ -220,6 +342,9 @@ fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo * 0.5, (hi * 2.0).max(lo * 4.0))
 }
 
+/// A plotted curve: label, colour, value per epoch.
+type Series = (&'static str, RGBColor, fn(&EpochStats) -> f64);
+
 fn plot_losses(path: &Path, title: &str, epochs: &[EpochStats]) -> Result<()> {
     let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -236,7 +361,7 @@ fn plot_losses(path: &Path, title: &str, epochs: &[EpochStats]) -> Result<()> {
         .y_desc("loss")
         .label_style(("sans-serif", 14))
         .draw()?;
-    let series: [(&str, RGBColor, fn(&EpochStats) -> f64); 2] = [
+    let series: [Series; 2] = [
         ("train", RGBColor(31, 119, 180), |e| e.train_loss),
         ("validation", RGBColor(214, 39, 40), |e| e.val.loss),
     ];
@@ -328,23 +453,30 @@ pub fn run(args: Args) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("the shipped font does not parse"))?;
     let device = Device::Cpu;
 
-    // Data and the shared latent. Until the autoencoder of membrane-latent is wired in here,
-    // the latent is the synthetic data's own linear codec.
-    let codec = LinearCodec::random(11, 0.002, 0.001);
-    let tasks = if args.synthetic {
-        synthetic_tasks(&codec, args.quick)
-    } else {
-        load_datasets(&args.data)?
-    };
-    let mut all_maps = Transitions::default();
-    for t in &tasks {
-        all_maps.append(&t.transitions);
-    }
-    let latent_val_mse = {
-        let l = encode_latents(&codec, &all_maps, &device)?;
+    // Data and the shared latent: recorded datasets train the tactile autoencoder; the
+    // synthetic tasks (an explicit option for tests and smoke runs) are linear in their own
+    // codec's latent, so they use that codec.
+    let linear = LinearCodec::random(11, 0.002, 0.001);
+    let (tasks, dropped, codec, latent_json): (_, _, Box<dyn LatentCodec>, _) = if args.synthetic {
+        if !args.data.is_empty() {
+            bail!("--synthetic and --data exclude each other");
+        }
+        let tasks = synthetic_tasks(&linear, args.quick);
+        let mut all_maps = Transitions::default();
+        for t in &tasks {
+            all_maps.append(&t.transitions);
+        }
+        let l = encode_latents(&linear, &all_maps, &device)?;
         let (_, val) = all_maps.split(cfg.dynamics.val_fraction, cfg.dynamics.seed);
-        reconstruction_mse(&codec, &all_maps, &l, &val)?
+        let mse = reconstruction_mse(&linear, &all_maps, &l, &val)?;
+        let figures = json!({"val_mse": mse, "codec": linear.describe()});
+        (tasks, BTreeMap::new(), Box::new(linear), figures)
+    } else {
+        let (tasks, dropped) = load_datasets(&args.data)?;
+        let (codec, figures) = train_latent(&tasks, args.quick, out, &device)?;
+        (tasks, dropped, Box::new(codec), figures)
     };
+    let codec: &dyn LatentCodec = codec.as_ref();
 
     // PointNet.
     let set = match &args.modelnet {
@@ -374,13 +506,13 @@ pub fn run(args: Args) -> Result<()> {
         let data = &task.transitions;
         let dir = out.join(&task.task);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let latents: Latents = encode_latents(&codec, data, &device)?;
+        let latents: Latents = encode_latents(codec, data, &device)?;
         let (train, val) = data.split(cfg.dynamics.val_fraction, cfg.dynamics.seed);
         let eval = EvalInput {
             data,
             rows: &val,
             latents: Some(&latents),
-            codec: Some(&codec as &dyn LatentCodec),
+            codec: Some(codec),
         };
         let mut models = BTreeMap::new();
         let mut curves_map = Vec::new();
@@ -410,7 +542,7 @@ pub fn run(args: Args) -> Result<()> {
                 data,
                 train: &train,
                 val: &val,
-                codec: Some(&codec),
+                codec: Some(codec),
                 latents: Some(&latents),
                 pointnet: &pointnet,
             };
@@ -455,6 +587,7 @@ pub fn run(args: Args) -> Result<()> {
             task.task.clone(),
             json!({
                 "transitions": data.len(),
+                "dropped_without_estimate": dropped.get(&task.task).copied().unwrap_or(0),
                 "train": train.len(),
                 "val": val.len(),
                 "models": models,
@@ -469,7 +602,7 @@ pub fn run(args: Args) -> Result<()> {
         .map(|t| t["models"].clone())
         .unwrap_or(json!({}));
     let summary = json!({
-        "latent": {"val_mse": latent_val_mse, "codec": codec.describe()},
+        "latent": latent_json,
         "pointnet": {"classes": pre.classes, "val_accuracy": pre.val_accuracy, "train_accuracy": pre.train_accuracy},
         "models": first_models,
         "tasks": per_task,

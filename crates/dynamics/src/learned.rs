@@ -224,9 +224,9 @@ impl DynamicsModel for LearnedDynamics {
                 row[j] = (st[j] - m[j]) / s[j];
             }
             row[sd..sd + EMBEDDING_DIM].copy_from_slice(&embedding);
-            for j in 0..ACTION_DIM {
+            for (j, &aj) in a.iter().enumerate() {
                 let c = sd + EMBEDDING_DIM + j;
-                row[c] = (a[j] - m[c]) / s[c];
+                row[c] = (aj - m[c]) / s[c];
             }
         }
         let y = self.stack.forward(&self.x[..k * in_dim], k);

@@ -71,7 +71,7 @@ pub(crate) fn check_batch(
         expected,
         got,
     };
-    if action.len() % ACTION_DIM != 0 {
+    if !action.len().is_multiple_of(ACTION_DIM) {
         return Err(shape(
             "action",
             action.len().div_ceil(ACTION_DIM) * ACTION_DIM,

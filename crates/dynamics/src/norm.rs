@@ -26,7 +26,7 @@ impl Normaliser {
     /// Statistics of the rows of `data` (`rows x dim`, row-major). With `centre == false` the
     /// mean is zero and the scale is the root mean square, so the map stays linear (no bias).
     pub fn fit(data: &[f32], dim: usize, centre: bool) -> Self {
-        let rows = if dim == 0 { 0 } else { data.len() / dim };
+        let rows = data.len().checked_div(dim).unwrap_or(0);
         let mut mean = vec![0.0f64; dim];
         if centre && rows > 0 {
             for row in data.chunks_exact(dim) {

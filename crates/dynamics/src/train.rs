@@ -385,7 +385,7 @@ fn ids_tensor(ids: &[usize], device: &Device) -> Result<Tensor> {
 }
 
 fn tensor(v: Vec<f32>, cols: usize, device: &Device) -> Result<Tensor> {
-    let rows = if cols == 0 { 0 } else { v.len() / cols };
+    let rows = v.len().checked_div(cols).unwrap_or(0);
     Tensor::from_vec(v, (rows, cols), device).ctx("data tensor")
 }
 

@@ -194,7 +194,7 @@ impl Codec {
         ws: &mut Workspace,
     ) -> Result<(), LatentError> {
         let l = self.arch.latent_dim;
-        if latents.len() % l != 0 {
+        if !latents.len().is_multiple_of(l) {
             return Err(LatentError::Length {
                 what: "latents",
                 len: latents.len(),
@@ -284,7 +284,7 @@ impl Codec {
         ws: &mut Workspace,
     ) -> Result<(), LatentError> {
         let l = self.arch.latent_dim;
-        if maps.len() % MAP_LEN != 0 {
+        if !maps.len().is_multiple_of(MAP_LEN) {
             return Err(LatentError::Length {
                 what: "maps",
                 len: maps.len(),

@@ -153,7 +153,7 @@ impl Architecture {
 
     fn check(&self) -> Result<(), LatentError> {
         let bad = |reason: String| Err(LatentError::Architecture { reason });
-        if self.kernel == 0 || self.kernel % 2 == 0 {
+        if self.kernel == 0 || self.kernel.is_multiple_of(2) {
             return bad(format!("kernel {} must be odd", self.kernel));
         }
         if self.latent_dim == 0 {

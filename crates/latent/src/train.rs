@@ -282,7 +282,7 @@ pub fn train(
 ) -> Result<TrainReport, LatentError> {
     let start = Instant::now();
     config.validate()?;
-    if maps.len() % MAP_LEN != 0 || maps.len() < 4 * MAP_LEN {
+    if !maps.len().is_multiple_of(MAP_LEN) || maps.len() < 4 * MAP_LEN {
         return Err(LatentError::Length {
             what: "training maps",
             len: maps.len(),
@@ -371,7 +371,7 @@ pub fn train(
             sum += l * b as f64;
             count += b;
             bar.inc(1);
-            if step % 8 == 0 {
+            if step.is_multiple_of(8) {
                 let best_msg = best
                     .as_ref()
                     .map_or(String::new(), |(e, v, _)| format!(" best {v:.4e}@{e}"));
