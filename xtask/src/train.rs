@@ -634,3 +634,135 @@ fn reconstruction_mse(
     }
     Ok(sum / rows.len().max(1) as f64)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use membrane_sensors::record::RecorderOptions;
+    use membrane_sensors::record::dataset::{
+        ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, StateMsg, TransitionMsg,
+        encode_f32,
+    };
+    use membrane_sensors::record::schema::Time;
+
+    fn state(step: u32, estimate: Option<[f64; 3]>) -> StateMsg {
+        let map: Vec<f32> = (0..500).map(|i| 1e-4 * (i + step as usize) as f32).collect();
+        StateMsg {
+            stamp_ns: u64::from(step) * 1000,
+            pooled_width: 25,
+            pooled_height: 20,
+            pooled_left: encode_f32(&map),
+            pooled_right: encode_f32(&map),
+            wrench_ft: [0.1 * f64::from(step), 0.0, -1.0, 0.0, 0.0, 0.0],
+            x_world_grasp: [0.0, 0.001 * f64::from(step), 0.3, 0.0, 0.0, 0.0],
+            grasp_width_m: 0.02,
+            estimate,
+            estimate_in_contact: true,
+            max_deformation_m: 0.001,
+        }
+    }
+
+    /// Writes two blocks (a marker and a pivot tool) of two 3-step episodes each; the pivot
+    /// tool's last transition has no pose estimate.
+    fn write_dataset(path: &Path) -> Result<()> {
+        let mut w = DatasetWriter::create(path, RecorderOptions::default())?;
+        let mut index = 0u64;
+        for (b, (tool, kind)) in [("marker-a", "marker"), ("pivot-a", "pivot")]
+            .into_iter()
+            .enumerate()
+        {
+            let points = encode_f32(&[0.0, 0.0, 0.01, 0.0, 0.0, -0.01, 0.005, 0.0, 0.0]);
+            w.block(&BlockMsg {
+                timestamp: Time::from_ns(0),
+                task: if kind == "marker" { "drawing" } else { "pivoting" }.into(),
+                tool: tool.into(),
+                tool_kind: kind.into(),
+                split: "train".into(),
+                block: 0,
+                first_index: index,
+                samples: 6,
+                seed: b as u64,
+                point_count: 3,
+                points_tool: points,
+            })?;
+            for episode in 0..2u32 {
+                for step in 0..3u32 {
+                    let est = Some([0.0, 0.001 * f64::from(step), 0.01]);
+                    let last = kind == "pivot" && episode == 1 && step == 2;
+                    let t = TransitionMsg {
+                        timestamp: Time::from_ns(0),
+                        index,
+                        block: 0,
+                        tool: tool.into(),
+                        episode,
+                        step,
+                        policy: "random_line".into(),
+                        action: ActionMsg {
+                            grasp_width_m: 0.02,
+                            dy_m: 0.001,
+                            dz_m: 0.0,
+                            dphi_rad: 0.0,
+                        },
+                        t: state(step, est),
+                        t1: state(step + 1, if last { None } else { est }),
+                    };
+                    let truth = GroundTruthMsg {
+                        timestamp: Time::from_ns(0),
+                        index,
+                        t: None,
+                        t1: None,
+                    };
+                    w.sample(&t, &truth)?;
+                    index += 1;
+                }
+            }
+            w.block_end(
+                index - 1,
+                &BlockEndMsg {
+                    timestamp: Time::from_ns(0),
+                    tool: tool.into(),
+                    block: 0,
+                    samples: 6,
+                    episodes: 2,
+                    discarded: BTreeMap::new(),
+                    ends: BTreeMap::new(),
+                },
+            )?;
+        }
+        w.finish()?;
+        Ok(())
+    }
+
+    #[test]
+    fn reads_collected_datasets_by_task() -> Result<()> {
+        let dir = tempfile::tempdir()?;
+        let path = dir.path().join("d.mcap");
+        write_dataset(&path)?;
+        // The same file twice: its episodes must not merge with themselves.
+        let (tasks, dropped) = load_datasets(&[path.clone(), path])?;
+        let names: Vec<&str> = tasks.iter().map(|t| t.task.as_str()).collect();
+        assert_eq!(names, ["drawing", "pivoting"]);
+        let drawing = &tasks[0].transitions;
+        assert_eq!(drawing.len(), 12);
+        assert_eq!(drawing.tools.len(), 1);
+        assert_eq!(drawing.tools[0].points_tool[2], [0.005, 0.0, 0.0]);
+        let mut episodes = drawing.episode.clone();
+        episodes.dedup();
+        assert_eq!(episodes.len(), 4);
+        assert_eq!(tasks[1].transitions.len(), 10);
+        assert_eq!(dropped["pivoting"], 2);
+        assert_eq!(dropped["drawing"], 0);
+        // Maps and wrenches arrive as written (right bubble after left; t+1 one step on).
+        assert!((drawing.maps_t[501] - 1e-4).abs() < 1e-9);
+        assert!((drawing.maps_next[0] - 1e-4).abs() < 1e-9);
+        assert!((drawing.wrench_next[0] - 0.1).abs() < 1e-6);
+        Ok(())
+    }
+
+    #[test]
+    fn missing_or_mixed_inputs_are_errors() {
+        assert!(load_datasets(&[]).is_err());
+        let err = load_datasets(&[PathBuf::from("/nonexistent/d.mcap")]).unwrap_err();
+        assert!(format!("{err:#}").contains("/nonexistent/d.mcap"), "{err:#}");
+    }
+}
