@@ -646,7 +646,9 @@ mod tests {
     use membrane_sensors::record::schema::Time;
 
     fn state(step: u32, estimate: Option<[f64; 3]>) -> StateMsg {
-        let map: Vec<f32> = (0..500).map(|i| 1e-4 * (i + step as usize) as f32).collect();
+        let map: Vec<f32> = (0..500)
+            .map(|i| 1e-4 * (i + step as usize) as f32)
+            .collect();
         StateMsg {
             stamp_ns: u64::from(step) * 1000,
             pooled_width: 25,
@@ -674,7 +676,12 @@ mod tests {
             let points = encode_f32(&[0.0, 0.0, 0.01, 0.0, 0.0, -0.01, 0.005, 0.0, 0.0]);
             w.block(&BlockMsg {
                 timestamp: Time::from_ns(0),
-                task: if kind == "marker" { "drawing" } else { "pivoting" }.into(),
+                task: if kind == "marker" {
+                    "drawing"
+                } else {
+                    "pivoting"
+                }
+                .into(),
                 tool: tool.into(),
                 tool_kind: kind.into(),
                 split: "train".into(),
@@ -762,7 +769,12 @@ mod tests {
     #[test]
     fn missing_or_mixed_inputs_are_errors() {
         assert!(load_datasets(&[]).is_err());
-        let err = load_datasets(&[PathBuf::from("/nonexistent/d.mcap")]).unwrap_err();
-        assert!(format!("{err:#}").contains("/nonexistent/d.mcap"), "{err:#}");
+        let Err(err) = load_datasets(&[PathBuf::from("/nonexistent/d.mcap")]) else {
+            panic!("a missing file must be an error");
+        };
+        assert!(
+            format!("{err:#}").contains("/nonexistent/d.mcap"),
+            "{err:#}"
+        );
     }
 }
