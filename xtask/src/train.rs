@@ -10,6 +10,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::plot::{self, Axis, Figure, Panel};
 use anyhow::{Context, Result, bail};
 use candle_core::Device;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -25,10 +26,7 @@ use membrane_dynamics::{
     LinearCodec, PointNet, StateKind, Transitions, checkpoint, off,
 };
 use membrane_sensors::record::dataset::DatasetReader;
-use plotters::prelude::*;
 use serde_json::{Value, json};
-
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// Longest horizon of the rollout evaluation.
 const MAX_HORIZON: usize = 5;
@@ -239,7 +237,17 @@ fn train_latent(
     let weights = out.join("latent.safetensors");
     report.save_checkpoint(&weights)?;
     report.write_csv(&out.join("latent.csv"))?;
-    report.plot_losses(&out.join("latent-loss.png"))?;
+    let curves: Vec<(usize, f64, f64)> = report
+        .epochs
+        .iter()
+        .map(|e| (e.epoch, e.train_mse, e.val_mse))
+        .collect();
+    plot_loss_curves(
+        &out.join("latent-loss.png"),
+        "tactile autoencoder",
+        "MSE of the normalised maps (train in batch-norm training mode)",
+        &curves,
+    )?;
     let best = report.best();
     let arch = report.config.architecture.clone();
     let figures = json!({
@@ -330,109 +338,87 @@ fn write_csv(path: &Path, epochs: &[EpochStats]) -> Result<()> {
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }
 
-fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for v in values.filter(|v| v.is_finite() && *v > 0.0) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return (1e-12, 1.0);
-    }
-    (lo * 0.5, (hi * 2.0).max(lo * 4.0))
+/// log10 of a positive loss; `None` for values a log axis cannot show.
+fn log10(v: f64) -> Option<f64> {
+    (v.is_finite() && v > 0.0).then(|| v.log10())
 }
 
-/// A plotted curve: label, colour, value per epoch.
-type Series = (&'static str, RGBColor, fn(&EpochStats) -> f64);
+/// Training and validation loss per epoch, `(epoch, train, validation)`, on a log10 axis, in the
+/// house style (`plot.rs`).
+fn plot_loss_curves(
+    path: &Path,
+    title: &str,
+    caption: &str,
+    epochs: &[(usize, f64, f64)],
+) -> Result<()> {
+    let curve = |pick: fn(&(usize, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        epochs
+            .iter()
+            .filter_map(|e| log10(pick(e)).map(|y| (e.0 as f64, y)))
+            .collect()
+    };
+    let axis = |label: &str, min_span: f64| Axis {
+        include_zero: false,
+        ..Axis::new(label, min_span)
+    };
+    let figure = Figure {
+        title: title.to_owned(),
+        legend: vec!["train".into(), "validation".into()],
+        panels: vec![Panel {
+            x: axis("epoch", 2.0),
+            y: axis("log10 loss", 0.5),
+            series: vec![curve(|e| e.1), curve(|e| e.2)],
+            caption: caption.to_owned(),
+        }],
+    };
+    plot::write_png(path, &figure)
+}
 
 fn plot_losses(path: &Path, title: &str, epochs: &[EpochStats]) -> Result<()> {
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (lo, hi) = log_range(epochs.iter().flat_map(|e| [e.train_loss, e.val.loss]));
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..(epochs.len().max(2) - 1) as f64, (lo..hi).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("epoch")
-        .y_desc("loss")
-        .label_style(("sans-serif", 14))
-        .draw()?;
-    let series: [Series; 2] = [
-        ("train", RGBColor(31, 119, 180), |e| e.train_loss),
-        ("validation", RGBColor(214, 39, 40), |e| e.val.loss),
-    ];
-    for (label, colour, f) in series {
-        chart
-            .draw_series(LineSeries::new(
-                epochs.iter().map(|e| (e.epoch as f64, f(e))),
-                colour.stroke_width(2),
-            ))?
-            .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+    let curves: Vec<(usize, f64, f64)> = epochs
+        .iter()
+        .map(|e| (e.epoch, e.train_loss, e.val.loss))
+        .collect();
+    plot_loss_curves(
+        path,
+        title,
+        "training loss (normalised terms) per epoch; the lowest validation epoch is kept",
+        &curves,
+    )
 }
 
+/// Prediction error against the rollout horizon, one curve per model, log10 axis.
 fn plot_horizon(
     path: &Path,
     title: &str,
     curves: &[(String, Vec<f64>)],
     y_desc: &str,
 ) -> Result<()> {
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (lo, hi) = log_range(curves.iter().flat_map(|c| c.1.iter().copied()));
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.8f64..MAX_HORIZON as f64 + 0.2, (lo..hi).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("horizon [steps]")
-        .y_desc(y_desc)
-        .label_style(("sans-serif", 14))
-        .draw()?;
-    let colours = [
-        RGBColor(31, 119, 180),
-        RGBColor(214, 39, 40),
-        RGBColor(44, 160, 44),
-        RGBColor(148, 103, 189),
-        RGBColor(255, 127, 14),
-    ];
-    for ((name, ys), colour) in curves.iter().zip(colours.iter().cycle()) {
-        let colour = *colour;
-        let pts: Vec<(f64, f64)> = ys
-            .iter()
-            .enumerate()
-            .map(|(h, &y)| ((h + 1) as f64, y))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
-            .label(name.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, colour.filled())))?;
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
-    root.present()?;
-    Ok(())
+    let figure = Figure {
+        title: title.to_owned(),
+        legend: curves.iter().map(|c| c.0.clone()).collect(),
+        panels: vec![Panel {
+            x: Axis {
+                include_zero: false,
+                ..Axis::new("horizon [steps]", 2.0)
+            },
+            y: Axis {
+                include_zero: false,
+                ..Axis::new(format!("log10 {y_desc}"), 0.5)
+            },
+            series: curves
+                .iter()
+                .map(|(_, ys)| {
+                    ys.iter()
+                        .enumerate()
+                        .filter_map(|(h, &y)| log10(y).map(|l| ((h + 1) as f64, l)))
+                        .collect()
+                })
+                .collect(),
+            caption: format!("held-out sequences, 1 to {MAX_HORIZON} steps ahead"),
+        }],
+    };
+    plot::write_png(path, &figure)
 }
 
 /// Runs the training job.
@@ -449,8 +435,6 @@ pub fn run(args: Args) -> Result<()> {
     }
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-        .map_err(|_| anyhow::anyhow!("the shipped font does not parse"))?;
     let device = Device::Cpu;
 
     // Data and the shared latent: recorded datasets train the tactile autoencoder; the

@@ -8,7 +8,7 @@
 //! - [`ops`] / [`kernels`]: the convolutions as im2col + GEMM kernels behind candle's custom-op
 //!   interface, with their own backward (candle's CPU transposed convolution is a direct loop).
 //! - [`train()`]: training on in-memory maps (MSE, Adam, seeded 80/20 split, early stopping,
-//!   best validation weights kept, CSV and loss-curve PNG).
+//!   best validation weights kept, per-epoch CSV; the training job draws the loss curve).
 //! - [`Codec`]: batched allocation-free inference on pre-extracted weights with batch norm folded
 //!   in (`decode_into` K latents, `encode_into` K maps).
 //! - [`checkpoint`]: safetensors weights with PyTorch's key names plus a JSON config.
@@ -100,14 +100,6 @@ pub enum LatentError {
         /// The file.
         path: String,
         /// What is wrong (missing or extra tensor, shape, dtype, config).
-        reason: String,
-    },
-    /// A plot that could not be drawn.
-    #[error("plot {path}: {reason}")]
-    Plot {
-        /// The file.
-        path: String,
-        /// The plotting error.
         reason: String,
     },
     /// An error from candle.

@@ -268,8 +268,6 @@ fn training_reduces_the_error_and_keeps_the_best_weights() -> Result<()> {
     report.write_csv(&dir.path().join("latent.csv"))?;
     let csv = std::fs::read_to_string(dir.path().join("latent.csv"))?;
     assert_eq!(csv.lines().count(), report.epochs.len() + 1);
-    report.plot_losses(&dir.path().join("latent.png"))?;
-    assert!(std::fs::metadata(dir.path().join("latent.png"))?.len() > 1000);
     // Bad inputs.
     assert!(train(&maps[..MAP_LEN * 3], &config, &Device::Cpu).is_err());
     let mut bad = maps.clone();
