@@ -108,7 +108,7 @@ pub(crate) struct Mlp {
 }
 
 impl Mlp {
-    /// Seeded layers `dims[0] -> dims[1] -> ... -> dims[last]`.
+    /// Seeded layers `dims[0] -> dims(1) -> ... -> dims[last]`.
     pub(crate) fn init(
         seed: u64,
         dims: &[usize],

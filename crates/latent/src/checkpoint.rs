@@ -21,9 +21,9 @@ use crate::{Architecture, Autoencoder, LatentError};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Normalisation {
-    /// Mean of every training pixel [m].
+    /// Mean of every training pixel (m).
     pub mean_m: f32,
-    /// Standard deviation of every training pixel [m] (positive).
+    /// Standard deviation of every training pixel (m) (positive).
     pub std_m: f32,
 }
 

@@ -111,11 +111,11 @@ pub struct EpochMetrics {
     pub train_mse: f64,
     /// Validation MSE (normalised units, evaluation mode).
     pub val_mse: f64,
-    /// Validation MSE of the maps [m^2].
+    /// Validation MSE of the maps (m^2).
     pub val_map_mse_m2: f64,
-    /// Wall time of the epoch's training steps [s].
+    /// Wall time of the epoch's training steps (s).
     pub train_seconds: f64,
-    /// Wall time of the epoch (training and validation) [s].
+    /// Wall time of the epoch (training and validation) (s).
     pub seconds: f64,
 }
 
@@ -132,7 +132,7 @@ pub struct TrainReport {
     pub split: (usize, usize),
     /// Indices (into the maps given to [`train()`]) of the validation maps.
     pub val_indices: Vec<usize>,
-    /// Wall time [s].
+    /// Wall time (s).
     pub wall_s: f64,
 }
 
