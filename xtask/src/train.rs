@@ -25,7 +25,7 @@ use membrane_dynamics::{
     AutoencoderCodec, DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind,
     LinearCodec, PointNet, StateKind, Transitions, checkpoint, off,
 };
-use membrane_sensors::record::dataset::DatasetReader;
+use membrane_sensors::record::dataset::{DatasetReader, Transition};
 use serde_json::{Value, json};
 
 /// Longest horizon of the rollout evaluation.
@@ -52,7 +52,7 @@ pub struct TaskData {
 /// (NaN) become 0 (no deformation); transitions whose tool-pose estimate failed (NaN) are
 /// dropped and counted.
 pub fn to_transitions(
-    records: impl IntoIterator<Item = Record>,
+    records: impl IntoIterator<Item = Transition>,
     tools: &BTreeMap<String, Vec<[f32; 3]>>,
 ) -> Result<(Transitions, usize)> {
     let mut out = Transitions::default();
@@ -99,23 +99,6 @@ pub fn to_transitions(
     Ok((out, dropped))
 }
 
-/// The fields of one recorded transition that training reads (the dataset reader's
-/// `Transition`, see docs/formats.md), with a run-wide episode id.
-pub struct Record {
-    pub tool: String,
-    pub episode: u32,
-    pub step: u32,
-    pub pooled_t: Vec<f32>,
-    pub pooled_t1: Vec<f32>,
-    pub wrench_t: [f32; 6],
-    pub wrench_t1: [f32; 6],
-    pub pose_t: [f32; 6],
-    pub pose_t1: [f32; 6],
-    pub action: [f32; 4],
-    pub estimate_t: [f32; 3],
-    pub estimate_t1: [f32; 3],
-}
-
 /// The task a tool kind belongs to (`marker` tools draw, `pivot` tools pivot).
 fn task_of(kind: &str) -> String {
     match kind {
@@ -128,7 +111,7 @@ fn task_of(kind: &str) -> String {
 /// One task's records and tools, as read from the files.
 #[derive(Default)]
 struct TaskRecords {
-    records: Vec<Record>,
+    records: Vec<Transition>,
     tools: BTreeMap<String, Vec<[f32; 3]>>,
 }
 
@@ -167,20 +150,10 @@ fn load_datasets(paths: &[PathBuf]) -> Result<(Vec<TaskData>, BTreeMap<String, u
             let episode = *episodes
                 .entry((file, t.tool.clone(), t.block, t.episode))
                 .or_insert(next_id);
-            entry.records.push(Record {
-                tool: t.tool,
-                episode,
-                step: t.step,
-                pooled_t: t.pooled_t,
-                pooled_t1: t.pooled_t1,
-                wrench_t: t.wrench_t,
-                wrench_t1: t.wrench_t1,
-                pose_t: t.pose_t,
-                pose_t1: t.pose_t1,
-                action: t.action,
-                estimate_t: t.estimate_t,
-                estimate_t1: t.estimate_t1,
-            });
+            // Training reads the episode id run-wide.
+            let mut t = t;
+            t.episode = episode;
+            entry.records.push(t);
         }
     }
     let mut tasks = Vec::new();
