@@ -7,7 +7,22 @@
 //! and broken pipes go through `membrane-cli`, like every binary and example of the workspace.
 #![warn(missing_docs)]
 
+pub mod controller;
+pub mod episode;
+pub mod methods;
+pub mod models;
 pub mod ros2_sim;
+pub mod run_loop;
+pub mod sim_rig;
+pub mod tools;
+
+pub use controller::ControllerConfig;
+pub use episode::{EpisodeOptions, EpisodeOutcome, Runner, StepLine, TaskName};
+pub use methods::Method;
+pub use models::{Models, default_models_dir};
+
+/// The result type of the library half (`anyhow`: this is the application's wiring).
+pub type Result<T> = anyhow::Result<T>;
 
 /// The workspace crates this build of `membrane` links, in layering order (the `[dependencies]`
 /// of this package that are workspace crates; a test keeps the list in step with the manifest).
@@ -17,6 +32,11 @@ pub const CRATES: &[&str] = &[
     "membrane-sensors",
     "membrane-scene",
     "membrane-sim",
+    "membrane-observation",
+    "membrane-latent",
+    "membrane-dynamics",
+    "membrane-mppi",
+    "membrane-tasks",
     "membrane-ros2",
 ];
 

@@ -8,6 +8,7 @@ mod inspect_cmd;
 mod netft_cmd;
 mod record_cmd;
 mod ros2_cmd;
+mod run_cmd;
 
 /// Tactile manipulation with Soft Bubble sensors.
 #[derive(Parser)]
@@ -21,6 +22,9 @@ struct Cli {
 enum Command {
     /// Print the version and the workspace crates this build links.
     Version,
+    /// One closed-loop episode of a task: MPPI through a dynamics model, a line per step, the
+    /// score at the end.
+    Run(run_cmd::RunArgs),
     /// Summarise an MCAP recording: channels, counts, time range, depth and wrench statistics.
     Inspect(inspect_cmd::InspectArgs),
     /// Serve the ATI Net F/T RDT protocol on UDP, streaming a constant wrench.
@@ -35,6 +39,7 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Version => out!("{}", membrane_app::version_text()),
+        Command::Run(args) => run_cmd::run(&args)?,
         Command::Inspect(args) => inspect_cmd::run(&args)?,
         Command::NetftEmulator(args) => netft_cmd::run(&args)?,
         Command::RecordSim(args) => record_cmd::run(&args)?,

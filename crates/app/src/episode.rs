@@ -1,0 +1,186 @@
+//! One closed-loop episode of a task on the simulated backend: the start protocol, then per
+//! step measure, plan (a [`Method`]), act, until the task ends; the score at the end.
+//!
+//! [`Runner`] holds what stays the same across episodes of one task (the task, the loaded
+//! models, the controller settings); [`Runner::run`] plays one episode of one tool with one
+//! method and returns an [`EpisodeOutcome`] with the score and the trace the evaluation plots.
+
+use crate::controller::{ControllerConfig, StageTimes};
+use crate::methods::Method;
+use crate::models::Models;
+use membrane_scene::{ToolKind, ToolModel};
+use membrane_tasks::drawing::Line;
+use membrane_tasks::score::BoardMask;
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// A task of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskName {
+    /// Drawing a line with a grasped marker.
+    Drawing,
+    /// Pivoting a tool in hand against a table.
+    Pivoting,
+}
+
+impl TaskName {
+    /// `drawing` or `pivoting`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Drawing => "drawing",
+            Self::Pivoting => "pivoting",
+        }
+    }
+
+    /// The kind of tool the task grasps.
+    pub fn tool_kind(self) -> ToolKind {
+        match self {
+            Self::Drawing => ToolKind::Marker,
+            Self::Pivoting => ToolKind::Pivot,
+        }
+    }
+}
+
+impl std::fmt::Display for TaskName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What varies between episodes of the same tool and method.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeOptions {
+    /// Seed of the episode: the simulated world's noise, the pivoting feed and goal angles, the
+    /// controller's sampling. The evaluation derives it from its seed, the tool and the trial,
+    /// not the method, so every method meets the same trials.
+    pub seed: u64,
+    /// Write an episode MCAP here (every channel of the formats, plus the chosen actions and
+    /// the predicted states).
+    pub record: Option<PathBuf>,
+    /// Stop after this many actions instead of the task's own budget (tests).
+    pub max_actions: Option<usize>,
+}
+
+/// One control step as the live display and the episode log show it.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepLine {
+    /// Step index, from 0.
+    pub step: usize,
+    /// The action sent to the robot `[width (m), dy (m), dz (m), dphi (rad)]`.
+    pub action: [f64; 4],
+    /// The planner's expected cost of the chosen sequence (NaN for policies without a cost).
+    pub cost: f64,
+    /// The in-hand tool angle the plan predicted for the state this action reaches, radians
+    /// (`None` for policies without a model).
+    pub predicted_theta_rad: Option<f64>,
+    /// The in-hand tool angle estimated from the state the action reached, radians.
+    pub measured_theta_rad: f64,
+    /// The force the wrist measured along the surface normal after the action, N.
+    pub force_n: f64,
+    /// Time per stage of the step.
+    pub times: StageTimes,
+}
+
+/// The drawing part of an outcome.
+#[derive(Debug, Clone)]
+pub struct DrawingTrace {
+    /// The desired line.
+    pub line: Line,
+    /// The desired line as a board mask (the ink's width).
+    pub desired: BoardMask,
+    /// The ink on the board at the end.
+    pub ink: BoardMask,
+    /// The true marker tip on the board after each step (board frame x, y), metres.
+    pub tip_board_m: Vec<[f64; 2]>,
+}
+
+/// The pivoting part of an outcome.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PivotingTrace {
+    /// The goal angle, radians.
+    pub goal_rad: f64,
+    /// The estimated angle when the pivoting actions began, radians.
+    pub start_rad: f64,
+    /// The last stable estimated angle, radians (what the score compares with the goal).
+    pub achieved_rad: f64,
+    /// The true in-hand angle at the end, radians (ground truth, for the observation error).
+    pub true_rad: Option<f64>,
+}
+
+/// The result of one episode.
+#[derive(Debug, Clone)]
+pub struct EpisodeOutcome {
+    /// The task.
+    pub task: TaskName,
+    /// The tool's name.
+    pub tool: String,
+    /// The method.
+    pub method: Method,
+    /// The episode's seed.
+    pub seed: u64,
+    /// The score: drawing coverage in [0, 1] (higher is better), pivoting angle error in
+    /// degrees (lower is better).
+    pub score: f64,
+    /// Drawing: the precision of the ink (the fraction of the ink on the desired line).
+    pub precision: Option<f64>,
+    /// Why the episode ended (`done`, `dropped`, ...).
+    pub end: &'static str,
+    /// Actions executed.
+    pub actions: usize,
+    /// Actions the simulated world could not bring to equilibrium (rejected, the hand kept
+    /// where it was).
+    pub failed_actions: usize,
+    /// Every step.
+    pub steps: Vec<StepLine>,
+    /// Drawing trace.
+    pub drawing: Option<DrawingTrace>,
+    /// Pivoting trace.
+    pub pivoting: Option<PivotingTrace>,
+    /// Wall time of the episode, seconds.
+    pub wall_s: f64,
+}
+
+/// What runs episodes of one task: the task, the models and the controller settings.
+pub struct Runner {
+    pub(crate) task: TaskName,
+    pub(crate) models: Models,
+    pub(crate) config: ControllerConfig,
+}
+
+impl Runner {
+    /// A runner of `task` with `models` and controller settings `config`.
+    pub fn new(task: TaskName, models: Models, config: ControllerConfig) -> Self {
+        Self {
+            task,
+            models,
+            config,
+        }
+    }
+
+    /// The task.
+    pub fn task(&self) -> TaskName {
+        self.task
+    }
+
+    /// The controller settings.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The loaded models.
+    pub fn models(&self) -> &Models {
+        &self.models
+    }
+
+    /// Plays one episode of `tool` with `method`, calling `on_step` after every step.
+    pub fn run(
+        &self,
+        tool: &ToolModel,
+        method: Method,
+        options: &EpisodeOptions,
+        on_step: &mut dyn FnMut(&StepLine),
+    ) -> crate::Result<EpisodeOutcome> {
+        crate::run_loop::run_episode(self, tool, method, options, on_step)
+    }
+}

@@ -1,0 +1,133 @@
+//! The trained models a controller plans with, read from a models directory.
+//!
+//! Layout (what `cargo xtask train --out DIR` writes, and what ships in `assets/models/`):
+//! `DIR/latent.safetensors` (+ `.json`), the shared tactile autoencoder; and per task
+//! `DIR/TASK/{bubble-dynamics,linear,object-pose}.safetensors` (+ `.json`), each holding its
+//! frozen PointNet trunk and tool head.
+
+use crate::episode::TaskName;
+use crate::methods::Method;
+use anyhow::{Context, bail};
+use membrane_dynamics::{
+    DynamicsModel, FixedModel, JacobianModel, LearnedDynamics, LearnedKind, StateKind,
+};
+use std::path::{Path, PathBuf};
+
+/// The shipped models directory (`assets/models`).
+pub fn default_models_dir() -> PathBuf {
+    membrane_scene::assets_dir().join("models")
+}
+
+/// The models of one task.
+pub struct Models {
+    dir: PathBuf,
+    codec: Option<membrane_latent::Codec>,
+    learned: Vec<(Method, LearnedDynamics)>,
+}
+
+impl std::fmt::Debug for Models {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Models")
+            .field("dir", &self.dir)
+            .field("codec", &self.codec.is_some())
+            .field(
+                "learned",
+                &self
+                    .learned
+                    .iter()
+                    .map(|(m, _)| m.name())
+                    .collect::<Vec<_>>(),
+            )
+            .finish()
+    }
+}
+
+fn kind_of(method: Method) -> Option<LearnedKind> {
+    match method {
+        Method::BubbleDynamics => Some(LearnedKind::BubbleDynamics),
+        Method::Linear => Some(LearnedKind::Linear),
+        Method::ObjectPose => Some(LearnedKind::ObjectPose),
+        _ => None,
+    }
+}
+
+impl Models {
+    /// Loads what `methods` need for `task` from `dir`: the latent codec when a method plans in
+    /// the latent (bubble dynamics, linear, fixed on drawing), and each learned model. A
+    /// missing or malformed file is an error naming it.
+    pub fn load(dir: &Path, task: TaskName, methods: &[Method]) -> crate::Result<Self> {
+        let needs_codec = methods
+            .iter()
+            .any(|m| matches!(m, Method::BubbleDynamics | Method::Linear | Method::Fixed));
+        let codec = if needs_codec {
+            let weights = dir.join("latent.safetensors");
+            if !weights.is_file() {
+                bail!(
+                    "{}: no latent model (train one with `cargo xtask train --out {}`)",
+                    weights.display(),
+                    dir.display()
+                );
+            }
+            let (ae, cfg) = membrane_latent::checkpoint::load(&weights, &candle_core::Device::Cpu)
+                .with_context(|| format!("loading {}", weights.display()))?;
+            Some(
+                membrane_latent::Codec::new(&ae, cfg.normalisation)
+                    .with_context(|| format!("preparing {}", weights.display()))?,
+            )
+        } else {
+            None
+        };
+        let mut learned = Vec::new();
+        for &m in methods {
+            let Some(kind) = kind_of(m) else { continue };
+            let weights = dir
+                .join(task.as_str())
+                .join(format!("{}.safetensors", kind.name()));
+            if !weights.is_file() {
+                bail!(
+                    "{}: no {} model for {} (train one with `cargo xtask train`)",
+                    weights.display(),
+                    m.name(),
+                    task
+                );
+            }
+            let model = membrane_dynamics::checkpoint::load(&weights, Some(kind))
+                .with_context(|| format!("loading {}", weights.display()))?;
+            learned.push((m, model));
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            codec,
+            learned,
+        })
+    }
+
+    /// The directory the models came from.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The latent codec, if loaded.
+    pub fn codec(&self) -> Option<&membrane_latent::Codec> {
+        self.codec.as_ref()
+    }
+
+    /// A fresh dynamics model for `method` (learned models are cloned from the loaded ones),
+    /// or `None` for the pseudo-random policy.
+    pub fn dynamics(&self, method: Method) -> crate::Result<Option<Box<dyn DynamicsModel>>> {
+        Ok(match method {
+            Method::PseudoRandom => None,
+            Method::Fixed => Some(Box::new(FixedModel::new(StateKind::Latent))),
+            Method::Jacobian => Some(Box::new(JacobianModel::default())),
+            m => {
+                let model = self
+                    .learned
+                    .iter()
+                    .find(|(k, _)| *k == m)
+                    .map(|(_, d)| d.clone())
+                    .with_context(|| format!("the {m} model was not loaded"))?;
+                Some(Box::new(model))
+            }
+        })
+    }
+}

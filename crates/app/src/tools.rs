@@ -1,0 +1,72 @@
+//! Tool selection as the command line spells it: `train`, `test`, catalogue names, or the
+//! paths of tool URDF files (any file following the URDF extension of `docs/formats.md`).
+
+use anyhow::{Context, anyhow, bail};
+use membrane_scene::catalogue::tool_seed;
+use membrane_scene::{Catalogue, Split, ToolKind, ToolModel};
+use std::path::Path;
+
+/// Loads a tool URDF file with the catalogue's point sampling (the number of model points and
+/// the name-derived seed), so a file copied out of the catalogue gives the same tool.
+pub fn load_tool_file(file: &Path) -> crate::Result<ToolModel> {
+    let probe = ToolModel::from_urdf(file, 0, 0)
+        .with_context(|| format!("loading tool URDF {}", file.display()))?;
+    ToolModel::from_urdf(
+        file,
+        membrane_scene::tool::DEFAULT_POINTS,
+        tool_seed(0, &probe.name),
+    )
+    .with_context(|| format!("loading tool URDF {}", file.display()))
+}
+
+/// Resolves a comma-separated tool list for tools of `kind`: `train` and `test` (that split of
+/// the catalogue), catalogue names and URDF paths (ending in `.urdf`). A tool of another kind,
+/// a tool listed twice, or an empty selection is an error.
+pub fn resolve_tools(spec: &str, kind: ToolKind) -> crate::Result<Vec<ToolModel>> {
+    let needs_catalogue = spec.split(',').any(|s| !s.trim().ends_with(".urdf"));
+    let catalogue = if needs_catalogue {
+        Some(Catalogue::load_default().context("loading the tool catalogue")?)
+    } else {
+        None
+    };
+    let mut tools: Vec<ToolModel> = Vec::new();
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let mut add = |t: ToolModel| -> crate::Result<()> {
+            if t.kind != kind {
+                bail!(
+                    "tool {} is a {:?} tool; this task needs {:?} tools",
+                    t.name,
+                    t.kind,
+                    kind
+                );
+            }
+            if tools.iter().any(|o| o.name == t.name) {
+                bail!("tool {} is listed twice", t.name);
+            }
+            tools.push(t);
+            Ok(())
+        };
+        match (item, &catalogue) {
+            ("train" | "test", Some(c)) => {
+                let split = if item == "train" {
+                    Split::Train
+                } else {
+                    Split::Test
+                };
+                for t in c.by_split(kind, split) {
+                    add(t.clone())?;
+                }
+            }
+            (path, _) if path.ends_with(".urdf") => add(load_tool_file(Path::new(path))?)?,
+            (name, Some(c)) => {
+                let t = c.tool(name).map_err(|e| anyhow!("--tools: {e}"))?;
+                add(t.clone())?;
+            }
+            (name, None) => bail!("--tools: unknown tool {name:?}"),
+        }
+    }
+    if tools.is_empty() {
+        bail!("--tools {spec:?} selects no {kind:?} tool");
+    }
+    Ok(tools)
+}
