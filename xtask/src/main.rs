@@ -4,6 +4,9 @@
 mod bench;
 mod collect;
 mod compare_sensors;
+mod demo;
+mod eval;
+mod eval_plot;
 mod merge;
 mod plot;
 mod train;
@@ -30,14 +33,24 @@ enum Command {
     },
     /// Collect a training dataset (MCAP) for a task in the simulator.
     Collect(collect::CollectArgs),
-    /// Merge collect shards into one file (equal to an unsharded run with the same seed).
+    /// Merge shards into what an unsharded run with the same seed writes: collect shards
+    /// (`OUT.mcap IN.mcap...`) or evaluation shards (`OUT_DIR IN.json...`: `TASK.json`, the
+    /// table and the figures in `OUT_DIR`).
     Merge {
-        /// The merged file.
+        /// The merged file (collect), or the output directory (evaluation).
         out: PathBuf,
         /// The shard files.
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
     },
+    /// Evaluate the drawing controllers (the drawing half of Table 1, Figs. 7 and 9).
+    EvalDrawing(eval::EvalArgs),
+    /// Evaluate the pivoting controllers (the pivoting half of Table 1, Fig. 8).
+    EvalPivoting(eval::EvalArgs),
+    /// The whole pipeline at reduced size (collect, train, evaluate both tasks; ~15 min).
+    Demo(demo::PipelineArgs),
+    /// The whole pipeline at the paper's size (4000 samples per task, 10 trials per tool).
+    Reproduce(demo::PipelineArgs),
     /// Re-run the paper's Sec. 4.1 sensor comparison (Soft Bubble vs GelSlim) in the simulator.
     CompareSensors {
         /// Output directory (default `out/compare-sensors` under the workspace root).
@@ -77,7 +90,22 @@ fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench { package } => bench::run(package.as_deref()),
         Command::Collect(args) => collect::run(args),
-        Command::Merge { out, inputs } => merge::run(&out, &inputs),
+        Command::Merge { out, inputs } => {
+            let is_json = |p: &PathBuf| p.extension().is_some_and(|e| e == "json");
+            if inputs.iter().all(is_json) {
+                eval::merge(&out, &inputs).map(|_| ())
+            } else if inputs.iter().any(is_json) {
+                anyhow::bail!(
+                    "merge: the inputs mix evaluation results (.json) and dataset shards; give one kind"
+                )
+            } else {
+                merge::run(&out, &inputs)
+            }
+        }
+        Command::EvalDrawing(args) => eval::run(eval::TaskName::Drawing, &args).map(|_| ()),
+        Command::EvalPivoting(args) => eval::run(eval::TaskName::Pivoting, &args).map(|_| ()),
+        Command::Demo(args) => demo::run(&args, demo::Size::Demo),
+        Command::Reproduce(args) => demo::run(&args, demo::Size::Paper),
         Command::CompareSensors { out } => compare_sensors::run(
             out.unwrap_or_else(|| project_root().join("out").join("compare-sensors")),
         ),

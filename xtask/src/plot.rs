@@ -93,7 +93,8 @@ pub struct Figure {
     pub panels: Vec<Panel>,
 }
 
-fn register_font() -> Result<()> {
+/// Registers the shipped font with plotters (once per process).
+pub fn register_font() -> Result<()> {
     // plotters keeps a registered font for the life of the process, so the bytes are read once
     // from the assets directory (`MEMBRANE_ASSETS` reaches it) and kept.
     static REGISTERED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
@@ -110,7 +111,7 @@ fn register_font() -> Result<()> {
 }
 
 /// Width and height of `text` at `size_px`, pixels.
-fn text_size(text: &str, size_px: u32) -> Result<(u32, u32)> {
+pub fn text_size(text: &str, size_px: u32) -> Result<(u32, u32)> {
     let font: FontDesc<'_> = (FAMILY, size_px).into();
     font.box_size(text)
         .map_err(|e| anyhow!("measuring {text:?}: {e:?}"))
