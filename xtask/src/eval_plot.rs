@@ -300,13 +300,7 @@ pub fn overlay_plot(path: &Path, file: &EvalFile, method: &str) -> Result<()> {
     ];
     let lrows = legend_rows(&entries, width)?;
     draw_legend(&legend_area, &lrows[..1.min(lrows.len())])?;
-    for (k, (area, e)) in panels
-        .split_evenly((rows, cols))
-        .iter()
-        .zip(&eps)
-        .enumerate()
-    {
-        let _ = k;
+    for (area, e) in panels.split_evenly((rows, cols)).iter().zip(&eps) {
         let Some(d) = &e.drawing else { continue };
         let (Some(desired), Some(ink)) = (&d.desired, &d.ink) else {
             continue;
@@ -329,16 +323,11 @@ pub fn overlay_plot(path: &Path, file: &EvalFile, method: &str) -> Result<()> {
             (x0, x1, y0, y1) = (-50.0, 50.0, -50.0, 50.0);
         }
         let (chart_area, caption_area) = area.split_vertically(ph);
-        // Equal scales on both axes: widen the shorter span to the panel's aspect.
-        let aspect = (pw as f64 - 70.0) / (ph as f64 - 60.0);
+        // The data's extent with a margin; the narrow axis (across the line) at least 60 mm so
+        // that the stroke's width and the ink beside it stay visible.
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-        let mut sx = (x1 - x0 + 10.0).max(20.0);
-        let mut sy = (y1 - y0 + 10.0).max(20.0);
-        if sx / sy > aspect {
-            sy = sx / aspect;
-        } else {
-            sx = sy * aspect;
-        }
+        let sx = (x1 - x0 + 20.0).max(60.0);
+        let sy = (y1 - y0 + 20.0).max(60.0);
         let xr = (cx - 0.5 * sx, cx + 0.5 * sx);
         let yr = (cy - 0.5 * sy, cy + 0.5 * sy);
         let mut chart = ChartBuilder::on(&chart_area)
@@ -366,12 +355,12 @@ pub fn overlay_plot(path: &Path, file: &EvalFile, method: &str) -> Result<()> {
                 Rectangle::new([(x - h, y - h), (x + h, y + h)], desired_c.filled())
             }),
         )?;
+        chart.draw_series(LineSeries::new(tip.clone(), tip_c.stroke_width(1)))?;
+        chart.draw_series(tip.iter().map(|p| Circle::new(*p, 2, tip_c.filled())))?;
         let h = 0.5 * ink.resolution_m * 1e3;
         chart.draw_series(ink_px.iter().map(|&(x, y)| {
-            Rectangle::new([(x - h, y - h), (x + h, y + h)], ink_c.mix(0.7).filled())
+            Rectangle::new([(x - h, y - h), (x + h, y + h)], ink_c.mix(0.8).filled())
         }))?;
-        chart.draw_series(LineSeries::new(tip.clone(), tip_c.stroke_width(2)))?;
-        chart.draw_series(tip.iter().map(|p| Circle::new(*p, 2, tip_c.filled())))?;
         let caption = format!(
             "{} ({}), trial {}: coverage {:.2}, precision {}",
             e.tool,
