@@ -40,6 +40,11 @@ pub struct ControllerConfig {
     /// Standard deviation of the sampling noise per action dimension, as a fraction of that
     /// dimension's range (the paper: 0.3).
     pub noise_fraction: f64,
+    /// Factor on the task cost before MPPI weighs the samples (the weights are
+    /// `exp(-scale (c - c_min) / lambda)`). The paper states lambda but not the cost's units;
+    /// with the object-pose loss in m^2 and lambda = 0.01, sample costs differ by 1e-5 to 1e-3
+    /// and every sample would weigh almost the same.
+    pub cost_scale: f64,
     /// Cost of a predicted state whose tool pose cannot be estimated (no imprint), in the
     /// object-pose loss's units (m^2): far above any reachable state's cost.
     pub failed_estimate_cost: f64,
@@ -55,6 +60,7 @@ impl ControllerConfig {
             horizon: 2,
             lambda: 0.01,
             noise_fraction: 0.3,
+            cost_scale: 1.0e3,
             failed_estimate_cost: 1.0,
             pseudo_random_tries: 1000,
         }
@@ -97,6 +103,9 @@ impl ControllerConfig {
                 "noise_fraction must be positive, got {}",
                 self.noise_fraction
             );
+        }
+        if !(self.cost_scale.is_finite() && self.cost_scale > 0.0) {
+            bail!("cost_scale must be positive, got {}", self.cost_scale);
         }
         if !(self.failed_estimate_cost.is_finite() && self.failed_estimate_cost >= 0.0) {
             bail!("failed_estimate_cost must be finite and non-negative");
@@ -191,6 +200,7 @@ struct StepCost<'a> {
     warm: Pose3,
     seed: u64,
     failed_cost: f64,
+    scale: f64,
     ws: membrane_latent::Workspace,
     latents: Vec<f32>,
     maps: Vec<f32>,
@@ -323,10 +333,11 @@ impl RunningCost for StepCost<'_> {
                     if !c.is_finite() {
                         *c = self.failed_cost;
                     }
+                    *c *= self.scale;
                     self.theta.push(planar_from_pose(x_grasp_tool).theta_rad);
                 }
                 None => {
-                    *c = self.failed_cost;
+                    *c = self.failed_cost * self.scale;
                     self.theta.push(f64::NAN);
                 }
             }
@@ -357,7 +368,7 @@ pub struct Planner<'a> {
 
 enum Inner<'a> {
     Mppi(Box<Mppi<ModelDynamics, StepCost<'a>>>),
-    PseudoRandom(PseudoRandom),
+    PseudoRandom(Box<PseudoRandom>),
 }
 
 /// Everything a planner is built from.
@@ -392,12 +403,12 @@ impl<'a> Planner<'a> {
         let lo = parts.bounds.low().to_array();
         let hi = parts.bounds.high().to_array();
         let inner = match parts.dynamics {
-            None => Inner::PseudoRandom(PseudoRandom {
+            None => Inner::PseudoRandom(Box::new(PseudoRandom {
                 rng: ChaCha8Rng::seed_from_u64(parts.seed ^ 0x5053_5241),
                 tries: parts.config.pseudo_random_tries,
                 points_tool: parts.points_tool.to_vec(),
                 plane_world: parts.plane_world,
-            }),
+            })),
             Some(mut model) => {
                 let cloud = ToolCloud {
                     name: parts.tool_name.to_string(),
@@ -446,6 +457,7 @@ impl<'a> Planner<'a> {
                     warm: Pose3::identity(),
                     seed: parts.seed,
                     failed_cost: parts.config.failed_estimate_cost,
+                    scale: parts.config.cost_scale,
                     ws: membrane_latent::Workspace::new(),
                     latents: Vec::new(),
                     maps: Vec::new(),
@@ -594,7 +606,7 @@ impl<'a> Planner<'a> {
                 let total = t_start.elapsed().as_secs_f64();
                 Ok(Plan {
                     action,
-                    cost: cost[0],
+                    cost: cost[0] / mppi.running_cost().scale,
                     predicted_theta_rad: predicted,
                     times: StageTimes {
                         encode_s,
