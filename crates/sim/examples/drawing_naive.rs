@@ -7,10 +7,11 @@
 //! Per marker: fed with each membrane squeezed 4 mm (width clamped to 10-40 mm), perpendicular
 //! to the board, tip 3 mm above the line's start, pressed until the board pushes back with
 //! 1.5 N. Each action then aims the tip at the next goal (every 10 mm along the line, 2 mm
-//! into the board), assuming the tool stays at the in-hand pose it had at the start; the
+//! into the board, at least 1 mm ahead of the assumed tip), assuming the tool stays at the in-hand pose it had at the start; the
 //! action is clamped to the bounds, the width kept. The episode ends when the assumed tip
 //! reaches the line's end (within 5 mm), after 80 actions or when the marker drops. Coverage:
-//! the fraction of the line's ink-wide mask that was inked (the paper's score). `MARKER`
+//! the fraction of the line's ink-wide mask (at least one pixel wide, as the simulator's ink)
+//! that was inked (the paper's score). `MARKER`
 //! picks one marker (`builder_marker` is the code-built one of the benches).
 use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose};
 use membrane_core::{GripperAction, InHandPose};
@@ -22,6 +23,7 @@ const LINE_START: [f64; 2] = [-0.3, 0.0];
 const LINE_LENGTH_M: f64 = 0.6;
 const GOAL_SPACING_M: f64 = 0.01;
 const END_TOLERANCE_M: f64 = 0.005;
+const REACHED_M: f64 = 0.001;
 const PRESS_DEPTH_M: f64 = 0.002;
 const SQUEEZE_M: f64 = 0.004;
 const MAX_ACTIONS: usize = 80;
@@ -81,7 +83,11 @@ fn episode(tool: &membrane_scene::ToolModel, seed: u64) -> anyhow::Result<Outcom
         if s >= LINE_LENGTH_M - END_TOLERANCE_M {
             break;
         }
-        let s_next = (((s / GOAL_SPACING_M).floor() + 1.0) * GOAL_SPACING_M).min(LINE_LENGTH_M);
+        // The next goal at least `REACHED_M` ahead: a goal the assumed tip is within that of
+        // counts as reached (the impedance lag keeps the measured pose a few micrometres
+        // short of the command, and aiming at a goal that close stalls the controller).
+        let s_next = ((((s + REACHED_M) / GOAL_SPACING_M).floor() + 1.0) * GOAL_SPACING_M)
+            .min(LINE_LENGTH_M);
         let goal_tip = board_pt(s_next) - n_w * PRESS_DEPTH_M;
         let x_target_tool = Pose3::from_parts((goal_tip.coords - rot * tip.coords).into(), rot);
         let rel = x_wg.inverse() * (x_target_tool * q_assumed.inverse());
@@ -116,7 +122,7 @@ fn episode(tool: &membrane_scene::ToolModel, seed: u64) -> anyhow::Result<Outcom
             let (x, y) = mask.pixel_centre_m(col, row);
             let t = (x - LINE_START[0]).clamp(0.0, LINE_LENGTH_M);
             let d = (x - LINE_START[0] - t).hypot(y - LINE_START[1]);
-            if d <= 0.5 * ink_w {
+            if d <= (0.5 * ink_w).max(0.5 * mask.resolution_m) {
                 want += 1;
                 both += usize::from(mask.get(col, row));
             }

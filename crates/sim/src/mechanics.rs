@@ -103,6 +103,27 @@ pub struct SubstepProblem<'a> {
     /// Points of the hand (finger plates and fingertips) in the grasp plane of G (y, z): they
     /// meet the environment with the same penalty stiffness, and the force goes to the hand.
     pub hand_points_g: &'a [Vector2<f64>],
+    /// The environment contact of the last equilibrium, if there was one: the normal force
+    /// and the tool-frame material point at its centre of pressure. It seeds the friction lag
+    /// of the energy descent ([`FrictionLag`]).
+    pub env_last: Option<(f64, Vector2<f64>)>,
+}
+
+/// The environment friction frozen for one round of the energy descent (lagged Coulomb, as
+/// in incremental-potential contact): the friction limit `mu_env N` and the tool-frame
+/// material point that carries the friction force, both taken at the round's start.
+///
+/// The friction term of [`SubstepProblem::energy`] follows that material point whether or not
+/// it touches the surface at the evaluated pose, so the energy stays smooth where the contact
+/// opens or where the centre of pressure moves between support points; the rounds update
+/// the lag until the limit and the point agree with the solution, and only the balance
+/// residual (with the current normal force and centre of pressure) accepts a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrictionLag {
+    /// The friction limit, N.
+    pub cap_n: f64,
+    /// The tool-frame point (y, z) the friction force acts on; `None`: no friction term.
+    pub material_tool: Option<Vector2<f64>>,
 }
 
 /// The largest balance residual accepted as equilibrium, N (torques divided by [`LEVER_M`]).
@@ -241,13 +262,13 @@ impl SubstepProblem<'_> {
     }
 
     /// The incremental potential at `x` whose stationary points are the balance equations'
-    /// roots, with the environment's friction limit frozen at `env_cap_n` (lagged Coulomb:
-    /// the caller updates it from the normal force and re-solves).
+    /// roots, with the environment's friction lagged (`lag`: its limit and the material point
+    /// it acts on frozen; the caller updates them from the solution and re-solves).
     ///
     /// Terms: the grasp's shear and torsion springs (quadratic up to the friction limit, then
     /// linear: the work of sliding), the environment's penalty normal force and its smooth
     /// stick spring, the hand's penalty contacts, gravity and the impedance springs.
-    pub fn energy(&self, x: &Vector6<f64>, env_cap_n: f64) -> f64 {
+    pub fn energy(&self, x: &Vector6<f64>, lag: &FrictionLag) -> f64 {
         let (p_c, th_c) = Self::tool_in_c(x);
         let q_p = Vector2::new(x[0], x[1]);
         let q_th = x[2];
@@ -272,8 +293,6 @@ impl SubstepProblem<'_> {
             let pose = pose_of(p_c, th_c);
             let n = plane.normal;
             let eps = 3.0f64.to_radians();
-            let mut total_n = 0.0;
-            let mut cop = Vector2::zeros();
             for s in [-eps, eps] {
                 let dir2 = rot2(s, -n);
                 let dir = Vector3::new(0.0, dir2.x, dir2.y);
@@ -281,22 +300,19 @@ impl SubstepProblem<'_> {
                 let p2 = Vector2::new(p.y, p.z);
                 let gap = n.dot(&(p2 - plane.point));
                 if gap < 0.0 {
-                    let f = 0.5 * self.k_env[0] * (-gap);
                     e += 0.25 * self.k_env[0] * gap * gap;
-                    total_n += f;
-                    cop += f * p2;
                 }
             }
-            if total_n > 0.0
-                && let Some((p_start, th_start, elastic)) = self.env_start_c
+            if let (Some(m), Some((p_start, th_start, elastic))) =
+                (lag.material_tool, self.env_start_c)
             {
-                cop /= total_n;
+                // The lagged material point, wherever it is now (in contact or not).
                 let t = Vector2::new(-n.y, n.x);
-                let m_now = rot2(-th_c, cop - p_c);
-                let was = p_start + rot2(th_start, m_now);
-                let v = elastic + t.dot(&(cop - was));
+                let now = p_c + rot2(th_c, m);
+                let was = p_start + rot2(th_start, m);
+                let v = elastic + t.dot(&(now - was));
                 let k = self.k_env[1];
-                e += smooth_clip_energy(k * v, env_cap_n) / k;
+                e += smooth_clip_energy(k * v, lag.cap_n) / k;
             }
             for p_g in self.hand_points_g {
                 let gap = n.dot(&(d_p + rot2(d_phi, *p_g) - plane.point));
@@ -349,9 +365,17 @@ impl SubstepProblem<'_> {
         }
         let mut best = self.solution(x, tol_n, true);
         let mut y = x0;
-        for _ in 0..4 {
-            let cap = self.mu_env * self.forces(&y).env_normal_n;
-            y = self.descend_energy(y, cap, tol_n, 60);
+        // The first lag from the last equilibrium's contact: the start point `x0` has the
+        // hand already moved, so its penetration (and normal force) is not the contact's.
+        let mut lag = match self.env_last {
+            Some((normal_n, m)) if self.env_start_c.is_some() => FrictionLag {
+                cap_n: self.mu_env * normal_n,
+                material_tool: Some(m),
+            },
+            _ => self.friction_lag(&y, None),
+        };
+        for _ in 0..LAG_ROUNDS {
+            y = self.descend_energy(y, &lag, tol_n, 60);
             let (z, ok) = self.newton_residual(y, tol_n, 30);
             let sol = self.solution(z, tol_n, true);
             if ok {
@@ -360,9 +384,27 @@ impl SubstepProblem<'_> {
             if sol.residual_n < best.residual_n {
                 best = sol;
             }
+            lag = self.friction_lag(&y, lag.material_tool);
             y = z;
         }
         best
+    }
+
+    /// The friction lag at `x`: the limit `mu_env N` and the material point at the centre of
+    /// pressure there; where there is no contact, the limit is zero and the point `previous`.
+    pub fn friction_lag(&self, x: &Vector6<f64>, previous: Option<Vector2<f64>>) -> FrictionLag {
+        let f = self.forces(x);
+        if f.env_normal_n > 0.0 {
+            FrictionLag {
+                cap_n: self.mu_env * f.env_normal_n,
+                material_tool: Some(f.env_material_tool),
+            }
+        } else {
+            FrictionLag {
+                cap_n: 0.0,
+                material_tool: previous,
+            }
+        }
     }
 
     fn solution(&self, x: Vector6<f64>, tol_n: f64, energy_descent: bool) -> Solution {
@@ -376,7 +418,7 @@ impl SubstepProblem<'_> {
     }
 
     /// Gradient of [`Self::energy`] by central differences.
-    fn energy_gradient(&self, x: &Vector6<f64>, cap: f64) -> Vector6<f64> {
+    fn energy_gradient(&self, x: &Vector6<f64>, lag: &FrictionLag) -> Vector6<f64> {
         let mut g = Vector6::zeros();
         for i in 0..6 {
             let h = FD_GRADIENT_STEP[i];
@@ -384,20 +426,20 @@ impl SubstepProblem<'_> {
             let mut b = *x;
             a[i] += h;
             b[i] -= h;
-            g[i] = (self.energy(&a, cap) - self.energy(&b, cap)) / (2.0 * h);
+            g[i] = (self.energy(&a, lag) - self.energy(&b, lag)) / (2.0 * h);
         }
         g
     }
 
     /// Hessian of [`Self::energy`] at `x` (where the energy is `e`) by second differences of
     /// the energy itself: 72 evaluations, half of what differencing the gradient takes.
-    fn energy_hessian(&self, x: &Vector6<f64>, e: f64, cap: f64) -> Matrix6<f64> {
+    fn energy_hessian(&self, x: &Vector6<f64>, e: f64, lag: &FrictionLag) -> Matrix6<f64> {
         let h = FD_HESSIAN_STEP;
         let at = |i: usize, si: f64, j: usize, sj: f64| {
             let mut y = *x;
             y[i] += si * h[i];
             y[j] += sj * h[j];
-            self.energy(&y, cap)
+            self.energy(&y, lag)
         };
         let mut hess = Matrix6::zeros();
         for i in 0..6 {
@@ -406,7 +448,7 @@ impl SubstepProblem<'_> {
             let mut ym = *x;
             ym[i] -= h[i];
             hess[(i, i)] =
-                (self.energy(&yp, cap) - 2.0 * e + self.energy(&ym, cap)) / (h[i] * h[i]);
+                (self.energy(&yp, lag) - 2.0 * e + self.energy(&ym, lag)) / (h[i] * h[i]);
             for j in 0..i {
                 let v = (at(i, 1.0, j, 1.0) - at(i, 1.0, j, -1.0) - at(i, -1.0, j, 1.0)
                     + at(i, -1.0, j, -1.0))
@@ -418,7 +460,7 @@ impl SubstepProblem<'_> {
         hess
     }
 
-    /// Minimises [`Self::energy`] (friction limit `cap`) from `x0` with a modified Newton
+    /// Minimises [`Self::energy`] (friction lagged at `lag`) from `x0` with a modified Newton
     /// method: a finite-difference Hessian, shifted until positive definite (an unstable
     /// branch is left along its descent directions), each step capped at 2 mm and 0.05 rad and
     /// backtracked until the energy decreases (Armijo). Stops when the residual is below
@@ -426,19 +468,19 @@ impl SubstepProblem<'_> {
     fn descend_energy(
         &self,
         x0: Vector6<f64>,
-        cap: f64,
+        lag: &FrictionLag,
         tol_n: f64,
         max_iter: usize,
     ) -> Vector6<f64> {
         let limits = [0.002, 0.002, 0.05, 0.002, 0.002, 0.05];
         let mut x = x0;
-        let mut e = self.energy(&x, cap);
+        let mut e = self.energy(&x, lag);
         for _ in 0..max_iter {
             if self.residual(&x).norm() < tol_n {
                 break;
             }
-            let g = self.energy_gradient(&x, cap);
-            let hess = self.energy_hessian(&x, e, cap);
+            let g = self.energy_gradient(&x, lag);
+            let hess = self.energy_hessian(&x, e, lag);
             let scale: Vector6<f64> = Vector6::from_fn(|i, _| hess[(i, i)].abs().max(1e-9));
             let mut shift = 0.0;
             let mut dir = None;
@@ -470,7 +512,7 @@ impl SubstepProblem<'_> {
             let mut moved = false;
             for _ in 0..30 {
                 let xt = x + d * t;
-                let et = self.energy(&xt, cap);
+                let et = self.energy(&xt, lag);
                 if et.is_finite() && et <= e + 1e-4 * t * slope {
                     x = xt;
                     e = et;
@@ -552,6 +594,9 @@ impl SubstepProblem<'_> {
         (x, rn < tol_n)
     }
 }
+
+/// Rounds of the energy descent, each with the friction lag updated from the last.
+const LAG_ROUNDS: usize = 6;
 
 /// Central-difference steps of the energy gradient (metres, radians).
 const FD_GRADIENT_STEP: [f64; 6] = [1e-7, 1e-7, 1e-6, 1e-7, 1e-7, 1e-6];
@@ -638,6 +683,7 @@ mod tests {
             },
             env_start_c: None,
             hand_points_g: &[],
+            env_last: None,
         }
     }
 
@@ -665,6 +711,40 @@ mod tests {
             assert_eq!(f.slip_translation, slips, "{factor}");
             assert!(f.membrane_c.norm() <= 8.0 + 1e-9);
         }
+    }
+
+    #[test]
+    fn friction_energy_is_continuous_where_the_contact_opens() {
+        // A marker whose tip touches a plane 10 um deep, having slid 2 mm since the last
+        // substep: its lagged friction term is the work of sliding, about cap x 2 mm.
+        let tool = ToolBuilder::marker("m", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()
+            .unwrap();
+        let tip = tool.marker.unwrap().tip_tool;
+        let mut p = problem(&tool);
+        let pen = 1e-5;
+        p.plane = Some(PlaneInC {
+            point: Vector2::new(0.0, tip.z - pen),
+            normal: Vector2::new(0.0, -1.0),
+            normal3: Vector3::new(0.0, 0.0, -1.0),
+        });
+        p.env_start_c = Some((Vector2::new(-0.002, 0.0), 0.0, 0.0));
+        let lag = FrictionLag {
+            cap_n: 0.5,
+            material_tool: Some(Vector2::new(0.0, tip.z)),
+        };
+        let touching = Vector6::zeros();
+        assert!(p.forces(&touching).env_normal_n > 0.0);
+        let mut lifted = touching;
+        lifted[1] = -2.0 * pen;
+        assert_eq!(p.forces(&lifted).env_normal_n, 0.0);
+        let (a, b) = (p.energy(&touching, &lag), p.energy(&lifted, &lag));
+        assert!(a > 0.9 * 0.5 * 0.002, "{a}");
+        // Across the opening the energy changes by the penalty's share only (below
+        // k pen^2 / 2 = 5e-6 J; it dropped by the whole work of sliding when the friction
+        // term needed contact at the evaluated pose).
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
     }
 
     #[test]

@@ -92,8 +92,12 @@ impl InkMask {
         )
     }
 
-    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre).
+    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre):
+    /// every pixel whose centre lies within `radius_m` of the segment, the radius at least half
+    /// a pixel, so that ink narrower than a pixel still darkens the pixels it runs over (a
+    /// 0.8 mm line along a pixel boundary would otherwise ink nothing at 1 px/mm).
     fn stroke(&mut self, a: Vector2<f64>, b: Vector2<f64>, radius_m: f64) {
+        let radius_m = radius_m.max(0.5 * self.resolution_m);
         let half = Vector2::new(
             0.5 * self.width_px as f64 * self.resolution_m,
             0.5 * self.height_px as f64 * self.resolution_m,
@@ -928,6 +932,8 @@ impl World {
             anchor: held.anchor,
             env_start_c,
             hand_points_g: &self.hand_points_g,
+            env_last: (held.env.in_contact && held.forces.env_normal_n > 0.0)
+                .then_some((held.forces.env_normal_n, held.forces.env_material_tool)),
         };
         // The lag is re-expressed in the new command frame: keep the measured pose.
         let x0 = Vector6::new(
