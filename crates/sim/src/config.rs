@@ -98,6 +98,10 @@ pub struct EnvironmentParams {
     pub tangential_stiffness_n_per_m: f64,
     /// A marker tip pressing harder than this deposits ink, N.
     pub ink_force_threshold_n: f64,
+    /// The force at which a marker draws its nominal ink width, N; pressing harder splays the
+    /// felt, and the line widens as the contact patch of a compliant tip does,
+    /// `(F / F_nominal)^(1/3)` (Hertz).
+    pub ink_nominal_force_n: f64,
 }
 
 /// Cartesian impedance and substepping.
@@ -269,6 +273,10 @@ impl SimConfig {
             (
                 "environment.tangential_stiffness_n_per_m",
                 self.environment.tangential_stiffness_n_per_m,
+            ),
+            (
+                "environment.ink_nominal_force_n",
+                self.environment.ink_nominal_force_n,
             ),
             ("robot.stiffness_y_n_per_m", self.robot.stiffness_y_n_per_m),
             ("robot.stiffness_z_n_per_m", self.robot.stiffness_z_n_per_m),

@@ -994,7 +994,14 @@ impl World {
         } else {
             held.env = EnvAnchor::default();
         }
-        held.q = InHandPose::new(x[0], x[1], x[2]);
+        // The in-hand angle is kept in (-pi, pi]: a tool that spins through the grasp (a rod
+        // held near its middle can turn over, its far end swinging past the hand) is at the
+        // same pose after a full turn. The torsion anchor moves with it, so the stored twist
+        // is unchanged.
+        let turns = (x[2] / std::f64::consts::TAU).round();
+        let wrap = turns * std::f64::consts::TAU;
+        held.anchor.theta_rad -= wrap;
+        held.q = InHandPose::new(x[0], x[1], x[2] - wrap);
         held.forces = forces;
         held.stiffness = Some((k_shear, k_torsion));
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
@@ -1027,7 +1034,12 @@ impl World {
         }
         let p = Vector2::new(tip_s.x, tip_s.y);
         let a = held.last_ink.unwrap_or(p);
-        surface.ink.stroke(a, p, 0.5 * tip.ink_width_m);
+        let width = ink_width_m(
+            tip.ink_width_m,
+            held.forces.env_normal_n,
+            self.config.environment.ink_nominal_force_n,
+        );
+        surface.ink.stroke(a, p, 0.5 * width);
         held.last_ink = Some(p);
     }
 
@@ -1180,6 +1192,18 @@ impl World {
             depth_m: depth,
             noise_m: None,
         }
+    }
+}
+
+/// The width of the line a marker of nominal ink width `nominal_m` draws when its tip presses
+/// with `force_n`: the nominal width up to `nominal_force_n`, then widening as the contact
+/// patch of a compliant (felt) tip, `(force / nominal_force)^(1/3)` (Hertz), as the felt
+/// splays. More force never stops the ink; too little (the threshold) does.
+pub fn ink_width_m(nominal_m: f64, force_n: f64, nominal_force_n: f64) -> f64 {
+    if nominal_force_n > 0.0 && force_n > nominal_force_n {
+        nominal_m * (force_n / nominal_force_n).cbrt()
+    } else {
+        nominal_m
     }
 }
 

@@ -6,14 +6,16 @@ use membrane_core::{GripperAction, InHandPose};
 use membrane_scene::{Catalogue, GripperModel, ToolKind, ToolModel};
 use membrane_sim::geometry::support_point;
 use membrane_sim::mechanics::SOLVER_TOLERANCE_N;
+use membrane_sim::world::ink_width_m;
 use membrane_sim::{SimConfig, Surface, World};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The drawing start protocol of `drawing_naive` (each membrane squeezed 4 mm, marker
 /// perpendicular to the board, tip 3 mm above it, pressed to 1.5 N), then `actions` drags of
-/// 10 mm along the board and 1 mm into it. Returns the world and the tip's start on the board.
-fn drag(tool: &ToolModel, actions: usize) -> (World, f64) {
+/// 10 mm along the board and `dz_m` into it. Returns the world and how far the tip moved along
+/// the board.
+fn drag(tool: &ToolModel, actions: usize, dz_m: f64) -> (World, f64) {
     let gripper = GripperModel::load_default().unwrap();
     let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 11).unwrap();
     let board = Surface::load("whiteboard").unwrap();
@@ -43,7 +45,7 @@ fn drag(tool: &ToolModel, actions: usize) -> (World, f64) {
     let start = tip_x(&world);
     for i in 0..actions {
         let r = world
-            .execute(GripperAction::new(width, 0.010, 0.001, 0.0))
+            .execute(GripperAction::new(width, 0.010, dz_m, 0.0))
             .unwrap();
         assert!(
             !r.failed && !r.dropped,
@@ -57,7 +59,7 @@ fn drag(tool: &ToolModel, actions: usize) -> (World, f64) {
 }
 
 fn assert_draws(tool: &ToolModel) {
-    let (world, moved) = drag(tool, 6);
+    let (world, moved) = drag(tool, 6, 0.001);
     let gt = world.ground_truth();
     assert!(!gt.dropped, "{} dropped", tool.name);
     assert!(
@@ -195,4 +197,47 @@ fn markers_with_polyhedral_tips_from_any_urdf_can_be_dragged() {
         assert_draws(&tool);
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_marker_turning_in_the_hand_lifts_its_tip_off_the_board() {
+    // Dragged at a constant hand height, the marker turns in the compliant grasp (the board's
+    // friction holds the tip back): the tip, a rigid point of the tool, rises towards the hand
+    // as cos(theta) shrinks, so the board force falls although the hand never moved up. A
+    // controller that assumes a rigid grasp does not see it.
+    let tool = membrane_scene::ToolBuilder::marker("m", 0.13, 0.007, 0.01)
+        .mass_kg(0.015)
+        .build()
+        .unwrap();
+    let (world0, _) = drag(&tool, 0, 0.0);
+    let f0 = world0.ground_truth().env_force_world_n.norm();
+    let theta0 = world0.ground_truth().in_hand.unwrap().theta_rad;
+    let (world, _) = drag(&tool, 4, 0.0);
+    let gt = world.ground_truth();
+    let theta = gt.in_hand.unwrap().theta_rad;
+    let f = gt.env_force_world_n.norm();
+    assert!(
+        (theta - theta0).abs() > 10f64.to_radians(),
+        "{theta0} -> {theta} rad"
+    );
+    assert!(f < 0.7 * f0, "board force {f0} -> {f} N");
+}
+
+#[test]
+fn ink_widens_as_the_felt_splays_and_never_stops_for_more_force() {
+    let w0 = 0.003;
+    // Up to the nominal force, the nominal width; beyond, the Hertz contact's growth.
+    assert_eq!(ink_width_m(w0, 0.3, 2.0), w0);
+    assert_eq!(ink_width_m(w0, 2.0, 2.0), w0);
+    assert!((ink_width_m(w0, 16.0, 2.0) - 2.0 * w0).abs() < 1e-12);
+    let mut last = 0.0;
+    for i in 1..50 {
+        let w = ink_width_m(w0, 0.5 * i as f64, 2.0);
+        assert!(w >= last && w > 0.0);
+        last = w;
+    }
+    // The presets draw the nominal width at the drawing task's goal force.
+    let config = SimConfig::soft_bubble().unwrap();
+    assert_eq!(config.environment.ink_nominal_force_n, 2.0);
+    assert!(config.environment.ink_force_threshold_n < config.environment.ink_nominal_force_n);
 }

@@ -705,3 +705,49 @@ fn the_patch_area_converges_with_the_grid() {
         );
     }
 }
+
+#[test]
+fn the_in_hand_angle_is_reported_within_a_turn_and_keeps_the_pose() {
+    // A tool that has turned past pi in the grasp (a rod can spin over, its far end swinging
+    // past the hand) is reported in (-pi, pi], at the same pose, with no twist added.
+    let mut world = bubble_world(5);
+    let rod = ToolBuilder::cylinder("rod", 0.12, 0.007)
+        .mass_kg(0.02)
+        .build()
+        .unwrap();
+    let theta = PI + 0.4;
+    let width = width_for_squeeze(0.007, 0.004);
+    world
+        .grasp(
+            rod,
+            Pose3::identity(),
+            width,
+            InHandPose::new(0.0, 0.0, theta),
+        )
+        .unwrap();
+    let before = world.ground_truth().x_world_tool.unwrap();
+    world
+        .execute(GripperAction::new(width, 0.0, 0.0, 0.0))
+        .unwrap();
+    let gt = world.ground_truth();
+    let q = gt.in_hand.unwrap();
+    assert!(q.theta_rad.abs() <= PI, "{}", q.theta_rad);
+    assert!(
+        (q.theta_rad - (theta - 2.0 * PI)).abs() < 0.02,
+        "{}",
+        q.theta_rad
+    );
+    let after = gt.x_world_tool.unwrap();
+    assert!(after.rotation.angle_to(&before.rotation) < 0.02);
+    // Settling again keeps it there (the torsion anchor moved with the angle).
+    world
+        .execute(GripperAction::new(width, 0.0, 0.0, 0.0))
+        .unwrap();
+    let q2 = world.ground_truth().in_hand.unwrap();
+    assert!(
+        (q2.theta_rad - q.theta_rad).abs() < 1e-3,
+        "{} vs {}",
+        q2.theta_rad,
+        q.theta_rad
+    );
+}
