@@ -398,7 +398,7 @@ where
                 t: rec,
                 t1: rec1.clone(),
             });
-            if obs1.max_pooled_deformation_m() < drop_m {
+            if obs1.imprint_depth_m() < drop_m {
                 failed = Some(EndReason::Dropped.name());
                 break;
             }

@@ -242,7 +242,7 @@ impl Task for PivotingTask {
         x: Option<&TaskState>,
         actions: usize,
     ) -> Option<EndReason> {
-        if observed.max_pooled_deformation_m() < self.config.episode.drop_deformation_m {
+        if observed.imprint_depth_m() < self.config.episode.drop_deformation_m {
             // The last stable angle stays as it was.
             return Some(EndReason::Dropped);
         }

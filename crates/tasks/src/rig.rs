@@ -20,6 +20,9 @@ use membrane_scene::ToolModel;
 /// Pooling kernel from the 175x140 crop to 25x20.
 pub const POOL: usize = 7;
 
+/// How many windows the imprint must cover ([`Observed::imprint_depth_m`]).
+pub const IMPRINT_WINDOWS: usize = 3;
+
 /// Puts a tool into the hand and takes it out: a person on hardware, the oracle in simulation.
 pub trait Feeder {
     /// Takes the tool out of the hand; the membranes relax.
@@ -89,6 +92,47 @@ impl Observed {
             .flat_map(|m| m.data_m.iter())
             .filter(|v| v.is_finite())
             .fold(0.0f32, |a, v| a.max(*v)) as f64
+    }
+
+    /// The tool's imprint as the drop detector reads it, metres: the [`IMPRINT_WINDOWS`]-th
+    /// largest mean deformation among the [`POOL`] x [`POOL`] windows of both membranes'
+    /// full-resolution maps (the pooling's windows) whose pixels are at least half valid.
+    ///
+    /// An empty hand shows only the cameras' noise. The pooled map's largest value
+    /// ([`Observed::max_pooled_deformation_m`]) picks it up in the windows at the footprint's
+    /// rim, which hold a few valid pixels whose mean is hardly averaged: up to 3.7 mm with the
+    /// hand empty, against the 1 mm drop threshold, so that detector kept dropped tools. Here a
+    /// window averages at least half its pixels, and the imprint must cover several windows
+    /// (a grasped tool's contact patch covers tens of them; noise peaks are isolated): with the
+    /// hand empty it reads 0.4-0.55 mm, a held tool several millimetres.
+    pub fn imprint_depth_m(&self) -> f64 {
+        self.imprint_depth_k_m(IMPRINT_WINDOWS)
+    }
+
+    /// The `k`-th largest window mean of [`Observed::imprint_depth_m`] (`k >= 1`), metres.
+    pub fn imprint_depth_k_m(&self, k: usize) -> f64 {
+        let mut windows = Vec::new();
+        for m in &self.state.deformation {
+            for wy in 0..m.height / POOL {
+                for wx in 0..m.width / POOL {
+                    let (mut sum, mut n) = (0.0f64, 0usize);
+                    for y in wy * POOL..(wy + 1) * POOL {
+                        let row = &m.data_m[y * m.width..(y + 1) * m.width];
+                        for v in &row[wx * POOL..(wx + 1) * POOL] {
+                            if v.is_finite() {
+                                sum += f64::from(*v);
+                                n += 1;
+                            }
+                        }
+                    }
+                    if 2 * n >= POOL * POOL {
+                        windows.push(sum / n as f64);
+                    }
+                }
+            }
+        }
+        windows.sort_by(|a, b| b.total_cmp(a));
+        windows.get(k.max(1) - 1).copied().unwrap_or(0.0).max(0.0)
     }
 
     /// Largest finite full-resolution deformation over both membranes, metres (0 when none).
