@@ -28,6 +28,9 @@ pub const MAX_SPLITS: usize = 3;
 /// tolerance).
 pub const MIRROR_TOLERANCE_M: f64 = 1e-12;
 
+/// Slack of the ink's edge, metres: far below a pixel, above the rounding of a tip position.
+const INK_SLACK_M: f64 = 1e-9;
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -119,7 +122,9 @@ impl InkMask {
                 } else {
                     0.0
                 };
-                if (p - (a + ab * t)).norm() <= radius_m {
+                // 1 nm of slack: a line along a pixel boundary puts pixel centres at exactly
+                // the stroke's radius, and the tip's rounding must not decide them.
+                if (p - (a + ab * t)).norm() <= radius_m + INK_SLACK_M {
                     self.data[row * self.width_px + col] = true;
                 }
             }
