@@ -63,8 +63,9 @@ impl StartConfig {
 pub struct EpisodeConfig {
     /// Most actions of an episode (pivoting: the paper's 10).
     pub max_actions: usize,
-    /// The tool counts as dropped when no pooled deformation of either membrane reaches this,
-    /// metres (read from the sensors, not the simulator).
+    /// The tool counts as dropped when its imprint on the membranes is shallower than this,
+    /// metres (read from the sensors, not the simulator; pivoting reads
+    /// `Observed::imprint_depth_m`, drawing the largest pooled deformation).
     pub drop_deformation_m: f64,
 }
 

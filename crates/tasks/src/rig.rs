@@ -101,10 +101,11 @@ impl Observed {
     /// An empty hand shows only the cameras' noise. The pooled map's largest value
     /// ([`Observed::max_pooled_deformation_m`]) picks it up in the windows at the footprint's
     /// rim, which hold a few valid pixels whose mean is hardly averaged: up to 3.7 mm with the
-    /// hand empty, against the 1 mm drop threshold, so that detector kept dropped tools. Here a
-    /// window averages at least half its pixels, and the imprint must cover several windows
+    /// hand empty, above any usable drop threshold, so that detector kept dropped tools. Here
+    /// a window averages at least half its pixels, and the imprint must cover several windows
     /// (a grasped tool's contact patch covers tens of them; noise peaks are isolated): with the
-    /// hand empty it reads 0.4-0.55 mm, a held tool several millimetres.
+    /// hand empty it reads 0.4-0.55 mm, a held tool several millimetres (a thin blade held at
+    /// a width meant for a thicker handle: 0.4-1 mm).
     pub fn imprint_depth_m(&self) -> f64 {
         self.imprint_depth_k_m(IMPRINT_WINDOWS)
     }
