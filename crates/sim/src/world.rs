@@ -713,11 +713,21 @@ impl World {
             from = cmd;
             w_from = w;
         }
-        // Final solve at the settled pose, for rendering.
-        self.update_membranes();
+        // Final solve at the settled pose, for rendering. The last substep's equilibrium may
+        // have carried the tool out of the membranes (pushed along its axis through the
+        // grasp): with no grip left it is not held.
+        self.settle_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
         Ok(report)
+    }
+
+    /// Solves the membranes at the settled pose; a held tool they no longer grip drops.
+    fn settle_membranes(&mut self) {
+        let grip = self.update_membranes();
+        if self.held.is_some() && grip < self.config.grasp.min_grip_n {
+            self.drop_tool();
+        }
     }
 
     /// Moves the commanded grasp frame to `x_world_grasp` along a straight, slerped path at the
@@ -767,7 +777,7 @@ impl World {
             }
             from = cmd;
         }
-        self.update_membranes();
+        self.settle_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
         Ok(report)

@@ -205,6 +205,7 @@ where
     L: Labeller,
 {
     let cfg = task.config().collect;
+    let drop_m = task.config().episode.drop_deformation_m;
     let plane = surface_plane(task.surface())?;
     let tip = DrawingTask::tip(tool)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -285,7 +286,12 @@ where
             }
             progress(out.samples.len());
             let x1 = est1.as_ref().map(|e| task_state(&obs1, e));
-            let end = task.update(&mut ep, &obs1, x1.as_ref(), step + 1);
+            // The drawing task's own check reads the largest pooled deformation, which the
+            // cameras' noise at the footprint's rim keeps above the threshold after a drop;
+            // the imprint does not (see `Observed::imprint_depth_m`).
+            let end = task
+                .update(&mut ep, &obs1, x1.as_ref(), step + 1)
+                .or_else(|| (obs1.imprint_depth_m() < drop_m).then_some(EndReason::Dropped));
             rec = rec1;
             q = est1.map(|e| e.x_grasp_tool);
             x_world_grasp = obs1.state.x_world_grasp;

@@ -1,12 +1,13 @@
-//! The pivoting task driven through the simulator: the drop detector on real sensor noise,
-//! and the in-hand angle's range.
+//! The tasks driven through the simulator: the drop detector on real sensor noise, the
+//! in-hand angle's range, and what a held tool's labels say.
 
 use membrane_core::math::Pose3;
 use membrane_core::{GripperAction, InHandPose, RobotLimits, Side};
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
-use membrane_tasks::collect::{CollectTask, collect_block};
+use membrane_tasks::collect::{CollectTask, block_seed, collect_block};
+use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
 use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
 use membrane_tasks::task::Task;
@@ -67,7 +68,7 @@ impl Labeller for SimLabeller {
 
 type Rig = SensorRig<SimCamera, SimWrenchSensor, SimRobot, SimFeeder>;
 
-fn rig(task: &PivotingTask, seed: u64) -> (Rig, SimLabeller, Oracle) {
+fn rig(task: &impl Task, seed: u64) -> (Rig, SimLabeller, Oracle) {
     let mut world = World::new(
         SimConfig::soft_bubble().unwrap(),
         GripperModel::load_default().unwrap(),
@@ -184,5 +185,58 @@ fn a_pivoting_block_keeps_no_sample_whose_tool_has_dropped() {
                 "in-hand angle {theta} rad"
             );
         }
+    }
+}
+
+#[test]
+fn a_marker_pushed_out_of_the_grasp_is_dropped_not_held_with_no_grip() {
+    // The first drawing block of sharpie_fine (run seed 0): the marker, pressed into the
+    // board, slides 62 mm up through the grasp in the second action until the membranes no
+    // longer touch it. That state was reported as held with zero grip (the drop came one
+    // action later, and three more samples of the empty hand were kept).
+    let task = DrawingTask::load_default().unwrap();
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("sharpie_fine")
+        .unwrap()
+        .clone();
+    let observer = observer(&tool);
+    let seed = block_seed(0, &tool.name, 0);
+    let (mut rig, mut labeller, _) = rig(&task, seed);
+    let out = collect_block(
+        CollectTask::Drawing(&task),
+        &mut rig,
+        &mut labeller,
+        &tool,
+        &observer,
+        seed,
+        3,
+        &mut |_| {},
+    )
+    .unwrap();
+    let min_grip = SimConfig::soft_bubble().unwrap().grasp.min_grip_n;
+    let mut dropped_at = None;
+    for (i, s) in out.samples.iter().enumerate() {
+        let l = s.t1.label.unwrap();
+        if l.in_hand.is_some() {
+            assert!(
+                l.grip_n[0] + l.grip_n[1] >= min_grip,
+                "sample {i}: held with a grip of {:?} N",
+                l.grip_n
+            );
+        }
+        if l.dropped {
+            dropped_at.get_or_insert(i);
+        }
+    }
+    // The episode ends at the drop: no sample of an empty hand follows it.
+    if let Some(i) = dropped_at {
+        assert!(
+            out.samples[i + 1..]
+                .iter()
+                .all(|s| s.episode != out.samples[i].episode),
+            "samples after the drop: {:?}",
+            out.ends
+        );
     }
 }
