@@ -190,11 +190,15 @@ fn a_pivoting_block_keeps_no_sample_whose_tool_has_dropped() {
 
 #[test]
 fn a_marker_pushed_out_of_the_grasp_is_dropped_not_held_with_no_grip() {
-    // The first drawing block of sharpie_fine (run seed 0): the marker, pressed into the
-    // board, slides 62 mm up through the grasp in the second action until the membranes no
-    // longer touch it. That state was reported as held with zero grip (the drop came one
-    // action later, and three more samples of the empty hand were kept).
-    let task = DrawingTask::load_default().unwrap();
+    // The first drawing block of sharpie_fine (run seed 0), fed with the 4 mm squeeze the
+    // task had: the marker, pressed into the board, slides 62 mm up through the grasp in the
+    // second action until the membranes no longer touch it. That state was reported as held
+    // with zero grip (the drop came one action later, and three more samples of the empty
+    // hand were kept).
+    let shipped = DrawingTask::load_default().unwrap();
+    let mut config = shipped.config().clone();
+    config.start.squeeze_m = 0.004;
+    let task = DrawingTask::new(config, shipped.surface().clone());
     let tool = Catalogue::load_default()
         .unwrap()
         .tool("sharpie_fine")
