@@ -64,8 +64,7 @@ pub struct EpisodeConfig {
     /// Most actions of an episode (pivoting: the paper's 10).
     pub max_actions: usize,
     /// The tool counts as dropped when its imprint on the membranes is shallower than this,
-    /// metres (read from the sensors, not the simulator; pivoting reads
-    /// `Observed::imprint_depth_m`, drawing the largest pooled deformation).
+    /// metres (read from the sensors, not the simulator: `Observed::imprint_depth_m`).
     pub drop_deformation_m: f64,
 }
 

@@ -381,7 +381,7 @@ impl Task for DrawingTask {
         x: Option<&TaskState>,
         actions: usize,
     ) -> Option<EndReason> {
-        if observed.max_pooled_deformation_m() < self.config.episode.drop_deformation_m {
+        if observed.imprint_depth_m() < self.config.episode.drop_deformation_m {
             return Some(EndReason::Dropped);
         }
         if let Some(x) = x {

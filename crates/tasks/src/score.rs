@@ -83,9 +83,12 @@ impl BoardMask {
     }
 
     /// Sets every pixel whose centre lies within `width_m / 2` of the segment `a`-`b` (board
-    /// coordinates, metres): a stroke of that width with round ends.
+    /// coordinates, metres): a stroke of that width with round ends. As the simulator's ink: a
+    /// stroke narrower than a pixel sets the pixels it runs over (radius at least half a
+    /// pixel), and the edge has 1 nm of slack, so a line on a pixel boundary sets the rows on
+    /// both sides alike whatever the rounding.
     pub fn stroke(&mut self, a: [f64; 2], b: [f64; 2], width_m: f64) {
-        let radius = 0.5 * width_m;
+        let radius = (0.5 * width_m).max(0.5 * self.resolution_m) + 1e-9;
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let len2 = dx * dx + dy * dy;
         let r = self.resolution_m;

@@ -159,9 +159,14 @@ fn drawing_scores_on_crafted_masks() {
     let goal = task.desired_mask(&line, ink, 0.001).unwrap();
     assert_eq!((goal.width_px, goal.height_px), (860, 560));
     // 0.6 m x 3 mm, round ends: 1800 mm^2, but the line runs along a pixel boundary of the
-    // 1 px/mm grid, so the rows whose centres lie within half the ink width are 2 (the centres
-    // at +-1.5 mm fall exactly on the edge): 1200 px plus the ends, never more than 4 rows.
-    assert!((1190..1300).contains(&goal.count()), "{}", goal.count());
+    // 1 px/mm grid, so the pixel centres at +-0.5 and +-1.5 mm lie within half the ink width
+    // (the outer ones exactly on the edge, counted in by the stroke's 1 nm of slack, as the
+    // simulator's ink does): 4 rows, 2400 px plus the ends.
+    assert!((2395..2500).contains(&goal.count()), "{}", goal.count());
+    // A line thinner than a pixel still sets the pixels it runs over (here the two rows it
+    // separates), as the simulator's ink does: a 0.8 mm marker can be scored.
+    let thin = task.desired_mask(&line, 0.0008, 0.001).unwrap();
+    assert!((1195..1250).contains(&thin.count()), "{}", thin.count());
     let empty = BoardMask::empty([0.86, 0.56], 0.001).unwrap();
     let s = drawing_score(&empty, &goal).unwrap();
     assert_eq!((s.coverage, s.precision), (0.0, 0.0));
