@@ -28,6 +28,9 @@ pub const MAX_SPLITS: usize = 3;
 /// tolerance).
 pub const MIRROR_TOLERANCE_M: f64 = 1e-12;
 
+/// Slack of the ink's edge, metres: far below a pixel, above the rounding of a tip position.
+const INK_SLACK_M: f64 = 1e-9;
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -92,8 +95,12 @@ impl InkMask {
         )
     }
 
-    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre).
+    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre):
+    /// every pixel whose centre lies within `radius_m` of the segment, the radius at least half
+    /// a pixel, so that ink narrower than a pixel still darkens the pixels it runs over (a
+    /// 0.8 mm line along a pixel boundary would otherwise ink nothing at 1 px/mm).
     fn stroke(&mut self, a: Vector2<f64>, b: Vector2<f64>, radius_m: f64) {
+        let radius_m = radius_m.max(0.5 * self.resolution_m);
         let half = Vector2::new(
             0.5 * self.width_px as f64 * self.resolution_m,
             0.5 * self.height_px as f64 * self.resolution_m,
@@ -115,7 +122,9 @@ impl InkMask {
                 } else {
                     0.0
                 };
-                if (p - (a + ab * t)).norm() <= radius_m {
+                // 1 nm of slack: a line along a pixel boundary puts pixel centres at exactly
+                // the stroke's radius, and the tip's rounding must not decide them.
+                if (p - (a + ab * t)).norm() <= radius_m + INK_SLACK_M {
                     self.data[row * self.width_px + col] = true;
                 }
             }
@@ -704,11 +713,21 @@ impl World {
             from = cmd;
             w_from = w;
         }
-        // Final solve at the settled pose, for rendering.
-        self.update_membranes();
+        // Final solve at the settled pose, for rendering. The last substep's equilibrium may
+        // have carried the tool out of the membranes (pushed along its axis through the
+        // grasp): with no grip left it is not held.
+        self.settle_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
         Ok(report)
+    }
+
+    /// Solves the membranes at the settled pose; a held tool they no longer grip drops.
+    fn settle_membranes(&mut self) {
+        let grip = self.update_membranes();
+        if self.held.is_some() && grip < self.config.grasp.min_grip_n {
+            self.drop_tool();
+        }
     }
 
     /// Moves the commanded grasp frame to `x_world_grasp` along a straight, slerped path at the
@@ -758,7 +777,7 @@ impl World {
             }
             from = cmd;
         }
-        self.update_membranes();
+        self.settle_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
         Ok(report)
@@ -928,6 +947,8 @@ impl World {
             anchor: held.anchor,
             env_start_c,
             hand_points_g: &self.hand_points_g,
+            env_last: (held.env.in_contact && held.forces.env_normal_n > 0.0)
+                .then_some((held.forces.env_normal_n, held.forces.env_material_tool)),
         };
         // The lag is re-expressed in the new command frame: keep the measured pose.
         let x0 = Vector6::new(
@@ -988,7 +1009,14 @@ impl World {
         } else {
             held.env = EnvAnchor::default();
         }
-        held.q = InHandPose::new(x[0], x[1], x[2]);
+        // The in-hand angle is kept in (-pi, pi]: a tool that spins through the grasp (a rod
+        // held near its middle can turn over, its far end swinging past the hand) is at the
+        // same pose after a full turn. The torsion anchor moves with it, so the stored twist
+        // is unchanged.
+        let turns = (x[2] / std::f64::consts::TAU).round();
+        let wrap = turns * std::f64::consts::TAU;
+        held.anchor.theta_rad -= wrap;
+        held.q = InHandPose::new(x[0], x[1], x[2] - wrap);
         held.forces = forces;
         held.stiffness = Some((k_shear, k_torsion));
         self.lag = Vector6::new(0.0, 0.0, 0.0, x[3], x[4], x[5]);
@@ -1021,7 +1049,12 @@ impl World {
         }
         let p = Vector2::new(tip_s.x, tip_s.y);
         let a = held.last_ink.unwrap_or(p);
-        surface.ink.stroke(a, p, 0.5 * tip.ink_width_m);
+        let width = ink_width_m(
+            tip.ink_width_m,
+            held.forces.env_normal_n,
+            self.config.environment.ink_nominal_force_n,
+        );
+        surface.ink.stroke(a, p, 0.5 * width);
         held.last_ink = Some(p);
     }
 
@@ -1174,6 +1207,18 @@ impl World {
             depth_m: depth,
             noise_m: None,
         }
+    }
+}
+
+/// The width of the line a marker of nominal ink width `nominal_m` draws when its tip presses
+/// with `force_n`: the nominal width up to `nominal_force_n`, then widening as the contact
+/// patch of a compliant (felt) tip, `(force / nominal_force)^(1/3)` (Hertz), as the felt
+/// splays. More force never stops the ink; too little (the threshold) does.
+pub fn ink_width_m(nominal_m: f64, force_n: f64, nominal_force_n: f64) -> f64 {
+    if nominal_force_n > 0.0 && force_n > nominal_force_n {
+        nominal_m * (force_n / nominal_force_n).cbrt()
+    } else {
+        nominal_m
     }
 }
 
