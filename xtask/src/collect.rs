@@ -9,25 +9,21 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use membrane_core::GripperAction;
-use membrane_core::math::{Pose3, pose_to_vector6};
-use membrane_core::{InHandPose, Side};
+use membrane_core::math::pose_to_vector6;
 use membrane_observation::{ObservationModel, ObservationSettings};
-use membrane_scene::catalogue::tool_seed;
-use membrane_scene::{Catalogue, GripperModel, Split, ToolKind, ToolModel};
+use membrane_scene::{GripperModel, Split, ToolKind, ToolModel};
 use membrane_sensors::record::dataset::{
     self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, LabelMsg, StateMsg,
     TransitionMsg,
 };
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
-use membrane_sim::{Oracle, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
 use membrane_tasks::collect::{
     BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block,
 };
 use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
-use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
+use membrane_tasks::rig::Label;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -132,66 +128,7 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
 
 /// Resolves `--tools` for a task: `train`, `test`, names from the catalogue, URDF files.
 pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
-    let kind = task.kind();
-    let needs_catalogue = spec.split(',').any(|s| !s.trim().ends_with(".urdf"));
-    let catalogue = if needs_catalogue {
-        Some(Catalogue::load_default().context("loading the tool catalogue")?)
-    } else {
-        None
-    };
-    let mut tools: Vec<ToolModel> = Vec::new();
-    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let mut add = |t: ToolModel| -> Result<()> {
-            if t.kind != kind {
-                bail!(
-                    "tool {} is a {:?} tool; the {} task needs {:?} tools",
-                    t.name,
-                    t.kind,
-                    task.as_str(),
-                    kind
-                );
-            }
-            if tools.iter().any(|o| o.name == t.name) {
-                bail!("tool {} is listed twice", t.name);
-            }
-            tools.push(t);
-            Ok(())
-        };
-        match (item, &catalogue) {
-            ("train" | "test", Some(c)) => {
-                let split = if item == "train" {
-                    Split::Train
-                } else {
-                    Split::Test
-                };
-                for t in c.by_split(kind, split) {
-                    add(t.clone())?;
-                }
-            }
-            (path, _) if path.ends_with(".urdf") => {
-                let file = Path::new(path);
-                // Name-seeded points as in the catalogue: load once to learn the name.
-                let probe = ToolModel::from_urdf(file, 0, 0)
-                    .with_context(|| format!("loading tool URDF {}", file.display()))?;
-                let tool = ToolModel::from_urdf(
-                    file,
-                    membrane_scene::tool::DEFAULT_POINTS,
-                    tool_seed(0, &probe.name),
-                )
-                .with_context(|| format!("loading tool URDF {}", file.display()))?;
-                add(tool)?;
-            }
-            (name, Some(c)) => {
-                let t = c.tool(name).map_err(|e| anyhow!("--tools: {e}"))?;
-                add(t.clone())?;
-            }
-            (name, None) => bail!("--tools: unknown tool {name:?}"),
-        }
-    }
-    if tools.is_empty() {
-        bail!("--tools {spec:?} selects no {:?} tool", kind);
-    }
-    Ok(tools)
+    membrane_app::tools::resolve_tools(spec, task.kind())
 }
 
 /// The canonical block list of a run.
@@ -226,78 +163,7 @@ pub fn plan(
     out
 }
 
-/// The simulator's feeder: places tools in the hand and moves it through free space.
-struct SimFeeder {
-    oracle: Oracle,
-}
-
-fn sim_err(e: membrane_sim::Error) -> membrane_tasks::Error {
-    membrane_tasks::Error::Hardware(e.into())
-}
-
-impl Feeder for SimFeeder {
-    fn release(&mut self) -> membrane_tasks::Result<()> {
-        self.oracle.world().map_err(sim_err)?.release();
-        Ok(())
-    }
-
-    fn feed(&mut self, tool: &ToolModel, width_m: f64, q: [f64; 3]) -> membrane_tasks::Result<()> {
-        let mut w = self.oracle.world().map_err(sim_err)?;
-        // The feeding station: 0.3 m above where the hand is, clear of the surfaces.
-        let mut x = w.x_world_grasp();
-        x.translation.vector.z += 0.3;
-        w.teleport(x);
-        w.grasp(tool.clone(), x, width_m, InHandPose::new(q[0], q[1], q[2]))
-            .map_err(sim_err)?;
-        // Settle under gravity where it is.
-        w.execute(GripperAction::new(width_m, 0.0, 0.0, 0.0))
-            .map_err(sim_err)?;
-        if w.dropped() {
-            return Err(membrane_tasks::Error::Episode {
-                reason: "the fed tool fell out of the hand".into(),
-            });
-        }
-        Ok(())
-    }
-
-    fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
-        self.oracle
-            .world()
-            .map_err(sim_err)?
-            .teleport(*x_world_grasp);
-        Ok(())
-    }
-}
-
-/// Ground truth from the simulator.
-struct SimLabeller {
-    oracle: Oracle,
-}
-
-impl Labeller for SimLabeller {
-    fn label(&mut self) -> Option<Label> {
-        let w = self.oracle.world().ok()?;
-        let g = w.ground_truth();
-        Some(Label {
-            in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
-            grip_n: g.grip_n,
-            patch_area_m2: [g.contact[0].patch_area_m2, g.contact[1].patch_area_m2],
-            env_force_world_n: [
-                g.env_force_world_n.x,
-                g.env_force_world_n.y,
-                g.env_force_world_n.z,
-            ],
-            env_contact: g.env_contact_world.is_some(),
-            slip_translation: g.slip_translation,
-            slip_rotation: g.slip_rotation,
-            env_sliding: g.env_sliding,
-            dropped: g.dropped,
-            converged: g.converged,
-        })
-    }
-}
-
-type SimRig = SensorRig<SimCamera, SimWrenchSensor, SimRobot, SimFeeder>;
+use membrane_app::sim_rig::{SimLabeller, SimRig};
 
 /// The task objects of a run.
 pub enum Tasks {
@@ -353,26 +219,9 @@ impl Tasks {
 }
 
 fn build_rig(tasks: &Tasks, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
-    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
-    world.set_surface(Some(membrane_sim::Surface::from_scene(
-        tasks.surface().clone(),
-    )));
-    let oracle = Oracle::new(world);
-    let backend = oracle.backend();
-    let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];
-    // The simulated arm's own safety limits: a 1 m workspace round the world origin (where the
-    // surfaces are), wide enough that only the task's bounds shape the actions.
-    let limits = membrane_core::RobotLimits::reach(1.0)?;
-    let rig = SensorRig::new(
-        cameras,
-        backend.wrench_sensor(),
-        backend.robot(limits),
-        SimFeeder {
-            oracle: oracle.clone(),
-        },
-        tasks.bounds(),
-    );
-    Ok((rig, SimLabeller { oracle }))
+    let (rig, labeller, _oracle) =
+        membrane_app::sim_rig::build_rig(tasks.surface(), tasks.bounds(), gripper, seed)?;
+    Ok((rig, labeller))
 }
 
 fn state_msg(s: &StateRecord) -> StateMsg {
