@@ -50,6 +50,10 @@ pub struct ControllerConfig {
     pub failed_estimate_cost: f64,
     /// Pseudo-random policy: uniform draws tried before the last one is taken.
     pub pseudo_random_tries: usize,
+    /// Re-centre the nominal sequence's grasp width on the measured width before each step
+    /// (the samples still explore around it). `false` is the paper's: the nominal starts at
+    /// the action space's mean width and keeps whatever the updates made of it.
+    pub nominal_width_measured: bool,
 }
 
 impl ControllerConfig {
@@ -63,6 +67,7 @@ impl ControllerConfig {
             cost_scale: 1.0e3,
             failed_estimate_cost: 1.0,
             pseudo_random_tries: 1000,
+            nominal_width_measured: false,
         }
     }
 
@@ -364,6 +369,7 @@ pub struct Plan {
 pub struct Planner<'a> {
     inner: Inner<'a>,
     bounds: ActionBounds,
+    nominal_width_measured: bool,
 }
 
 enum Inner<'a> {
@@ -480,6 +486,7 @@ impl<'a> Planner<'a> {
         Ok(Self {
             inner,
             bounds: parts.bounds,
+            nominal_width_measured: parts.config.nominal_width_measured,
         })
     }
 
@@ -562,7 +569,23 @@ impl<'a> Planner<'a> {
                 }
                 mppi.dynamics_mut().time = Duration::ZERO;
                 let t_cmd = Instant::now();
-                let u = mppi.command(&x0)?.row(0).to_vec();
+                let u = if self.nominal_width_measured {
+                    mppi.shift_nominal();
+                    let mut nominal = mppi.nominal_actions().as_slice().to_vec();
+                    let width = self
+                        .bounds
+                        .clamp(GripperAction::new(m.grasp_width_m, 0.0, 0.0, 0.0))
+                        .get()
+                        .grasp_width_m;
+                    for row in nominal.chunks_exact_mut(4) {
+                        row[0] = width;
+                    }
+                    let t = nominal.len() / 4;
+                    mppi.set_nominal_actions(Batch::new(&nominal, t, 4)?)?;
+                    mppi.refine(&x0)?.row(0).to_vec()
+                } else {
+                    mppi.command(&x0)?.row(0).to_vec()
+                };
                 let command_s = t_cmd.elapsed().as_secs_f64();
                 let action = self
                     .bounds
@@ -679,5 +702,37 @@ impl PseudoRandom {
             }
         }
         last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_is_the_papers_and_bad_keys_name_the_file() {
+        let shipped = ControllerConfig::load_default().unwrap();
+        let paper = ControllerConfig::paper();
+        assert_eq!(
+            (shipped.num_samples, shipped.horizon),
+            (paper.num_samples, paper.horizon)
+        );
+        assert_eq!(
+            (shipped.lambda, shipped.noise_fraction),
+            (paper.lambda, paper.noise_fraction)
+        );
+        let text =
+            std::fs::read_to_string(membrane_scene::assets_dir().join("config/controller.toml"))
+                .unwrap();
+        let err = ControllerConfig::from_toml_str(&format!("{text}\nhorizn = 3\n"), "my.toml")
+            .unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(msg.contains("my.toml") && msg.contains("horizn"), "{msg}");
+        let bad = text.replace("lambda = 0.01", "lambda = -1.0");
+        let msg = format!(
+            "{:#}",
+            ControllerConfig::from_toml_str(&bad, "my.toml").unwrap_err()
+        );
+        assert!(msg.contains("lambda"), "{msg}");
     }
 }
