@@ -159,6 +159,6 @@ pub fn run(args: &PipelineArgs, size: Size) -> Result<()> {
         threads: args.threads,
         quiet: false,
     })?;
-    println!("{table}");
+    membrane_cli::outln!("{table}");
     Ok(())
 }

@@ -568,7 +568,7 @@ pub fn run(args: Args) -> Result<()> {
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
-    println!("wrote {}", path.display());
+    membrane_cli::outln!("wrote {}", path.display());
     Ok(())
 }
 
