@@ -25,12 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the criterion benches of the workspace (or of one package).
-    Bench {
-        /// Only this package, e.g. `membrane-mppi`.
-        #[arg(long, short)]
-        package: Option<String>,
-    },
+    /// Time the control step of `membrane run` stage by stage, and its scaling in K and T
+    /// (`--criterion`: run the criterion benches of the workspace or of one package).
+    Bench(bench::BenchArgs),
     /// Collect a training dataset (MCAP) for a task in the simulator.
     Collect(collect::CollectArgs),
     /// Merge shards into what an unsharded run with the same seed writes: collect shards
@@ -88,7 +85,7 @@ pub fn project_root() -> PathBuf {
 
 fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Bench { package } => bench::run(package.as_deref()),
+        Command::Bench(args) => bench::run(&args),
         Command::Collect(args) => collect::run(args),
         Command::Merge { out, inputs } => {
             let is_json = |p: &PathBuf| p.extension().is_some_and(|e| e == "json");

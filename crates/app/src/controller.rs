@@ -133,8 +133,18 @@ pub struct StageTimes {
     pub dynamics_s: f64,
     /// Decoding the predicted latents into pooled maps.
     pub decode_s: f64,
-    /// Pose estimation of the predicted states (imprint, ICP, contact projection).
+    /// Pose estimation of the predicted states (imprint, ICP, contact projection), wall time.
     pub pose_estimation_s: f64,
+    /// Of the pose estimation: the imprint extraction with the lazy upsampling of the pooled
+    /// maps, CPU seconds summed over the threads that ran it.
+    pub imprint_cpu_s: f64,
+    /// Of the pose estimation: ICP, CPU seconds summed over threads.
+    pub icp_cpu_s: f64,
+    /// Of the pose estimation: contact detection and projection, CPU seconds summed over
+    /// threads.
+    pub projection_cpu_s: f64,
+    /// Mean ICP iterations per predicted state's pose estimate.
+    pub icp_iterations: f64,
     /// Task costs.
     pub cost_s: f64,
     /// MPPI's own work (sampling, weights, update).
@@ -215,6 +225,7 @@ struct StepCost<'a> {
     theta: Vec<f64>,
     decode_time: Duration,
     pose_time: Duration,
+    pose_stages: membrane_observation::EstimateTimes,
     cost_time: Duration,
 }
 
@@ -304,6 +315,7 @@ impl StepCost<'_> {
                         .map(|e| e.as_ref().ok().map(|e| e.x_grasp_tool)),
                 );
                 self.pose_time += t1.elapsed();
+                self.pose_stages.add(&self.observer.take_stage_times());
             }
         }
         Ok(())
@@ -472,6 +484,7 @@ impl<'a> Planner<'a> {
                     theta: Vec::new(),
                     decode_time: Duration::ZERO,
                     pose_time: Duration::ZERO,
+                    pose_stages: Default::default(),
                     cost_time: Duration::ZERO,
                 };
                 if kind == StateKind::Latent && parts.codec.is_none() {
@@ -566,6 +579,9 @@ impl<'a> Planner<'a> {
                     c.decode_time = Duration::ZERO;
                     c.pose_time = Duration::ZERO;
                     c.cost_time = Duration::ZERO;
+                    // Estimates made outside the plan (the measured state's) are not its own.
+                    c.observer.take_stage_times();
+                    c.pose_stages = Default::default();
                 }
                 mppi.dynamics_mut().time = Duration::ZERO;
                 let t_cmd = Instant::now();
@@ -625,6 +641,7 @@ impl<'a> Planner<'a> {
                 let dynamics_s = mppi.dynamics().time.as_secs_f64();
                 let decode_s = c.decode_time.as_secs_f64();
                 let pose_s = c.pose_time.as_secs_f64();
+                let stages = c.pose_stages;
                 let cost_s = c.cost_time.as_secs_f64();
                 let total = t_start.elapsed().as_secs_f64();
                 Ok(Plan {
@@ -636,6 +653,10 @@ impl<'a> Planner<'a> {
                         dynamics_s,
                         decode_s,
                         pose_estimation_s: pose_s,
+                        imprint_cpu_s: stages.imprint_s,
+                        icp_cpu_s: stages.icp_s,
+                        projection_cpu_s: stages.projection_s,
+                        icp_iterations: stages.icp_iterations as f64 / stages.count.max(1) as f64,
                         cost_s,
                         mppi_s: (command_s + predict_s - dynamics_s - decode_s - pose_s - cost_s)
                             .max(0.0),

@@ -146,6 +146,7 @@ pub struct Runner {
     pub(crate) task: TaskName,
     pub(crate) models: Models,
     pub(crate) config: ControllerConfig,
+    pub(crate) observation: Option<membrane_observation::ObservationSettings>,
 }
 
 impl Runner {
@@ -155,7 +156,18 @@ impl Runner {
             task,
             models,
             config,
+            observation: None,
         }
+    }
+
+    /// The same runner with these observation-model settings instead of the shipped
+    /// `assets/config/observation.toml`.
+    pub fn with_observation_settings(
+        mut self,
+        settings: membrane_observation::ObservationSettings,
+    ) -> Self {
+        self.observation = Some(settings);
+        self
     }
 
     /// The task.

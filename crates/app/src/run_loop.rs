@@ -286,7 +286,10 @@ where
     }
     let task = TaskObj::load(runner.task)?;
     let gripper = GripperModel::load_default()?;
-    let settings = ObservationSettings::load_default()?;
+    let settings = match &runner.observation {
+        Some(s) => s.clone(),
+        None => ObservationSettings::load_default()?,
+    };
     let observer =
         ObservationModel::with_nominal_rest(tool, gripper.clone(), settings.config_for(&tool.name))
             .with_context(|| format!("observation model of {}", tool.name))?;

@@ -94,6 +94,11 @@ pub struct IcpConfig {
     /// Direction in the grasp frame the tool axis (tool z, towards its working end) is assumed
     /// to point along when the imprint alone cannot tell (its main axis is sign-free).
     pub axis_prior_grasp: [f64; 3],
+    /// Start each point's closest-point search on a kd-tree target (point clouds, mesh parts)
+    /// from the distance to its neighbour of the last iteration. The neighbours are the same
+    /// either way (exact search); `false` is the straightforward search from scratch, kept to
+    /// check that and to time it.
+    pub neighbour_hints: bool,
 }
 
 impl Default for IcpConfig {
@@ -109,6 +114,7 @@ impl Default for IcpConfig {
             max_correspondence_m: None,
             warm_start: true,
             axis_prior_grasp: [0.0, 0.0, 1.0],
+            neighbour_hints: true,
         }
     }
 }

@@ -38,20 +38,25 @@ struct Sums {
     qc: Matrix3,
 }
 
+/// `hints`: one nearest-neighbour hint per source point (empty when the target takes none).
 fn accumulate<S: ClosestPoint + ?Sized>(
     source: &[Point3],
     target: &S,
     x: &Pose3,
     max_d2: f64,
+    hints: &mut [u32],
 ) -> (Sums, f64, f64, usize) {
     let mut s = Sums::default();
     let mut all = 0.0;
     let mut inl = 0.0;
     let r = x.rotation.to_rotation_matrix().into_inner();
     let t = x.translation.vector;
-    for p in source {
+    for (i, p) in source.iter().enumerate() {
         let q = Point3::from(r * p.coords + t);
-        let c = target.closest_point(&q);
+        let c = match hints.get_mut(i) {
+            Some(h) => target.closest_point_hinted(&q, h),
+            None => target.closest_point(&q),
+        };
         let d2 = (c - q).norm_squared();
         all += d2;
         if d2 <= max_d2 {
@@ -218,9 +223,15 @@ pub fn register<S: ClosestPoint + ?Sized>(
     let mut accelerated = false;
     let mut e_prev = f64::INFINITY;
     let mut iterations = 0;
+    // Each point's last neighbour bounds its next search (kd-tree targets).
+    let mut hints = if config.neighbour_hints && target.uses_hints() {
+        vec![u32::MAX; source.len()]
+    } else {
+        Vec::new()
+    };
     for _ in 0..config.iterations {
         let mut x = from_params(&u, variant);
-        let (mut sums, mut err, _, _) = accumulate(source, target, &x, max_d2);
+        let (mut sums, mut err, _, _) = accumulate(source, target, &x, max_d2, &mut hints);
         if accelerated
             && err > e_prev
             && let Some(plain) = last_plain
@@ -229,7 +240,7 @@ pub fn register<S: ClosestPoint + ?Sized>(
             u = plain;
             hist_n = 0;
             x = from_params(&u, variant);
-            (sums, err, _, _) = accumulate(source, target, &x, max_d2);
+            (sums, err, _, _) = accumulate(source, target, &x, max_d2, &mut hints);
         }
         let stalled = !accelerated && err >= e_prev * (1.0 - config.relative_tolerance);
         e_prev = err;
@@ -268,13 +279,13 @@ pub fn register<S: ClosestPoint + ?Sized>(
         }
     }
     let mut x = from_params(&u, variant);
-    let (_, mut all, mut inl, mut inliers) = accumulate(source, target, &x, max_d2);
+    let (_, mut all, mut inl, mut inliers) = accumulate(source, target, &x, max_d2, &mut hints);
     if accelerated
         && all > e_prev
         && let Some(plain) = last_plain
     {
         x = from_params(&plain, variant);
-        (_, all, inl, inliers) = accumulate(source, target, &x, max_d2);
+        (_, all, inl, inliers) = accumulate(source, target, &x, max_d2, &mut hints);
     }
     let rmse_m = (all / source.len() as f64).sqrt();
     let inlier_rmse_m = if inliers > 0 {

@@ -42,6 +42,7 @@ pub mod contact;
 pub mod error;
 pub mod icp;
 pub mod imprint;
+pub mod kdtree;
 pub mod model;
 pub mod settings;
 pub mod surface;
@@ -53,6 +54,6 @@ pub use config::{
 pub use contact::Plane;
 pub use error::{Error, Result};
 pub use imprint::{Deformation, ImprintExtractor, ImprintStats, LazyUpsampler, RestSurface};
-pub use model::{Estimate, ObservationInput, ObservationModel, Scratch, item_seed};
+pub use model::{Estimate, EstimateTimes, ObservationInput, ObservationModel, Scratch, item_seed};
 pub use settings::ObservationSettings;
 pub use surface::{ClosestPoint, PointCloudSurface, ToolSurface};

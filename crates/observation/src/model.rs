@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_xoshiro::SplitMix64;
 use rayon::prelude::*;
 use std::sync::Mutex;
+use std::time::Instant;
 
 /// Column of the processing chain's default crop window in the 224x171 image.
 pub const CROP_U0: usize = 24;
@@ -91,11 +92,41 @@ pub struct Estimate {
     pub contact_shift_m: f64,
 }
 
+/// Time spent in each stage of the estimates made with one [`Scratch`], summed over calls
+/// (CPU time of the thread that ran them; a batch's stages run on several threads at once).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EstimateTimes {
+    /// Estimates made.
+    pub count: usize,
+    /// Imprint extraction, seconds: the (lazy) upsampling of pooled maps fused with the
+    /// selection of the deformed pixels, their back-projection and clustering.
+    pub imprint_s: f64,
+    /// ICP registration (including its start pose), seconds.
+    pub icp_s: f64,
+    /// Contact detection and projection onto the environment, seconds.
+    pub projection_s: f64,
+    /// ICP iterations run.
+    pub icp_iterations: usize,
+}
+
+impl EstimateTimes {
+    /// Adds `other` into `self`.
+    pub fn add(&mut self, other: &Self) {
+        self.count += other.count;
+        self.imprint_s += other.imprint_s;
+        self.icp_s += other.icp_s;
+        self.projection_s += other.projection_s;
+        self.icp_iterations += other.icp_iterations;
+    }
+}
+
 /// Per-thread buffers of an estimate.
 #[derive(Debug, Clone)]
 pub struct Scratch {
     /// The imprint extraction's buffers (its points are the last imprint).
     pub imprint: ImprintScratch,
+    /// Time per stage of the estimates made with these buffers.
+    pub times: EstimateTimes,
 }
 
 /// The observation model for one tool.
@@ -149,6 +180,7 @@ impl ObservationModel {
             .map(|_| {
                 Mutex::new(Scratch {
                     imprint: extractor.scratch(),
+                    times: EstimateTimes::default(),
                 })
             })
             .collect();
@@ -205,7 +237,20 @@ impl ObservationModel {
     pub fn scratch(&self) -> Scratch {
         Scratch {
             imprint: self.extractor.scratch(),
+            times: EstimateTimes::default(),
         }
+    }
+
+    /// The stage times of every estimate made with the model's own buffers since the last
+    /// call (summed over its per-thread buffers), and resets them.
+    pub fn take_stage_times(&self) -> EstimateTimes {
+        let mut sum = EstimateTimes::default();
+        for slot in &self.pool {
+            let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+            sum.add(&s.times);
+            s.times = EstimateTimes::default();
+        }
+        sum
     }
 
     /// The ICP start `x_grasp_tool` for an imprint: translation at the mean of `points`,
@@ -300,14 +345,23 @@ impl ObservationModel {
                 reason: "not finite",
             });
         }
+        let t_imprint = Instant::now();
+        scratch.times.count += 1;
         let cams = camera_poses(&self.gripper, input.grasp_width_m);
         let imprint = self
             .extractor
-            .extract(input.deformation, &cams, &mut scratch.imprint)?;
+            .extract(input.deformation, &cams, &mut scratch.imprint);
+        let t_icp = Instant::now();
+        scratch.times.imprint_s += (t_icp - t_imprint).as_secs_f64();
+        let imprint = imprint?;
         let points = scratch.imprint.points();
         let axis_points = scratch.imprint.axis_points();
         let x0 = self.initial_pose(points, axis_points, input.warm_start.as_ref(), seed);
-        let r = register(points, &self.surface, x0.inverse(), &self.config.icp)?;
+        let r = register(points, &self.surface, x0.inverse(), &self.config.icp);
+        let t_projection = Instant::now();
+        scratch.times.icp_s += (t_projection - t_icp).as_secs_f64();
+        let r = r?;
+        scratch.times.icp_iterations += r.iterations;
         let mut x_grasp_tool = r.x_target_source.inverse();
         let mut contact = false;
         let mut shift = 0.0;
@@ -345,6 +399,7 @@ impl ObservationModel {
                 shift = s;
             }
         }
+        scratch.times.projection_s += t_projection.elapsed().as_secs_f64();
         if !finite_pose(&x_grasp_tool) {
             return Err(Error::Diverged {
                 iterations: r.iterations,

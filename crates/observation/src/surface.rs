@@ -6,11 +6,11 @@
 //! the skin, so parry's projections are called with `solid = false`). Primitive shapes (ball,
 //! cuboid, capsule, cylinder, cone, convex polyhedra, round shapes) use parry's closed-form
 //! projections; triangle meshes are sampled evenly (area-weighted, seeded) and searched with a
-//! `kiddo` kd-tree, as are bare point clouds.
+//! kd-tree ([`crate::kdtree`]), as are bare point clouds.
 
 use crate::config::SurfaceConfig;
 use crate::error::{Error, Result};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use crate::kdtree::KdTree;
 use membrane_core::math::{Matrix3, Point3, Pose3, Vector3};
 use membrane_scene::ToolModel;
 use parry3d_f64::query::PointQuery;
@@ -22,12 +22,26 @@ use rand_chacha::ChaCha8Rng;
 pub trait ClosestPoint: Sync {
     /// The point of the surface nearest to `p`, both in the surface's frame.
     fn closest_point(&self, p: &Point3) -> Point3;
+
+    /// Whether [`ClosestPoint::closest_point_hinted`] uses its hint (ICP then keeps one per
+    /// source point).
+    fn uses_hints(&self) -> bool {
+        false
+    }
+
+    /// The same point as [`ClosestPoint::closest_point`], given `hint`: what the last query of
+    /// a nearby point left there (`u32::MAX` for none), updated for the next one. The result
+    /// must not depend on the hint, only the time it takes.
+    fn closest_point_hinted(&self, p: &Point3, hint: &mut u32) -> Point3 {
+        let _ = hint;
+        self.closest_point(p)
+    }
 }
 
 /// A kd-tree over a point set.
 pub struct PointCloudSurface {
     points: Vec<[f64; 3]>,
-    tree: ImmutableKdTree<f64, 3>,
+    tree: KdTree,
 }
 
 impl std::fmt::Debug for PointCloudSurface {
@@ -56,11 +70,7 @@ impl PointCloudSurface {
             });
         }
         let points: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let tree =
-            ImmutableKdTree::new_from_slice(&points).map_err(|e| Error::InvalidParameter {
-                field: "point cloud".to_owned(),
-                reason: format!("kd-tree construction failed: {e:?}"),
-            })?;
+        let tree = KdTree::new(&points);
         Ok(Self { points, tree })
     }
 
@@ -79,20 +89,45 @@ impl PointCloudSurface {
         self.points.iter().map(|p| Point3::new(p[0], p[1], p[2]))
     }
 
-    fn nearest(&self, p: &Point3) -> (f64, Point3) {
-        let nn = self
+    /// The nearest point to `p` closer than `bound_d2` (squared), if any.
+    fn nearest_within(&self, p: &Point3, bound_d2: f64) -> Option<(f64, Point3)> {
+        let (d2, i) = self
             .tree
-            .query(&[p.x, p.y, p.z])
-            .nearest_one::<SquaredEuclidean<f64>>()
-            .execute();
-        let q = self.points[nn.item as usize];
-        (nn.distance, Point3::new(q[0], q[1], q[2]))
+            .nearest(&[p.x, p.y, p.z], Some((bound_d2, u32::MAX)))?;
+        let q = self.tree.point(i as usize);
+        Some((d2, Point3::new(q[0], q[1], q[2])))
+    }
+
+    fn nearest(&self, p: &Point3) -> (f64, Point3) {
+        self.nearest_within(p, f64::INFINITY)
+            .unwrap_or((f64::INFINITY, *p))
     }
 }
 
 impl ClosestPoint for PointCloudSurface {
     fn closest_point(&self, p: &Point3) -> Point3 {
         self.nearest(p).1
+    }
+
+    fn uses_hints(&self) -> bool {
+        true
+    }
+
+    fn closest_point_hinted(&self, p: &Point3, hint: &mut u32) -> Point3 {
+        let q = [p.x, p.y, p.z];
+        let bound = (*hint < self.tree.len() as u32).then(|| {
+            let h = self.tree.point(*hint as usize);
+            let (x, y, z) = (h[0] - q[0], h[1] - q[1], h[2] - q[2]);
+            (x * x + y * y + z * z, *hint)
+        });
+        match self.tree.nearest(&q, bound) {
+            Some((_, i)) => {
+                *hint = i;
+                let c = self.tree.point(i as usize);
+                Point3::new(c[0], c[1], c[2])
+            }
+            None => *p,
+        }
     }
 }
 
@@ -271,7 +306,14 @@ impl ToolSurface {
                 PartKind::Primitive(shape, projector) => {
                     project_primitive(projector, shape, &local)
                 }
-                PartKind::Sampled { cloud, .. } => cloud.nearest(&local).1,
+                PartKind::Sampled { cloud, .. } => {
+                    // Distances are the same in the part's frame: only points nearer than the
+                    // best part so far matter.
+                    match cloud.nearest_within(&local, best.0) {
+                        Some((_, c)) => c,
+                        None => continue,
+                    }
+                }
             };
             let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
             let d2 = (c - p_tool).norm_squared();
@@ -311,9 +353,80 @@ impl ToolSurface {
     }
 }
 
+/// Bits of a [`ToolSurface`] hint that index the point within its part's cloud.
+const HINT_POINT_BITS: u32 = 24;
+
+impl ToolSurface {
+    /// [`ToolSurface::closest`] starting from `hint` (a sampled part's point that the last
+    /// query of a nearby point found, or `u32::MAX`), which it updates: the hinted point's
+    /// distance bounds every part's search, so the clouds of mesh parts are searched only for
+    /// nearer points. The result is the nearest point whatever the hint (distances compared in
+    /// the tool frame, to rounding).
+    pub fn closest_hinted(&self, p_tool: &Point3, hint: &mut u32) -> (f64, Point3) {
+        let mask = (1u32 << HINT_POINT_BITS) - 1;
+        let mut best = (f64::INFINITY, *p_tool);
+        if *hint != u32::MAX
+            && let Some(part) = self.parts.get((*hint >> HINT_POINT_BITS) as usize)
+            && let PartKind::Sampled { cloud, .. } = &part.kind
+            && ((*hint & mask) as usize) < cloud.len()
+        {
+            let h = cloud.tree.point((*hint & mask) as usize);
+            let c =
+                Point3::from(part.r_tool_part * Vector3::new(h[0], h[1], h[2]) + part.t_tool_part);
+            best = ((c - p_tool).norm_squared(), c);
+        }
+        for (pi, part) in self.parts.iter().enumerate() {
+            let gap = (p_tool - part.centre_tool).norm() - part.radius_m;
+            if gap > 0.0 && gap * gap >= best.0 {
+                continue;
+            }
+            let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
+            let (c_local, found) = match &part.kind {
+                PartKind::Primitive(shape, projector) => {
+                    (project_primitive(projector, shape, &local), None)
+                }
+                PartKind::Sampled { cloud, .. } => {
+                    match cloud
+                        .tree
+                        .nearest(&[local.x, local.y, local.z], Some((best.0, u32::MAX)))
+                    {
+                        Some((_, i)) => {
+                            let c = cloud.tree.point(i as usize);
+                            (Point3::new(c[0], c[1], c[2]), Some(i))
+                        }
+                        None => continue,
+                    }
+                }
+            };
+            let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
+            let d2 = (c - p_tool).norm_squared();
+            if d2 < best.0 {
+                best = (d2, c);
+                if let Some(i) = found
+                    && i <= mask
+                    && pi < (1 << (32 - HINT_POINT_BITS)) - 1
+                {
+                    *hint = ((pi as u32) << HINT_POINT_BITS) | i;
+                }
+            }
+        }
+        best
+    }
+}
+
 impl ClosestPoint for ToolSurface {
     fn closest_point(&self, p: &Point3) -> Point3 {
         self.closest(p).1
+    }
+
+    fn uses_hints(&self) -> bool {
+        self.parts
+            .iter()
+            .any(|p| matches!(p.kind, PartKind::Sampled { .. }))
+    }
+
+    fn closest_point_hinted(&self, p: &Point3, hint: &mut u32) -> Point3 {
+        self.closest_hinted(p, hint).1
     }
 }
 
@@ -428,6 +541,48 @@ mod tests {
         assert!((c.y - 0.01).abs() < 1e-12);
         // Support along -z: the bottom cap.
         assert!((s.min_along(&Vector3::z()) + 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hinted_queries_find_the_closest_point_of_unhinted_ones() {
+        // A mesh part beside a primitive, as the catalogue's tools have (body + nib).
+        let b = parry3d_f64::shape::Cuboid::new(Vector3::new(0.004, 0.005, 0.006));
+        let (v, i) = b.to_trimesh();
+        let mut tool = tool_with(
+            SharedShape::trimesh(v, i).unwrap(),
+            Pose3::translation(0.0, 0.0, -0.01),
+        );
+        tool.shapes.push(ToolShape {
+            x_tool_shape: Pose3::translation(0.0, 0.0, 0.03),
+            shape: SharedShape::ball(0.008),
+        });
+        let s = ToolSurface::from_tool(&tool, &SurfaceConfig::default()).unwrap();
+        assert!(s.uses_hints());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut hint = u32::MAX;
+        for _ in 0..2000 {
+            // Points drifting a little, then jumping: fresh, good and stale hints alike.
+            let p = Point3::new(
+                rng.random_range(-0.02..0.02),
+                rng.random_range(-0.02..0.02),
+                rng.random_range(-0.03..0.05),
+            );
+            let (d2, c) = s.closest(&p);
+            let (d2h, ch) = s.closest_hinted(&p, &mut hint);
+            assert!((d2 - d2h).abs() <= 1e-15, "{p:?}: {d2} vs {d2h}");
+            assert!(
+                (c - ch).norm() <= 1e-12 || (d2 - d2h).abs() <= 1e-18,
+                "{p:?}"
+            );
+            let near = p + Vector3::new(1e-4, -1e-4, 5e-5);
+            let (d2, _) = s.closest(&near);
+            let (d2h, _) = s.closest_hinted(&near, &mut hint);
+            assert!((d2 - d2h).abs() <= 1e-15);
+        }
+        // A hint that points nowhere is ignored.
+        let mut bad = (7 << HINT_POINT_BITS) | 5;
+        let p = Point3::new(0.01, 0.0, 0.0);
+        assert_eq!(s.closest_hinted(&p, &mut bad).0, s.closest(&p).0);
     }
 
     #[test]
