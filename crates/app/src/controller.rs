@@ -23,8 +23,10 @@ use membrane_observation::{Deformation, Estimate, ObservationInput, ObservationM
 use membrane_tasks::cost::{Goal, PreparedGoal, TaskCost, TaskState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// The controller's settings (`assets/config/controller.toml`; the paper's Table 4).
@@ -217,6 +219,8 @@ struct StepCost<'a> {
     failed_cost: f64,
     scale: f64,
     ws: membrane_latent::Workspace,
+    /// One decode workspace per rayon worker, plus one for other threads.
+    ws_pool: Vec<Mutex<membrane_latent::Workspace>>,
     latents: Vec<f32>,
     maps: Vec<f32>,
     pooled: Vec<DeformationMap>,
@@ -265,8 +269,24 @@ impl StepCost<'_> {
                         .extend(s[..LATENT_DIM].iter().map(|v| *v as f32));
                 }
                 self.maps.resize(n * MAP_LEN, 0.0);
-                codec
-                    .decode_into(&self.latents, &mut self.maps, &mut self.ws)
+                // In parallel, in whole groups of the codec's batch (16 latents), each worker
+                // with its own workspace: the maps are those of one serial call.
+                let threads = rayon::current_num_threads().max(1);
+                let groups = n.div_ceil(16);
+                let rows = 16 * groups.div_ceil(threads);
+                while self.ws_pool.len() < threads + 1 {
+                    self.ws_pool
+                        .push(Mutex::new(membrane_latent::Workspace::new()));
+                }
+                let pool = &self.ws_pool;
+                self.maps
+                    .par_chunks_mut(rows * MAP_LEN)
+                    .zip(self.latents.par_chunks(rows * LATENT_DIM))
+                    .try_for_each(|(out, z)| {
+                        let i = rayon::current_thread_index().map_or(threads, |i| i % threads);
+                        let mut ws = pool[i].lock().unwrap_or_else(|e| e.into_inner());
+                        codec.decode_into(z, out, &mut ws)
+                    })
                     .context("decoding predicted latents")?;
                 let side = POOLED_WIDTH * POOLED_HEIGHT;
                 while self.pooled.len() < 2 * n {
@@ -477,6 +497,7 @@ impl<'a> Planner<'a> {
                     failed_cost: parts.config.failed_estimate_cost,
                     scale: parts.config.cost_scale,
                     ws: membrane_latent::Workspace::new(),
+                    ws_pool: Vec::new(),
                     latents: Vec::new(),
                     maps: Vec::new(),
                     pooled: Vec::new(),

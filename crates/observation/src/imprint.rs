@@ -323,6 +323,7 @@ struct Candidate {
 pub struct ImprintScratch {
     candidates: Vec<Candidate>,
     values: Vec<f32>,
+    bins: Vec<u32>,
     selected: Vec<Candidate>,
     points: Vec<Point3>,
     axis_points: Vec<Point3>,
@@ -341,6 +342,7 @@ impl ImprintScratch {
         Self {
             candidates: Vec::with_capacity(2 * pixels),
             values: Vec::with_capacity(2 * pixels),
+            bins: Vec::with_capacity(HISTOGRAM_BINS),
             selected: Vec::with_capacity(2 * pixels),
             points: Vec::with_capacity(p),
             axis_points: Vec::with_capacity(2 * pixels),
@@ -390,6 +392,58 @@ pub struct ImprintExtractor {
     config: ImprintConfig,
     rest: [RestSurface; 2],
     upsampler: LazyUpsampler,
+}
+
+/// Bins of [`kth_largest`]'s histogram.
+const HISTOGRAM_BINS: usize = 2048;
+
+/// The `k`-th largest deformation of `candidates` (`1 <= k <= len`; finite, non-negative
+/// values): the value `select_nth_unstable` would put at `len - k`, found by a histogram of
+/// the values' bit patterns (ordered like the values for non-negative floats) and a selection
+/// within the one bin that holds it, so the candidates are read twice and never sorted.
+fn kth_largest(
+    candidates: &[Candidate],
+    k: usize,
+    bins: &mut Vec<u32>,
+    values: &mut Vec<f32>,
+) -> f32 {
+    let key = |c: &Candidate| c.deformation_m.to_bits();
+    let (mut lo, mut hi) = (u32::MAX, 0u32);
+    for c in candidates {
+        lo = lo.min(key(c));
+        hi = hi.max(key(c));
+    }
+    let span = hi - lo;
+    let mut shift = 0;
+    while (span >> shift) as usize >= HISTOGRAM_BINS {
+        shift += 1;
+    }
+    bins.clear();
+    bins.resize(HISTOGRAM_BINS, 0);
+    for c in candidates {
+        bins[((key(c) - lo) >> shift) as usize] += 1;
+    }
+    // The bin holding the k-th largest, and how many lie above it.
+    let mut above = 0usize;
+    let mut bin = HISTOGRAM_BINS - 1;
+    loop {
+        let here = bins[bin] as usize;
+        if above + here >= k || bin == 0 {
+            break;
+        }
+        above += here;
+        bin -= 1;
+    }
+    values.clear();
+    values.extend(
+        candidates
+            .iter()
+            .filter(|c| ((key(c) - lo) >> shift) as usize == bin)
+            .map(|c| c.deformation_m),
+    );
+    let m = values.len();
+    let (_, tau, _) = values.select_nth_unstable_by(m - (k - above), |a, b| a.total_cmp(b));
+    *tau
 }
 
 fn find(parent: &mut [u32], mut i: u32) -> u32 {
@@ -535,14 +589,12 @@ impl ImprintExtractor {
         if k == n {
             scratch.selected.extend_from_slice(&scratch.candidates);
         } else {
-            scratch.values.clear();
-            scratch
-                .values
-                .extend(scratch.candidates.iter().map(|c| c.deformation_m));
-            let (_, tau, _) = scratch
-                .values
-                .select_nth_unstable_by(n - k, |a, b| a.total_cmp(b));
-            let tau = *tau;
+            let tau = kth_largest(
+                &scratch.candidates,
+                k,
+                &mut scratch.bins,
+                &mut scratch.values,
+            );
             let above = scratch
                 .candidates
                 .iter()
@@ -736,6 +788,37 @@ pub fn principal_axis_yz(points: &[Point3], prior: &Vector3) -> (Point3, Vector3
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_histogram_selection_is_select_nth() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut bins, mut values) = (Vec::new(), Vec::new());
+        for n in [1usize, 2, 3, 10, 1000, 20000] {
+            for ties in [false, true] {
+                let cands: Vec<Candidate> = (0..n)
+                    .map(|i| {
+                        let d: f32 = if ties {
+                            0.003 + 0.001 * rng.random_range(0..4) as f32
+                        } else {
+                            rng.random_range(0.003..0.03)
+                        };
+                        Candidate {
+                            side: 0,
+                            index: i as u32,
+                            deformation_m: d,
+                        }
+                    })
+                    .collect();
+                for k in [1, n.div_ceil(10), n.div_ceil(2), n] {
+                    let mut v: Vec<f32> = cands.iter().map(|c| c.deformation_m).collect();
+                    let (_, want, _) = v.select_nth_unstable_by(n - k, |a, b| a.total_cmp(b));
+                    let got = kth_largest(&cands, k, &mut bins, &mut values);
+                    assert_eq!(got.to_bits(), want.to_bits(), "n {n} k {k} ties {ties}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn lazy_upsampling_matches_the_processing_chain() {
