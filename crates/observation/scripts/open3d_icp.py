@@ -11,7 +11,7 @@ tolerances).
     python3 -m pip install open3d numpy
     cargo build --release -p membrane-observation --example icp
     python3 crates/observation/scripts/open3d_icp.py [--source-points 300] [--target-points 2000] \
-        [--iterations 20] [--seeds 5] [--open3d-threads 1]
+        [--iterations 20] [--seeds 5] [--open3d-threads 1] [--keep DIR]
 
 Prints one JSON line per seed: {"seed", "open3d_us", "membrane_us", "speedup", "open3d_rmse_m",
 "membrane_rmse_m", "open3d_threads"}, then a summary line with the medians.
@@ -88,6 +88,10 @@ def main():
         default=str(pathlib.Path(__file__).resolve().parents[3] / "target/release/examples/icp"),
         help="membrane's icp example binary",
     )
+    parser.add_argument(
+        "--keep",
+        help="also write the clouds into this directory (sourceN.xyz, targetN.xyz), for the icp example",
+    )
     args = parser.parse_args()
     # Before Open3D is imported: OpenMP reads it once.
     os.environ["OMP_NUM_THREADS"] = str(args.open3d_threads)
@@ -110,6 +114,10 @@ def main():
             b = pathlib.Path(tmp) / f"target{seed}.xyz"
             np.savetxt(a, source)
             np.savetxt(b, target)
+            if args.keep:
+                os.makedirs(args.keep, exist_ok=True)
+                np.savetxt(os.path.join(args.keep, a.name), source)
+                np.savetxt(os.path.join(args.keep, b.name), target)
 
             src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source))
             tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))

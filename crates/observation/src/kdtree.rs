@@ -111,16 +111,20 @@ impl KdTree {
             return None;
         }
         let mut best = bound.unwrap_or((f64::INFINITY, u32::MAX));
-        // Explicit stack: (node, squared distance of q to the node's side of the splits).
-        let mut stack = [(0u32, 0.0f64); 64];
+        // Explicit stack of far sides still to visit: (node, the squared distance from q to
+        // the node's cell as the splits above it bound it, the per-axis offsets behind that
+        // distance). The cell distance grows as the search crosses splits on different axes,
+        // which prunes far more than the distance to the last split alone.
+        let mut stack = [(0u32, 0.0f64, [0.0f64; 3]); 64];
         let mut top = 1usize;
         while top > 0 {
             top -= 1;
-            let (node, floor2) = stack[top];
-            if floor2 >= best.0 {
+            let (node, cell2, off) = stack[top];
+            if cell2 >= best.0 {
                 continue;
             }
             let mut at = node;
+            let rd = cell2;
             loop {
                 match self.nodes[at as usize] {
                     Node::Leaf { start, end } => {
@@ -138,23 +142,28 @@ impl KdTree {
                         left,
                         right,
                     } => {
-                        let diff = q[dim as usize] - value;
+                        let d = dim as usize;
+                        let diff = q[d] - value;
                         let (near, far) = if diff < 0.0 {
                             (left, right)
                         } else {
                             (right, left)
                         };
-                        let d2 = diff * diff;
-                        if d2 < best.0 && top < stack.len() {
-                            stack[top] = (far, d2);
-                            top += 1;
-                        } else if d2 < best.0 {
-                            // Deeper than the stack (never for a median-split tree of fewer
-                            // than 2^60 points): search the far side now.
-                            if let Some(b) = self.nearest(q, Some(best)).filter(|b| b.0 < best.0) {
+                        let far2 = rd - off[d] * off[d] + diff * diff;
+                        if far2 < best.0 {
+                            let mut far_off = off;
+                            far_off[d] = diff;
+                            if top < stack.len() {
+                                stack[top] = (far, far2, far_off);
+                                top += 1;
+                            } else if let Some(b) = self.nearest(q, Some(best)) {
+                                // Deeper than the stack (never for a median-split tree of
+                                // fewer than 2^60 points): search from the root with the
+                                // best so far.
                                 best = b;
                             }
                         }
+                        // The near side's cell is as far as this node's.
                         at = near;
                     }
                 }
