@@ -241,6 +241,36 @@ fn row_pose(s: &[f64]) -> Pose3 {
     pose_from_vector6(&Vector6::from_column_slice(s))
 }
 
+/// Decodes `latents` into `maps` like one [`membrane_latent::Codec::decode_into`] call, in
+/// parallel: whole groups of the codec's batch (16 latents) per rayon worker, each worker with
+/// its own workspace from `pool` (grown to the worker count plus one for other threads).
+pub fn decode_parallel(
+    codec: &membrane_latent::Codec,
+    latents: &[f32],
+    maps: &mut [f32],
+    pool: &mut Vec<Mutex<membrane_latent::Workspace>>,
+) -> Result<(), membrane_latent::LatentError> {
+    let n = latents.len() / LATENT_DIM;
+    let threads = rayon::current_num_threads().max(1);
+    let rows = 16 * n.div_ceil(16).div_ceil(threads).max(1);
+    while pool.len() < threads + 1 {
+        pool.push(Mutex::new(membrane_latent::Workspace::new()));
+    }
+    if maps.len() != n * MAP_LEN || !latents.len().is_multiple_of(LATENT_DIM) {
+        // The codec names the mismatch.
+        let mut ws = pool[threads].lock().unwrap_or_else(|e| e.into_inner());
+        return codec.decode_into(latents, maps, &mut ws);
+    }
+    let pool = &*pool;
+    maps.par_chunks_mut(rows * MAP_LEN)
+        .zip(latents.par_chunks(rows * LATENT_DIM))
+        .try_for_each(|(out, z)| {
+            let i = rayon::current_thread_index().map_or(threads, |i| i % threads);
+            let mut ws = pool[i].lock().unwrap_or_else(|e| e.into_inner());
+            codec.decode_into(z, out, &mut ws)
+        })
+}
+
 impl StepCost<'_> {
     /// The in-hand tool poses of `states` (rows of this cost's kind) reached with `actions`:
     /// decoded and estimated for latent states, read off for tool-pose states. Writes the
@@ -269,24 +299,7 @@ impl StepCost<'_> {
                         .extend(s[..LATENT_DIM].iter().map(|v| *v as f32));
                 }
                 self.maps.resize(n * MAP_LEN, 0.0);
-                // In parallel, in whole groups of the codec's batch (16 latents), each worker
-                // with its own workspace: the maps are those of one serial call.
-                let threads = rayon::current_num_threads().max(1);
-                let groups = n.div_ceil(16);
-                let rows = 16 * groups.div_ceil(threads);
-                while self.ws_pool.len() < threads + 1 {
-                    self.ws_pool
-                        .push(Mutex::new(membrane_latent::Workspace::new()));
-                }
-                let pool = &self.ws_pool;
-                self.maps
-                    .par_chunks_mut(rows * MAP_LEN)
-                    .zip(self.latents.par_chunks(rows * LATENT_DIM))
-                    .try_for_each(|(out, z)| {
-                        let i = rayon::current_thread_index().map_or(threads, |i| i % threads);
-                        let mut ws = pool[i].lock().unwrap_or_else(|e| e.into_inner());
-                        codec.decode_into(z, out, &mut ws)
-                    })
+                decode_parallel(codec, &self.latents, &mut self.maps, &mut self.ws_pool)
                     .context("decoding predicted latents")?;
                 let side = POOLED_WIDTH * POOLED_HEIGHT;
                 while self.pooled.len() < 2 * n {
@@ -750,6 +763,42 @@ impl PseudoRandom {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parallel_decode_gives_the_maps_of_one_serial_call() {
+        let models = crate::Models::load(
+            &crate::default_models_dir(),
+            crate::TaskName::Drawing,
+            &[Method::BubbleDynamics],
+        )
+        .unwrap();
+        let codec = models.codec().unwrap();
+        let mut pool = Vec::new();
+        for n in [1usize, 15, 16, 17, 100, 200] {
+            let latents: Vec<f32> = (0..n * LATENT_DIM)
+                .map(|i| ((i * 7919 % 1000) as f32 / 500.0) - 1.0)
+                .collect();
+            let mut serial = vec![0.0; n * MAP_LEN];
+            codec
+                .decode_into(
+                    &latents,
+                    &mut serial,
+                    &mut membrane_latent::Workspace::new(),
+                )
+                .unwrap();
+            let mut parallel = vec![0.0; n * MAP_LEN];
+            decode_parallel(codec, &latents, &mut parallel, &mut pool).unwrap();
+            assert!(
+                serial
+                    .iter()
+                    .zip(&parallel)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{n} latents"
+            );
+        }
+        let mut short = vec![0.0; 3];
+        assert!(decode_parallel(codec, &[0.0; LATENT_DIM], &mut short, &mut pool).is_err());
+    }
 
     #[test]
     fn the_shipped_config_is_the_papers_and_bad_keys_name_the_file() {
