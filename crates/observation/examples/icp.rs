@@ -35,6 +35,9 @@ struct Args {
     /// Pairs farther apart than this (metres) are outliers.
     #[arg(long)]
     max_correspondence: Option<f64>,
+    /// Anderson acceleration depth (0: plain ICP, Open3D's iteration).
+    #[arg(long, default_value_t = IcpConfig::default().anderson_depth)]
+    anderson_depth: usize,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -97,6 +100,7 @@ fn run() -> anyhow::Result<()> {
         variant: IcpVariant::Se3,
         iterations: args.iterations,
         max_correspondence_m: args.max_correspondence,
+        anderson_depth: args.anderson_depth,
         ..IcpConfig::default()
     };
     // Fewer than 3 points within --max-correspondence is the library's NoCorrespondence error.
@@ -122,6 +126,7 @@ fn run() -> anyhow::Result<()> {
         let out = serde_json::json!({
             "transform": t,
             "rmse_m": result.inlier_rmse_m,
+            "iterations": result.iterations,
             "us_per_registration": us,
         });
         outln!("{out}");

@@ -11,7 +11,7 @@ tolerances).
     python3 -m pip install open3d numpy
     cargo build --release -p membrane-observation --example icp
     python3 crates/observation/scripts/open3d_icp.py [--source-points 300] [--target-points 2000] \
-        [--iterations 20] [--seeds 5] [--open3d-threads 1] [--keep DIR]
+        [--iterations 20] [--seeds 5] [--open3d-threads 1] [--anderson-depth 0] [--keep DIR]
 
 Prints one JSON line per seed: {"seed", "open3d_us", "membrane_us", "speedup", "open3d_rmse_m",
 "membrane_rmse_m", "open3d_threads"}, then a summary line with the medians.
@@ -89,6 +89,13 @@ def main():
         help="membrane's icp example binary",
     )
     parser.add_argument(
+        "--anderson-depth",
+        type=int,
+        default=0,
+        help="membrane's Anderson acceleration (0: plain point-to-point ICP, Open3D's algorithm, "
+        "which ends at Open3D's transform; the observation model uses 2)",
+    )
+    parser.add_argument(
         "--keep",
         help="also write the clouds into this directory (sourceN.xyz, targetN.xyz), for the icp example",
     )
@@ -142,6 +149,8 @@ def main():
                     str(b),
                     "--iterations",
                     str(args.iterations),
+                    "--anderson-depth",
+                    str(args.anderson_depth),
                     "--json",
                 ],
                 check=True,
@@ -156,6 +165,7 @@ def main():
                 "speedup": open3d_s * 1e6 / ours["us_per_registration"],
                 "open3d_rmse_m": result.inlier_rmse,
                 "membrane_rmse_m": ours["rmse_m"],
+                "membrane_iterations": ours["iterations"],
                 "open3d_threads": args.open3d_threads,
             }
             rows.append(row)
