@@ -111,65 +111,57 @@ impl KdTree {
             return None;
         }
         let mut best = bound.unwrap_or((f64::INFINITY, u32::MAX));
-        // Explicit stack of far sides still to visit: (node, the squared distance from q to
-        // the node's cell as the splits above it bound it, the per-axis offsets behind that
-        // distance). The cell distance grows as the search crosses splits on different axes,
-        // which prunes far more than the distance to the last split alone.
-        let mut stack = [(0u32, 0.0f64, [0.0f64; 3]); 64];
-        let mut top = 1usize;
-        while top > 0 {
-            top -= 1;
-            let (node, cell2, off) = stack[top];
-            if cell2 >= best.0 {
-                continue;
-            }
-            let mut at = node;
-            let rd = cell2;
-            loop {
-                match self.nodes[at as usize] {
-                    Node::Leaf { start, end } => {
-                        for i in start..end {
-                            let d2 = dist2(&self.points[i as usize], q);
-                            if d2 < best.0 {
-                                best = (d2, i);
-                            }
-                        }
-                        break;
-                    }
-                    Node::Split {
-                        dim,
-                        value,
-                        left,
-                        right,
-                    } => {
-                        let d = dim as usize;
-                        let diff = q[d] - value;
-                        let (near, far) = if diff < 0.0 {
-                            (left, right)
-                        } else {
-                            (right, left)
-                        };
-                        let far2 = rd - off[d] * off[d] + diff * diff;
-                        if far2 < best.0 {
-                            let mut far_off = off;
-                            far_off[d] = diff;
-                            if top < stack.len() {
-                                stack[top] = (far, far2, far_off);
-                                top += 1;
-                            } else if let Some(b) = self.nearest(q, Some(best)) {
-                                // Deeper than the stack (never for a median-split tree of
-                                // fewer than 2^60 points): search from the root with the
-                                // best so far.
-                                best = b;
-                            }
-                        }
-                        // The near side's cell is as far as this node's.
-                        at = near;
+        self.search(0, q, 0.0, &mut [0.0; 3], &mut best);
+        (best.1 != u32::MAX).then_some(best)
+    }
+}
+
+impl KdTree {
+    /// Depth-first search of `node`, whose cell lies `cell2` (squared) from `q`, `off` the
+    /// per-axis offsets behind that distance: the near side first, then the far side only when
+    /// its cell (the same offsets with this split's replacing the axis's) is nearer than the
+    /// best so far. Bounding far cells by their whole distance, not by the last split's alone,
+    /// prunes far more (Arya and Mount's incremental distance, as in nanoflann).
+    fn search(
+        &self,
+        node: u32,
+        q: &[f64; 3],
+        cell2: f64,
+        off: &mut [f64; 3],
+        best: &mut (f64, u32),
+    ) {
+        match self.nodes[node as usize] {
+            Node::Leaf { start, end } => {
+                for i in start..end {
+                    let d2 = dist2(&self.points[i as usize], q);
+                    if d2 < best.0 {
+                        *best = (d2, i);
                     }
                 }
             }
+            Node::Split {
+                dim,
+                value,
+                left,
+                right,
+            } => {
+                let d = dim as usize;
+                let diff = q[d] - value;
+                let (near, far) = if diff < 0.0 {
+                    (left, right)
+                } else {
+                    (right, left)
+                };
+                self.search(near, q, cell2, off, best);
+                let old = off[d];
+                let far2 = cell2 - old * old + diff * diff;
+                if far2 < best.0 {
+                    off[d] = diff;
+                    self.search(far, q, far2, off, best);
+                    off[d] = old;
+                }
+            }
         }
-        (best.1 != u32::MAX).then_some(best)
     }
 }
 
