@@ -1,6 +1,7 @@
 //! The library half of the `membrane` binary: what the binary and its tests share.
 //!
-//! The binary's commands are `inspect` (summaries of MCAP recordings, ours and ROS 2 bags),
+//! The binary's commands are `run` (one closed-loop episode on the simulated backend or over
+//! ROS 2, [`ros2_rig`]), `inspect` (summaries of MCAP recordings, ours and ROS 2 bags),
 //! `netft-emulator` (the ATI Net F/T RDT protocol served on UDP), `record-sim` (a recording of
 //! the simulated sensors, the sample MCAP file), `ros2 topics|record|sim-bridge` (the live ROS 2
 //! backend over Zenoh) and `version`. Output, errors
@@ -11,6 +12,7 @@ pub mod controller;
 pub mod episode;
 pub mod methods;
 pub mod models;
+pub mod ros2_rig;
 pub mod ros2_sim;
 pub mod run_loop;
 pub mod sim_rig;

@@ -37,7 +37,7 @@ enum Ros2Command {
     SimBridge(SimBridgeArgs),
 }
 
-/// Session options shared by every `membrane ros2` command.
+/// Session options shared by every `membrane ros2` command and `membrane run --backend ros2`.
 #[derive(Debug, Clone, Args)]
 pub struct ConnectArgs {
     /// The backend's TOML configuration (topics, deadlines, limits).
@@ -58,21 +58,24 @@ pub struct ConnectArgs {
     /// Key-expression layout: rmw_zenoh or ros2dds (zenoh-bridge-ros2dds).
     #[arg(long)]
     pub key_mode: Option<KeyMode>,
-    /// Stop after this many seconds (also on Ctrl-C).
-    #[arg(long)]
-    pub duration: Option<f64>,
 }
 
 #[derive(Debug, Args)]
 struct TopicsArgs {
     #[command(flatten)]
     connect: ConnectArgs,
+    /// Listen this many seconds (also stops on Ctrl-C; default 2).
+    #[arg(long)]
+    duration: Option<f64>,
 }
 
 #[derive(Debug, Args)]
 struct RecordArgs {
     #[command(flatten)]
     connect: ConnectArgs,
+    /// Stop after this many seconds (also on Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
     /// Output MCAP file.
     #[arg(long)]
     out: PathBuf,
@@ -82,13 +85,23 @@ struct RecordArgs {
 struct SimBridgeArgs {
     #[command(flatten)]
     connect: ConnectArgs,
-    /// Simulator preset (soft-bubble, gelslim).
+    /// Stop after this many seconds (also on Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Serve the world of this task's episode (the task's surface, the hand empty, the tool
+    /// fed by the episode over /membrane/sim/feeder), as `membrane run --backend sim` builds
+    /// it with the same --seed; without it, a tool grasped above the table.
+    #[arg(long, value_enum)]
+    task: Option<membrane_app::TaskName>,
+    /// Simulator preset (soft-bubble, gelslim; without --task only: a task's world is the
+    /// simulated backend's, soft-bubble).
     #[arg(long, default_value = "soft-bubble")]
     preset: String,
-    /// Tool of the catalogue, grasped fingertips-down a few millimetres above the table.
-    #[arg(long, default_value = "bullet_marker")]
-    tool: String,
-    /// Seed of the simulator's sensor noise.
+    /// The tool: with --task as `membrane run --tool` spells it (default: the task's first
+    /// train tool), else a catalogue name (default bullet_marker).
+    #[arg(long)]
+    tool: Option<String>,
+    /// Seed of the simulator (with --task: the episode's seed, as `membrane run --seed`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Depth frames per second per camera.
@@ -138,6 +151,9 @@ impl ConnectArgs {
         };
         let base = self.ros2_config.as_ref().and_then(|p| p.parent());
         let resolved = session::resolve(&config.zenoh, base, &options);
+        let zenoh = resolved.open()?;
+        // Printed once the session is open (listening, or connected to its endpoint): a
+        // process that waits for this line can connect to it.
         eprintln!(
             "zenoh: {} session, connect {:?}, listen {:?}, domain {}, {:?} keys",
             resolved.mode,
@@ -146,7 +162,6 @@ impl ConnectArgs {
             config.domain.unwrap_or(0),
             config.key_mode
         );
-        let zenoh = resolved.open()?;
         let node = Node::new(
             zenoh,
             config.domain.unwrap_or(0),
@@ -157,14 +172,14 @@ impl ConnectArgs {
         Ok(Connected { config, node })
     }
 
-    fn deadline(&self) -> Result<Option<Instant>> {
-        match self.duration {
-            None => Ok(None),
-            Some(s) if s.is_finite() && s >= 0.0 => {
-                Ok(Some(Instant::now() + Duration::from_secs_f64(s)))
-            }
-            Some(s) => bail!("--duration {s} must be a non-negative number of seconds"),
-        }
+}
+
+/// The end of a `--duration`.
+fn deadline(duration: Option<f64>) -> Result<Option<Instant>> {
+    match duration {
+        None => Ok(None),
+        Some(s) if s.is_finite() && s >= 0.0 => Ok(Some(Instant::now() + Duration::from_secs_f64(s))),
+        Some(s) => bail!("--duration {s} must be a non-negative number of seconds"),
     }
 }
 
@@ -200,7 +215,7 @@ struct TopicRow {
 
 fn topics_cmd(args: &TopicsArgs) -> Result<()> {
     let c = args.connect.open("membrane_topics")?;
-    let seconds = args.connect.duration.unwrap_or(2.0);
+    let seconds = args.duration.unwrap_or(2.0);
     if !(seconds.is_finite() && seconds > 0.0) {
         bail!("--duration {seconds} must be positive");
     }
@@ -308,7 +323,7 @@ enum Rec {
 
 fn record_cmd(args: &RecordArgs) -> Result<()> {
     let c = args.connect.open("membrane_record")?;
-    let deadline = args.connect.deadline()?;
+    let deadline = deadline(args.duration)?;
     let stop = interrupt_flag()?;
     let backend = Arc::new(Ros2Backend::new(Arc::clone(&c.node), c.config.clone())?);
     let mut rec = Recorder::create(&args.out, RecorderOptions::default())
@@ -393,16 +408,38 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
 }
 
 fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
-    let oracle = membrane_app::ros2_sim::BridgeWorld {
-        preset: args.preset.clone(),
-        tool: args.tool.clone(),
-        seed: args.seed,
-        ..Default::default()
-    }
-    .build()?;
-    let devices = membrane_app::ros2_sim::bridge_devices(&oracle)?;
+    let devices = match args.task {
+        Some(task) => {
+            let spec = args.tool.as_deref().unwrap_or("train");
+            let tool = membrane_app::tools::resolve_tools(spec, task.tool_kind())?
+                .into_iter()
+                .next()
+                .context("no tool selected")?;
+            eprintln!(
+                "sim-bridge: the {task} world of seed {}, {} to be fed",
+                args.seed, tool.name
+            );
+            membrane_app::ros2_sim::TaskBridge {
+                task,
+                tool,
+                seed: args.seed,
+            }
+            .build()?
+            .0
+        }
+        None => {
+            let oracle = membrane_app::ros2_sim::BridgeWorld {
+                preset: args.preset.clone(),
+                tool: args.tool.clone().unwrap_or_else(|| "bullet_marker".to_owned()),
+                seed: args.seed,
+                ..Default::default()
+            }
+            .build()?;
+            membrane_app::ros2_sim::bridge_devices(&oracle)?
+        }
+    };
     let c = args.connect.open("membrane_sim_bridge")?;
-    let deadline = args.connect.deadline()?;
+    let deadline = deadline(args.duration)?;
     let stop = interrupt_flag()?;
     let rates = BridgeRates {
         camera_hz: args.camera_hz,

@@ -1,12 +1,23 @@
 //! The simulated world that `membrane ros2 sim-bridge` serves, shared with the tests that run
 //! the live backend against the bridge and compare it with the simulated backend.
+//!
+//! Two worlds: [`BridgeWorld`], a tool already grasped above the table (to try the topics and
+//! record them), and [`TaskBridge`], the world of `membrane run --task T --backend sim` with the
+//! same seed (the task's surface, the hand empty), whose feeder the episode drives over the
+//! side channel of [`membrane_ros2::sim`]. Both publish their ground truth there.
 
+use crate::episode::TaskName;
 use anyhow::Context;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{InHandPose, RobotLimits, Side};
 use membrane_ros2::bridge::BridgeDevices;
-use membrane_scene::{Catalogue, GripperModel};
+use membrane_ros2::sim::{
+    FeederOp, InkRle, SimControl, WorldTruth, pose_from_array, pose_to_array,
+};
+use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimConfig, Surface, World};
+use membrane_tasks::rig::Feeder;
+use membrane_tasks::task::Task;
 
 /// What the bridge's world is made of.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,7 +80,8 @@ pub fn bridge_limits() -> anyhow::Result<RobotLimits> {
     Ok(RobotLimits::reach(10.0)?)
 }
 
-/// The cameras, F/T sensor and robot of `oracle`'s world, for [`membrane_ros2::bridge::run`].
+/// The cameras, F/T sensor and robot of `oracle`'s world, for [`membrane_ros2::bridge::run`],
+/// with its ground truth (its feeder refuses: the tool is grasped already).
 pub fn bridge_devices(oracle: &Oracle) -> anyhow::Result<BridgeDevices> {
     let sim = oracle.backend();
     Ok(BridgeDevices {
@@ -77,5 +89,113 @@ pub fn bridge_devices(oracle: &Oracle) -> anyhow::Result<BridgeDevices> {
         right: Box::new(sim.camera(Side::Right)?),
         wrench: Box::new(sim.wrench_sensor()),
         robot: Box::new(sim.robot(bridge_limits()?)),
+        sim: Some(Box::new(OracleControl {
+            oracle: oracle.clone(),
+            feeder: None,
+        })),
     })
+}
+
+/// The world of one task's episode, as `--backend sim` builds it: the task's surface, the
+/// simulator's default preset, the hand empty, seeded with the episode's seed; the tool is
+/// fed by the episode's start protocol through the bridge's feeder.
+#[derive(Debug, Clone)]
+pub struct TaskBridge {
+    /// The task (its surface).
+    pub task: TaskName,
+    /// The tool the feeder may feed.
+    pub tool: ToolModel,
+    /// The episode's seed.
+    pub seed: u64,
+}
+
+impl TaskBridge {
+    /// The devices for [`membrane_ros2::bridge::run`] (the robot with the simulated backend's
+    /// limits, so that the bridge executes what `--backend sim` executes) and the oracle.
+    pub fn build(&self) -> anyhow::Result<(BridgeDevices, Oracle)> {
+        let surface = match self.task {
+            TaskName::Drawing => membrane_tasks::drawing::DrawingTask::load_default()?
+                .surface()
+                .clone(),
+            TaskName::Pivoting => membrane_tasks::pivoting::PivotingTask::load_default()?
+                .surface()
+                .clone(),
+        };
+        let gripper = GripperModel::load_default()?;
+        let (parts, oracle) = crate::sim_rig::build_parts(&surface, &gripper, self.seed)?;
+        let [left, right] = parts.cameras;
+        let devices = BridgeDevices {
+            left: Box::new(left),
+            right: Box::new(right),
+            wrench: Box::new(parts.wrench),
+            robot: Box::new(parts.robot),
+            sim: Some(Box::new(OracleControl {
+                oracle: oracle.clone(),
+                feeder: Some((parts.feeder, self.tool.clone())),
+            })),
+        };
+        Ok((devices, oracle))
+    }
+}
+
+/// A simulated world's side channel: its ground truth, and its feeder with the one tool it
+/// may feed (`None`: feeding refused).
+struct OracleControl {
+    oracle: Oracle,
+    feeder: Option<(crate::sim_rig::SimFeeder, ToolModel)>,
+}
+
+impl SimControl for OracleControl {
+    fn world_truth(&mut self, with_ink: bool) -> Option<WorldTruth> {
+        let g = self.oracle.ground_truth().ok()?;
+        let f = g.env_force_world_n;
+        let ink = if with_ink {
+            self.oracle
+                .ink_mask()
+                .ok()
+                .flatten()
+                .map(|m| InkRle::from_mask(m.width_px, m.height_px, m.resolution_m, &m.data))
+        } else {
+            None
+        };
+        Some(WorldTruth {
+            in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
+            x_world_grasp: pose_to_array(&g.x_world_grasp),
+            x_world_grasp_command: pose_to_array(&g.x_world_grasp_command),
+            env_force_world_n: [f.x, f.y, f.z],
+            last_action_failed: g.last_action.failed,
+            dropped: g.dropped,
+            ink,
+        })
+    }
+
+    fn feed(&mut self, op: &FeederOp) -> Result<(), String> {
+        let Some((feeder, tool)) = &mut self.feeder else {
+            return Err(
+                "this bridge serves a tool grasped already; start it with --task to feed tools"
+                    .to_owned(),
+            );
+        };
+        let r = match op {
+            FeederOp::Release => feeder.release(),
+            FeederOp::Feed {
+                tool: name,
+                width_m,
+                in_hand,
+            } => {
+                if *name != tool.name {
+                    return Err(format!(
+                        "asked to feed {name}, but this bridge holds {} (its --tool)",
+                        tool.name
+                    ));
+                }
+                feeder.feed(tool, *width_m, *in_hand)
+            }
+            FeederOp::MoveTo { x_world_grasp } => match pose_from_array(x_world_grasp) {
+                Some(p) => feeder.move_to(&p),
+                None => return Err("move_to: not a finite pose with a unit quaternion".into()),
+            },
+        };
+        r.map_err(|e| e.to_string())
+    }
 }

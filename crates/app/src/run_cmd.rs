@@ -1,11 +1,24 @@
-//! `membrane run --task drawing|pivoting [--backend sim] [--tool NAME|FILE.urdf] [--method M]
-//! [--models DIR] [--record FILE.mcap] [--seed S]`: one closed-loop episode with a live line
-//! per step and the score at the end.
+//! `membrane run --task drawing|pivoting [--backend sim|ros2] [--tool NAME|FILE.urdf]
+//! [--method M] [--models DIR] [--record FILE.mcap] [--seed S]`: one closed-loop episode with a
+//! live line per step and the score at the end.
+//!
+//! `--backend ros2` runs the same controller over the live ROS 2 backend
+//! ([`membrane_app::ros2_rig`], session options as `membrane ros2`): against `membrane ros2
+//! sim-bridge --task T --seed S` it plays the episode of `--backend sim --seed S` and scores it
+//! on the bridge's ground truth; against a live robot the operator feeds the tool and only
+//! what is measured is scored (`docs/ros2.md`).
 
-use anyhow::{Context, bail};
-use membrane_app::{ControllerConfig, EpisodeOptions, Method, Models, Runner, StepLine, TaskName};
+use crate::ros2_cmd::ConnectArgs;
+use anyhow::Context;
+use membrane_app::ros2_rig::{RigOptions, connect_rig};
+use membrane_app::run_loop::{EpisodeTruth, Tap, run_on_rig};
+use membrane_app::{
+    ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner, StepLine, TaskName,
+};
 use membrane_cli::outln;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 /// The backend an episode runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -47,6 +60,13 @@ pub struct RunArgs {
     /// Stop after this many actions (default: the task's budget).
     #[arg(long)]
     pub max_actions: Option<usize>,
+    /// `--backend ros2` on a live robot: seconds the operator has to take the tool out of the
+    /// hand and to put it in.
+    #[arg(long, default_value_t = 10.0)]
+    pub feed_wait: f64,
+    /// `--backend ros2`: the Zenoh session and the backend's TOML.
+    #[command(flatten)]
+    pub ros2: ConnectArgs,
 }
 
 fn print_step(l: &StepLine) {
@@ -76,13 +96,6 @@ fn print_step(l: &StepLine) {
 
 /// Runs the command.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    if args.backend == Backend::Ros2 {
-        bail!(
-            "--backend ros2: closed-loop episodes run on the simulated backend only in this \
-             build; `membrane ros2 sim-bridge` and `membrane ros2 record` serve and record a \
-             live robot"
-        );
-    }
     let method = Method::parse(&args.method)?;
     let tool_spec = match &args.tool {
         Some(t) => t.clone(),
@@ -119,8 +132,108 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         max_actions: args.max_actions,
     };
-    let outcome = runner.run(&tool, method, &options, &mut print_step)?;
-    match args.task {
+    let outcome = match args.backend {
+        Backend::Sim => runner.run(&tool, method, &options, &mut print_step)?,
+        Backend::Ros2 => {
+            let (outcome, truth) = run_ros2(args, &runner, &tool, method, &options)?;
+            if !truth {
+                return print_live_score(args.task, &outcome, args.record.as_ref());
+            }
+            outln!("scored on the sim bridge's ground truth (/membrane/sim/ground_truth)");
+            outcome
+        }
+    };
+    print_score(args.task, &outcome)?;
+    if let Some(p) = &args.record {
+        outln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// One episode over ROS 2; says whether it was scored on a sim bridge's ground truth.
+fn run_ros2(
+    args: &RunArgs,
+    runner: &Runner,
+    tool: &membrane_scene::ToolModel,
+    method: Method,
+    options: &EpisodeOptions,
+) -> anyhow::Result<(EpisodeOutcome, bool)> {
+    if !(args.feed_wait.is_finite() && args.feed_wait >= 0.0) {
+        anyhow::bail!("--feed-wait {} must be a non-negative number of seconds", args.feed_wait);
+    }
+    let c = args.ros2.open("membrane")?;
+    let tap = Arc::new(Mutex::new(Tap::default()));
+    let rig_options = RigOptions {
+        feed_wait: Duration::from_secs_f64(args.feed_wait),
+        ..RigOptions::default()
+    };
+    let mut r = connect_rig(c.node, c.config, args.task, tap.clone(), &rig_options)?;
+    eprintln!(
+        "ros2: {}",
+        if r.truth.is_some() {
+            "a sim bridge answers (its feeder feeds the tool, its ground truth scores)"
+        } else {
+            "a live robot (no ground truth): the operator feeds the tool"
+        }
+    );
+    let truth = r.truth.as_ref().map(|t| t as &dyn EpisodeTruth);
+    let outcome = run_on_rig(
+        runner,
+        &mut r.rig,
+        truth,
+        tap,
+        tool,
+        method,
+        options,
+        &mut print_step,
+    );
+    let h = r.backend.health();
+    let refused: u64 = h.streams.iter().map(|s| s.refused()).sum();
+    let lost: u64 = h.streams.iter().map(|s| s.lost).sum();
+    let stale: u64 = h.streams.iter().map(|s| s.stale_events).sum();
+    eprintln!(
+        "ros2: {} commands ({} clamped), {} holds; {} samples refused, {} lost, {} stale events",
+        h.commands, h.clamped_commands, h.holds, refused, lost, stale
+    );
+    Ok((outcome?, r.truth.is_some()))
+}
+
+/// The score of a live episode: what is measured.
+fn print_live_score(
+    task: TaskName,
+    outcome: &EpisodeOutcome,
+    record: Option<&PathBuf>,
+) -> anyhow::Result<()> {
+    match task {
+        TaskName::Drawing => outln!(
+            "score: coverage unavailable on a live robot (no measurement of the ink; {} actions, ended: {}, {:.1} s)",
+            outcome.actions,
+            outcome.end,
+            outcome.wall_s
+        ),
+        TaskName::Pivoting => {
+            let p = outcome
+                .pivoting
+                .context("pivoting outcome without its trace")?;
+            outln!(
+                "score: angle error {:.2} deg of the estimated angle, no ground truth (goal {:.1} deg, estimated {:.1} deg; {} actions, ended: {}, {:.1} s)",
+                outcome.score,
+                p.goal_rad.to_degrees(),
+                p.achieved_rad.to_degrees(),
+                outcome.actions,
+                outcome.end,
+                outcome.wall_s
+            )
+        }
+    }
+    if let Some(p) = record {
+        outln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn print_score(task: TaskName, outcome: &EpisodeOutcome) -> anyhow::Result<()> {
+    match task {
         TaskName::Drawing => outln!(
             "score: coverage {:.3}, precision {:.3} ({} actions, {} failed in the world, ended: {}, {:.1} s)",
             outcome.score,
@@ -146,9 +259,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
                 outcome.wall_s
             )
         }
-    }
-    if let Some(p) = &args.record {
-        outln!("wrote {}", p.display());
     }
     Ok(())
 }

@@ -3,6 +3,10 @@
 //! [`run_on_rig`] runs on any rig (the simulated one, or one whose sensors a test can fail);
 //! [`run_episode`] builds the simulated rig. A sensor error mid-episode commands the robot to
 //! hold, finishes the episode log with what was recorded, and returns the error.
+//!
+//! The ground truth (for the log, the failed-action count and the score) comes through
+//! [`EpisodeTruth`]: the simulator's [`Oracle`], a sim bridge's ground-truth topic, or none on
+//! a live robot (then a drawing's coverage is not available: the score is NaN).
 
 use crate::controller::{Measured, Planner, PlannerParts, StageTimes};
 use crate::episode::{
@@ -10,7 +14,7 @@ use crate::episode::{
 };
 use crate::methods::Method;
 use anyhow::{Context, anyhow};
-use membrane_core::math::{Pose3, planar_from_pose};
+use membrane_core::math::{InHandPose, Pose3, planar_from_pose};
 use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Robot, Side, WrenchSample, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, Surface, ToolModel};
@@ -43,6 +47,40 @@ pub const EPISODE_INFO_SCHEMA: JsonSchema = JsonSchema {
 
 /// The topic of the controller's per-step record.
 pub const CONTROLLER_STEP: &str = "/controller/step";
+
+/// What only a simulated world knows about an episode: the true in-hand tool pose, whether
+/// the last action failed, the board's ink. Read for the log and the score, never by the
+/// controller.
+pub trait EpisodeTruth {
+    /// The true in-hand pose of the tool now, `None` with the hand empty or unknown.
+    fn in_hand(&self) -> Option<InHandPose>;
+    /// Whether the last action could not be executed (the world rejected it).
+    fn last_action_failed(&self) -> bool;
+    /// The ink on the board now, `None` where there is no ink to read.
+    fn ink(&self) -> crate::Result<Option<BoardMask>>;
+}
+
+impl EpisodeTruth for Oracle {
+    fn in_hand(&self) -> Option<InHandPose> {
+        self.ground_truth().ok().and_then(|g| g.in_hand)
+    }
+
+    fn last_action_failed(&self) -> bool {
+        self.world().is_ok_and(|w| w.last_action().failed)
+    }
+
+    fn ink(&self) -> crate::Result<Option<BoardMask>> {
+        match self.ink_mask()? {
+            Some(ink) => Ok(Some(BoardMask::from_parts(
+                ink.width_px,
+                ink.height_px,
+                ink.resolution_m,
+                ink.data,
+            )?)),
+            None => Ok(None),
+        }
+    }
+}
 
 /// The last frame and wrench sample the rig read, kept for the episode log.
 #[derive(Debug, Default)]
@@ -126,7 +164,7 @@ impl Log {
         &mut self,
         observed: &Observed,
         est: Option<&Estimate>,
-        oracle: Option<&Oracle>,
+        oracle: Option<&dyn EpisodeTruth>,
     ) -> crate::Result<()> {
         let stamp = observed.state.stamp_ns;
         let (infos, frames, wrench) = {
@@ -170,8 +208,7 @@ impl Log {
                 .transform(topics::TF, stamp, "grasp", "tool_estimate", &e.x_grasp_tool)?;
         }
         if let Some(o) = oracle
-            && let Ok(g) = o.ground_truth()
-            && let Some(q) = g.in_hand
+            && let Some(q) = o.in_hand()
         {
             self.rec.transform(
                 topics::GROUND_TRUTH_TOOL,
@@ -256,12 +293,12 @@ pub fn run_episode(
 
 /// Plays one episode on `rig` (its sensors wrapped in [`TapCamera`] / [`TapWrench`] sharing
 /// `tap` when the episode is recorded); `oracle` gives the simulated ground truth and ink
-/// (drawing needs it for the score).
+/// (without it a drawing's coverage is NaN: unavailable).
 #[allow(clippy::too_many_arguments)]
 pub fn run_on_rig<C, W, R, F>(
     runner: &Runner,
     rig: &mut SensorRig<C, W, R, F>,
-    oracle: Option<&Oracle>,
+    oracle: Option<&dyn EpisodeTruth>,
     tap: Arc<Mutex<Tap>>,
     tool: &ToolModel,
     method: Method,
@@ -414,10 +451,7 @@ where
                 anyhow::Error::from(e).context(format!("executing action {actions}")),
             ));
         }
-        if let Some(o) = oracle
-            && let Ok(w) = o.world()
-            && w.last_action().failed
-        {
+        if oracle.is_some_and(|o| o.last_action_failed()) {
             failed_actions += 1;
         }
         actions += 1;
@@ -454,8 +488,7 @@ where
             return Err(abort(rig, log, e));
         }
         if let (Some(o), Some(tip)) = (oracle, drawing_tip)
-            && let Ok(g) = o.ground_truth()
-            && let Some(q) = g.in_hand
+            && let Some(q) = o.in_hand()
             && let TaskObj::Drawing(t) = &task
         {
             let tip_world = observed.state.x_world_grasp * q.to_pose() * tip;
@@ -511,13 +544,16 @@ where
     }
 
     let (score, precision, drawing, pivoting) = match (&task, &episode) {
+        (TaskObj::Drawing(_), EpisodeState::Drawing(_)) if oracle.is_none() => {
+            // A live robot: no ink to read, so no coverage.
+            (f64::NAN, None, None, None)
+        }
         (TaskObj::Drawing(t), EpisodeState::Drawing(e)) => {
-            let oracle = oracle.context("scoring a drawing needs the simulated board's ink")?;
             let ink = oracle
-                .ink_mask()?
-                .context("the simulated board has no ink mask")?;
-            let ink =
-                BoardMask::from_parts(ink.width_px, ink.height_px, ink.resolution_m, ink.data)?;
+                .map(|o| o.ink())
+                .transpose()?
+                .flatten()
+                .context("the board's ground truth has no ink mask")?;
             let s = t.score(&e.line, tool, &ink)?;
             let width = tool.marker.map(|m| m.ink_width_m).unwrap_or(0.0);
             let desired = t.desired_mask(&e.line, width, ink.resolution_m)?;
@@ -534,10 +570,7 @@ where
             )
         }
         (TaskObj::Pivoting(_), EpisodeState::Pivoting(e)) => {
-            let true_rad = oracle
-                .and_then(|o| o.ground_truth().ok())
-                .and_then(|g| g.in_hand)
-                .map(|q| q.theta_rad);
+            let true_rad = oracle.and_then(|o| o.in_hand()).map(|q| q.theta_rad);
             (
                 e.score_deg(),
                 None,

@@ -10,6 +10,16 @@ fn membrane() -> Command {
     Command::new(env!("CARGO_BIN_EXE_membrane"))
 }
 
+/// A finished command's status, stdout and stderr, for assertion messages.
+fn report(what: &str, out: &std::process::Output) -> String {
+    format!(
+        "{what}: {}\n--- stdout\n{}--- stderr\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -30,12 +40,14 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The bridge prints its session line once the world is built and the session is open.
+    // The bridge prints its session line once the world is built and the session is open
+    // (listening). The rest of its stderr is drained so that it never blocks on a full pipe.
     let mut stderr = BufReader::new(bridge.stderr.take().unwrap());
     let mut line = String::new();
     stderr.read_line(&mut line).unwrap();
     assert!(line.starts_with("zenoh: peer session"), "{line}");
     assert!(line.contains(&endpoint), "{line}");
+    std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
 
     let topics = membrane()
         .args(["ros2", "topics", "--connect", &endpoint, "--domain", "7"])
@@ -43,7 +55,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
         .output()
         .unwrap();
     let listing = String::from_utf8_lossy(&topics.stdout);
-    assert!(topics.status.success(), "{listing}");
+    assert!(topics.status.success(), "{}", report("topics", &topics));
     for (topic, ty) in [
         ("/pico_flexx_left/image_depth", "sensor_msgs/msg/Image"),
         ("/netft_data", "geometry_msgs/msg/WrenchStamped"),
@@ -51,7 +63,8 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     ] {
         assert!(
             listing.lines().any(|l| l.contains(topic) && l.contains(ty)),
-            "{topic} {ty} missing from\n{listing}"
+            "{topic} {ty} missing from {}",
+            report("topics", &topics)
         );
     }
 
@@ -62,11 +75,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&record.stdout);
-    assert!(
-        record.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&record.stderr)
-    );
+    assert!(record.status.success(), "{}", report("record", &record));
     assert!(started.elapsed() < Duration::from_secs(8));
     assert!(text.starts_with("recorded "), "{text}");
 
@@ -74,7 +83,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
         .args(["inspect", out.to_str().unwrap(), "--json"])
         .output()
         .unwrap();
-    assert!(inspect.status.success());
+    assert!(inspect.status.success(), "{}", report("inspect", &inspect));
     let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
     let channels = v["channels"].as_array().unwrap();
     let messages = |topic: &str| {

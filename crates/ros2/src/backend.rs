@@ -650,6 +650,29 @@ impl Ros2Backend {
         self.shared.width.wait_newer(after, timeout)
     }
 
+    /// Measured grasp poses received so far (for [`Ros2Backend::wait_pose`]).
+    pub fn pose_count(&self) -> u64 {
+        self.shared.pose.count()
+    }
+
+    /// Gripper widths received so far (for [`Ros2Backend::wait_width`]).
+    pub fn width_count(&self) -> u64 {
+        self.shared.width.count()
+    }
+
+    /// The inputs (depth streams, wrench, pose, gripper state) that are stale now.
+    pub fn stale_inputs(&self) -> Vec<String> {
+        self.shared.stale_inputs()
+    }
+
+    /// Forgets the last commanded pose: someone else (an operator, a feeder) has moved the
+    /// arm, so the next relative command starts from the measured pose. Nothing is sent.
+    pub fn reset_target(&self) {
+        let mut c = self.shared.lock_commander();
+        c.target = None;
+        c.holding = false;
+    }
+
     /// When `topic`'s stream was found stale (for dead-stream detection times).
     pub fn stale_since(&self, topic: &str) -> Option<Instant> {
         let s = &self.shared;

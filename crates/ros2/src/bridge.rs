@@ -12,11 +12,22 @@
 //!
 //! The robot given to the bridge should have limits that do not bind (for example
 //! `RobotLimits::reach`): the backend has applied the real ones before it sent the command.
+//!
+//! With a [`SimControl`] ([`BridgeDevices::sim`]) the bridge also serves the simulator's side
+//! channel ([`crate::sim`]): it executes feeder requests (each id once, in the loop, between
+//! commands) and publishes the ground truth after every command and feeder request (before
+//! the robot state, which is published at once after them) and every
+//! [`crate::sim::TRUTH_PERIOD`]. After a feeder request the next command starts from the
+//! measured pose again (the hand was moved by the feeder).
 
 use crate::config::{PoseKind, Ros2Config};
 use crate::error::Result;
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, Subscription, unix_time_ns};
+use crate::sim::{
+    FEEDER_TOPIC, FeederRequest, GROUND_TRUTH_TOPIC, GroundTruthMsg, INK_PERIOD, SimControl,
+    StringMsg, TRUTH_PERIOD,
+};
 use membrane_core::math::{Pose3, planar_from_pose, planar_pose};
 use membrane_core::{ActionBounds, DepthCamera, DepthFrame, GripperAction, Robot, WrenchSensor};
 use membrane_sensors::record::ros2::{
@@ -58,6 +69,8 @@ pub struct BridgeDevices {
     pub wrench: Box<dyn WrenchSensor>,
     /// Robot.
     pub robot: Box<dyn Robot>,
+    /// The simulator's ground truth and feeder, served on [`crate::sim`]'s topics.
+    pub sim: Option<Box<dyn SimControl>>,
 }
 
 /// Counters of a bridge run.
@@ -71,6 +84,10 @@ pub struct BridgeStats {
     pub commands: u64,
     /// Device errors (a frame or sample that could not be read, a command that failed).
     pub device_errors: u64,
+    /// Feeder requests executed.
+    pub feeder_requests: u64,
+    /// Feeder requests that failed.
+    pub feeder_errors: u64,
 }
 
 #[derive(Default)]
@@ -161,6 +178,33 @@ pub fn run(
             })?;
         vec![poses, widths]
     };
+    let mut sim = devices.sim.take();
+    let requests: Arc<Mutex<Vec<FeederRequest>>> = Arc::default();
+    let truth_out = match &sim {
+        Some(_) => Some(node.publisher::<StringMsg>(GROUND_TRUTH_TOPIC, Qos::default())?),
+        None => None,
+    };
+    let _feeder_sub = match &sim {
+        Some(_) => {
+            let q = Arc::clone(&requests);
+            Some(node.subscribe::<StringMsg, _>(
+                FEEDER_TOPIC,
+                Qos::default(),
+                move |r| {
+                    if let Received::Message(m, _) = r
+                        && let Ok(req) = FeederRequest::from_json(&m.data)
+                    {
+                        q.lock().unwrap_or_else(|e| e.into_inner()).push(req);
+                    }
+                },
+            )?)
+        }
+        None => None,
+    };
+    let mut feeder_done = 0u64;
+    let mut feeder_error: Option<String> = None;
+    let mut next_truth = Instant::now();
+    let mut next_ink = Instant::now();
     let infos = [
         CameraInfoMsg::from_camera_info(0, devices.left.camera_info()),
         CameraInfoMsg::from_camera_info(0, devices.right.camera_info()),
@@ -188,12 +232,58 @@ pub fn run(
                 None
             }
         };
+        let mut event = false;
+        if let Some(sim) = sim.as_mut() {
+            let batch = std::mem::take(&mut *requests.lock().unwrap_or_else(|e| e.into_inner()));
+            for req in batch {
+                // Resent requests (no acknowledgement seen yet) are executed once.
+                if req.id <= feeder_done {
+                    continue;
+                }
+                feeder_error = sim.feed(&req.op).err();
+                feeder_done = req.id;
+                stats.feeder_requests += 1;
+                stats.feeder_errors += u64::from(feeder_error.is_some());
+                // The feeder moved the hand: the next command is relative to where it is.
+                reference = None;
+                event = true;
+            }
+        }
         if let Some(command) = command {
             let r = execute(devices.robot.as_mut(), &command, &mut reference, wide);
             stats.commands += 1;
             if r.is_err() {
                 stats.device_errors += 1;
             }
+            event = true;
+        }
+        let now = Instant::now();
+        if let (Some(sim), Some(out)) = (sim.as_mut(), &truth_out)
+            && (event || now >= next_truth)
+        {
+            let with_ink = event || now >= next_ink;
+            if let Some(world) = sim.world_truth(with_ink) {
+                let msg = GroundTruthMsg {
+                    stamp_ns: unix_time_ns(),
+                    commands: stats.commands,
+                    feeder_done,
+                    feeder_error: feeder_error.clone(),
+                    world,
+                };
+                if let Ok(data) = serde_json::to_string(&msg) {
+                    out.publish(&StringMsg { data })?;
+                }
+            } else {
+                stats.device_errors += 1;
+            }
+            next_truth = now + TRUTH_PERIOD;
+            if with_ink {
+                next_ink = now + INK_PERIOD;
+            }
+        }
+        if event {
+            // The state after the event follows its acknowledgement at once.
+            next_state = now;
         }
         if now >= next_state {
             next_state += state_period;

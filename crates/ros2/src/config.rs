@@ -78,6 +78,11 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// A Zenoh JSON5 config file, applied first (relative paths are against this file).
     pub config_file: Option<String>,
+    /// How long a `client` session keeps retrying its connect endpoints before giving up, ms
+    /// (Zenoh's `connect/timeout_ms` for clients, whose own default, 0, is a single attempt:
+    /// a router that starts a moment late, or a loaded machine, would fail the command). Not
+    /// applied when a Zenoh config file is given: the file's settings stand.
+    pub connect_timeout_ms: u64,
 }
 
 impl Default for ZenohConfig {
@@ -87,6 +92,7 @@ impl Default for ZenohConfig {
             connect: vec!["tcp/localhost:7447".to_owned()],
             listen: Vec::new(),
             config_file: None,
+            connect_timeout_ms: 10_000,
         }
     }
 }

@@ -10,6 +10,9 @@
 //!   endpoints, JSON5 config files, the domain id).
 //! - [`node`]: publishers and subscriptions of typed messages.
 //! - [`config`]: the backend's TOML configuration.
+//! - [`backend`]: the cameras, F/T sensor and robot behind the hardware traits; [`bridge`]:
+//!   the other side, serving any devices (the simulated world) on the same topics; [`sim`]:
+//!   the simulator's side channel (ground truth, feeder) between a bridge and an episode.
 //!
 //! `docs/ros2.md` lists topics, types and key expressions and how to run against rmw_zenoh.
 #![warn(missing_docs)]
@@ -23,6 +26,7 @@ pub mod keyexpr;
 pub mod liveliness;
 pub mod node;
 pub mod session;
+pub mod sim;
 pub mod stream;
 pub mod type_hash;
 

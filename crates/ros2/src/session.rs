@@ -7,6 +7,9 @@
 //! do the same by default, as a client of that router. Precedence, lowest first: the defaults,
 //! the TOML's `[zenoh]` table, its `config_file` or `--zenoh-config FILE` (Zenoh's own JSON5
 //! format), then `--connect` / `--listen` (Zenoh's endpoint syntax, `tcp/host:port`).
+//!
+//! A client retries its connect endpoints for `[zenoh] connect_timeout_ms` (10 s by default,
+//! every 0.1 s at first) before `open` fails, where Zenoh's client default is one attempt.
 
 use crate::config::ZenohConfig;
 use crate::error::{Error, Result};
@@ -52,7 +55,17 @@ pub struct ResolvedSession {
     pub listen: Vec<String>,
     /// The Zenoh config file applied first, if any.
     pub config_file: Option<PathBuf>,
+    /// How long a client retries its connect endpoints, ms (see
+    /// [`ZenohConfig::connect_timeout_ms`]; ignored with a config file).
+    pub connect_timeout_ms: u64,
 }
+
+/// First wait between two connect attempts of a client, ms (then doubled up to
+/// [`CONNECT_RETRY_MAX_MS`]). Zenoh's own default is a second.
+pub const CONNECT_RETRY_INIT_MS: u64 = 100;
+
+/// Longest wait between two connect attempts of a client, ms.
+pub const CONNECT_RETRY_MAX_MS: u64 = 1_000;
 
 /// Applies the precedence rules; `base_dir` resolves a relative `config_file` of the TOML.
 pub fn resolve(
@@ -92,6 +105,7 @@ pub fn resolve(
         connect,
         listen,
         config_file,
+        connect_timeout_ms: file.connect_timeout_ms,
     }
 }
 
@@ -129,6 +143,26 @@ impl ResolvedSession {
         }
         if !self.listen.is_empty() || self.config_file.is_none() {
             insert(&mut config, "listen/endpoints", &json5_list(&self.listen))?;
+        }
+        if self.config_file.is_none() {
+            // A client's default is one connect attempt: retry instead, so that a router that
+            // starts late (or a listener slow to come up on a loaded machine) is still reached.
+            // Routers and peers keep Zenoh's defaults (retry in the background forever).
+            insert(
+                &mut config,
+                "connect/timeout_ms",
+                &format!(
+                    "{{ router: -1, peer: -1, client: {} }}",
+                    self.connect_timeout_ms.min(i64::MAX as u64)
+                ),
+            )?;
+            insert(
+                &mut config,
+                "connect/retry",
+                &format!(
+                    "{{ period_init_ms: {CONNECT_RETRY_INIT_MS}, period_max_ms: {CONNECT_RETRY_MAX_MS}, period_increase_factor: 2 }}"
+                ),
+            )?;
         }
         Ok(config)
     }

@@ -17,6 +17,15 @@ use std::fmt::Write as _;
 /// Prefix of version 1 of the ROS interface hashing standard.
 pub const RIHS01_PREFIX: &str = "RIHS01_";
 
+/// Layouts this crate adds to the shared ones: `std_msgs/msg/String` of the simulator's side
+/// channel ([`crate::sim`]), whose fields are all primitive.
+pub const OWN_SCHEMAS: [MessageSchema; 1] = [crate::sim::STRING_SCHEMA];
+
+fn schema(name: &str) -> Option<&'static MessageSchema> {
+    static OWN: [MessageSchema; 1] = OWN_SCHEMAS;
+    ros2::schema(name).or_else(|| OWN.iter().find(|s| s.name == name))
+}
+
 /// `type_description_interfaces/msg/FieldType` of one field: `(type_id, capacity,
 /// string_capacity, nested_type_name)`.
 fn field_type(ty: &str, owner: &str) -> Result<(u32, u64, u64, String)> {
@@ -127,8 +136,12 @@ pub fn hashable_description(type_name: &str) -> Result<String> {
         type_name: type_name.to_owned(),
         reason: format!("{what} is not a known message layout"),
     };
-    let top = ros2::schema(type_name).ok_or_else(|| unknown(type_name))?;
-    let mut deps = ros2::dependencies(type_name).ok_or_else(|| unknown("a referenced type"))?;
+    let top = schema(type_name).ok_or_else(|| unknown(type_name))?;
+    let mut deps = match ros2::schema(type_name) {
+        Some(_) => ros2::dependencies(type_name).ok_or_else(|| unknown("a referenced type"))?,
+        // Our own layouts ([`OWN_SCHEMAS`]) have primitive fields only.
+        None => Vec::new(),
+    };
     deps.sort_unstable();
     let mut out = String::from("{\"type_description\": ");
     write_individual(&mut out, top)?;
@@ -137,7 +150,7 @@ pub fn hashable_description(type_name: &str) -> Result<String> {
         if i > 0 {
             out.push_str(", ");
         }
-        let schema = ros2::schema(dep).ok_or_else(|| unknown(dep))?;
+        let schema = schema(dep).ok_or_else(|| unknown(dep))?;
         write_individual(&mut out, schema)?;
     }
     out.push_str("]}");
@@ -169,7 +182,12 @@ mod tests {
 
     /// Hashes published by ROS 2 (Jazzy and later) for the types the backend uses, as
     /// `ros2 topic info -v` prints them and as rmw_zenoh puts them in key expressions.
-    const KNOWN: [(&str, &str); 9] = [
+    const KNOWN: [(&str, &str); 10] = [
+        (
+            // rmw_zenoh's design document's example key, `0/chatter/std_msgs::msg::dds_::String_/...`.
+            "std_msgs/msg/String",
+            "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
+        ),
         (
             "sensor_msgs/msg/Image",
             "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47",

@@ -483,6 +483,7 @@ fn the_bridge_serves_the_backend_end_to_end() {
             right: Box::new(RigCamera(CameraInfo::pinhole("right", 4, 3, 100.0), 0)),
             wrench: Box::new(RigWrench),
             robot: Box::new(r),
+            sim: None,
         };
         bridge::run(
             &bridge_node,
@@ -542,4 +543,60 @@ fn the_bridge_serves_the_backend_end_to_end() {
         max_step <= Ros2Config::default().limits.max_step_m + 1e-9,
         "{max_step}"
     );
+}
+
+/// A client whose listener comes up late still connects (it retries for `connect_timeout_ms`
+/// instead of Zenoh's single client attempt), and one with nothing to reach fails once that
+/// time has passed, naming the endpoint.
+#[test]
+fn a_client_retries_a_late_listener_and_gives_up_after_its_timeout() {
+    use membrane_ros2::config::ZenohConfig;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let client = |timeout_ms: u64| {
+        resolve(
+            &ZenohConfig {
+                connect_timeout_ms: timeout_ms,
+                ..ZenohConfig::default()
+            },
+            None,
+            &SessionOptions {
+                connect: vec![endpoint.clone()],
+                ..SessionOptions::default()
+            },
+        )
+    };
+    let started = Instant::now();
+    let err = client(300).open().unwrap_err().to_string();
+    assert!(err.contains(&endpoint), "{err}");
+    assert!(started.elapsed() < PATIENCE, "{:?}", started.elapsed());
+
+    let late = {
+        let endpoint = endpoint.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(500));
+            resolve(
+                &Default::default(),
+                None,
+                &SessionOptions::peer(&[endpoint], &[]),
+            )
+            .open()
+            .unwrap()
+        })
+    };
+    let resolved = client(15_000);
+    assert_eq!(resolved.mode, "client");
+    let session = resolved.open().unwrap();
+    let listener = late.join().unwrap();
+    // Connected: a sample crosses.
+    let got = Arc::new(Mutex::new(0usize));
+    let g = Arc::clone(&got);
+    let _sub = listener
+        .declare_subscriber("late/**")
+        .callback(move |_| *g.lock().unwrap() += 1)
+        .wait()
+        .unwrap();
+    wait_until("a sample from the late-connected client", || {
+        session.put("late/x", vec![1u8]).wait().unwrap();
+        *got.lock().unwrap() > 0
+    });
 }

@@ -1,0 +1,578 @@
+//! The live ROS 2 backend as an episode drives it (`membrane run --backend ros2`): the
+//! backend's cameras, F/T sensor and robot, wrapped so that an episode rides through short
+//! stalls and ends when a stream is down, a feeder, and the ground truth when the other side
+//! is `membrane ros2 sim-bridge`.
+//!
+//! - **Stale and down streams.** While any input is stale the backend holds the robot and
+//!   refuses commands; the wrappers here wait (the robot holding) and retry, polling every
+//!   [`RIDE_POLL`], until the input is fresh again, or until a stream has been stale for
+//!   `deadlines.down_after_s` ([`Health::down`](membrane_ros2::backend::Health)): then the call
+//!   fails with an error naming the down streams, and the episode runner holds the robot,
+//!   saves the partial log and returns that error (`membrane run` exits non-zero). A command
+//!   refused while stale is sent again, from the measured pose, once the inputs are fresh.
+//! - **Feeder.** On a live robot the operator feeds the tool ([`Ros2Feeder::Operator`]): on
+//!   `release` the gripper opens to its widest and the operator has `feed_wait` to take the
+//!   tool out; on `feed` the operator has `feed_wait` to hold the tool in the hand (the
+//!   requested in-hand pose is printed) before the gripper closes; `move_to` walks the arm
+//!   through free space ([`Robot::move_to`]). Against a sim bridge the simulator's feeder does
+//!   it ([`Ros2Feeder::Bridge`], the side channel of [`membrane_ros2::sim`]).
+//! - **Ground truth.** A bridge publishes its world's truth ([`BridgeTruth`], an
+//!   [`EpisodeTruth`]): the episode is scored on the real ink and the true angle. After each
+//!   command and feeder request the wrappers wait for the bridge's acknowledgement, then take
+//!   only frames and wrenches stamped after it and a measured pose and width received after
+//!   it, so every state is the one the command reached, as on the simulated backend. A live
+//!   robot has no truth: a drawing's coverage is unavailable and pivoting is scored on the
+//!   estimated angle.
+
+use crate::episode::TaskName;
+use crate::run_loop::{EpisodeTruth, Tap, TapCamera, TapWrench};
+use anyhow::Context;
+use membrane_core::math::{InHandPose, Pose3};
+use membrane_core::{
+    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, WrenchSample,
+    WrenchSensor,
+};
+use membrane_ros2::backend::{Ros2Backend, Ros2Camera, Ros2Robot, Ros2Wrench};
+use membrane_ros2::sim::{
+    FeederClient, FeederOp, GROUND_TRUTH_TOPIC, GroundTruthMsg, TruthListener, pose_to_array,
+};
+use membrane_ros2::{Node, Ros2Config};
+use membrane_scene::ToolModel;
+use membrane_tasks::rig::{Feeder, SensorRig};
+use membrane_tasks::score::BoardMask;
+use membrane_tasks::task::Task;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// How often a wrapper re-checks a stale or down input while it waits.
+pub const RIDE_POLL: Duration = Duration::from_millis(10);
+
+/// Frames or wrenches stamped before an acknowledgement that a wrapper discards at most
+/// before it reports an error (at 45 Hz, many seconds of frames).
+pub const MAX_DISCARDED: usize = 10_000;
+
+/// How the rig is set up.
+#[derive(Debug, Clone, Copy)]
+pub struct RigOptions {
+    /// How long to wait for every input to deliver a first fresh value.
+    pub ready_timeout: Duration,
+    /// How long to listen for a sim bridge's ground truth before taking the other side for a
+    /// live robot.
+    pub truth_wait: Duration,
+    /// Live robot: the operator's time to take out or put in the tool.
+    pub feed_wait: Duration,
+    /// Longest wait for a bridge's acknowledgement of a command or feeder request (its
+    /// simulator computes the action meanwhile).
+    pub ack_timeout: Duration,
+}
+
+impl Default for RigOptions {
+    fn default() -> Self {
+        Self {
+            ready_timeout: Duration::from_secs(30),
+            truth_wait: Duration::from_secs(1),
+            feed_wait: Duration::from_secs(10),
+            ack_timeout: Duration::from_secs(120),
+        }
+    }
+}
+
+/// What the wrappers share: the backend, the bridge's truth, and what the last
+/// acknowledgement requires of the next samples.
+pub struct RigSync {
+    backend: Arc<Ros2Backend>,
+    truth: Option<Arc<TruthListener>>,
+    /// Commands the bridge and we had counted when the rig was made.
+    base_bridge: u64,
+    base_ours: u64,
+    /// Frames and wrenches stamped before this (the bridge's clock, ns) are from before the
+    /// last acknowledged command.
+    min_stamp_ns: AtomicU64,
+    /// Pose and width counts the next reads must exceed.
+    pose_after: Mutex<Option<u64>>,
+    width_after: Mutex<Option<u64>>,
+    ack_timeout: Duration,
+}
+
+fn device(device: &str, reason: impl Into<String>) -> membrane_core::Error {
+    membrane_core::Error::Device {
+        device: device.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+impl RigSync {
+    /// The error of the streams that are down, if any.
+    fn down(&self) -> Option<membrane_core::Error> {
+        let h = self.backend.health();
+        if h.down.is_empty() {
+            return None;
+        }
+        Some(device(
+            &h.down.join(", "),
+            format!(
+                "stream down: no data for longer than {} s (deadlines.down_after_s); the episode ends",
+                self.backend.config().deadlines.down_after_s
+            ),
+        ))
+    }
+
+    /// Calls `f` until it succeeds, waiting out stale inputs, failing when a stream is down
+    /// or with any other error.
+    fn ride<T>(
+        &self,
+        mut f: impl FnMut() -> membrane_core::Result<T>,
+    ) -> membrane_core::Result<T> {
+        loop {
+            if let Some(e) = self.down() {
+                return Err(e);
+            }
+            match f() {
+                Ok(v) => return Ok(v),
+                Err(e) => {
+                    let stale = matches!(e, membrane_core::Error::Timeout { .. })
+                        || !self.backend.stale_inputs().is_empty();
+                    if !stale {
+                        return Err(e);
+                    }
+                    if let Some(down) = self.down() {
+                        return Err(down);
+                    }
+                    std::thread::sleep(RIDE_POLL);
+                }
+            }
+        }
+    }
+
+    /// After an acknowledgement stamped `stamp_ns`: later samples only.
+    fn acknowledged(&self, stamp_ns: u64) {
+        self.min_stamp_ns.fetch_max(stamp_ns, Ordering::SeqCst);
+        *self.pose_after.lock().unwrap_or_else(|p| p.into_inner()) =
+            Some(self.backend.pose_count());
+        *self.width_after.lock().unwrap_or_else(|p| p.into_inner()) =
+            Some(self.backend.width_count());
+    }
+
+    /// Waits until the bridge has executed every command we sent (no bridge: returns at once).
+    fn after_command(&self) -> membrane_core::Result<()> {
+        let Some(truth) = &self.truth else {
+            return Ok(());
+        };
+        let sent = self
+            .backend
+            .health()
+            .commands
+            .saturating_sub(self.base_ours);
+        let end = Instant::now() + self.ack_timeout;
+        loop {
+            if let Some(e) = self.down() {
+                return Err(e);
+            }
+            let base = self.base_bridge;
+            if let Some(t) = truth.wait(Duration::from_millis(100), |t| {
+                t.commands.saturating_sub(base) >= sent
+            }) {
+                self.acknowledged(t.stamp_ns);
+                return Ok(());
+            }
+            if Instant::now() >= end {
+                return Err(membrane_core::Error::Timeout {
+                    device: GROUND_TRUTH_TOPIC.to_owned(),
+                    waiting_for: format!("the bridge executing command {sent}"),
+                    after_ms: self.ack_timeout.as_millis() as u64,
+                });
+            }
+        }
+    }
+
+    fn min_stamp(&self) -> u64 {
+        self.min_stamp_ns.load(Ordering::SeqCst)
+    }
+
+    /// Waits for a value counted after `slot`'s count, once.
+    fn wait_after(
+        &self,
+        slot: &Mutex<Option<u64>>,
+        what: &str,
+        wait: impl Fn(u64, Duration) -> Option<u64>,
+    ) -> membrane_core::Result<()> {
+        let after = slot.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(after) = after {
+            let end = Instant::now() + self.ack_timeout;
+            loop {
+                if let Some(e) = self.down() {
+                    return Err(e);
+                }
+                if wait(after, Duration::from_millis(100)).is_some() {
+                    break;
+                }
+                if Instant::now() >= end {
+                    return Err(membrane_core::Error::Timeout {
+                        device: what.to_owned(),
+                        waiting_for: "a value after the acknowledged command".to_owned(),
+                        after_ms: self.ack_timeout.as_millis() as u64,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A bubble camera that waits out stale streams and, against a bridge, returns only frames
+/// stamped after the last acknowledged command.
+pub struct SyncCamera {
+    inner: Ros2Camera,
+    sync: Arc<RigSync>,
+}
+
+impl DepthCamera for SyncCamera {
+    fn camera_info(&self) -> &CameraInfo {
+        self.inner.camera_info()
+    }
+
+    fn capture(&mut self) -> membrane_core::Result<DepthFrame> {
+        let sync = Arc::clone(&self.sync);
+        sync.ride(|| {
+            for _ in 0..MAX_DISCARDED {
+                let f = self.inner.capture()?;
+                if f.stamp_sensor_ns >= sync.min_stamp() {
+                    return Ok(f);
+                }
+            }
+            Err(device(
+                &self.inner.camera_info().frame_id,
+                "no frame stamped after the acknowledged command",
+            ))
+        })
+    }
+}
+
+/// The wrist sensor that waits out a stale stream and, against a bridge, returns only
+/// samples stamped after the last acknowledged command.
+pub struct SyncWrench {
+    inner: Ros2Wrench,
+    sync: Arc<RigSync>,
+}
+
+impl SyncWrench {
+    fn next_fresh(&mut self) -> membrane_core::Result<WrenchSample> {
+        for _ in 0..MAX_DISCARDED {
+            let s = self.inner.read()?;
+            if s.stamp_sensor_ns >= self.sync.min_stamp() {
+                return Ok(s);
+            }
+        }
+        Err(device(
+            self.inner.frame_id(),
+            "no wrench stamped after the acknowledged command",
+        ))
+    }
+}
+
+impl WrenchSensor for SyncWrench {
+    fn frame_id(&self) -> &str {
+        self.inner.frame_id()
+    }
+
+    fn read(&mut self) -> membrane_core::Result<WrenchSample> {
+        let sync = Arc::clone(&self.sync);
+        sync.ride(|| self.next_fresh())
+    }
+
+    /// Biases on samples after the last acknowledged command.
+    fn bias(&mut self) -> membrane_core::Result<()> {
+        let sync = Arc::clone(&self.sync);
+        sync.ride(|| {
+            self.next_fresh()?;
+            self.inner.bias()
+        })
+    }
+}
+
+/// The robot that waits out stale inputs (holding), fails when a stream is down, and against
+/// a bridge returns from a command once the bridge has executed it.
+pub struct SyncRobot {
+    inner: Ros2Robot,
+    sync: Arc<RigSync>,
+}
+
+impl Robot for SyncRobot {
+    fn grasp_pose(&mut self) -> membrane_core::Result<Pose3> {
+        let s = Arc::clone(&self.sync);
+        s.wait_after(&s.pose_after, &s.backend.config().pose.topic, |after, t| {
+            s.backend.wait_pose(after, t).map(|(_, n)| n)
+        })?;
+        s.ride(|| self.inner.grasp_pose())
+    }
+
+    fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
+        let s = Arc::clone(&self.sync);
+        s.wait_after(
+            &s.width_after,
+            &s.backend.config().gripper.joint_states,
+            |after, t| s.backend.wait_width(after, t).map(|(_, n)| n),
+        )?;
+        s.ride(|| self.inner.gripper_width_m())
+    }
+
+    fn limits(&self) -> RobotLimits {
+        self.inner.limits()
+    }
+
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
+        let s = Arc::clone(&self.sync);
+        s.ride(|| self.inner.execute(action))?;
+        s.after_command()
+    }
+
+    fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
+        let s = Arc::clone(&self.sync);
+        s.ride(|| self.inner.move_to(x_world_grasp))?;
+        s.after_command()
+    }
+
+    fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
+        let s = Arc::clone(&self.sync);
+        s.ride(|| self.inner.set_width(width_m))?;
+        s.after_command()
+    }
+
+    /// Holds at once, without waiting for anything (also when the streams are down).
+    fn hold(&mut self) -> membrane_core::Result<()> {
+        self.inner.hold()
+    }
+}
+
+/// Who puts the tool into the hand.
+pub enum Ros2Feeder {
+    /// The simulator's feeder behind a sim bridge.
+    Bridge {
+        /// Sends the requests.
+        client: FeederClient,
+        /// Acknowledges them.
+        truth: Arc<TruthListener>,
+        /// The wrappers' shared state (reset after each request).
+        sync: Arc<RigSync>,
+    },
+    /// A person at a live robot, given `wait` for each step; the robot opens and closes the
+    /// gripper and walks to poses.
+    Operator {
+        /// The arm and gripper.
+        robot: SyncRobot,
+        /// The operator's time per step.
+        wait: Duration,
+    },
+}
+
+fn feeder_err(e: impl std::fmt::Display) -> membrane_tasks::Error {
+    membrane_tasks::Error::Hardware(device("feeder", e.to_string()))
+}
+
+impl Ros2Feeder {
+    fn request(&mut self, op: FeederOp) -> membrane_tasks::Result<()> {
+        let Self::Bridge {
+            client,
+            truth,
+            sync,
+        } = self
+        else {
+            return Ok(());
+        };
+        let ack = client
+            .request(op, truth, sync.ack_timeout)
+            .map_err(feeder_err)?;
+        // The feeder moved the hand: the next command starts from the measured pose.
+        sync.backend.reset_target();
+        sync.acknowledged(ack.stamp_ns);
+        Ok(())
+    }
+}
+
+impl Feeder for Ros2Feeder {
+    fn release(&mut self) -> membrane_tasks::Result<()> {
+        match self {
+            Self::Bridge { .. } => self.request(FeederOp::Release),
+            Self::Operator { robot, wait } => {
+                let open = robot.limits().width_range_m()[1];
+                eprintln!(
+                    "operator: take the tool out of the hand (the gripper opens to {:.1} mm; {:.0} s)",
+                    open * 1e3,
+                    wait.as_secs_f64()
+                );
+                robot.set_width(open)?;
+                std::thread::sleep(*wait);
+                Ok(())
+            }
+        }
+    }
+
+    fn feed(&mut self, tool: &ToolModel, width_m: f64, in_hand: [f64; 3]) -> membrane_tasks::Result<()> {
+        match self {
+            Self::Bridge { .. } => self.request(FeederOp::Feed {
+                tool: tool.name.clone(),
+                width_m,
+                in_hand,
+            }),
+            Self::Operator { robot, wait } => {
+                eprintln!(
+                    "operator: hold {} in the hand at y {:.1} mm, z {:.1} mm, theta {:.1} deg; the gripper closes to {:.1} mm in {:.0} s",
+                    tool.name,
+                    in_hand[0] * 1e3,
+                    in_hand[1] * 1e3,
+                    in_hand[2].to_degrees(),
+                    width_m * 1e3,
+                    wait.as_secs_f64()
+                );
+                std::thread::sleep(*wait);
+                robot.set_width(width_m)?;
+                Ok(())
+            }
+        }
+    }
+
+    fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
+        match self {
+            Self::Bridge { .. } => self.request(FeederOp::MoveTo {
+                x_world_grasp: pose_to_array(x_world_grasp),
+            }),
+            Self::Operator { robot, .. } => Ok(robot.move_to(*x_world_grasp)?),
+        }
+    }
+}
+
+/// A sim bridge's ground truth as an episode reads it.
+pub struct BridgeTruth {
+    listener: Arc<TruthListener>,
+}
+
+impl BridgeTruth {
+    /// The latest message.
+    pub fn latest(&self) -> Option<GroundTruthMsg> {
+        self.listener.latest()
+    }
+}
+
+impl EpisodeTruth for BridgeTruth {
+    fn in_hand(&self) -> Option<InHandPose> {
+        self.listener
+            .latest()
+            .and_then(|t| t.world.in_hand)
+            .map(|[y, z, theta]| InHandPose::new(y, z, theta))
+    }
+
+    fn last_action_failed(&self) -> bool {
+        self.listener
+            .latest()
+            .is_some_and(|t| t.world.last_action_failed)
+    }
+
+    fn ink(&self) -> crate::Result<Option<BoardMask>> {
+        let Some(ink) = self.listener.ink() else {
+            return Ok(None);
+        };
+        let data = ink.to_mask()?;
+        Ok(Some(BoardMask::from_parts(
+            ink.width_px as usize,
+            ink.height_px as usize,
+            ink.resolution_m,
+            data,
+        )?))
+    }
+}
+
+/// The rig of an episode over ROS 2.
+pub type Ros2EpisodeRig = SensorRig<TapCamera<SyncCamera>, TapWrench<SyncWrench>, SyncRobot, Ros2Feeder>;
+
+/// A connected rig: the rig, the bridge's truth (if the other side is a sim bridge) and the
+/// backend (for its health report).
+pub struct Ros2Rig {
+    /// The sensors, the robot and the feeder.
+    pub rig: Ros2EpisodeRig,
+    /// The ground truth, against a sim bridge.
+    pub truth: Option<BridgeTruth>,
+    /// The backend.
+    pub backend: Arc<Ros2Backend>,
+}
+
+/// The task's action bounds.
+fn task_bounds(task: TaskName) -> crate::Result<membrane_core::ActionBounds> {
+    Ok(match task {
+        TaskName::Drawing => membrane_tasks::drawing::DrawingTask::load_default()?.action_bounds(),
+        TaskName::Pivoting => {
+            membrane_tasks::pivoting::PivotingTask::load_default()?.action_bounds()
+        }
+    })
+}
+
+/// Subscribes the backend on `node`, waits for every input, listens for a sim bridge's
+/// ground truth, and builds the rig of `task` (sensors wrapped in [`TapCamera`] /
+/// [`TapWrench`] on `tap`).
+pub fn connect_rig(
+    node: Arc<Node>,
+    config: Ros2Config,
+    task: TaskName,
+    tap: Arc<Mutex<Tap>>,
+    options: &RigOptions,
+) -> crate::Result<Ros2Rig> {
+    let backend = Arc::new(Ros2Backend::new(Arc::clone(&node), config)?);
+    backend
+        .wait_ready(options.ready_timeout)
+        .context("waiting for the robot's streams")?;
+    let listener = Arc::new(TruthListener::new(&node)?);
+    let first = listener.wait(options.truth_wait, |_| true);
+    let truth = first.as_ref().map(|_| Arc::clone(&listener));
+    let sync = Arc::new(RigSync {
+        backend: Arc::clone(&backend),
+        truth: truth.clone(),
+        base_bridge: first.as_ref().map_or(0, |t| t.commands),
+        base_ours: backend.health().commands,
+        min_stamp_ns: AtomicU64::new(0),
+        pose_after: Mutex::new(None),
+        width_after: Mutex::new(None),
+        ack_timeout: options.ack_timeout,
+    });
+    let robot = |sync: &Arc<RigSync>| SyncRobot {
+        inner: backend.robot(),
+        sync: Arc::clone(sync),
+    };
+    let feeder = match &truth {
+        Some(t) => Ros2Feeder::Bridge {
+            client: FeederClient::new(&node, t)?,
+            truth: Arc::clone(t),
+            sync: Arc::clone(&sync),
+        },
+        None => Ros2Feeder::Operator {
+            robot: robot(&sync),
+            wait: options.feed_wait,
+        },
+    };
+    let camera = |side: Side| -> crate::Result<TapCamera<SyncCamera>> {
+        let inner = backend
+            .camera(side)
+            .with_context(|| format!("the {} camera", side.name()))?;
+        Ok(TapCamera::new(
+            SyncCamera {
+                inner,
+                sync: Arc::clone(&sync),
+            },
+            side,
+            Arc::clone(&tap),
+        ))
+    };
+    let cameras = [camera(Side::Left)?, camera(Side::Right)?];
+    let wrench = TapWrench::new(
+        SyncWrench {
+            inner: backend.wrench_sensor(),
+            sync: Arc::clone(&sync),
+        },
+        Arc::clone(&tap),
+    );
+    let rig = SensorRig::new(cameras, wrench, robot(&sync), feeder, task_bounds(task)?);
+    Ok(Ros2Rig {
+        rig,
+        truth: truth.map(|listener| BridgeTruth { listener }),
+        backend,
+    })
+}
