@@ -171,14 +171,15 @@ impl ConnectArgs {
         )?;
         Ok(Connected { config, node })
     }
-
 }
 
 /// The end of a `--duration`.
 fn deadline(duration: Option<f64>) -> Result<Option<Instant>> {
     match duration {
         None => Ok(None),
-        Some(s) if s.is_finite() && s >= 0.0 => Ok(Some(Instant::now() + Duration::from_secs_f64(s))),
+        Some(s) if s.is_finite() && s >= 0.0 => {
+            Ok(Some(Instant::now() + Duration::from_secs_f64(s)))
+        }
         Some(s) => bail!("--duration {s} must be a non-negative number of seconds"),
     }
 }
@@ -430,7 +431,10 @@ fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
         None => {
             let oracle = membrane_app::ros2_sim::BridgeWorld {
                 preset: args.preset.clone(),
-                tool: args.tool.clone().unwrap_or_else(|| "bullet_marker".to_owned()),
+                tool: args
+                    .tool
+                    .clone()
+                    .unwrap_or_else(|| "bullet_marker".to_owned()),
                 seed: args.seed,
                 ..Default::default()
             }

@@ -120,10 +120,7 @@ impl RigSync {
 
     /// Calls `f` until it succeeds, waiting out stale inputs, failing when a stream is down
     /// or with any other error.
-    fn ride<T>(
-        &self,
-        mut f: impl FnMut() -> membrane_core::Result<T>,
-    ) -> membrane_core::Result<T> {
+    fn ride<T>(&self, mut f: impl FnMut() -> membrane_core::Result<T>) -> membrane_core::Result<T> {
         loop {
             if let Some(e) = self.down() {
                 return Err(e);
@@ -408,7 +405,12 @@ impl Feeder for Ros2Feeder {
         }
     }
 
-    fn feed(&mut self, tool: &ToolModel, width_m: f64, in_hand: [f64; 3]) -> membrane_tasks::Result<()> {
+    fn feed(
+        &mut self,
+        tool: &ToolModel,
+        width_m: f64,
+        in_hand: [f64; 3],
+    ) -> membrane_tasks::Result<()> {
         match self {
             Self::Bridge { .. } => self.request(FeederOp::Feed {
                 tool: tool.name.clone(),
@@ -483,7 +485,8 @@ impl EpisodeTruth for BridgeTruth {
 }
 
 /// The rig of an episode over ROS 2.
-pub type Ros2EpisodeRig = SensorRig<TapCamera<SyncCamera>, TapWrench<SyncWrench>, SyncRobot, Ros2Feeder>;
+pub type Ros2EpisodeRig =
+    SensorRig<TapCamera<SyncCamera>, TapWrench<SyncWrench>, SyncRobot, Ros2Feeder>;
 
 /// A connected rig: the rig, the bridge's truth (if the other side is a sim bridge) and the
 /// backend (for its health report).

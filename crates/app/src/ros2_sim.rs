@@ -92,6 +92,7 @@ pub fn bridge_devices(oracle: &Oracle) -> anyhow::Result<BridgeDevices> {
         sim: Some(Box::new(OracleControl {
             oracle: oracle.clone(),
             feeder: None,
+            label: None,
         })),
     })
 }
@@ -132,10 +133,17 @@ impl TaskBridge {
             sim: Some(Box::new(OracleControl {
                 oracle: oracle.clone(),
                 feeder: Some((parts.feeder, self.tool.clone())),
+                label: Some(task_label(self.task, &self.tool.name, self.seed)),
             })),
         };
         Ok((devices, oracle))
     }
+}
+
+/// How a [`TaskBridge`] labels its world in its ground truth (`membrane run --backend ros2`
+/// compares it with its own task, tool and seed).
+pub fn task_label(task: TaskName, tool: &str, seed: u64) -> String {
+    format!("{task} episode of {tool}, seed {seed}")
 }
 
 /// A simulated world's side channel: its ground truth, and its feeder with the one tool it
@@ -143,9 +151,14 @@ impl TaskBridge {
 struct OracleControl {
     oracle: Oracle,
     feeder: Option<(crate::sim_rig::SimFeeder, ToolModel)>,
+    label: Option<String>,
 }
 
 impl SimControl for OracleControl {
+    fn label(&self) -> Option<String> {
+        self.label.clone()
+    }
+
     fn world_truth(&mut self, with_ink: bool) -> Option<WorldTruth> {
         let g = self.oracle.ground_truth().ok()?;
         let f = g.env_force_world_n;

@@ -137,7 +137,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         Backend::Ros2 => {
             let (outcome, truth) = run_ros2(args, &runner, &tool, method, &options)?;
             if !truth {
-                return print_live_score(args.task, &outcome, args.record.as_ref());
+                return print_live_score(args.task, &outcome, args.record.as_deref());
             }
             outln!("scored on the sim bridge's ground truth (/membrane/sim/ground_truth)");
             outcome
@@ -159,7 +159,10 @@ fn run_ros2(
     options: &EpisodeOptions,
 ) -> anyhow::Result<(EpisodeOutcome, bool)> {
     if !(args.feed_wait.is_finite() && args.feed_wait >= 0.0) {
-        anyhow::bail!("--feed-wait {} must be a non-negative number of seconds", args.feed_wait);
+        anyhow::bail!(
+            "--feed-wait {} must be a non-negative number of seconds",
+            args.feed_wait
+        );
     }
     let c = args.ros2.open("membrane")?;
     let tap = Arc::new(Mutex::new(Tap::default()));
@@ -176,6 +179,17 @@ fn run_ros2(
             "a live robot (no ground truth): the operator feeds the tool"
         }
     );
+    if let Some(t) = &r.truth {
+        let want = membrane_app::ros2_sim::task_label(args.task, &tool.name, args.seed);
+        let served = t.latest().and_then(|m| m.label);
+        if served.as_deref() != Some(want.as_str()) {
+            eprintln!(
+                "ros2: warning: the bridge serves {}, this run is the {want}: the episode is not \
+                 that of --backend sim (start the bridge with the same --task, --tool, --seed)",
+                served.as_deref().unwrap_or("an unlabelled world")
+            );
+        }
+    }
     let truth = r.truth.as_ref().map(|t| t as &dyn EpisodeTruth);
     let outcome = run_on_rig(
         runner,
@@ -202,7 +216,7 @@ fn run_ros2(
 fn print_live_score(
     task: TaskName,
     outcome: &EpisodeOutcome,
-    record: Option<&PathBuf>,
+    record: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
     match task {
         TaskName::Drawing => outln!(

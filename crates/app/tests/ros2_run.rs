@@ -160,7 +160,14 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
     let mut bridge = membrane();
     bridge.args(["ros2", "sim-bridge", "--listen", &endpoint]);
     bridge.args(["--ros2-config", ros2.to_str().unwrap()]);
-    bridge.args(["--camera-hz", "20", "--state-hz", "100", "--duration", "600"]);
+    bridge.args([
+        "--camera-hz",
+        "20",
+        "--state-hz",
+        "100",
+        "--duration",
+        "600",
+    ]);
     common(&mut bridge);
     let mut bridge = Bridge(
         bridge
@@ -195,9 +202,17 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
         run_bounded(cmd)
     };
     let live = episode("ros2");
-    assert!(live.status.success(), "{}", report("run --backend ros2", &live));
+    assert!(
+        live.status.success(),
+        "{}",
+        report("run --backend ros2", &live)
+    );
     let sim = episode("sim");
-    assert!(sim.status.success(), "{}", report("run --backend sim", &sim));
+    assert!(
+        sim.status.success(),
+        "{}",
+        report("run --backend sim", &sim)
+    );
     let (live_stdout, sim_stdout) = (
         String::from_utf8_lossy(&live.stdout),
         String::from_utf8_lossy(&sim.stdout),
@@ -207,8 +222,9 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
         live_stdout.contains("scored on the sim bridge's ground truth"),
         "{both}"
     );
+    let live_stderr = String::from_utf8_lossy(&live.stderr);
     assert!(
-        String::from_utf8_lossy(&live.stderr).contains("a sim bridge answers"),
+        live_stderr.contains("a sim bridge answers") && !live_stderr.contains("warning"),
         "{}",
         report("run --backend ros2", &live)
     );
@@ -225,7 +241,11 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
     }
     let (c_live, c_sim) = (coverage(&live_score), coverage(&sim_score));
     assert!((c_live - c_sim).abs() <= 0.05, "{both}");
-    let ended = |s: &str| s.split("ended: ").nth(1).map(|r| r.split(',').next().map(str::to_owned));
+    let ended = |s: &str| {
+        s.split("ended: ")
+            .nth(1)
+            .map(|r| r.split(',').next().map(str::to_owned))
+    };
     assert_eq!(ended(&live_score), ended(&sim_score), "{both}");
     drop(bridge);
 }
@@ -303,7 +323,10 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     // The bridge (every stream) stops after the first step.
     let mut steps = 0;
     let started = Instant::now();
-    let truth = r.truth.as_ref().map(|t| t as &dyn membrane_app::run_loop::EpisodeTruth);
+    let truth = r
+        .truth
+        .as_ref()
+        .map(|t| t as &dyn membrane_app::run_loop::EpisodeTruth);
     let err = run_on_rig(
         &runner,
         &mut r.rig,
@@ -325,14 +348,26 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     assert!(text.contains("/netft_data"), "{text}");
     let health = r.backend.health();
     assert!(health.down.iter().any(|t| t == "/netft_data"), "{health:?}");
-    assert!(health.holds >= 1, "the robot was not told to hold: {health:?}");
+    assert!(
+        health.holds >= 1,
+        "the robot was not told to hold: {health:?}"
+    );
     let stats = bridge.join().unwrap().unwrap();
     assert!(stats.feeder_requests >= 3, "{stats:?}");
     let mut counts = std::collections::BTreeMap::new();
     for m in McapReader::open(&log).unwrap() {
-        *counts.entry(m.unwrap().channel.topic.clone()).or_insert(0usize) += 1;
+        *counts
+            .entry(m.unwrap().channel.topic.clone())
+            .or_insert(0usize) += 1;
     }
     assert_eq!(counts.get("/episode/info").copied(), Some(1), "{counts:?}");
-    assert_eq!(counts.get("/controller/step").copied(), Some(1), "{counts:?}");
-    assert!(counts.get("/bubble_left/depth").copied().unwrap_or(0) >= 1, "{counts:?}");
+    assert_eq!(
+        counts.get("/controller/step").copied(),
+        Some(1),
+        "{counts:?}"
+    );
+    assert!(
+        counts.get("/bubble_left/depth").copied().unwrap_or(0) >= 1,
+        "{counts:?}"
+    );
 }

@@ -187,17 +187,15 @@ pub fn run(
     let _feeder_sub = match &sim {
         Some(_) => {
             let q = Arc::clone(&requests);
-            Some(node.subscribe::<StringMsg, _>(
-                FEEDER_TOPIC,
-                Qos::default(),
-                move |r| {
+            Some(
+                node.subscribe::<StringMsg, _>(FEEDER_TOPIC, Qos::default(), move |r| {
                     if let Received::Message(m, _) = r
                         && let Ok(req) = FeederRequest::from_json(&m.data)
                     {
                         q.lock().unwrap_or_else(|e| e.into_inner()).push(req);
                     }
-                },
-            )?)
+                })?,
+            )
         }
         None => None,
     };
@@ -268,6 +266,7 @@ pub fn run(
                     commands: stats.commands,
                     feeder_done,
                     feeder_error: feeder_error.clone(),
+                    label: sim.label(),
                     world,
                 };
                 if let Ok(data) = serde_json::to_string(&msg) {

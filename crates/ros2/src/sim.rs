@@ -204,6 +204,9 @@ pub struct GroundTruthMsg {
     pub feeder_done: u64,
     /// Why that request failed, if it did.
     pub feeder_error: Option<String>,
+    /// What world the bridge serves (its task, tool and seed; [`SimControl::label`]).
+    #[serde(default)]
+    pub label: Option<String>,
     /// The world.
     #[serde(flatten)]
     pub world: WorldTruth,
@@ -284,7 +287,10 @@ impl FeederRequest {
             FeederOp::MoveTo { x_world_grasp } => pose_from_array(x_world_grasp).is_some(),
         };
         if r.id == 0 || !finite {
-            return Err(bad(format!("request {} has a zero id or a non-finite value", r.id)));
+            return Err(bad(format!(
+                "request {} has a zero id or a non-finite value",
+                r.id
+            )));
         }
         Ok(r)
     }
@@ -297,6 +303,12 @@ pub trait SimControl: Send {
 
     /// Executes a feeder request; the error says why it failed.
     fn feed(&mut self, op: &FeederOp) -> std::result::Result<(), String>;
+
+    /// What world this is (for example its task, tool and seed), so that an episode can tell
+    /// whether the bridge serves the world it expects.
+    fn label(&self) -> Option<String> {
+        None
+    }
 }
 
 #[derive(Default)]
@@ -479,7 +491,12 @@ mod tests {
         assert_eq!(rle.runs, vec![[0, 2], [5, 3], [11, 1]]);
         assert_eq!(rle.count(), 6);
         assert_eq!(rle.to_mask().unwrap(), data);
-        for runs in [vec![[11, 2]], vec![[5, 1], [4, 1]], vec![[u64::MAX, 2]], vec![[0, 0]]] {
+        for runs in [
+            vec![[11, 2]],
+            vec![[5, 1], [4, 1]],
+            vec![[u64::MAX, 2]],
+            vec![[0, 0]],
+        ] {
             let bad = InkRle {
                 runs,
                 ..rle.clone()
@@ -501,6 +518,7 @@ mod tests {
             commands: 3,
             feeder_done: 2,
             feeder_error: None,
+            label: Some("drawing".into()),
             world: WorldTruth {
                 in_hand: Some([0.001, -0.002, 0.3]),
                 x_world_grasp: [0.0, 0.1, 0.2, 0.0, 0.0, 0.0, 1.0],

@@ -184,6 +184,7 @@ fn side_channel_parsers_survive_corrupted_json() {
         commands: 2,
         feeder_done: 3,
         feeder_error: Some("no".into()),
+        label: None,
         world: WorldTruth {
             in_hand: Some([0.001, 0.002, 0.3]),
             x_world_grasp: [0.0, 0.1, 0.2, 0.0, 0.0, 0.0, 1.0],

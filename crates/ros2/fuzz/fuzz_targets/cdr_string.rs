@@ -11,8 +11,8 @@ use membrane_sensors::record::ros2::Message;
 fuzz_target!(|data: &[u8]| {
     if let Ok(msg) = StringMsg::decode_cdr(data) {
         for endian in [Endian::Little, Endian::Big] {
-            let again = StringMsg::decode_cdr(&msg.encode_cdr(endian))
-                .expect("re-encoded message decodes");
+            let again =
+                StringMsg::decode_cdr(&msg.encode_cdr(endian)).expect("re-encoded message decodes");
             assert_eq!(again, msg);
         }
     }
