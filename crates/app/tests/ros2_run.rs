@@ -322,6 +322,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     };
     // The bridge (every stream) stops after the first step.
     let mut steps = 0;
+    let mut stopped_at = None;
     let started = Instant::now();
     let truth = r
         .truth
@@ -338,10 +339,18 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
         &mut |_| {
             steps += 1;
             stop.store(true, Ordering::Relaxed);
+            stopped_at.get_or_insert_with(Instant::now);
         },
     )
     .unwrap_err();
     let text = format!("{err:#}");
+    if let Some(t) = stopped_at {
+        // Deadline 5 s, down after 1 s more: the figure docs/ros2.md reports.
+        eprintln!(
+            "the episode ended {:.2} s after the bridge stopped: {text}",
+            t.elapsed().as_secs_f64()
+        );
+    }
     assert!(started.elapsed() < PATIENCE);
     assert_eq!(steps, 1, "{text}");
     assert!(text.contains("stream down"), "{text}");
