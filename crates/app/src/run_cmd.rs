@@ -181,7 +181,17 @@ fn run_ros2(
     );
     if let Some(t) = &r.truth {
         let want = membrane_app::ros2_sim::task_label(args.task, &tool.name, args.seed);
-        let served = t.latest().and_then(|m| m.label);
+        let latest = t.latest();
+        if latest
+            .as_ref()
+            .is_some_and(|m| m.feeder_done > 0 || m.commands > 0)
+        {
+            eprintln!(
+                "ros2: warning: the bridge's world has served commands already (it is not reset \
+                 between episodes): restart it for the episode of --backend sim"
+            );
+        }
+        let served = latest.and_then(|m| m.label);
         if served.as_deref() != Some(want.as_str()) {
             eprintln!(
                 "ros2: warning: the bridge serves {}, this run is the {want}: the episode is not \
