@@ -165,7 +165,7 @@ fn texts(valid: &str, rng: &mut Rng) -> Vec<String> {
         for _ in 0..1 + rng.below(3) {
             let c = ALPHABET[rng.below(ALPHABET.len())];
             let i = rng.below(v.len() + 1);
-            if rng.next() % 2 == 0 && i < v.len() {
+            if rng.next() & 1 == 0 && i < v.len() {
                 v[i] = c;
             } else {
                 v.insert(i, c);
