@@ -23,8 +23,10 @@ use membrane_observation::{Deformation, Estimate, ObservationInput, ObservationM
 use membrane_tasks::cost::{Goal, PreparedGoal, TaskCost, TaskState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// The controller's settings (`assets/config/controller.toml`; the paper's Table 4).
@@ -133,8 +135,18 @@ pub struct StageTimes {
     pub dynamics_s: f64,
     /// Decoding the predicted latents into pooled maps.
     pub decode_s: f64,
-    /// Pose estimation of the predicted states (imprint, ICP, contact projection).
+    /// Pose estimation of the predicted states (imprint, ICP, contact projection), wall time.
     pub pose_estimation_s: f64,
+    /// Of the pose estimation: the imprint extraction with the lazy upsampling of the pooled
+    /// maps, CPU seconds summed over the threads that ran it.
+    pub imprint_cpu_s: f64,
+    /// Of the pose estimation: ICP, CPU seconds summed over threads.
+    pub icp_cpu_s: f64,
+    /// Of the pose estimation: contact detection and projection, CPU seconds summed over
+    /// threads.
+    pub projection_cpu_s: f64,
+    /// Mean ICP iterations per predicted state's pose estimate.
+    pub icp_iterations: f64,
     /// Task costs.
     pub cost_s: f64,
     /// MPPI's own work (sampling, weights, update).
@@ -207,6 +219,8 @@ struct StepCost<'a> {
     failed_cost: f64,
     scale: f64,
     ws: membrane_latent::Workspace,
+    /// One decode workspace per rayon worker, plus one for other threads.
+    ws_pool: Vec<Mutex<membrane_latent::Workspace>>,
     latents: Vec<f32>,
     maps: Vec<f32>,
     pooled: Vec<DeformationMap>,
@@ -215,6 +229,7 @@ struct StepCost<'a> {
     theta: Vec<f64>,
     decode_time: Duration,
     pose_time: Duration,
+    pose_stages: membrane_observation::EstimateTimes,
     cost_time: Duration,
 }
 
@@ -224,6 +239,36 @@ fn row_wrench(s: &[f64]) -> Wrench {
 
 fn row_pose(s: &[f64]) -> Pose3 {
     pose_from_vector6(&Vector6::from_column_slice(s))
+}
+
+/// Decodes `latents` into `maps` like one [`membrane_latent::Codec::decode_into`] call, in
+/// parallel: whole groups of the codec's batch (16 latents) per rayon worker, each worker with
+/// its own workspace from `pool` (grown to the worker count plus one for other threads).
+pub fn decode_parallel(
+    codec: &membrane_latent::Codec,
+    latents: &[f32],
+    maps: &mut [f32],
+    pool: &mut Vec<Mutex<membrane_latent::Workspace>>,
+) -> Result<(), membrane_latent::LatentError> {
+    let n = latents.len() / LATENT_DIM;
+    let threads = rayon::current_num_threads().max(1);
+    let rows = 16 * n.div_ceil(16).div_ceil(threads).max(1);
+    while pool.len() < threads + 1 {
+        pool.push(Mutex::new(membrane_latent::Workspace::new()));
+    }
+    if maps.len() != n * MAP_LEN || !latents.len().is_multiple_of(LATENT_DIM) {
+        // The codec names the mismatch.
+        let mut ws = pool[threads].lock().unwrap_or_else(|e| e.into_inner());
+        return codec.decode_into(latents, maps, &mut ws);
+    }
+    let pool = &*pool;
+    maps.par_chunks_mut(rows * MAP_LEN)
+        .zip(latents.par_chunks(rows * LATENT_DIM))
+        .try_for_each(|(out, z)| {
+            let i = rayon::current_thread_index().map_or(threads, |i| i % threads);
+            let mut ws = pool[i].lock().unwrap_or_else(|e| e.into_inner());
+            codec.decode_into(z, out, &mut ws)
+        })
 }
 
 impl StepCost<'_> {
@@ -254,8 +299,7 @@ impl StepCost<'_> {
                         .extend(s[..LATENT_DIM].iter().map(|v| *v as f32));
                 }
                 self.maps.resize(n * MAP_LEN, 0.0);
-                codec
-                    .decode_into(&self.latents, &mut self.maps, &mut self.ws)
+                decode_parallel(codec, &self.latents, &mut self.maps, &mut self.ws_pool)
                     .context("decoding predicted latents")?;
                 let side = POOLED_WIDTH * POOLED_HEIGHT;
                 while self.pooled.len() < 2 * n {
@@ -304,6 +348,7 @@ impl StepCost<'_> {
                         .map(|e| e.as_ref().ok().map(|e| e.x_grasp_tool)),
                 );
                 self.pose_time += t1.elapsed();
+                self.pose_stages.add(&self.observer.take_stage_times());
             }
         }
         Ok(())
@@ -465,6 +510,7 @@ impl<'a> Planner<'a> {
                     failed_cost: parts.config.failed_estimate_cost,
                     scale: parts.config.cost_scale,
                     ws: membrane_latent::Workspace::new(),
+                    ws_pool: Vec::new(),
                     latents: Vec::new(),
                     maps: Vec::new(),
                     pooled: Vec::new(),
@@ -472,6 +518,7 @@ impl<'a> Planner<'a> {
                     theta: Vec::new(),
                     decode_time: Duration::ZERO,
                     pose_time: Duration::ZERO,
+                    pose_stages: Default::default(),
                     cost_time: Duration::ZERO,
                 };
                 if kind == StateKind::Latent && parts.codec.is_none() {
@@ -566,6 +613,9 @@ impl<'a> Planner<'a> {
                     c.decode_time = Duration::ZERO;
                     c.pose_time = Duration::ZERO;
                     c.cost_time = Duration::ZERO;
+                    // Estimates made outside the plan (the measured state's) are not its own.
+                    c.observer.take_stage_times();
+                    c.pose_stages = Default::default();
                 }
                 mppi.dynamics_mut().time = Duration::ZERO;
                 let t_cmd = Instant::now();
@@ -625,6 +675,7 @@ impl<'a> Planner<'a> {
                 let dynamics_s = mppi.dynamics().time.as_secs_f64();
                 let decode_s = c.decode_time.as_secs_f64();
                 let pose_s = c.pose_time.as_secs_f64();
+                let stages = c.pose_stages;
                 let cost_s = c.cost_time.as_secs_f64();
                 let total = t_start.elapsed().as_secs_f64();
                 Ok(Plan {
@@ -636,6 +687,10 @@ impl<'a> Planner<'a> {
                         dynamics_s,
                         decode_s,
                         pose_estimation_s: pose_s,
+                        imprint_cpu_s: stages.imprint_s,
+                        icp_cpu_s: stages.icp_s,
+                        projection_cpu_s: stages.projection_s,
+                        icp_iterations: stages.icp_iterations as f64 / stages.count.max(1) as f64,
                         cost_s,
                         mppi_s: (command_s + predict_s - dynamics_s - decode_s - pose_s - cost_s)
                             .max(0.0),
@@ -708,6 +763,42 @@ impl PseudoRandom {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parallel_decode_gives_the_maps_of_one_serial_call() {
+        let models = crate::Models::load(
+            &crate::default_models_dir(),
+            crate::TaskName::Drawing,
+            &[Method::BubbleDynamics],
+        )
+        .unwrap();
+        let codec = models.codec().unwrap();
+        let mut pool = Vec::new();
+        for n in [1usize, 15, 16, 17, 100, 200] {
+            let latents: Vec<f32> = (0..n * LATENT_DIM)
+                .map(|i| ((i * 7919 % 1000) as f32 / 500.0) - 1.0)
+                .collect();
+            let mut serial = vec![0.0; n * MAP_LEN];
+            codec
+                .decode_into(
+                    &latents,
+                    &mut serial,
+                    &mut membrane_latent::Workspace::new(),
+                )
+                .unwrap();
+            let mut parallel = vec![0.0; n * MAP_LEN];
+            decode_parallel(codec, &latents, &mut parallel, &mut pool).unwrap();
+            assert!(
+                serial
+                    .iter()
+                    .zip(&parallel)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{n} latents"
+            );
+        }
+        let mut short = vec![0.0; 3];
+        assert!(decode_parallel(codec, &[0.0; LATENT_DIM], &mut short, &mut pool).is_err());
+    }
 
     #[test]
     fn the_shipped_config_is_the_papers_and_bad_keys_name_the_file() {
