@@ -77,10 +77,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         .into_iter()
         .next()
         .context("no tool selected")?;
-    let config = match &args.config {
-        Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::load_default()?,
-    };
+    let config = ControllerConfig::load_or_default(args.config.as_deref())?;
     let dir = args
         .models
         .clone()

@@ -477,10 +477,7 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
         .models
         .clone()
         .unwrap_or_else(membrane_app::default_models_dir);
-    let config = match &args.config {
-        Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::load_default()?,
-    };
+    let config = ControllerConfig::load_or_default(args.config.as_deref())?;
     // Load once up front so that a missing model fails before any episode runs.
     let first_models = Models::load(&models_dir, task, &methods)?;
     let out = args

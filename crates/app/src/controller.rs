@@ -94,6 +94,14 @@ impl ControllerConfig {
         Self::load(&membrane_scene::assets_dir().join("config/controller.toml"))
     }
 
+    /// The file `path` when given (a `--config` flag), else the shipped settings.
+    pub fn load_or_default(path: Option<&Path>) -> crate::Result<Self> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Self::load_default(),
+        }
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> crate::Result<()> {
         if self.num_samples == 0 {

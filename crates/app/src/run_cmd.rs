@@ -109,10 +109,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.record {
         membrane_cli::check_output_file("--record", path)?;
     }
-    let config = match &args.config {
-        Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::load_default()?,
-    };
+    let config = ControllerConfig::load_or_default(args.config.as_deref())?;
     let dir = args
         .models
         .clone()
