@@ -24,6 +24,12 @@ fn small_config() -> ControllerConfig {
     }
 }
 
+/// A runner of `task` with the shipped models of `method` and the small config.
+fn small_runner(task: TaskName, method: Method) -> Runner {
+    let models = Models::load(&membrane_app::default_models_dir(), task, &[method]).unwrap();
+    Runner::new(task, models, small_config())
+}
+
 fn topics(path: &std::path::Path) -> BTreeMap<String, usize> {
     let mut counts = BTreeMap::new();
     for m in McapReader::open(path).unwrap() {
@@ -37,13 +43,7 @@ fn topics(path: &std::path::Path) -> BTreeMap<String, usize> {
 fn a_pivoting_episode_scores_and_logs_every_channel() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("episode.mcap");
-    let models = Models::load(
-        &membrane_app::default_models_dir(),
-        TaskName::Pivoting,
-        &[Method::Jacobian],
-    )
-    .unwrap();
-    let runner = Runner::new(TaskName::Pivoting, models, small_config());
+    let runner = small_runner(TaskName::Pivoting, Method::Jacobian);
     let tool = resolve_tools("train", ToolKind::Pivot).unwrap().remove(0);
     let mut lines = 0;
     let out = runner
@@ -118,13 +118,7 @@ fn a_pivoting_episode_scores_and_logs_every_channel() {
 
 #[test]
 fn a_drawing_episode_leaves_ink_and_scores_it() {
-    let models = Models::load(
-        &membrane_app::default_models_dir(),
-        TaskName::Drawing,
-        &[Method::PseudoRandom],
-    )
-    .unwrap();
-    let runner = Runner::new(TaskName::Drawing, models, small_config());
+    let runner = small_runner(TaskName::Drawing, Method::PseudoRandom);
     let tool = resolve_tools("train", ToolKind::Marker).unwrap().remove(0);
     let out = runner
         .run(
@@ -151,13 +145,7 @@ fn a_drawing_episode_leaves_ink_and_scores_it() {
 
 #[test]
 fn tools_of_the_wrong_kind_and_unknown_methods_are_refused() {
-    let models = Models::load(
-        &membrane_app::default_models_dir(),
-        TaskName::Drawing,
-        &[Method::PseudoRandom],
-    )
-    .unwrap();
-    let runner = Runner::new(TaskName::Drawing, models, small_config());
+    let runner = small_runner(TaskName::Drawing, Method::PseudoRandom);
     let pivot = resolve_tools("train", ToolKind::Pivot).unwrap().remove(0);
     let err = runner
         .run(
@@ -245,13 +233,7 @@ impl<R: Robot> Robot for Counting<R> {
 fn a_camera_dropout_mid_episode_holds_the_robot_and_keeps_the_partial_log() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("partial.mcap");
-    let models = Models::load(
-        &membrane_app::default_models_dir(),
-        TaskName::Pivoting,
-        &[Method::Jacobian],
-    )
-    .unwrap();
-    let runner = Runner::new(TaskName::Pivoting, models, small_config());
+    let runner = small_runner(TaskName::Pivoting, Method::Jacobian);
     let tool = resolve_tools("train", ToolKind::Pivot).unwrap().remove(0);
     let task = PivotingTask::load_default().unwrap();
     let gripper = GripperModel::load_default().unwrap();

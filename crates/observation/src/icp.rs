@@ -202,6 +202,18 @@ pub fn register<S: ClosestPoint + ?Sized>(
     init: Pose3,
     config: &IcpConfig,
 ) -> Result<IcpResult> {
+    register_with(source, target, init, config, &mut Vec::new())
+}
+
+/// [`register`] with the caller's buffer for the per-point neighbour hints (resized to the
+/// source; no allocation once its capacity suffices).
+pub fn register_with<S: ClosestPoint + ?Sized>(
+    source: &[Point3],
+    target: &S,
+    init: Pose3,
+    config: &IcpConfig,
+    hints: &mut Vec<u32>,
+) -> Result<IcpResult> {
     if source.len() < 3 {
         return Err(Error::TooFewPoints {
             got: source.len(),
@@ -224,14 +236,13 @@ pub fn register<S: ClosestPoint + ?Sized>(
     let mut e_prev = f64::INFINITY;
     let mut iterations = 0;
     // Each point's last neighbour bounds its next search (kd-tree targets).
-    let mut hints = if config.neighbour_hints && target.uses_hints() {
-        vec![u32::MAX; source.len()]
-    } else {
-        Vec::new()
-    };
+    hints.clear();
+    if config.neighbour_hints && target.uses_hints() {
+        hints.resize(source.len(), u32::MAX);
+    }
     for _ in 0..config.iterations {
         let mut x = from_params(&u, variant);
-        let (mut sums, mut err, _, _) = accumulate(source, target, &x, max_d2, &mut hints);
+        let (mut sums, mut err, _, _) = accumulate(source, target, &x, max_d2, hints);
         if accelerated
             && err > e_prev
             && let Some(plain) = last_plain
@@ -240,7 +251,7 @@ pub fn register<S: ClosestPoint + ?Sized>(
             u = plain;
             hist_n = 0;
             x = from_params(&u, variant);
-            (sums, err, _, _) = accumulate(source, target, &x, max_d2, &mut hints);
+            (sums, err, _, _) = accumulate(source, target, &x, max_d2, hints);
         }
         let stalled = !accelerated && err >= e_prev * (1.0 - config.relative_tolerance);
         e_prev = err;
@@ -279,13 +290,13 @@ pub fn register<S: ClosestPoint + ?Sized>(
         }
     }
     let mut x = from_params(&u, variant);
-    let (_, mut all, mut inl, mut inliers) = accumulate(source, target, &x, max_d2, &mut hints);
+    let (_, mut all, mut inl, mut inliers) = accumulate(source, target, &x, max_d2, hints);
     if accelerated
         && all > e_prev
         && let Some(plain) = last_plain
     {
         x = from_params(&plain, variant);
-        (_, all, inl, inliers) = accumulate(source, target, &x, max_d2, &mut hints);
+        (_, all, inl, inliers) = accumulate(source, target, &x, max_d2, hints);
     }
     let rmse_m = (all / source.len() as f64).sqrt();
     let inlier_rmse_m = if inliers > 0 {

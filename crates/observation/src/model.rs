@@ -3,7 +3,7 @@
 use crate::config::{IcpVariant, ObservationConfig};
 use crate::contact::{Plane, in_contact, project_to_contact, project_to_contact_along};
 use crate::error::{Error, Result};
-use crate::icp::register;
+use crate::icp::register_with;
 use crate::imprint::{
     Deformation, ImprintExtractor, ImprintScratch, ImprintStats, RestSurface, camera_poses,
     principal_axis_yz,
@@ -127,6 +127,8 @@ pub struct Scratch {
     pub imprint: ImprintScratch,
     /// Time per stage of the estimates made with these buffers.
     pub times: EstimateTimes,
+    /// ICP's per-point neighbour hints.
+    pub hints: Vec<u32>,
 }
 
 /// The observation model for one tool.
@@ -181,6 +183,7 @@ impl ObservationModel {
                 Mutex::new(Scratch {
                     imprint: extractor.scratch(),
                     times: EstimateTimes::default(),
+                    hints: Vec::new(),
                 })
             })
             .collect();
@@ -238,6 +241,7 @@ impl ObservationModel {
         Scratch {
             imprint: self.extractor.scratch(),
             times: EstimateTimes::default(),
+            hints: Vec::new(),
         }
     }
 
@@ -357,7 +361,13 @@ impl ObservationModel {
         let points = scratch.imprint.points();
         let axis_points = scratch.imprint.axis_points();
         let x0 = self.initial_pose(points, axis_points, input.warm_start.as_ref(), seed);
-        let r = register(points, &self.surface, x0.inverse(), &self.config.icp);
+        let r = register_with(
+            points,
+            &self.surface,
+            x0.inverse(),
+            &self.config.icp,
+            &mut scratch.hints,
+        );
         let t_projection = Instant::now();
         scratch.times.icp_s += (t_projection - t_icp).as_secs_f64();
         let r = r?;

@@ -292,36 +292,8 @@ impl ToolSurface {
 
     /// The closest surface point to `p_tool` and its squared distance.
     pub fn closest(&self, p_tool: &Point3) -> (f64, Point3) {
-        let mut best = (f64::INFINITY, *p_tool);
-        for part in &self.parts {
-            if self.parts.len() > 1 {
-                // Every point of the part is at least this far away.
-                let gap = (p_tool - part.centre_tool).norm() - part.radius_m;
-                if gap > 0.0 && gap * gap >= best.0 {
-                    continue;
-                }
-            }
-            let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
-            let c_local = match &part.kind {
-                PartKind::Primitive(shape, projector) => {
-                    project_primitive(projector, shape, &local)
-                }
-                PartKind::Sampled { cloud, .. } => {
-                    // Distances are the same in the part's frame: only points nearer than the
-                    // best part so far matter.
-                    match cloud.nearest_within(&local, best.0) {
-                        Some((_, c)) => c,
-                        None => continue,
-                    }
-                }
-            };
-            let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
-            let d2 = (c - p_tool).norm_squared();
-            if d2 < best.0 {
-                best = (d2, c);
-            }
-        }
-        best
+        let mut no_hint = u32::MAX;
+        self.closest_hinted(p_tool, &mut no_hint)
     }
 
     /// The smallest value of `direction_tool . x` over the tool's points `x` (tool frame).
