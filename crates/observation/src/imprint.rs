@@ -15,14 +15,39 @@
 //! size *lazily*: a bilinear value is a convex combination of its four source samples, so a block
 //! of output pixels whose four corners are all below the threshold cannot hold a candidate and is
 //! never interpolated.
+//!
+//! # Cost
+//!
+//! The extraction runs 200 times a control step, so it keeps its working set small and touches
+//! the maps as few times as it can, with the result of the rules above bit for bit (tested
+//! against a straightforward implementation, `tests/imprint_reference.rs`):
+//! - the candidates are counted into a histogram of their values' bits in a first pass, which
+//!   fixes the bin that holds the top fraction's threshold; a second pass keeps only the pixels
+//!   from that bin up (a few hundred of thousands), and the threshold is the selection within
+//!   the one bin;
+//! - the second pass visits only the blocks whose corners reach that bin; blocks whose pixels
+//!   all have a valid reference depth are not checked pixel by pixel;
+//! - rays of a pinhole camera are a column term and a row term (2.5 KB instead of a 0.6 MB
+//!   table per membrane);
+//! - all candidates are kept only when the ICP start needs its axis from them
+//!   ([`ImprintExtractor::extract_with`]); a warm-started estimate does not.
 
 use crate::config::ImprintConfig;
 use crate::error::{Error, Result};
 use membrane_core::Side;
-use membrane_core::math::{Point3, Pose3, Vector3};
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3};
 use membrane_core::processing::{Reference, bilinear_nan_aware, bilinear_source};
 use membrane_core::{CameraInfo, DeformationMap, DepthFrame};
 use membrane_scene::GripperModel;
+
+/// The camera rays of a rest surface, with unit z.
+#[derive(Debug, Clone)]
+enum Rays {
+    /// `ray(u, v) = (x[u], y[v], 1)`: a pinhole camera, as [`CameraInfo::ray`] is.
+    Separable { x: Vec<f64>, y: Vec<f64> },
+    /// One ray per pixel, for a camera model whose rays do not separate.
+    Table(Vec<[f64; 3]>),
+}
 
 /// The undeformed membrane seen by one camera: per pixel, its ray and rest depth.
 #[derive(Debug, Clone)]
@@ -30,7 +55,7 @@ pub struct RestSurface {
     width: usize,
     height: usize,
     /// Per pixel the ray with unit z (so `ray * depth` is the point), camera frame.
-    rays: Vec<[f64; 3]>,
+    rays: Rays,
     /// Per pixel the rest z-depth, metres; `NaN` where the membrane is not seen.
     rest_depth_m: Vec<f32>,
 }
@@ -46,13 +71,26 @@ impl RestSurface {
                 reason: format!("expected {} values, got {}", w * h, rest_depth_m.len()),
             });
         }
-        let mut rays = Vec::with_capacity(w * h);
+        let mut table = Vec::with_capacity(w * h);
         for v in 0..h {
             for u in 0..w {
                 let r = camera.ray(u as f64, v as f64);
-                rays.push([r.x, r.y, r.z]);
+                table.push([r.x, r.y, r.z]);
             }
         }
+        // Kept as two short vectors when every ray is (x[u], y[v], 1) to the bit.
+        let x: Vec<f64> = table.iter().take(w).map(|r| r[0]).collect();
+        let y: Vec<f64> = table.iter().step_by(w.max(1)).map(|r| r[1]).collect();
+        let separable = table.iter().enumerate().all(|(i, r)| {
+            r[0].to_bits() == x[i % w].to_bits()
+                && r[1].to_bits() == y[i / w].to_bits()
+                && r[2] == 1.0
+        });
+        let rays = if separable {
+            Rays::Separable { x, y }
+        } else {
+            Rays::Table(table)
+        };
         let rest_depth_m = rest_depth_m
             .iter()
             .map(|&d| {
@@ -70,7 +108,6 @@ impl RestSurface {
             rest_depth_m,
         })
     }
-
     /// From the processing chain's [`Reference`] of cropped frames and the matching cropped
     /// camera model (`CropWindow::camera_info`).
     pub fn from_reference(camera: &CameraInfo, reference: &Reference) -> Result<Self> {
@@ -157,12 +194,14 @@ impl RestSurface {
     /// The membrane point of pixel index `i` deformed by `deformation_m`, camera frame.
     #[inline]
     pub fn deproject(&self, i: usize, deformation_m: f32) -> Point3 {
-        let r = self.rays[i];
+        let r = match &self.rays {
+            Rays::Separable { x, y } => [x[i % self.width], y[i / self.width], 1.0],
+            Rays::Table(t) => t[i],
+        };
         let z = f64::from(self.rest_depth_m[i]) - f64::from(deformation_m);
         Point3::new(r[0] * z, r[1] * z, r[2] * z)
     }
 }
-
 /// One output axis of the lazy bilinear upsampler: runs of output pixels sharing source samples.
 #[derive(Debug, Clone)]
 struct Axis {
@@ -190,20 +229,26 @@ impl Axis {
     }
 }
 
-/// The value of the NaN-aware bilinear blend at weights `(wx, wy)` of corners
-/// `a = (x0, y0)`, `b = (x1, y0)`, `c = (x0, y1)`, `d = (x1, y1)`, in the processing chain's
-/// order of operations; with a `NaN` corner the finite corners' weights are renormalised.
+/// The largest finite value of four, `NaN` when none is finite.
 #[inline]
-fn blend(a: f32, b: f32, c: f32, d: f32, wx: f32, wy: f32) -> f32 {
-    let top = a + wy * (c - a);
-    let bottom = b + wy * (d - b);
-    let v = top + wx * (bottom - top);
-    if v.is_nan() {
-        bilinear_nan_aware(a, b, c, d, wx, wy)
-    } else {
-        v
+fn finite_max4(a: f32, b: f32, c: f32, d: f32) -> f32 {
+    // `f32::max` returns the other operand when one is NaN; a finite maximum of all four is
+    // the finite maximum (a NaN or -inf corner is below it), otherwise filter them.
+    let m = a.max(b).max(c.max(d));
+    if m.is_finite() {
+        return m;
     }
+    let f = |v: f32| if v.is_finite() { v } else { f32::NAN };
+    f(a).max(f(b)).max(f(c).max(f(d)))
 }
+
+/// Most column runs the block walk considers (a 256-sample-wide source; the pooled maps are 25).
+const MAX_COLUMN_RUNS: usize = 256;
+
+/// Validity of a block's reference depths: every pixel valid, none, or some.
+const BLOCK_ALL_VALID: u8 = 0;
+const BLOCK_NONE_VALID: u8 = 1;
+const BLOCK_SOME_VALID: u8 = 2;
 
 /// Bilinear upsampling from the pooled size to the full map size, evaluated only where a
 /// value can reach a threshold.
@@ -218,7 +263,7 @@ pub struct LazyUpsampler {
 impl LazyUpsampler {
     /// An upsampler from `src_width x src_height` to `dst_width x dst_height`.
     ///
-    /// Source widths above 256 samples are not supported by the block mask (pixels beyond it
+    /// Source widths above 256 samples are not supported by the block walk (pixels beyond it
     /// are never reported); the pooled maps are 25 wide.
     pub fn new(src_width: usize, src_height: usize, dst_width: usize, dst_height: usize) -> Self {
         Self {
@@ -239,6 +284,125 @@ impl LazyUpsampler {
         (self.cols.weight.len(), self.rows.weight.len())
     }
 
+    /// Number of blocks (row runs x column runs) of output pixels sharing four source samples.
+    fn blocks(&self) -> usize {
+        self.rows.runs.len() * self.cols.runs.len()
+    }
+
+    /// Each block's largest finite corner (`NaN` where none is finite), row runs outer, into
+    /// `out`; returns the largest of them.
+    fn block_max(&self, src: &[f32], out: &mut Vec<f32>) -> Option<f32> {
+        out.clear();
+        let sw = self.src_width;
+        let mut max = f32::NAN;
+        for &(_, _, j0, j1) in &self.rows.runs {
+            let (r0, r1) = (&src[j0 * sw..(j0 + 1) * sw], &src[j1 * sw..(j1 + 1) * sw]);
+            for &(_, _, i0, i1) in &self.cols.runs {
+                let m = finite_max4(r0[i0], r0[i1], r1[i0], r1[i1]);
+                max = max.max(m);
+                out.push(m);
+            }
+        }
+        (!max.is_nan()).then_some(max)
+    }
+
+    /// Per block of `rest` (a surface of the output size), whether its pixels' reference
+    /// depths are all valid, none or some ([`BLOCK_ALL_VALID`], ...), row runs outer.
+    fn block_validity(&self, rest: &RestSurface) -> Vec<u8> {
+        let dw = self.cols.weight.len();
+        let mut out = Vec::with_capacity(self.blocks());
+        for &(v0, v1, _, _) in &self.rows.runs {
+            for &(u0, u1, _, _) in &self.cols.runs {
+                let valid = (v0..v1)
+                    .flat_map(|v| (u0..u1).map(move |u| v * dw + u))
+                    .filter(|&i| rest.rest_depth_m[i].is_finite())
+                    .count();
+                out.push(if valid == (v1 - v0) * (u1 - u0) {
+                    BLOCK_ALL_VALID
+                } else if valid == 0 {
+                    BLOCK_NONE_VALID
+                } else {
+                    BLOCK_SOME_VALID
+                });
+            }
+        }
+        out
+    }
+
+    /// Calls `f(output_index, value)` for every output pixel whose bilinear value is at least
+    /// `threshold`, in row-major order, visiting only the blocks whose `block_max` (see
+    /// [`LazyUpsampler::block_max`]) reaches it. With `valid` (a block validity of
+    /// [`LazyUpsampler::block_validity`] and the reference depths), pixels without a valid
+    /// reference depth are skipped.
+    #[inline]
+    fn walk(
+        &self,
+        src: &[f32],
+        block_max: &[f32],
+        threshold: f32,
+        valid: Option<(&[u8], &[f32])>,
+        mut f: impl FnMut(usize, f32),
+    ) {
+        let sw = self.src_width;
+        let dw = self.cols.weight.len();
+        let nk = self.cols.runs.len();
+        // The live column runs of a row run, and whether their pixels need a validity check.
+        let mut live = [(0u16, false); MAX_COLUMN_RUNS];
+        for (r, &(v_start, v_end, j0, j1)) in self.rows.runs.iter().enumerate() {
+            let mut n_live = 0;
+            let maxima = &block_max[r * nk..(r + 1) * nk];
+            for (k, &m) in maxima.iter().enumerate().take(MAX_COLUMN_RUNS) {
+                if m >= threshold {
+                    let class = valid.map_or(BLOCK_ALL_VALID, |(c, _)| c[r * nk + k]);
+                    if class != BLOCK_NONE_VALID {
+                        live[n_live] = (k as u16, class == BLOCK_SOME_VALID);
+                        n_live += 1;
+                    }
+                }
+            }
+            if n_live == 0 {
+                continue;
+            }
+            let (r0, r1) = (&src[j0 * sw..(j0 + 1) * sw], &src[j1 * sw..(j1 + 1) * sw]);
+            for v in v_start..v_end {
+                let wv = self.rows.weight[v];
+                let row = v * dw;
+                for &(k, check) in &live[..n_live] {
+                    let (u_start, u_end, i0, i1) = self.cols.runs[usize::from(k)];
+                    let (a, b, c, d) = (r0[i0], r0[i1], r1[i0], r1[i1]);
+                    // The processing chain's blend (vertical, then horizontal; with a NaN
+                    // corner the finite corners' weights renormalised), the column-independent
+                    // operations once per row.
+                    let top = a + wv * (c - a);
+                    let bottom = b + wv * (d - b);
+                    let span = bottom - top;
+                    let weights = &self.cols.weight[u_start..u_end];
+                    // Corners of moderate size cannot blend to NaN: no per-pixel fallback.
+                    let plain = [a, b, c, d].iter().all(|x| x.abs() < 1e30);
+                    if plain && !check {
+                        for (u, &wu) in (u_start..u_end).zip(weights) {
+                            let val = top + wu * span;
+                            if val >= threshold {
+                                f(row + u, val);
+                            }
+                        }
+                        continue;
+                    }
+                    let rest = valid.map(|(_, rest)| rest).filter(|_| check);
+                    for (u, &wu) in (u_start..u_end).zip(weights) {
+                        let mut val = top + wu * span;
+                        if val.is_nan() {
+                            val = bilinear_nan_aware(a, b, c, d, wu, wv);
+                        }
+                        if val >= threshold && rest.is_none_or(|rest| rest[row + u].is_finite()) {
+                            f(row + u, val);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// Calls `f(output_index, value)` for every output pixel whose bilinear value (exactly
     /// that of `membrane_core::processing::upsample_bilinear`) is at least `threshold`, in
     /// row-major order. Returns the largest finite source sample.
@@ -249,55 +413,11 @@ impl LazyUpsampler {
         &self,
         src: &[f32],
         threshold: f32,
-        mut f: impl FnMut(usize, f32),
+        f: impl FnMut(usize, f32),
     ) -> Option<f32> {
-        let sw = self.src_width;
-        let dw = self.cols.weight.len();
-        let mut max: Option<f32> = None;
-        for &(v_start, v_end, j0, j1) in &self.rows.runs {
-            // Which column runs of this row run can hold a value >= threshold.
-            let mut live = [0u64; 4];
-            let mut any = false;
-            for (k, &(_, _, i0, i1)) in self.cols.runs.iter().enumerate() {
-                let corners = [
-                    src[j0 * sw + i0],
-                    src[j0 * sw + i1],
-                    src[j1 * sw + i0],
-                    src[j1 * sw + i1],
-                ];
-                let m = corners
-                    .into_iter()
-                    .filter(|v| v.is_finite())
-                    .reduce(f32::max);
-                let Some(m) = m else { continue };
-                max = Some(max.map_or(m, |x: f32| x.max(m)));
-                if m >= threshold && k < 256 {
-                    live[k / 64] |= 1 << (k % 64);
-                    any = true;
-                }
-            }
-            if !any {
-                continue;
-            }
-            for v in v_start..v_end {
-                let wv = self.rows.weight[v];
-                for (k, &(u_start, u_end, i0, i1)) in self.cols.runs.iter().enumerate() {
-                    if k >= 256 || live[k / 64] & (1 << (k % 64)) == 0 {
-                        continue;
-                    }
-                    let a = src[j0 * sw + i0];
-                    let b = src[j0 * sw + i1];
-                    let c = src[j1 * sw + i0];
-                    let d = src[j1 * sw + i1];
-                    for u in u_start..u_end {
-                        let val = blend(a, b, c, d, self.cols.weight[u], wv);
-                        if val >= threshold {
-                            f(v * dw + u, val);
-                        }
-                    }
-                }
-            }
-        }
+        let mut block_max = Vec::with_capacity(self.blocks());
+        let max = self.block_max(src, &mut block_max);
+        self.walk(src, &block_max, threshold, None, f);
         max
     }
 }
@@ -311,24 +431,122 @@ pub enum Deformation<'a> {
     Pooled([&'a DeformationMap; 2]),
 }
 
+/// Bit of [`Candidate::pixel`] that says the right membrane.
+const RIGHT_BIT: u32 = 1 << 31;
+
+/// A deformed pixel: 8 bytes, so the candidate list stays small.
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
-    side: u8,
-    index: u32,
+    /// The pixel index, [`RIGHT_BIT`] set on the right membrane.
+    pixel: u32,
     deformation_m: f32,
+}
+
+impl Candidate {
+    fn side(&self) -> usize {
+        usize::from(self.pixel & RIGHT_BIT != 0)
+    }
+
+    fn index(&self) -> usize {
+        (self.pixel & !RIGHT_BIT) as usize
+    }
+}
+
+/// Bins of [`Histogram`].
+const HISTOGRAM_BINS: usize = 1024;
+/// Low bits of a value's order key that one bin spans: 1024 bins of 2^15 keys cover four
+/// octaves above the threshold (3 to 48 mm at 3 mm); larger values share the last bin.
+const HISTOGRAM_SHIFT: u32 = 15;
+
+/// A histogram of values at least a positive `threshold`, by the high bits of the values'
+/// bit patterns (which order like the values for positive floats): which bin holds the `k`-th
+/// largest, so that the selection runs on that bin's values only.
+#[derive(Debug)]
+struct Histogram<'a> {
+    base: u32,
+    bins: &'a mut [u32],
+}
+
+impl<'a> Histogram<'a> {
+    /// An empty histogram of values from `threshold` (positive, finite) up in `bins` (resized
+    /// to [`HISTOGRAM_BINS`]).
+    fn new(threshold: f32, bins: &'a mut Vec<u32>) -> Self {
+        debug_assert!(threshold > 0.0 && threshold.is_finite());
+        bins.clear();
+        bins.resize(HISTOGRAM_BINS, 0);
+        Self {
+            base: threshold.to_bits(),
+            bins,
+        }
+    }
+
+    /// The bin of `v >= threshold`.
+    #[inline]
+    fn bin(&self, v: f32) -> usize {
+        ((v.to_bits().wrapping_sub(self.base) >> HISTOGRAM_SHIFT) as usize).min(HISTOGRAM_BINS - 1)
+    }
+
+    /// Number of values added.
+    fn count(&self) -> usize {
+        self.bins.iter().map(|&b| b as usize).sum()
+    }
+
+    #[inline]
+    fn add(&mut self, v: f32) {
+        let b = self.bin(v);
+        self.bins[b] += 1;
+    }
+
+    /// The bin that holds the `k`-th largest value (`1 <= k <=` the count, searched down from
+    /// the bin of `max`, an upper bound of the values), and how many values lie above it.
+    fn locate(&self, k: usize, max: f32) -> (usize, usize) {
+        let mut above = 0usize;
+        // One bin above `max`'s: a rounded blend may pass its largest corner by an ulp.
+        let mut bin = if max >= f32::from_bits(self.base) {
+            (self.bin(max) + 1).min(HISTOGRAM_BINS - 1)
+        } else {
+            HISTOGRAM_BINS - 1
+        };
+        loop {
+            let here = self.bins[bin] as usize;
+            if above + here >= k || bin == 0 {
+                return (bin, above);
+            }
+            above += here;
+            bin -= 1;
+        }
+    }
+
+    /// The smallest value of bin `bin`.
+    fn lower_edge(&self, bin: usize) -> f32 {
+        f32::from_bits(self.base + ((bin as u32) << HISTOGRAM_SHIFT))
+    }
+}
+
+/// The `j`-th largest of `values` (`1 <= j <= len`): what `select_nth_unstable` puts at
+/// `len - j`.
+fn jth_largest(values: &mut [f32], j: usize) -> f32 {
+    let m = values.len();
+    *values
+        .select_nth_unstable_by(m - j, |a, b| a.total_cmp(b))
+        .1
 }
 
 /// Reusable buffers of the imprint extraction.
 #[derive(Debug, Clone, Default)]
 pub struct ImprintScratch {
+    /// The candidates from the top fraction's bin up, or all of them when the axis needs them.
     candidates: Vec<Candidate>,
+    /// Whether `candidates` holds every candidate.
+    all_candidates: bool,
     values: Vec<f32>,
     bins: Vec<u32>,
+    block_max: [Vec<f32>; 2],
     selected: Vec<Candidate>,
     points: Vec<Point3>,
     axis_points: Vec<Point3>,
-    parent: Vec<u32>,
-    size: Vec<u32>,
+    label: Vec<u32>,
+    queue: Vec<u32>,
 }
 
 impl ImprintScratch {
@@ -341,13 +559,15 @@ impl ImprintScratch {
         };
         Self {
             candidates: Vec::with_capacity(2 * pixels),
+            all_candidates: false,
             values: Vec::with_capacity(2 * pixels),
             bins: Vec::with_capacity(HISTOGRAM_BINS),
+            block_max: [Vec::new(), Vec::new()],
             selected: Vec::with_capacity(2 * pixels),
             points: Vec::with_capacity(p),
             axis_points: Vec::with_capacity(2 * pixels),
-            parent: Vec::with_capacity(p),
-            size: Vec::with_capacity(p),
+            label: Vec::with_capacity(p),
+            queue: Vec::with_capacity(p),
         }
     }
 
@@ -359,7 +579,8 @@ impl ImprintScratch {
     /// The points of the last extraction that give the ICP start's main axis (grasp frame):
     /// candidates subsampled to `ImprintConfig::axis_points` (pooled maps) or
     /// `axis_points_full` and gated to the imprint cluster's
-    /// reach; empty when `axis_points` is 0.
+    /// reach; empty when `axis_points` is 0 or the extraction did not gather them
+    /// ([`ImprintExtractor::extract_with`]).
     pub fn axis_points(&self) -> &[Point3] {
         &self.axis_points
     }
@@ -368,8 +589,12 @@ impl ImprintScratch {
     /// of [`ImprintScratch::points`]; `width` is the map width.
     pub fn pixels(&self, width: usize) -> impl Iterator<Item = (Side, usize, usize, f32)> + '_ {
         self.selected.iter().map(move |c| {
-            let side = if c.side == 0 { Side::Left } else { Side::Right };
-            let i = c.index as usize;
+            let side = if c.side() == 0 {
+                Side::Left
+            } else {
+                Side::Right
+            };
+            let i = c.index();
             (side, i % width, i / width, c.deformation_m)
         })
     }
@@ -392,67 +617,8 @@ pub struct ImprintExtractor {
     config: ImprintConfig,
     rest: [RestSurface; 2],
     upsampler: LazyUpsampler,
-}
-
-/// Bins of [`kth_largest`]'s histogram.
-const HISTOGRAM_BINS: usize = 2048;
-
-/// The `k`-th largest deformation of `candidates` (`1 <= k <= len`; finite, non-negative
-/// values): the value `select_nth_unstable` would put at `len - k`, found by a histogram of
-/// the values' bit patterns (ordered like the values for non-negative floats) and a selection
-/// within the one bin that holds it, so the candidates are read twice and never sorted.
-fn kth_largest(
-    candidates: &[Candidate],
-    k: usize,
-    bins: &mut Vec<u32>,
-    values: &mut Vec<f32>,
-) -> f32 {
-    let key = |c: &Candidate| c.deformation_m.to_bits();
-    let (mut lo, mut hi) = (u32::MAX, 0u32);
-    for c in candidates {
-        lo = lo.min(key(c));
-        hi = hi.max(key(c));
-    }
-    let span = hi - lo;
-    let mut shift = 0;
-    while (span >> shift) as usize >= HISTOGRAM_BINS {
-        shift += 1;
-    }
-    bins.clear();
-    bins.resize(HISTOGRAM_BINS, 0);
-    for c in candidates {
-        bins[((key(c) - lo) >> shift) as usize] += 1;
-    }
-    // The bin holding the k-th largest, and how many lie above it.
-    let mut above = 0usize;
-    let mut bin = HISTOGRAM_BINS - 1;
-    loop {
-        let here = bins[bin] as usize;
-        if above + here >= k || bin == 0 {
-            break;
-        }
-        above += here;
-        bin -= 1;
-    }
-    values.clear();
-    values.extend(
-        candidates
-            .iter()
-            .filter(|c| ((key(c) - lo) >> shift) as usize == bin)
-            .map(|c| c.deformation_m),
-    );
-    let m = values.len();
-    let (_, tau, _) = values.select_nth_unstable_by(m - (k - above), |a, b| a.total_cmp(b));
-    *tau
-}
-
-fn find(parent: &mut [u32], mut i: u32) -> u32 {
-    while parent[i as usize] != i {
-        let p = parent[i as usize];
-        parent[i as usize] = parent[p as usize];
-        i = p;
-    }
-    i
+    /// Per side the validity of each upsampler block's reference depths.
+    block_validity: [Vec<u8>; 2],
 }
 
 impl ImprintExtractor {
@@ -470,12 +636,30 @@ impl ImprintExtractor {
                 reason: "left and right differ in size".to_owned(),
             });
         }
+        let thr = config.min_deformation_m as f32;
+        if !(thr > 0.0 && thr.is_finite()) {
+            return Err(Error::InvalidParameter {
+                field: "imprint.min_deformation_m".to_owned(),
+                reason: format!("must be positive, got {}", config.min_deformation_m),
+            });
+        }
+        if rest[0].width * rest[0].height >= RIGHT_BIT as usize {
+            return Err(Error::InvalidParameter {
+                field: "rest surfaces".to_owned(),
+                reason: format!("{}x{} pixels is too many", rest[0].width, rest[0].height),
+            });
+        }
         let upsampler =
             LazyUpsampler::new(pooled_width, pooled_height, rest[0].width, rest[0].height);
+        let block_validity = [
+            upsampler.block_validity(&rest[0]),
+            upsampler.block_validity(&rest[1]),
+        ];
         Ok(Self {
             config,
             rest,
             upsampler,
+            block_validity,
         })
     }
 
@@ -501,7 +685,12 @@ impl ImprintExtractor {
         } else {
             self.config.max_points.max(self.config.max_points_full)
         };
-        ImprintScratch::with_capacity(self.rest[0].width * self.rest[0].height, cap)
+        let mut s = ImprintScratch::with_capacity(self.rest[0].width * self.rest[0].height, cap);
+        s.block_max = [
+            Vec::with_capacity(self.upsampler.blocks()),
+            Vec::with_capacity(self.upsampler.blocks()),
+        ];
+        s
     }
 
     fn check(
@@ -523,130 +712,189 @@ impl ImprintExtractor {
     }
 
     /// Extracts the imprint of `maps` into `scratch.points()` (grasp frame), with the cameras at
-    /// `x_grasp_camera` (left, right).
+    /// `x_grasp_camera` (left, right), and the ICP start's axis points into
+    /// `scratch.axis_points()`.
     pub fn extract(
         &self,
         maps: Deformation<'_>,
         x_grasp_camera: &[Pose3; 2],
         scratch: &mut ImprintScratch,
     ) -> Result<ImprintStats> {
+        self.extract_with(maps, x_grasp_camera, scratch, true)
+    }
+
+    /// [`ImprintExtractor::extract`], gathering the axis points only when `axis_points` is
+    /// true (a warm-started ICP does not use them; without them the extraction keeps only the
+    /// candidates near the top fraction, not all of them). The imprint is the same either way.
+    pub fn extract_with(
+        &self,
+        maps: Deformation<'_>,
+        x_grasp_camera: &[Pose3; 2],
+        scratch: &mut ImprintScratch,
+        axis_points: bool,
+    ) -> Result<ImprintStats> {
         let cfg = &self.config;
         let thr = cfg.min_deformation_m as f32;
-        scratch.candidates.clear();
-        let mut max: Option<f32> = None;
+        let (axis_cap, cap) = match maps {
+            Deformation::Full(_) => (cfg.axis_points_full, cfg.max_points_full),
+            Deformation::Pooled(_) => (cfg.axis_points, cfg.max_points),
+        };
+        let gather = axis_points && axis_cap > 0;
         let full = (self.rest[0].width, self.rest[0].height);
-        match maps {
+        let m = match maps {
             Deformation::Full(m) => {
-                for (s, map) in m.iter().enumerate() {
+                for map in m {
                     self.check(map, full, "full deformation map")?;
-                    let rest = &self.rest[s].rest_depth_m;
-                    for (i, &d) in map.data_m.iter().enumerate() {
-                        if !d.is_finite() {
-                            continue;
-                        }
-                        max = Some(max.map_or(d, |x: f32| x.max(d)));
-                        if d >= thr && rest[i].is_finite() {
-                            scratch.candidates.push(Candidate {
-                                side: s as u8,
-                                index: i as u32,
-                                deformation_m: d,
-                            });
+                }
+                m
+            }
+            Deformation::Pooled(m) => {
+                for map in m {
+                    self.check(map, self.upsampler.src_size(), "pooled deformation map")?;
+                }
+                m
+            }
+        };
+        let ImprintScratch {
+            candidates,
+            all_candidates,
+            values,
+            bins,
+            block_max,
+            selected,
+            ..
+        } = scratch;
+
+        // Pass 1: count the candidates into the histogram.
+        let mut hist = Histogram::new(thr, bins);
+        let mut max = f32::NAN;
+        for (s, map) in m.iter().enumerate() {
+            let rest = &self.rest[s].rest_depth_m;
+            match maps {
+                Deformation::Full(_) => {
+                    for (&d, &r) in map.data_m.iter().zip(rest) {
+                        if d.is_finite() {
+                            max = max.max(d);
+                            if d >= thr && r.is_finite() {
+                                hist.add(d);
+                            }
                         }
                     }
                 }
-            }
-            Deformation::Pooled(m) => {
-                for (s, map) in m.iter().enumerate() {
-                    self.check(map, self.upsampler.src_size(), "pooled deformation map")?;
-                    let rest = &self.rest[s].rest_depth_m;
-                    let cands = &mut scratch.candidates;
-                    let mm = self.upsampler.for_each_at_least(&map.data_m, thr, |i, d| {
-                        if rest[i].is_finite() {
-                            cands.push(Candidate {
-                                side: s as u8,
-                                index: i as u32,
-                                deformation_m: d,
-                            });
-                        }
-                    });
-                    if let Some(mm) = mm {
-                        max = Some(max.map_or(mm, |x: f32| x.max(mm)));
+                Deformation::Pooled(_) => {
+                    if let Some(mm) = self.upsampler.block_max(&map.data_m, &mut block_max[s]) {
+                        max = max.max(mm);
                     }
+                    let valid = Some((&self.block_validity[s][..], &rest[..]));
+                    self.upsampler
+                        .walk(&map.data_m, &block_max[s], thr, valid, |_, d| hist.add(d));
                 }
             }
         }
-        let n = scratch.candidates.len();
+        let n = hist.count();
         if n == 0 {
             return Err(Error::NoImprint {
-                max_deformation_m: max.map(f64::from),
+                max_deformation_m: (!max.is_nan()).then_some(f64::from(max)),
                 min_deformation_m: cfg.min_deformation_m,
             });
         }
 
-        // Top fraction, ties in pixel order.
+        // The top fraction's bin; pass 2 keeps the candidates from there up (all of them when
+        // the axis needs them, or when the top fraction is all of them).
         let k = ((cfg.top_fraction * n as f64).ceil() as usize).clamp(1, n);
-        scratch.selected.clear();
-        if k == n {
-            scratch.selected.extend_from_slice(&scratch.candidates);
+        let (bin, above) = hist.locate(k, max);
+        let keep_all = gather || k == n;
+        let (from, from_bin) = if keep_all {
+            (thr, 0)
         } else {
-            let tau = kth_largest(
-                &scratch.candidates,
-                k,
-                &mut scratch.bins,
-                &mut scratch.values,
-            );
-            let above = scratch
-                .candidates
-                .iter()
-                .filter(|c| c.deformation_m > tau)
-                .count();
-            let mut ties = k - above;
-            for c in &scratch.candidates {
-                if c.deformation_m > tau {
-                    scratch.selected.push(*c);
-                } else if c.deformation_m == tau && ties > 0 {
-                    ties -= 1;
-                    scratch.selected.push(*c);
+            (hist.lower_edge(bin), bin)
+        };
+        candidates.clear();
+        *all_candidates = keep_all;
+        for (s, map) in m.iter().enumerate() {
+            let rest = &self.rest[s].rest_depth_m;
+            let side = if s == 0 { 0 } else { RIGHT_BIT };
+            match maps {
+                Deformation::Full(_) => {
+                    for (i, (&d, &r)) in map.data_m.iter().zip(rest).enumerate() {
+                        if d.is_finite() && d >= from && r.is_finite() && hist.bin(d) >= from_bin {
+                            candidates.push(Candidate {
+                                pixel: side | i as u32,
+                                deformation_m: d,
+                            });
+                        }
+                    }
+                }
+                Deformation::Pooled(_) => {
+                    let valid = Some((&self.block_validity[s][..], &rest[..]));
+                    self.upsampler
+                        .walk(&map.data_m, &block_max[s], from, valid, |i, d| {
+                            if hist.bin(d) >= from_bin {
+                                candidates.push(Candidate {
+                                    pixel: side | i as u32,
+                                    deformation_m: d,
+                                });
+                            }
+                        });
                 }
             }
         }
-        let top = scratch.selected.len();
+
+        // Top fraction, ties in pixel order: the threshold is a selection within its bin.
+        selected.clear();
+        if k == n {
+            selected.extend_from_slice(candidates);
+        } else {
+            values.clear();
+            values.extend(
+                candidates
+                    .iter()
+                    .map(|c| c.deformation_m)
+                    .filter(|&d| hist.bin(d) == bin),
+            );
+            let tau = jth_largest(values, k - above);
+            let above_tau = above + values.iter().filter(|&&d| d > tau).count();
+            let mut ties = k - above_tau;
+            for c in candidates.iter() {
+                if c.deformation_m > tau {
+                    selected.push(*c);
+                } else if c.deformation_m == tau && ties > 0 {
+                    ties -= 1;
+                    selected.push(*c);
+                }
+            }
+        }
+        let top = selected.len();
 
         // Even subsampling in pixel order.
-        let cap = match maps {
-            Deformation::Full(_) => cfg.max_points_full,
-            Deformation::Pooled(_) => cfg.max_points,
-        };
         if cap != 0 && top > cap {
-            let m = cap;
-            for j in 0..m {
-                let src = j * top / m;
-                scratch.selected[j] = scratch.selected[src];
+            for j in 0..cap {
+                selected[j] = selected[j * top / cap];
             }
-            scratch.selected.truncate(m);
+            selected.truncate(cap);
         }
 
         // Deproject into the grasp frame.
         scratch.points.clear();
         for c in &scratch.selected {
-            let s = c.side as usize;
-            let p_cam = self.rest[s].deproject(c.index as usize, c.deformation_m);
+            let s = c.side();
+            let p_cam = self.rest[s].deproject(c.index(), c.deformation_m);
             scratch.points.push(x_grasp_camera[s] * p_cam);
         }
 
         self.keep_largest_cluster(scratch);
         let points = scratch.points.len();
         if points < cfg.min_points {
+            scratch.axis_points.clear();
             return Err(Error::TooFewPoints {
                 got: points,
                 needed: cfg.min_points,
             });
         }
-        let axis_cap = match maps {
-            Deformation::Full(_) => cfg.axis_points_full,
-            Deformation::Pooled(_) => cfg.axis_points,
-        };
-        self.gather_axis_points(axis_cap, x_grasp_camera, scratch);
+        scratch.axis_points.clear();
+        if gather {
+            self.gather_axis_points(axis_cap, x_grasp_camera, scratch);
+        }
         Ok(ImprintStats {
             candidates: n,
             top,
@@ -657,6 +905,7 @@ impl ImprintExtractor {
     /// Deprojects up to `cap` candidates, spread over them by a golden-ratio sequence, and keeps those within
     /// the imprint cluster's reach (its farthest point from its mean, plus the cluster radius,
     /// in the grasp y-z plane), so that noise far from the tool does not turn the axis.
+    /// `scratch.candidates` must hold every candidate.
     fn gather_axis_points(
         &self,
         cap: usize,
@@ -665,7 +914,7 @@ impl ImprintExtractor {
     ) {
         scratch.axis_points.clear();
         let n = scratch.candidates.len();
-        if cap == 0 || n == 0 {
+        if cap == 0 || n == 0 || !scratch.all_candidates {
             return;
         }
         let inv = 1.0 / scratch.points.len() as f64;
@@ -691,8 +940,8 @@ impl ImprintExtractor {
                 ((j as f64 * GOLDEN).fract() * n as f64) as usize
             };
             let c = scratch.candidates[at.min(n - 1)];
-            let s = c.side as usize;
-            let p = x_grasp_camera[s] * self.rest[s].deproject(c.index as usize, c.deformation_m);
+            let s = c.side();
+            let p = x_grasp_camera[s] * self.rest[s].deproject(c.index(), c.deformation_m);
             let (dy, dz) = (p.y - my, p.z - mz);
             if dy * dy + dz * dz <= reach2 {
                 scratch.axis_points.push(p);
@@ -701,57 +950,64 @@ impl ImprintExtractor {
     }
 
     /// Single-linkage clustering in the grasp y-z plane; keeps the largest cluster (the first
-    /// in point order on a tie).
+    /// in point order on a tie). The clusters are grown breadth-first from their first point,
+    /// each pair tested at most once and none once it is placed.
     fn keep_largest_cluster(&self, scratch: &mut ImprintScratch) {
         let n = scratch.points.len();
         if n < 2 {
             return;
         }
         let r2 = self.config.cluster_radius_m * self.config.cluster_radius_m;
-        scratch.parent.clear();
-        scratch.parent.extend(0..n as u32);
-        for i in 0..n {
-            let pi = scratch.points[i];
-            for j in (i + 1)..n {
-                let pj = scratch.points[j];
-                let (dy, dz) = (pi.y - pj.y, pi.z - pj.z);
-                if dy * dy + dz * dz <= r2 {
-                    let (a, b) = (
-                        find(&mut scratch.parent, i as u32),
-                        find(&mut scratch.parent, j as u32),
-                    );
-                    if a != b {
-                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                        scratch.parent[hi as usize] = lo;
+        let ImprintScratch {
+            points,
+            selected,
+            label,
+            queue,
+            ..
+        } = scratch;
+        label.clear();
+        label.resize(n, u32::MAX);
+        let (mut best, mut best_size) = (0u32, 0usize);
+        let mut cluster = 0u32;
+        for first in 0..n {
+            if label[first] != u32::MAX {
+                continue;
+            }
+            label[first] = cluster;
+            queue.clear();
+            queue.push(first as u32);
+            let mut head = 0;
+            while head < queue.len() {
+                let pi = points[queue[head] as usize];
+                head += 1;
+                for j in first + 1..n {
+                    if label[j] == u32::MAX {
+                        let (dy, dz) = (pi.y - points[j].y, pi.z - points[j].z);
+                        if dy * dy + dz * dz <= r2 {
+                            label[j] = cluster;
+                            queue.push(j as u32);
+                        }
                     }
                 }
             }
-        }
-        scratch.size.clear();
-        scratch.size.resize(n, 0);
-        for i in 0..n {
-            let r = find(&mut scratch.parent, i as u32);
-            scratch.size[r as usize] += 1;
-        }
-        let mut best = 0usize;
-        for i in 0..n {
-            if scratch.size[i] > scratch.size[best] {
-                best = i;
+            if queue.len() > best_size {
+                (best, best_size) = (cluster, queue.len());
             }
-        }
-        if scratch.size[best] as usize == n {
-            return;
+            if best_size == n {
+                return;
+            }
+            cluster += 1;
         }
         let mut w = 0;
         for i in 0..n {
-            if find(&mut scratch.parent, i as u32) as usize == best {
-                scratch.points[w] = scratch.points[i];
-                scratch.selected[w] = scratch.selected[i];
+            if label[i] == best {
+                points[w] = points[i];
+                selected[w] = selected[i];
                 w += 1;
             }
         }
-        scratch.points.truncate(w);
-        scratch.selected.truncate(w);
+        points.truncate(w);
+        selected.truncate(w);
     }
 }
 
@@ -761,6 +1017,55 @@ pub fn camera_poses(gripper: &GripperModel, grasp_width_m: f64) -> [Pose3; 2] {
         gripper.x_grasp_camera(Side::Left, grasp_width_m),
         gripper.x_grasp_camera(Side::Right, grasp_width_m),
     ]
+}
+
+/// The cameras' grasp-frame poses as a function of the grasp width: those of [`camera_poses`]
+/// to the bit, without building the rotations again (the quaternion from a rotation matrix is
+/// most of that function's cost, and the 200 predicted states of a step each have their own
+/// width).
+#[derive(Debug, Clone)]
+pub struct CameraRig {
+    gripper: GripperModel,
+    /// Per side, left then right: the footprint's rotation applied to the camera's offset
+    /// behind the plate, and the camera's rotation.
+    shift: [Vector3; 2],
+    rotation: [UnitQuat; 2],
+}
+
+impl CameraRig {
+    /// The rig of `gripper`'s two cameras.
+    pub fn new(gripper: &GripperModel) -> Self {
+        let behind = Pose3::translation(0.0, 0.0, -gripper.bubble.camera_depth_m);
+        let side = |s: Side| {
+            // The footprint's rotation does not depend on the width.
+            let footprint = gripper.x_grasp_footprint(s, 0.0).rotation;
+            (
+                footprint.transform_vector(&behind.translation.vector),
+                footprint * behind.rotation,
+            )
+        };
+        let (l, r) = (side(Side::Left), side(Side::Right));
+        Self {
+            gripper: gripper.clone(),
+            shift: [l.0, r.0],
+            rotation: [l.1, r.1],
+        }
+    }
+
+    /// The camera poses at `grasp_width_m`, left then right.
+    pub fn poses(&self, grasp_width_m: f64) -> [Pose3; 2] {
+        // `GripperModel::x_grasp_footprint`'s offset, then its product with the camera's
+        // translation behind the plate (`Isometry * Isometry`).
+        let offset =
+            0.5 * self.gripper.apex_gap_m(grasp_width_m) + self.gripper.bubble.apex_height_m;
+        let x = [-offset, offset];
+        std::array::from_fn(|s| {
+            Pose3::from_parts(
+                (Vector3::new(x[s], 0.0, 0.0) + self.shift[s]).into(),
+                self.rotation[s],
+            )
+        })
+    }
 }
 
 /// The principal axis of points in the grasp y-z plane (unit, `x = 0`), and their mean.
@@ -793,28 +1098,40 @@ mod tests {
     fn the_histogram_selection_is_select_nth() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let (mut bins, mut values) = (Vec::new(), Vec::new());
+        let (mut bins, mut in_bin) = (Vec::new(), Vec::new());
+        let thr = 0.003f32;
         for n in [1usize, 2, 3, 10, 1000, 20000] {
-            for ties in [false, true] {
-                let cands: Vec<Candidate> = (0..n)
-                    .map(|i| {
-                        let d: f32 = if ties {
-                            0.003 + 0.001 * rng.random_range(0..4) as f32
-                        } else {
-                            rng.random_range(0.003..0.03)
-                        };
-                        Candidate {
-                            side: 0,
-                            index: i as u32,
-                            deformation_m: d,
-                        }
-                    })
-                    .collect();
-                for k in [1, n.div_ceil(10), n.div_ceil(2), n] {
-                    let mut v: Vec<f32> = cands.iter().map(|c| c.deformation_m).collect();
-                    let (_, want, _) = v.select_nth_unstable_by(n - k, |a, b| a.total_cmp(b));
-                    let got = kth_largest(&cands, k, &mut bins, &mut values);
-                    assert_eq!(got.to_bits(), want.to_bits(), "n {n} k {k} ties {ties}");
+            for spread in [0.03f32, 0.3, 3.0] {
+                for ties in [false, true] {
+                    let values: Vec<f32> = (0..n)
+                        .map(|_| {
+                            if ties {
+                                thr + 0.001 * rng.random_range(0..4) as f32
+                            } else {
+                                rng.random_range(thr..thr + spread)
+                            }
+                        })
+                        .collect();
+                    let max = values.iter().copied().fold(f32::NAN, f32::max);
+                    let mut hist = Histogram::new(thr, &mut bins);
+                    for &v in &values {
+                        hist.add(v);
+                    }
+                    for k in [1, n.div_ceil(10), n.div_ceil(2), n] {
+                        let mut v = values.clone();
+                        let (_, want, _) = v.select_nth_unstable_by(n - k, |a, b| a.total_cmp(b));
+                        let (bin, above) = hist.locate(k, max);
+                        assert_eq!(values.iter().filter(|&&d| hist.bin(d) > bin).count(), above);
+                        assert!(
+                            values
+                                .iter()
+                                .all(|&d| (d >= hist.lower_edge(bin)) == (hist.bin(d) >= bin))
+                        );
+                        in_bin.clear();
+                        in_bin.extend(values.iter().copied().filter(|&d| hist.bin(d) == bin));
+                        let got = jth_largest(&mut in_bin, k - above);
+                        assert_eq!(got.to_bits(), want.to_bits(), "n {n} k {k} ties {ties}");
+                    }
                 }
             }
         }
@@ -854,6 +1171,24 @@ mod tests {
                 .map(|(i, v)| (i, *v))
                 .collect();
             assert_eq!(got, want, "round {round}");
+        }
+    }
+
+    #[test]
+    fn the_camera_rig_gives_the_grippers_poses_to_the_bit() {
+        let g = GripperModel::load_default().unwrap();
+        let rig = CameraRig::new(&g);
+        let bits = |p: &Pose3| {
+            let t = p.translation.vector;
+            let q = p.rotation.coords;
+            [t.x, t.y, t.z, q.x, q.y, q.z, q.w].map(f64::to_bits)
+        };
+        for i in 0..=200 {
+            let w = -0.01 + 0.0003 * i as f64;
+            let (got, want) = (rig.poses(w), camera_poses(&g, w));
+            for s in 0..2 {
+                assert_eq!(bits(&got[s]), bits(&want[s]), "width {w} side {s}");
+            }
         }
     }
 

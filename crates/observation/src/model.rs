@@ -5,7 +5,7 @@ use crate::contact::{Plane, in_contact, project_to_contact, project_to_contact_a
 use crate::error::{Error, Result};
 use crate::icp::register_with;
 use crate::imprint::{
-    Deformation, ImprintExtractor, ImprintScratch, ImprintStats, RestSurface, camera_poses,
+    CameraRig, Deformation, ImprintExtractor, ImprintScratch, ImprintStats, RestSurface,
     principal_axis_yz,
 };
 use crate::surface::ToolSurface;
@@ -135,6 +135,7 @@ pub struct Scratch {
 pub struct ObservationModel {
     config: ObservationConfig,
     gripper: GripperModel,
+    cameras: CameraRig,
     extractor: ImprintExtractor,
     surface: ToolSurface,
     pool: Vec<Mutex<Scratch>>,
@@ -189,6 +190,7 @@ impl ObservationModel {
             .collect();
         Ok(Self {
             config,
+            cameras: CameraRig::new(&gripper),
             gripper,
             extractor,
             surface,
@@ -351,10 +353,13 @@ impl ObservationModel {
         }
         let t_imprint = Instant::now();
         scratch.times.count += 1;
-        let cams = camera_poses(&self.gripper, input.grasp_width_m);
-        let imprint = self
-            .extractor
-            .extract(input.deformation, &cams, &mut scratch.imprint);
+        let cams = self.cameras.poses(input.grasp_width_m);
+        // A warm start replaces the imprint's axis (`initial_pose`): no axis points then.
+        let axis =
+            !(self.config.icp.warm_start && input.warm_start.is_some_and(|w| finite_pose(&w)));
+        let imprint =
+            self.extractor
+                .extract_with(input.deformation, &cams, &mut scratch.imprint, axis);
         let t_icp = Instant::now();
         scratch.times.imprint_s += (t_icp - t_imprint).as_secs_f64();
         let imprint = imprint?;
