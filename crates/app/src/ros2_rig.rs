@@ -142,7 +142,7 @@ impl RigSync {
         }
     }
 
-    /// After an acknowledgement stamped `stamp_ns`: later samples only.
+    /// After an acknowledgement of an event at `stamp_ns`: later samples only.
     fn acknowledged(&self, stamp_ns: u64) {
         self.min_stamp_ns.fetch_max(stamp_ns, Ordering::SeqCst);
         *self.pose_after.lock().unwrap_or_else(|p| p.into_inner()) =
@@ -170,7 +170,7 @@ impl RigSync {
             if let Some(t) = truth.wait(Duration::from_millis(100), |t| {
                 t.commands.saturating_sub(base) >= sent
             }) {
-                self.acknowledged(t.stamp_ns);
+                self.acknowledged(t.acknowledged_ns());
                 return Ok(());
             }
             if Instant::now() >= end {
@@ -281,10 +281,7 @@ impl WrenchSensor for SyncWrench {
     /// Biases on samples after the last acknowledged command.
     fn bias(&mut self) -> membrane_core::Result<()> {
         let sync = Arc::clone(&self.sync);
-        sync.ride(|| {
-            self.next_fresh()?;
-            self.inner.bias()
-        })
+        sync.ride(|| self.inner.bias_after(sync.min_stamp()))
     }
 }
 
@@ -382,7 +379,7 @@ impl Ros2Feeder {
             .map_err(feeder_err)?;
         // The feeder moved the hand: the next command starts from the measured pose.
         sync.backend.reset_target();
-        sync.acknowledged(ack.stamp_ns);
+        sync.acknowledged(ack.acknowledged_ns());
         Ok(())
     }
 }
@@ -551,10 +548,14 @@ pub fn connect_rig(
             wait: options.feed_wait,
         },
     };
+    // A sim bridge serves each state's frames and samples in sequence, the simulated
+    // backend's reads: take all of them in order. A live robot: the latest.
+    let in_order = truth.is_some();
     let camera = |side: Side| -> crate::Result<TapCamera<SyncCamera>> {
-        let inner = backend
+        let mut inner = backend
             .camera(side)
             .with_context(|| format!("the {} camera", side.name()))?;
+        inner.set_in_order(in_order);
         Ok(TapCamera::new(
             SyncCamera {
                 inner,
@@ -565,9 +566,11 @@ pub fn connect_rig(
         ))
     };
     let cameras = [camera(Side::Left)?, camera(Side::Right)?];
+    let mut wrench_inner = backend.wrench_sensor();
+    wrench_inner.set_in_order(in_order);
     let wrench = TapWrench::new(
         SyncWrench {
-            inner: backend.wrench_sensor(),
+            inner: wrench_inner,
             sync: Arc::clone(&sync),
         },
         Arc::clone(&tap),

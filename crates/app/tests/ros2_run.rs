@@ -1,7 +1,6 @@
 //! `membrane run --backend ros2` against `membrane ros2 sim-bridge --task` on loopback plays
 //! the episode of `membrane run --backend sim` with the same seed (the same feeding, the same
-//! number of actions and end, actions and score alike up to the sensor noise the bridge draws
-//! for the frames nobody reads), scored on the bridge's ground truth; and a stream that stays
+//! actions, the same score, as printed), scored on the bridge's ground truth; and a stream that stays
 //! down ends an episode with an error naming it, the robot told to hold and the partial log
 //! saved. Every wait is bounded.
 
@@ -232,20 +231,32 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
     let (sim_actions, sim_score) = parse(&sim_stdout);
     assert_eq!(live_actions.len(), sim_actions.len(), "{both}");
     assert!(!sim_actions.is_empty(), "{both}");
-    // The sensor noise differs (the bridge renders frames at its own rate from the world's one
-    // RNG), and with 16 samples MPPI's choice can flip on it: the actions agree only to the
-    // task's action box (measured: identical to 0.1 mm in one fresh-bridge run, a first width
-    // of 24.8 against 14.6 mm in another). What the noise does not move must agree.
-    for a in live_actions.iter().chain(&sim_actions) {
+    // The same episode up to transport timing: the bridge's `k`-th frame and wrench after
+    // each command are the simulated backend's `k`-th reads of that state (the noise is keyed
+    // on the world's state), read in order; what differs is rounding in the pose and width
+    // messages, far below the printed 0.1 mm and 0.1 deg.
+    assert_eq!(live_actions, sim_actions, "{both}");
+    // Every printed figure of the steps (cost, predicted and measured angle, force, action)
+    // and of the score; only the clocks differ.
+    let untimed = |stdout: &str| -> Vec<String> {
+        stdout
+            .lines()
+            .filter(|l| l.starts_with("step ") || l.starts_with("score: "))
+            .map(|l| {
+                let l = l.split("  plan ").next().unwrap_or(l);
+                l.rsplit_once(", ").map_or(l, |(head, _)| head).to_owned()
+            })
+            .collect()
+    };
+    assert_eq!(untimed(&live_stdout), untimed(&sim_stdout), "{both}");
+    for a in &sim_actions {
         assert!(
             (10.0..=40.0).contains(&a[0]) && (0.0..=20.0).contains(&a[1]),
             "{a:?}\n{both}"
         );
-        assert!(a[2].abs() <= 5.0 && a[3].abs() <= 5.0, "{a:?}\n{both}");
     }
-    let (c_live, c_sim) = (coverage(&live_score), coverage(&sim_score));
+    let c_live = coverage(&live_score);
     assert!((0.0..=1.0).contains(&c_live), "{both}");
-    assert!((c_live - c_sim).abs() <= 0.05, "{both}");
     let ended = |s: &str| {
         s.split("ended: ")
             .nth(1)

@@ -58,4 +58,4 @@ pub use robot::{Robot, RobotLimits};
 pub use side::Side;
 pub use state::MembraneState;
 pub use wrench::{Wrench, WrenchSample};
-pub use wrench_sensor::WrenchSensor;
+pub use wrench_sensor::{BIAS_SAMPLES, WrenchSensor};

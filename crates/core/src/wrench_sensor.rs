@@ -3,6 +3,10 @@
 use crate::error::Result;
 use crate::wrench::WrenchSample;
 
+/// Samples a software bias averages ([`WrenchSensor::bias`] of the simulated and the ROS 2
+/// backends; the Net F/T driver's own count is in its configuration).
+pub const BIAS_SAMPLES: usize = 10;
+
 /// A six-axis force/torque sensor at the robot's wrist.
 ///
 /// Contract:

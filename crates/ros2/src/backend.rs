@@ -45,6 +45,15 @@ pub const MONITOR_PERIOD: Duration = Duration::from_millis(2);
 /// [`Ros2Robot`]).
 pub const GUARD_STEPS: f64 = 2.0;
 
+/// Depth frames each camera stream holds for an in-order reader ([`Ros2Camera::set_in_order`]):
+/// 0.35 s at 45 Hz.
+pub const DEPTH_HISTORY: usize = 16;
+/// Wrench samples the stream holds for an in-order reader ([`Ros2Wrench::set_in_order`]):
+/// 1 s at 500 Hz.
+pub const WRENCH_HISTORY: usize = 512;
+/// Samples stamped too early that [`Ros2Wrench::bias_after`] skips before it gives up.
+const MAX_SKIPPED: usize = 10_000;
+
 const LEFT: usize = 0;
 const RIGHT: usize = 1;
 
@@ -366,14 +375,14 @@ impl Ros2Backend {
         };
         let shared = Arc::new(Shared {
             depth: [
-                Stream::new(&config.left.depth, ms(d.depth_ms)),
-                Stream::new(&config.right.depth, ms(d.depth_ms)),
+                Stream::with_history(&config.left.depth, ms(d.depth_ms), DEPTH_HISTORY),
+                Stream::with_history(&config.right.depth, ms(d.depth_ms), DEPTH_HISTORY),
             ],
             info: [
                 Stream::new(&config.left.camera_info, ms(d.camera_info_ms)),
                 Stream::new(&config.right.camera_info, ms(d.camera_info_ms)),
             ],
-            wrench: Stream::new(&config.wrench.topic, ms(d.wrench_ms)),
+            wrench: Stream::with_history(&config.wrench.topic, ms(d.wrench_ms), WRENCH_HISTORY),
             pose: Stream::new(&config.pose.topic, ms(d.pose_ms)),
             width: Stream::new(&config.gripper.joint_states, ms(d.gripper_ms)),
             limits,
@@ -598,6 +607,7 @@ impl Ros2Backend {
             side,
             info,
             taken: s.depth[side].count(),
+            in_order: false,
         })
     }
 
@@ -608,6 +618,7 @@ impl Ros2Backend {
             frame_id: "ft_sensor".to_owned(),
             taken: self.shared.wrench.count(),
             bias: Wrench::default(),
+            in_order: false,
         }
     }
 
@@ -782,6 +793,17 @@ pub struct Ros2Camera {
     side: usize,
     info: CameraInfo,
     taken: u64,
+    in_order: bool,
+}
+
+impl Ros2Camera {
+    /// With `true`, [`DepthCamera::capture`] returns every frame in arrival order (from the
+    /// oldest of the last [`DEPTH_HISTORY`] not yet returned) instead of the latest: for a
+    /// peer that serves each state's frames in sequence, the sim bridge, whose `k`-th frame
+    /// after a command is the simulated backend's `k`-th. A live robot wants the latest.
+    pub fn set_in_order(&mut self, in_order: bool) {
+        self.in_order = in_order;
+    }
 }
 
 impl DepthCamera for Ros2Camera {
@@ -789,11 +811,16 @@ impl DepthCamera for Ros2Camera {
         &self.info
     }
 
-    /// The next frame not yet returned; [`membrane_core::Error::Timeout`] when none arrives
-    /// within the depth deadline.
+    /// The latest frame not yet returned (in order: the next one); [`membrane_core::Error::Timeout`]
+    /// when none arrives within the depth deadline.
     fn capture(&mut self) -> membrane_core::Result<DepthFrame> {
         let stream = &self.shared.depth[self.side];
-        match stream.wait_newer(self.taken, stream.deadline()) {
+        let next = if self.in_order {
+            stream.wait_next(self.taken, stream.deadline())
+        } else {
+            stream.wait_newer(self.taken, stream.deadline())
+        };
+        match next {
             Some((frame, n)) => {
                 self.taken = n;
                 Ok(frame)
@@ -813,15 +840,55 @@ pub struct Ros2Wrench {
     frame_id: String,
     taken: u64,
     bias: Wrench,
+    in_order: bool,
 }
 
-/// Samples averaged by [`WrenchSensor::bias`].
-pub const BIAS_SAMPLES: usize = 10;
+/// Samples averaged by [`WrenchSensor::bias`] (the same count as the simulated backend's).
+pub use membrane_core::BIAS_SAMPLES;
 
 impl Ros2Wrench {
+    /// With `true`, reads return every sample in arrival order (from the oldest of the last
+    /// [`WRENCH_HISTORY`] not yet returned) instead of the latest; see
+    /// [`Ros2Camera::set_in_order`].
+    pub fn set_in_order(&mut self, in_order: bool) {
+        self.in_order = in_order;
+    }
+
+    /// Biases on the mean of [`BIAS_SAMPLES`] samples, the first of them the first sample
+    /// stamped at or after `min_stamp_ns` (the sender's clock); earlier ones are skipped.
+    pub fn bias_after(&mut self, min_stamp_ns: u64) -> membrane_core::Result<()> {
+        let mut first = self.next_raw()?;
+        for _ in 0..MAX_SKIPPED {
+            if first.stamp_sensor_ns >= min_stamp_ns {
+                break;
+            }
+            first = self.next_raw()?;
+        }
+        if first.stamp_sensor_ns < min_stamp_ns {
+            return Err(device_err(
+                &self.shared.config.wrench.topic,
+                "no wrench stamped after the acknowledged command to bias on",
+            ));
+        }
+        let (mut f, mut t) = (first.wrench.force_n, first.wrench.torque_nm);
+        for _ in 1..BIAS_SAMPLES {
+            let s = self.next_raw()?;
+            f += s.wrench.force_n;
+            t += s.wrench.torque_nm;
+        }
+        let n = BIAS_SAMPLES as f64;
+        self.bias = Wrench::new(f / n, t / n);
+        Ok(())
+    }
+
     fn next_raw(&mut self) -> membrane_core::Result<WrenchSample> {
         let stream = &self.shared.wrench;
-        match stream.wait_newer(self.taken, stream.deadline()) {
+        let next = if self.in_order {
+            stream.wait_next(self.taken, stream.deadline())
+        } else {
+            stream.wait_newer(self.taken, stream.deadline())
+        };
+        match next {
             Some((w, n)) => {
                 self.taken = n;
                 Ok(w)
@@ -851,15 +918,7 @@ impl WrenchSensor for Ros2Wrench {
 
     /// The mean of the next [`BIAS_SAMPLES`] samples becomes the bias.
     fn bias(&mut self) -> membrane_core::Result<()> {
-        let (mut f, mut t) = (Vector3::zeros(), Vector3::zeros());
-        for _ in 0..BIAS_SAMPLES {
-            let s = self.next_raw()?;
-            f += s.wrench.force_n;
-            t += s.wrench.torque_nm;
-        }
-        let n = BIAS_SAMPLES as f64;
-        self.bias = Wrench::new(f / n, t / n);
-        Ok(())
+        self.bias_after(0)
     }
 }
 

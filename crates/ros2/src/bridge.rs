@@ -200,6 +200,7 @@ pub fn run(
         None => None,
     };
     let mut feeder_done = 0u64;
+    let mut event_ns = 0u64;
     let mut feeder_error: Option<String> = None;
     let mut next_truth = Instant::now();
     let mut next_ink = Instant::now();
@@ -255,6 +256,9 @@ pub fn run(
             }
             event = true;
         }
+        if event {
+            event_ns = unix_time_ns();
+        }
         let now = Instant::now();
         if let (Some(sim), Some(out)) = (sim.as_mut(), &truth_out)
             && (event || now >= next_truth)
@@ -263,6 +267,7 @@ pub fn run(
             if let Some(world) = sim.world_truth(with_ink) {
                 let msg = GroundTruthMsg {
                     stamp_ns: unix_time_ns(),
+                    event_ns,
                     commands: stats.commands,
                     feeder_done,
                     feeder_error: feeder_error.clone(),
@@ -281,8 +286,11 @@ pub fn run(
             }
         }
         if event {
-            // The state after the event follows its acknowledgement at once.
+            // The state after the event, frames included, follows its acknowledgement at
+            // once: an in-order reader's first frame and sample after it are the new state's
+            // first reads, as on the simulated backend.
             next_state = now;
+            next_frame = now;
         }
         if now >= next_state {
             next_state += state_period;

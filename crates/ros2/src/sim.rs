@@ -198,6 +198,11 @@ pub struct GroundTruthMsg {
     /// When the bridge published it, ns since the Unix epoch (the bridge's clock, the one
     /// that stamps its depth frames and wrenches).
     pub stamp_ns: u64,
+    /// When the bridge finished executing its last command or feeder request (its clock; 0:
+    /// none yet): the frames and samples of the state that followed are stamped at or after
+    /// it, the ones of the state before it earlier.
+    #[serde(default)]
+    pub event_ns: u64,
     /// Robot commands (target poses) the bridge has executed since it started.
     pub commands: u64,
     /// Id of the last feeder request executed (0: none).
@@ -213,6 +218,16 @@ pub struct GroundTruthMsg {
 }
 
 impl GroundTruthMsg {
+    /// Where the state after the acknowledged event begins on the bridge's clock: the event's
+    /// time, or the message's own stamp from a bridge that does not send it.
+    pub fn acknowledged_ns(&self) -> u64 {
+        if self.event_ns > 0 {
+            self.event_ns
+        } else {
+            self.stamp_ns
+        }
+    }
+
     /// Parses and validates a message (finite values, a valid ink mask).
     pub fn from_json(text: &str) -> Result<Self> {
         let bad = |reason: String| Error::Sample {
@@ -515,6 +530,7 @@ mod tests {
     fn messages_round_trip_through_json_and_cdr() {
         let m = GroundTruthMsg {
             stamp_ns: 5,
+            event_ns: 4,
             commands: 3,
             feeder_done: 2,
             feeder_error: None,

@@ -1,4 +1,4 @@
-//! One subscribed stream's latest value and health: arrivals, staleness against its deadline,
+//! One subscribed stream's latest values and health: arrivals, staleness against its deadline,
 //! sequence gaps (from the attachment's per-publisher sequence number), refused samples.
 //!
 //! Nothing refused is ever handed on: a malformed payload, a sample of another type or hash, a
@@ -7,7 +7,7 @@
 
 use crate::node::{FaultKind, SampleInfo};
 use serde::Serialize;
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -51,7 +51,8 @@ impl StreamStats {
 }
 
 struct Inner<T> {
-    latest: Option<(T, Instant)>,
+    /// The latest values with their arrival, oldest first (at most the stream's history).
+    recent: VecDeque<(T, Instant)>,
     /// Number of accepted values, also the index of the latest one plus one.
     count: u64,
     last_sequence: HashMap<[u8; 16], i64>,
@@ -65,6 +66,7 @@ pub struct Stream<T> {
     inner: Mutex<Inner<T>>,
     cond: Condvar,
     deadline: Duration,
+    history: usize,
 }
 
 impl<T: Clone> std::fmt::Debug for Stream<T> {
@@ -76,11 +78,19 @@ impl<T: Clone> std::fmt::Debug for Stream<T> {
 }
 
 impl<T: Clone> Stream<T> {
-    /// A stream of `topic` that is stale after `deadline` without a value.
+    /// A stream of `topic` that is stale after `deadline` without a value and keeps only its
+    /// latest value.
     pub fn new(topic: &str, deadline: Duration) -> Self {
+        Self::with_history(topic, deadline, 1)
+    }
+
+    /// A stream that also keeps the `history - 1` values before the latest (at least the
+    /// latest), for a reader that takes every value in order ([`Stream::wait_next`]).
+    pub fn with_history(topic: &str, deadline: Duration, history: usize) -> Self {
+        let history = history.max(1);
         Self {
             inner: Mutex::new(Inner {
-                latest: None,
+                recent: VecDeque::with_capacity(history),
                 count: 0,
                 last_sequence: HashMap::new(),
                 stats: StreamStats {
@@ -93,6 +103,7 @@ impl<T: Clone> Stream<T> {
             }),
             cond: Condvar::new(),
             deadline,
+            history,
         }
     }
 
@@ -121,7 +132,10 @@ impl<T: Clone> Stream<T> {
                 }
             }
         }
-        g.latest = Some((value, info.received_at));
+        if g.recent.len() == self.history {
+            g.recent.pop_front();
+        }
+        g.recent.push_back((value, info.received_at));
         g.count += 1;
         g.stats.received += 1;
         drop(g);
@@ -165,7 +179,7 @@ impl<T: Clone> Stream<T> {
     }
 
     fn check_locked(g: &mut Inner<T>, now: Instant, deadline: Duration) -> bool {
-        let stale = match &g.latest {
+        let stale = match g.recent.back() {
             None => true,
             Some((_, at)) => now.saturating_duration_since(*at) > deadline,
         };
@@ -188,8 +202,8 @@ impl<T: Clone> Stream<T> {
     /// How long since the last value (`None`: never received).
     pub fn age(&self, now: Instant) -> Option<Duration> {
         self.lock()
-            .latest
-            .as_ref()
+            .recent
+            .back()
             .map(|(_, at)| now.saturating_duration_since(*at))
     }
 
@@ -199,12 +213,12 @@ impl<T: Clone> Stream<T> {
         if Self::check_locked(&mut g, now, self.deadline) {
             return None;
         }
-        g.latest.as_ref().map(|(v, _)| v.clone())
+        g.recent.back().map(|(v, _)| v.clone())
     }
 
     /// The latest value, however old.
     pub fn latest(&self) -> Option<T> {
-        self.lock().latest.as_ref().map(|(v, _)| v.clone())
+        self.lock().recent.back().map(|(v, _)| v.clone())
     }
 
     /// Number of values accepted so far.
@@ -219,9 +233,35 @@ impl<T: Clone> Stream<T> {
         let mut g = self.lock();
         loop {
             if g.count > after
-                && let Some((v, _)) = &g.latest
+                && let Some((v, _)) = g.recent.back()
             {
                 return Some((v.clone(), g.count));
+            }
+            let now = Instant::now();
+            if now >= end {
+                return None;
+            }
+            g = self
+                .cond
+                .wait_timeout(g, end - now)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
+    }
+
+    /// Waits until a value after the `after`-th has arrived (`after` = values already taken)
+    /// and returns the first of them still held, with its count: every value in arrival
+    /// order while the reader keeps within the history, else the oldest held (the ones
+    /// before it are gone). `None` after `timeout`.
+    pub fn wait_next(&self, after: u64, timeout: Duration) -> Option<(T, u64)> {
+        let end = Instant::now() + timeout;
+        let mut g = self.lock();
+        loop {
+            if g.count > after {
+                let oldest = g.count - g.recent.len() as u64;
+                let index = after.max(oldest);
+                let (v, _) = &g.recent[(index - oldest) as usize];
+                return Some((v.clone(), index + 1));
             }
             let now = Instant::now();
             if now >= end {
@@ -242,8 +282,8 @@ impl<T: Clone> Stream<T> {
         Self::check_locked(&mut g, now, self.deadline);
         let mut s = g.stats.clone();
         s.age_ms = g
-            .latest
-            .as_ref()
+            .recent
+            .back()
             .map(|(_, at)| now.saturating_duration_since(*at).as_secs_f64() * 1e3);
         s
     }
@@ -305,6 +345,26 @@ mod tests {
         assert_eq!(s.stale_since(), Some(t0 + Duration::from_millis(60)));
         // Two stale periods: the initial one is not an event, the one after a value is.
         assert_eq!(s.stats().stale_events, 1);
+    }
+
+    #[test]
+    fn an_ordered_reader_takes_every_value_the_history_holds() {
+        let s = Stream::with_history("/t", Duration::from_secs(1), 3);
+        let t = Instant::now();
+        for v in 1..=2u32 {
+            s.push(v, &info(None, t));
+        }
+        assert_eq!(s.wait_next(0, Duration::ZERO), Some((1, 1)));
+        assert_eq!(s.wait_next(1, Duration::ZERO), Some((2, 2)));
+        assert_eq!(s.wait_next(2, Duration::ZERO), None);
+        for v in 3..=6u32 {
+            s.push(v, &info(None, t));
+        }
+        // 3 is gone (history 3: 4, 5, 6): the reader resumes at the oldest held.
+        assert_eq!(s.wait_next(2, Duration::ZERO), Some((4, 4)));
+        assert_eq!(s.wait_next(4, Duration::ZERO), Some((5, 5)));
+        assert_eq!(s.latest(), Some(6));
+        assert_eq!(s.wait_newer(0, Duration::ZERO), Some((6, 6)));
     }
 
     #[test]

@@ -181,6 +181,7 @@ fn side_channel_parsers_survive_corrupted_json() {
     let mut rng = Rng(0xface_b00c);
     let truth = GroundTruthMsg {
         stamp_ns: 17,
+        event_ns: 16,
         commands: 2,
         feeder_done: 3,
         feeder_error: Some("no".into()),

@@ -128,8 +128,10 @@ impl WrenchSensor for SimWrenchSensor {
         Ok(lock(&self.world)?.read_ft())
     }
 
+    /// Zeroes on the mean of the next [`membrane_core::BIAS_SAMPLES`] reads, as the ROS 2
+    /// backend does on the samples it receives ([`World::bias_ft_averaged`]).
     fn bias(&mut self) -> membrane_core::Result<()> {
-        lock(&self.world)?.bias_ft();
+        lock(&self.world)?.bias_ft_averaged(membrane_core::BIAS_SAMPLES);
         Ok(())
     }
 }

@@ -269,6 +269,33 @@ pub struct SolverCounters {
 /// How many times an action's substep cap (`max_substeps`) a [`World::move_to`] may take.
 pub const MOVE_SUBSTEP_FACTOR: f64 = 50.0;
 
+/// The independent noise sources of the world's sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NoiseStream {
+    LeftCamera = 0,
+    RightCamera = 1,
+    Wrench = 2,
+    /// The F/T drift's random walk (one step per change of state, not a read).
+    Drift = 3,
+}
+
+impl NoiseStream {
+    fn camera(side: Side) -> Self {
+        match side {
+            Side::Left => Self::LeftCamera,
+            Side::Right => Self::RightCamera,
+        }
+    }
+}
+
+/// SplitMix64's finaliser: a bijective mix of 64 bits, to key the noise generators.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// The simulated world.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -285,7 +312,12 @@ pub struct World {
     x_world_cmd: Pose3,
     lag: Vector6<f64>,
     width_m: f64,
-    rng: ChaCha8Rng,
+    /// The seed of every sensor noise draw (see [`World::read_ft`]).
+    noise_seed: u64,
+    /// Counts the changes of the world's state since the reset: what sensor noise is keyed on.
+    epoch: u64,
+    /// Reads of each sensor stream ([`NoiseStream`]) since the state last changed.
+    reads: [u64; 4],
     time_ns: u64,
     camera_seq: [u64; 2],
     ft_seq: u64,
@@ -342,7 +374,9 @@ impl World {
             x_world_cmd: Pose3::identity(),
             lag: Vector6::zeros(),
             width_m: 0.0,
-            rng: ChaCha8Rng::seed_from_u64(seed),
+            noise_seed: seed,
+            epoch: 0,
+            reads: [0; 4],
             time_ns: 0,
             camera_seq: [0; 2],
             ft_seq: 0,
@@ -352,8 +386,8 @@ impl World {
         })
     }
 
-    /// Resets the world for a new episode as if it were made anew with `seed`: the RNG, the
-    /// clock, the F/T drift and bias, the camera and F/T sequence numbers and the solver
+    /// Resets the world for a new episode as if it were made anew with `seed`: the noise
+    /// keys, the clock, the F/T drift and bias, the camera and F/T sequence numbers and the solver
     /// counters restart, the tool is released, the gripper returns open to the world origin
     /// and the surface (if any) keeps its place with its ink cleared. Episode `i` of a run is
     /// then the same whatever ran before it.
@@ -365,7 +399,9 @@ impl World {
         self.x_world_cmd = Pose3::identity();
         self.lag = Vector6::zeros();
         self.width_m = 0.0;
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.noise_seed = seed;
+        self.epoch = 0;
+        self.reads = [0; 4];
         self.time_ns = 0;
         self.camera_seq = [0; 2];
         self.ft_seq = 0;
@@ -394,6 +430,7 @@ impl World {
 
     /// Sets (or removes) the environment surface.
     pub fn set_surface(&mut self, surface: Option<Surface>) {
+        self.state_changed();
         self.surface = surface;
     }
 
@@ -430,6 +467,7 @@ impl World {
     /// Moves the gripper (command and measured pose) to `x_world_grasp` instantly, with no
     /// tool-environment interaction on the way (set-up between episodes).
     pub fn teleport(&mut self, x_world_grasp: Pose3) {
+        self.state_changed();
         self.x_world_cmd = x_world_grasp;
         self.lag = Vector6::zeros();
         if let Some(h) = &mut self.held {
@@ -448,6 +486,7 @@ impl World {
         width_m: f64,
         q: InHandPose,
     ) -> Result<()> {
+        self.state_changed();
         self.x_world_cmd = x_world_grasp;
         self.lag = Vector6::zeros();
         self.width_m = width_m;
@@ -491,6 +530,7 @@ impl World {
         width_m: f64,
         q: InHandPose,
     ) -> [ContactStats; 2] {
+        self.state_changed();
         let x = self.x_world_grasp();
         if self.grasp(tool, x, width_m, q).is_err() {
             return [ContactStats::default(); 2];
@@ -519,6 +559,7 @@ impl World {
         step_m: f64,
         max_steps: usize,
     ) -> Result<f64> {
+        self.state_changed();
         let state_error = |reason: &str| Error::State {
             operation: "press_onto_surface".to_owned(),
             reason: reason.to_owned(),
@@ -570,6 +611,7 @@ impl World {
 
     /// Removes the tool from the hand and relaxes the membranes.
     pub fn release(&mut self) {
+        self.state_changed();
         self.held = None;
         self.membranes.iter_mut().for_each(Membrane::reset);
     }
@@ -691,6 +733,7 @@ impl World {
     /// stops the action (see [`ActionReport`]).
     pub fn execute(&mut self, action: GripperAction) -> Result<ActionReport> {
         let n = self.validate_action(&action)?;
+        self.state_changed();
         let start = self.x_world_cmd;
         let w0 = self.width_m;
         let dw = action.grasp_width_m - w0;
@@ -745,6 +788,7 @@ impl World {
                 reason: "is not finite".to_owned(),
             });
         }
+        self.state_changed();
         let start = self.x_world_cmd;
         let r = &self.config.robot;
         let dist = (t - start.translation.vector).norm();
@@ -1125,22 +1169,17 @@ impl World {
         Wrench::new(r * force_w, r * torque_w)
     }
 
-    /// One F/T sample: the true wrench plus drifting bias and white noise, minus the bias
-    /// captured by [`World::bias_ft`].
+    /// One F/T sample: the true wrench plus the drifting bias and white noise, minus the bias
+    /// captured by [`World::bias_ft`] or [`World::bias_ft_averaged`].
+    ///
+    /// The noise of a read is keyed on the world's state, not on a generator shared by every
+    /// read: the `k`-th read of a sensor since the world last changed (an action, a move, a
+    /// grasp or release, a reset) draws the same noise whoever reads and however many frames
+    /// other sensors rendered meanwhile. So a process that reads the world at its own rate
+    /// (the ROS 2 sim bridge publishes at 45 and 500 Hz) serves the episode a direct reader
+    /// sees, sample for sample. The drift takes one random-walk step per change of state.
     pub fn read_ft(&mut self) -> WrenchSample {
         let ft = self.config.ft;
-        let scale = [
-            ft.force_drift_n,
-            ft.force_drift_n,
-            ft.force_drift_n,
-            ft.torque_drift_nm,
-            ft.torque_drift_nm,
-            ft.torque_drift_nm,
-        ];
-        for (i, s) in scale.iter().enumerate() {
-            let n: f64 = self.rng.sample(StandardNormal);
-            self.ft_drift[i] += s * n;
-        }
         let noise = [
             ft.force_noise_n,
             ft.force_noise_n,
@@ -1149,9 +1188,10 @@ impl World {
             ft.torque_noise_nm,
             ft.torque_noise_nm,
         ];
+        let mut rng = self.noise_rng(NoiseStream::Wrench);
         let mut v = self.true_wrench().to_vector6() + self.ft_drift - self.ft_bias;
         for (i, s) in noise.iter().enumerate() {
-            let n: f64 = self.rng.sample(StandardNormal);
+            let n: f64 = rng.sample(StandardNormal);
             v[i] += s * n;
         }
         self.ft_seq += 1;
@@ -1164,32 +1204,78 @@ impl World {
         }
     }
 
+    /// Marks a change of the world's state: the sensors' read counts restart under a new
+    /// noise key and the F/T drift takes one random-walk step.
+    fn state_changed(&mut self) {
+        self.epoch += 1;
+        self.reads = [0; 4];
+        let ft = self.config.ft;
+        let scale = [
+            ft.force_drift_n,
+            ft.force_drift_n,
+            ft.force_drift_n,
+            ft.torque_drift_nm,
+            ft.torque_drift_nm,
+            ft.torque_drift_nm,
+        ];
+        let mut rng = self.noise_rng(NoiseStream::Drift);
+        for (i, s) in scale.iter().enumerate() {
+            let n: f64 = rng.sample(StandardNormal);
+            self.ft_drift[i] += s * n;
+        }
+    }
+
+    /// The generator of the next read of `stream`: keyed on the seed, the state's count of
+    /// changes, the stream and the read's index since the last change.
+    fn noise_rng(&mut self, stream: NoiseStream) -> ChaCha8Rng {
+        let s = stream as usize;
+        let k = self.reads[s];
+        self.reads[s] += 1;
+        let mut h = splitmix64(self.noise_seed);
+        for word in [self.epoch, s as u64, k] {
+            h = splitmix64(h ^ word);
+        }
+        ChaCha8Rng::seed_from_u64(h)
+    }
+
+    /// Zeroes the F/T sensor on the mean of its next `samples` reads (at least one), as a
+    /// software bias does on a real sensor: the bias then carries that mean's noise, and
+    /// the reads it takes count as reads of the current state.
+    pub fn bias_ft_averaged(&mut self, samples: usize) {
+        let n = samples.max(1);
+        let mut sum = Vector6::zeros();
+        for _ in 0..n {
+            sum += self.read_ft().wrench.to_vector6();
+        }
+        self.ft_bias += sum / n as f64;
+    }
+
     /// Zeroes the F/T sensor at the current load and drift.
     pub fn bias_ft(&mut self) {
         self.ft_bias = self.true_wrench().to_vector6() + self.ft_drift;
     }
 
-    /// Renders one bubble's camera: noisy when `noisy`, else the exact deformed surface.
+    /// Renders one bubble's camera: noisy when `noisy`, else the exact deformed surface. The
+    /// noise is keyed on the world's state and the read's index, as [`World::read_ft`]'s.
     pub fn render(&mut self, side: Side, noisy: bool) -> DepthFrame {
         let i = side.index();
         let depth = if noisy {
-            self.renderers[i].render(&self.membranes[i], Some(&mut self.rng))
+            let mut rng = self.noise_rng(NoiseStream::camera(side));
+            self.renderers[i].render(&self.membranes[i], Some(&mut rng))
         } else {
             self.renderers[i].render::<ChaCha8Rng>(&self.membranes[i], None)
         };
         self.frame(side, depth)
     }
 
-    /// Renders both cameras (left, right), noisy; the two renders run in parallel with
-    /// independent seeded noise streams.
+    /// Renders both cameras (left, right), noisy, in parallel; each frame is the one
+    /// [`World::render`] of that side would give.
     pub fn render_both(&mut self) -> [DepthFrame; 2] {
-        let seeds: [u64; 2] = [self.rng.random(), self.rng.random()];
+        let mut rngs = Side::BOTH.map(|side| self.noise_rng(NoiseStream::camera(side)));
         let [ml, mr] = &self.membranes;
         let [rl, rr] = &self.renderers;
-        let (dl, dr) = rayon::join(
-            || rl.render(ml, Some(&mut ChaCha8Rng::seed_from_u64(seeds[0]))),
-            || rr.render(mr, Some(&mut ChaCha8Rng::seed_from_u64(seeds[1]))),
-        );
+        let [gl, gr] = &mut rngs;
+        let (dl, dr) = rayon::join(|| rl.render(ml, Some(gl)), || rr.render(mr, Some(gr)));
         [self.frame(Side::Left, dl), self.frame(Side::Right, dr)]
     }
 

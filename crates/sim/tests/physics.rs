@@ -462,6 +462,57 @@ fn depth_noise_is_one_percent_of_the_distance() {
     assert!((sigma - 0.01).abs() < 0.0002, "relative noise {sigma}");
 }
 
+/// The `k`-th read of a sensor after a change of state draws the same noise however many
+/// reads of other sensors, or extra reads of an unchanged world, came before: a reader at
+/// another rate (the ROS 2 sim bridge) sees the frames a direct reader sees. Repeated reads of
+/// an unchanged world still carry fresh noise (the references average them).
+#[test]
+fn sensor_noise_is_keyed_on_the_state_not_on_the_readers() {
+    let bits = |f: &membrane_core::DepthFrame| -> Vec<u32> {
+        f.depth_m.iter().map(|d| d.to_bits()).collect()
+    };
+    let step = GripperAction::new(0.025, 0.0, 0.0005, 0.0);
+    let mut a = bubble_world(21);
+    let mut b = bubble_world(21);
+    // Reader b reads much more of the first state, in another order.
+    let a0 = [a.render(Side::Left, true), a.render(Side::Left, true)];
+    let fa = a.read_ft();
+    for _ in 0..3 {
+        b.read_ft();
+        b.render(Side::Right, true);
+    }
+    let b0 = [b.render(Side::Left, true), b.render(Side::Left, true)];
+    assert_eq!(bits(&a0[0]), bits(&b0[0]));
+    assert_eq!(bits(&a0[1]), bits(&b0[1]));
+    assert_ne!(
+        bits(&a0[0]),
+        bits(&a0[1]),
+        "a repeated read must carry fresh noise"
+    );
+    assert_ne!(
+        fa.wrench,
+        b.read_ft().wrench,
+        "b's fourth read is not a's first"
+    );
+    // After an action both restart at the first read of the new state.
+    a.execute(step).unwrap();
+    b.execute(step).unwrap();
+    let (ra, rb) = (a.render_both(), b.render_both());
+    assert_eq!(bits(&ra[0]), bits(&rb[0]));
+    assert_eq!(bits(&ra[1]), bits(&rb[1]));
+    let wa = a.read_ft().wrench;
+    assert_eq!(wa, b.read_ft().wrench);
+    // render_both draws what two renders draw.
+    let mut c = bubble_world(21);
+    c.execute(step).unwrap();
+    assert_eq!(bits(&c.render(Side::Left, true)), bits(&ra[0]));
+    assert_eq!(bits(&c.render(Side::Right, true)), bits(&ra[1]));
+    // A bias on the mean of ten reads leaves the next read at the noise of one sample.
+    c.bias_ft_averaged(membrane_core::BIAS_SAMPLES);
+    let after = c.read_ft().wrench;
+    assert!(after.force_n.norm() < 0.5, "{after:?}");
+}
+
 #[test]
 fn sensor_comparison_observations_hold() {
     let report = run(&CompareConfig::reduced()).unwrap();
