@@ -328,34 +328,56 @@ impl ToolSurface {
 /// Bits of a [`ToolSurface`] hint that index the point within its part's cloud.
 const HINT_POINT_BITS: u32 = 24;
 
+/// The point bits of a [`ToolSurface`] hint that names a primitive part (its projection is
+/// exact, so the hint only says which part to project onto first).
+const HINT_PRIMITIVE: u32 = (1 << HINT_POINT_BITS) - 1;
+
 impl ToolSurface {
-    /// [`ToolSurface::closest`] starting from `hint` (a sampled part's point that the last
-    /// query of a nearby point found, or `u32::MAX`), which it updates: the hinted point's
-    /// distance bounds every part's search, so the clouds of mesh parts are searched only for
-    /// nearer points. The result is the nearest point whatever the hint (distances compared in
-    /// the tool frame, to rounding).
+    /// [`ToolSurface::closest`] starting from `hint` (the part, and for a sampled part the
+    /// point, that the last query of a nearby point found; or `u32::MAX`), which it updates.
+    /// The hinted part is tried first and its distance bounds every other part's: parts whose
+    /// bounding sphere lies farther are skipped, and the clouds of mesh parts are searched
+    /// only for nearer points. The result is the nearest point whatever the hint (distances
+    /// compared in the tool frame, to rounding; on a tie the first part in order).
     pub fn closest_hinted(&self, p_tool: &Point3, hint: &mut u32) -> (f64, Point3) {
         let mask = (1u32 << HINT_POINT_BITS) - 1;
-        let mut best = (f64::INFINITY, *p_tool);
+        // (squared distance, point, part)
+        let mut best = (f64::INFINITY, *p_tool, usize::MAX);
+        let mut skip = usize::MAX;
         if *hint != u32::MAX
             && let Some(part) = self.parts.get((*hint >> HINT_POINT_BITS) as usize)
-            && let PartKind::Sampled { cloud, .. } = &part.kind
-            && ((*hint & mask) as usize) < cloud.len()
         {
-            let h = cloud.tree.point((*hint & mask) as usize);
-            let c =
-                Point3::from(part.r_tool_part * Vector3::new(h[0], h[1], h[2]) + part.t_tool_part);
-            best = ((c - p_tool).norm_squared(), c);
+            let pi = (*hint >> HINT_POINT_BITS) as usize;
+            match &part.kind {
+                PartKind::Sampled { cloud, .. } if ((*hint & mask) as usize) < cloud.len() => {
+                    let h = cloud.tree.point((*hint & mask) as usize);
+                    let c = Point3::from(
+                        part.r_tool_part * Vector3::new(h[0], h[1], h[2]) + part.t_tool_part,
+                    );
+                    best = ((c - p_tool).norm_squared(), c, pi);
+                }
+                PartKind::Primitive(shape, projector) if *hint & mask == HINT_PRIMITIVE => {
+                    let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
+                    let c_local = project_primitive(projector, shape, &local);
+                    let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
+                    best = ((c - p_tool).norm_squared(), c, pi);
+                    skip = pi;
+                }
+                _ => {}
+            }
         }
         for (pi, part) in self.parts.iter().enumerate() {
+            if pi == skip {
+                continue;
+            }
             let gap = (p_tool - part.centre_tool).norm() - part.radius_m;
-            if gap > 0.0 && gap * gap >= best.0 {
+            if gap > 0.0 && gap * gap >= best.0 && (gap * gap > best.0 || pi > best.2) {
                 continue;
             }
             let local = Point3::from(part.r_part_tool * p_tool.coords + part.t_part_tool);
             let (c_local, found) = match &part.kind {
                 PartKind::Primitive(shape, projector) => {
-                    (project_primitive(projector, shape, &local), None)
+                    (project_primitive(projector, shape, &local), HINT_PRIMITIVE)
                 }
                 PartKind::Sampled { cloud, .. } => {
                     match cloud
@@ -364,7 +386,7 @@ impl ToolSurface {
                     {
                         Some((_, i)) => {
                             let c = cloud.tree.point(i as usize);
-                            (Point3::new(c[0], c[1], c[2]), Some(i))
+                            (Point3::new(c[0], c[1], c[2]), i)
                         }
                         None => continue,
                     }
@@ -372,17 +394,16 @@ impl ToolSurface {
             };
             let c = Point3::from(part.r_tool_part * c_local.coords + part.t_tool_part);
             let d2 = (c - p_tool).norm_squared();
-            if d2 < best.0 {
-                best = (d2, c);
-                if let Some(i) = found
-                    && i <= mask
-                    && pi < (1 << (32 - HINT_POINT_BITS)) - 1
-                {
-                    *hint = ((pi as u32) << HINT_POINT_BITS) | i;
+            if d2 < best.0 || (d2 == best.0 && pi < best.2) {
+                best = (d2, c, pi);
+                if found < mask && pi < (1 << (32 - HINT_POINT_BITS)) - 1 {
+                    *hint = ((pi as u32) << HINT_POINT_BITS) | found;
+                } else if found == HINT_PRIMITIVE && pi < (1 << (32 - HINT_POINT_BITS)) - 1 {
+                    *hint = ((pi as u32) << HINT_POINT_BITS) | HINT_PRIMITIVE;
                 }
             }
         }
-        best
+        (best.0, best.1)
     }
 }
 
@@ -392,9 +413,13 @@ impl ClosestPoint for ToolSurface {
     }
 
     fn uses_hints(&self) -> bool {
-        self.parts
-            .iter()
-            .any(|p| matches!(p.kind, PartKind::Sampled { .. }))
+        // A hint names the part to try first (and a sampled part's point), so it pays with
+        // more than one part or with a cloud.
+        self.parts.len() > 1
+            || self
+                .parts
+                .iter()
+                .any(|p| matches!(p.kind, PartKind::Sampled { .. }))
     }
 
     fn closest_point_hinted(&self, p: &Point3, hint: &mut u32) -> Point3 {
