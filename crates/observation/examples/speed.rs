@@ -50,14 +50,15 @@ struct Args {
     compare: Option<std::path::PathBuf>,
 }
 
-/// One estimate as a JSON line (`null` for an error).
+/// One estimate as a JSON line (`error` for an error); the floats as strings, which read back
+/// to the bit (serde_json's own float parsing may not).
 fn line(r: &membrane_observation::Result<membrane_observation::Estimate>) -> serde_json::Value {
     match r {
         Ok(e) => serde_json::json!({
-            "y_m": e.planar.y_m,
-            "z_m": e.planar.z_m,
-            "theta_rad": e.planar.theta_rad,
-            "rmse_m": e.rmse_m,
+            "y_m": e.planar.y_m.to_string(),
+            "z_m": e.planar.z_m.to_string(),
+            "theta_rad": e.planar.theta_rad.to_string(),
+            "rmse_m": e.rmse_m.to_string(),
             "iterations": e.iterations,
             "candidates": e.imprint.candidates,
             "top": e.imprint.top,
