@@ -461,6 +461,327 @@ pub fn weight_grad(
     }
 }
 
+/// Column-matrix entries a chunk of the batched kernels aims for (1 MiB of `f32`): enough
+/// columns for an efficient GEMM, few enough that the matrix stays in the L2 cache.
+const CHUNK_ENTRIES: usize = 1 << 18;
+
+/// Samples per chunk for a layer whose one-sample column matrix has `per_sample` entries.
+fn chunk_samples(per_sample: usize, batch: usize) -> usize {
+    (CHUNK_ENTRIES / per_sample.max(1)).clamp(1, batch.max(1))
+}
+
+/// Reusable buffers of the batched kernels ([`conv_forward_batched`],
+/// [`conv_transpose_forward_batched`], [`weight_grad_batched`]): they grow to the largest
+/// layer once and are reused by every later call.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    cols: Vec<f32>,
+    tmp: Vec<f32>,
+    padded: Vec<f32>,
+}
+
+impl Scratch {
+    /// Empty buffers; the first call sizes them.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sizes the buffers for `g` with `cols` column entries and `tmp` transposed entries;
+    /// returns the padded plane's width.
+    fn prepare(&mut self, g: &ConvGeometry, cols: usize, tmp: usize) -> usize {
+        let (ph, pw) = padded_dims(g);
+        for (v, n) in [
+            (&mut self.cols, cols),
+            (&mut self.tmp, tmp),
+            (&mut self.padded, ph * pw),
+        ] {
+            if v.len() < n {
+                v.resize(n, 0.0);
+            }
+        }
+        pw
+    }
+}
+
+/// Rows and columns of the zero-padded big map every window of `g` lies inside.
+fn padded_dims(g: &ConvGeometry) -> (usize, usize) {
+    let reach_h = (g.small_h - 1) * g.stride_h + g.kernel_h;
+    let reach_w = (g.small_w - 1) * g.stride_w + g.kernel_w;
+    (
+        reach_h.max(g.pad_top + g.big_h),
+        reach_w.max(g.pad_left + g.big_w),
+    )
+}
+
+/// [`im2col`] of one sample into columns `col0 .. col0 + small_len` of a column matrix with
+/// row stride `ld`, through the zero-padded plane `padded` (`pw` wide, its border zero): every
+/// line of a tap is then one copy (stride 1) or one strided gather, with no bounds logic.
+#[allow(clippy::too_many_arguments)]
+fn im2col_block(
+    g: &ConvGeometry,
+    c_big: usize,
+    big: &[f32],
+    padded: &mut [f32],
+    pw: usize,
+    cols: &mut [f32],
+    ld: usize,
+    col0: usize,
+) {
+    let (sh, sw) = (g.small_h, g.small_w);
+    let span = (sw - 1) * g.stride_w + 1;
+    for (c, plane) in big.chunks_exact(g.big_len()).take(c_big).enumerate() {
+        for (y, src) in plane.chunks_exact(g.big_w).enumerate() {
+            let at = (y + g.pad_top) * pw + g.pad_left;
+            padded[at..at + g.big_w].copy_from_slice(src);
+        }
+        for ki in 0..g.kernel_h {
+            for kj in 0..g.kernel_w {
+                let row = ((c * g.kernel_h + ki) * g.kernel_w + kj) * ld + col0;
+                let dst = &mut cols[row..row + sh * sw];
+                for (oy, line) in dst.chunks_exact_mut(sw).enumerate() {
+                    let at = (oy * g.stride_h + ki) * pw + kj;
+                    let src = &padded[at..at + span];
+                    if g.stride_w == 1 {
+                        line.copy_from_slice(src);
+                    } else {
+                        for (d, s) in line.iter_mut().zip(src.iter().step_by(g.stride_w)) {
+                            *d = *s;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`col2im_add`] of columns `col0 .. col0 + small_len` of a column matrix with row stride
+/// `ld` into one sample's big map, which is overwritten (the adjoint of [`im2col_block`]).
+#[allow(clippy::too_many_arguments)]
+fn col2im_block(
+    g: &ConvGeometry,
+    c_big: usize,
+    cols: &[f32],
+    ld: usize,
+    col0: usize,
+    padded: &mut [f32],
+    pw: usize,
+    big: &mut [f32],
+) {
+    let (sh, sw) = (g.small_h, g.small_w);
+    let span = (sw - 1) * g.stride_w + 1;
+    for (c, plane) in big.chunks_exact_mut(g.big_len()).take(c_big).enumerate() {
+        padded.fill(0.0);
+        for ki in 0..g.kernel_h {
+            for kj in 0..g.kernel_w {
+                let row = ((c * g.kernel_h + ki) * g.kernel_w + kj) * ld + col0;
+                let src = &cols[row..row + sh * sw];
+                for (oy, line) in src.chunks_exact(sw).enumerate() {
+                    let at = (oy * g.stride_h + ki) * pw + kj;
+                    let dst = &mut padded[at..at + span];
+                    if g.stride_w == 1 {
+                        for (d, s) in dst.iter_mut().zip(line) {
+                            *d += s;
+                        }
+                    } else {
+                        for (d, s) in dst.iter_mut().step_by(g.stride_w).zip(line) {
+                            *d += s;
+                        }
+                    }
+                }
+            }
+        }
+        for (y, dst) in plane.chunks_exact_mut(g.big_w).enumerate() {
+            let at = (y + g.pad_top) * pw + g.pad_left;
+            dst.copy_from_slice(&padded[at..at + g.big_w]);
+        }
+    }
+}
+
+/// Copies samples `[b, c, px]` into `[c, b * px]` (channel-major, the samples side by side).
+fn to_channel_major(src: &[f32], samples: usize, c: usize, px: usize, dst: &mut [f32]) {
+    let ld = samples * px;
+    for (b, sample) in src.chunks_exact(c * px).take(samples).enumerate() {
+        for (o, line) in sample.chunks_exact(px).enumerate() {
+            dst[o * ld + b * px..o * ld + (b + 1) * px].copy_from_slice(line);
+        }
+    }
+}
+
+/// The inverse of [`to_channel_major`].
+fn from_channel_major(src: &[f32], samples: usize, c: usize, px: usize, dst: &mut [f32]) {
+    let ld = samples * px;
+    for (b, sample) in dst.chunks_exact_mut(c * px).take(samples).enumerate() {
+        for (o, line) in sample.chunks_exact_mut(px).enumerate() {
+            line.copy_from_slice(&src[o * ld + b * px..o * ld + (b + 1) * px]);
+        }
+    }
+}
+
+/// [`conv_forward`] for a whole batch at once: the column matrices of a chunk of samples side
+/// by side, one GEMM per chunk. Same shapes as [`conv_forward`]; the scratch is `scratch`.
+pub fn conv_forward_batched(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    big: &[f32],
+    weight: &[f32],
+    small: &mut [f32],
+    scratch: &mut Scratch,
+) {
+    let batch = big.len() / (c_big * g.big_len()).max(1);
+    let chunk = chunk_samples(g.col_rows(c_big) * g.small_len(), batch);
+    conv_forward_chunked(g, c_big, c_small, big, weight, small, scratch, chunk);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn conv_forward_chunked(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    big: &[f32],
+    weight: &[f32],
+    small: &mut [f32],
+    scratch: &mut Scratch,
+    chunk: usize,
+) {
+    let (nb, ns, kr, px) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+        g.small_len(),
+    );
+    let pw = scratch.prepare(g, kr * chunk * px, c_small * chunk * px);
+    let Scratch { cols, tmp, padded } = scratch;
+    padded.fill(0.0);
+    for (x, y) in big.chunks(chunk * nb).zip(small.chunks_mut(chunk * ns)) {
+        let samples = x.len() / nb;
+        let ld = samples * px;
+        for (b, sample) in x.chunks_exact(nb).enumerate() {
+            im2col_block(g, c_big, sample, padded, pw, cols, ld, b * px);
+        }
+        let out = &mut tmp[..c_small * ld];
+        gemm(
+            c_small,
+            ld,
+            kr,
+            weight,
+            false,
+            &cols[..kr * ld],
+            false,
+            out,
+            false,
+        );
+        from_channel_major(out, samples, c_small, px, y);
+    }
+}
+
+/// [`conv_transpose_forward`] for a whole batch at once (one GEMM per chunk of samples). Same
+/// shapes as [`conv_transpose_forward`]; `big` is overwritten.
+pub fn conv_transpose_forward_batched(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    small: &[f32],
+    weight: &[f32],
+    big: &mut [f32],
+    scratch: &mut Scratch,
+) {
+    let batch = small.len() / (c_small * g.small_len()).max(1);
+    let chunk = chunk_samples(g.col_rows(c_big) * g.small_len(), batch);
+    conv_transpose_forward_chunked(g, c_big, c_small, small, weight, big, scratch, chunk);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn conv_transpose_forward_chunked(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    small: &[f32],
+    weight: &[f32],
+    big: &mut [f32],
+    scratch: &mut Scratch,
+    chunk: usize,
+) {
+    let (nb, ns, kr, px) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+        g.small_len(),
+    );
+    let pw = scratch.prepare(g, kr * chunk * px, c_small * chunk * px);
+    let Scratch { cols, tmp, padded } = scratch;
+    for (x, y) in small.chunks(chunk * ns).zip(big.chunks_mut(chunk * nb)) {
+        let samples = x.len() / ns;
+        let ld = samples * px;
+        let xt = &mut tmp[..c_small * ld];
+        to_channel_major(x, samples, c_small, px, xt);
+        let cols = &mut cols[..kr * ld];
+        gemm(kr, ld, c_small, weight, true, xt, false, cols, false);
+        for (b, sample) in y.chunks_exact_mut(nb).enumerate() {
+            col2im_block(g, c_big, cols, ld, b * px, padded, pw, sample);
+        }
+    }
+}
+
+/// [`weight_grad`] for a whole batch at once (one GEMM per chunk of samples, its inner
+/// dimension the chunk's pixels). Same shapes as [`weight_grad`]; `d_weight` is overwritten.
+pub fn weight_grad_batched(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    big: &[f32],
+    small: &[f32],
+    d_weight: &mut [f32],
+    scratch: &mut Scratch,
+) {
+    let batch = big.len() / (c_big * g.big_len()).max(1);
+    let chunk = chunk_samples(g.col_rows(c_big) * g.small_len(), batch);
+    weight_grad_chunked(g, c_big, c_small, big, small, d_weight, scratch, chunk);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn weight_grad_chunked(
+    g: &ConvGeometry,
+    c_big: usize,
+    c_small: usize,
+    big: &[f32],
+    small: &[f32],
+    d_weight: &mut [f32],
+    scratch: &mut Scratch,
+    chunk: usize,
+) {
+    let (nb, ns, kr, px) = (
+        c_big * g.big_len(),
+        c_small * g.small_len(),
+        g.col_rows(c_big),
+        g.small_len(),
+    );
+    let pw = scratch.prepare(g, kr * chunk * px, c_small * chunk * px);
+    let Scratch { cols, tmp, padded } = scratch;
+    padded.fill(0.0);
+    d_weight.fill(0.0);
+    for (x, s) in big.chunks(chunk * nb).zip(small.chunks(chunk * ns)) {
+        let samples = x.len() / nb;
+        let ld = samples * px;
+        for (b, sample) in x.chunks_exact(nb).enumerate() {
+            im2col_block(g, c_big, sample, padded, pw, cols, ld, b * px);
+        }
+        let st = &mut tmp[..c_small * ld];
+        to_channel_major(s, samples, c_small, px, st);
+        gemm(
+            c_small,
+            kr,
+            ld,
+            st,
+            false,
+            &cols[..kr * ld],
+            true,
+            d_weight,
+            true,
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -559,5 +880,62 @@ mod tests {
         assert_eq!(ConvGeometry::conv(20, 25, 5, 2, 2).unwrap(), g);
         assert!(ConvGeometry::transposed(5, 7, 30, 25, 5, 2, 2).is_err());
         assert!(ConvGeometry::conv(3, 3, 9, 1, 0).is_err());
+    }
+
+    #[test]
+    fn batched_kernels_match_the_per_sample_ones_across_chunks() {
+        let asym = ConvGeometry {
+            pad_top: 1,
+            pad_left: 2,
+            ..ConvGeometry::conv(10, 13, 5, 2, 2).unwrap()
+        };
+        for g in [
+            ConvGeometry::conv(20, 25, 5, 2, 2).unwrap(),
+            ConvGeometry::conv(7, 4, 3, 1, 1).unwrap(),
+            ConvGeometry::conv(9, 6, 3, 2, 0).unwrap(),
+            asym,
+        ] {
+            let (batch, cb, cs) = (7, 3, 2);
+            let big = pseudo(batch * cb * g.big_len(), 5);
+            let small = pseudo(batch * cs * g.small_len(), 6);
+            let w = pseudo(cs * g.col_rows(cb), 7);
+            let mut cols = vec![0.0; g.col_rows(cb) * g.small_len()];
+            let mut want_small = vec![0.0; small.len()];
+            conv_forward(&g, cb, cs, &big, &w, &mut want_small, &mut cols);
+            let mut want_big = vec![0.0; big.len()];
+            conv_transpose_forward(&g, cb, cs, &small, &w, &mut want_big, &mut cols);
+            let mut want_dw = vec![0.0; w.len()];
+            weight_grad(&g, cb, cs, &big, &small, &mut want_dw, &mut cols);
+            let mut scratch = Scratch::new();
+            // Chunks of 3 leave a last chunk of one sample; 7 is the whole batch.
+            for chunk in [1, 3, 7] {
+                let close = |a: &[f32], b: &[f32], what: &str| {
+                    for (x, y) in a.iter().zip(b) {
+                        assert!(
+                            (x - y).abs() < 1e-4,
+                            "{what} {g:?} chunk {chunk}: {x} vs {y}"
+                        );
+                    }
+                };
+                let mut got = vec![f32::NAN; small.len()];
+                conv_forward_chunked(&g, cb, cs, &big, &w, &mut got, &mut scratch, chunk);
+                close(&got, &want_small, "conv");
+                let mut got = vec![f32::NAN; big.len()];
+                conv_transpose_forward_chunked(
+                    &g,
+                    cb,
+                    cs,
+                    &small,
+                    &w,
+                    &mut got,
+                    &mut scratch,
+                    chunk,
+                );
+                close(&got, &want_big, "tconv");
+                let mut got = vec![f32::NAN; w.len()];
+                weight_grad_chunked(&g, cb, cs, &big, &small, &mut got, &mut scratch, chunk);
+                close(&got, &want_dw, "weight grad");
+            }
+        }
     }
 }

@@ -269,7 +269,7 @@ impl ModuleT for Encoder {
     fn forward_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut x = x.clone();
         for (w, g, bn) in &self.convs {
-            x = ops::conv2d(&x, w, g)?.apply_t(bn, train)?.relu()?;
+            x = ops::batch_norm_relu(&ops::conv2d(&x, w, g)?, bn, train, true)?;
         }
         self.linear.forward(&x.flatten_from(1)?)
     }
@@ -314,16 +314,10 @@ impl ModuleT for Decoder {
     fn forward_t(&self, z: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let n = z.dim(0)?;
         let (c, h, w) = self.shape0;
-        let x = self
-            .linear
-            .forward(z)?
-            .reshape((n, c, h, w))?
-            .apply_t(&self.bn0, train)?
-            .relu()?;
+        let x = self.linear.forward(z)?.reshape((n, c, h, w))?;
+        let x = ops::batch_norm_relu(&x, &self.bn0, train, true)?;
         let (w1, g1, bn1) = &self.tconv1;
-        let x = ops::conv_transpose2d(&x, w1, g1)?
-            .apply_t(bn1, train)?
-            .relu()?;
+        let x = ops::batch_norm_relu(&ops::conv_transpose2d(&x, w1, g1)?, bn1, train, true)?;
         let (w2, g2, b2) = &self.tconv2;
         ops::conv_transpose2d(&x, w2, g2)?.broadcast_add(b2)
     }

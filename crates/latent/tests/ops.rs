@@ -149,3 +149,88 @@ fn wrong_shapes_are_errors() -> Result<()> {
     assert!(ops::conv2d(&x, &w, &g).is_err());
     Ok(())
 }
+
+/// A batch norm over `c` channels with seeded gamma and beta (as variables), its running
+/// statistics at their identity.
+fn seeded_bn(c: usize, seed: u64) -> Result<(candle_nn::BatchNorm, Var, Var)> {
+    let gamma = Var::from_tensor(&seeded(&[c], seed)?.affine(0.5, 1.0)?)?;
+    let beta = Var::from_tensor(&(seeded(&[c], seed + 1)? * 0.3)?)?;
+    let bn = candle_nn::BatchNorm::new(
+        c,
+        Tensor::zeros(c, candle_core::DType::F32, &Device::Cpu)?,
+        Tensor::ones(c, candle_core::DType::F32, &Device::Cpu)?,
+        gamma.as_tensor().clone(),
+        beta.as_tensor().clone(),
+        1e-5,
+    )?;
+    Ok((bn, gamma, beta))
+}
+
+#[test]
+fn fused_batch_norm_relu_matches_candle() -> Result<()> {
+    use candle_core::ModuleT;
+    for (shape, relu) in [
+        ([3, 4, 5, 6], true),
+        ([2, 3, 7, 1], false),
+        ([5, 2, 3, 3], true),
+    ] {
+        let c = shape[1];
+        let x = Var::from_tensor(&seeded(&shape, 60)?)?;
+        let r = seeded(&shape, 61)?;
+        let (ours_bn, og, ob) = seeded_bn(c, 62)?;
+        let (their_bn, tg, tb) = seeded_bn(c, 62)?;
+        let ours = ops::batch_norm_relu(&x, &ours_bn, true, relu)?;
+        let theirs = their_bn.forward_t(&x, true)?;
+        let theirs = if relu { theirs.relu()? } else { theirs };
+        assert!(max_abs_diff(&ours, &theirs)? < 1e-5, "forward {shape:?}");
+        for (a, b) in [
+            (ours_bn.running_mean(), their_bn.running_mean()),
+            (ours_bn.running_var(), their_bn.running_var()),
+        ] {
+            assert!(max_abs_diff(a, b)? < 1e-6, "running statistics {shape:?}");
+        }
+        let go = (ours * &r)?.sqr()?.sum_all()?.backward()?;
+        let gt = (theirs * &r)?.sqr()?.sum_all()?.backward()?;
+        for (what, a, b) in [
+            ("input", x.as_tensor(), x.as_tensor()),
+            ("gamma", og.as_tensor(), tg.as_tensor()),
+            ("beta", ob.as_tensor(), tb.as_tensor()),
+        ] {
+            let (a, b) = (go.get(a).unwrap(), gt.get(b).unwrap());
+            assert!(max_abs_diff(a, b)? < 1e-4, "{what} gradient {shape:?}");
+        }
+        // Evaluation mode is candle's batch norm on the running statistics.
+        let ours = ops::batch_norm_relu(&x, &ours_bn, false, relu)?;
+        let theirs = their_bn.forward_t(&x, false)?;
+        let theirs = if relu { theirs.relu()? } else { theirs };
+        assert!(max_abs_diff(&ours, &theirs)? < 1e-6, "evaluation {shape:?}");
+    }
+    Ok(())
+}
+
+#[test]
+fn fused_batch_norm_relu_gradients_match_finite_differences() -> Result<()> {
+    let shape = [3, 2, 4, 5];
+    let x = Var::from_tensor(&seeded(&shape, 70)?)?;
+    let r = seeded(&shape, 71)?;
+    let (bn, gamma, beta) = seeded_bn(2, 72)?;
+    let loss = || -> Result<Tensor> {
+        Ok((ops::batch_norm_relu(&x, &bn, true, true)? * &r)?
+            .sqr()?
+            .sum_all()?)
+    };
+    let grads = loss()?.backward()?;
+    let scalar = || -> Result<f64> { Ok(f64::from(loss()?.to_scalar::<f32>()?)) };
+    check_fd(&x, grads.get(&x).unwrap(), &scalar)?;
+    check_fd(&gamma, grads.get(&gamma).unwrap(), &scalar)?;
+    check_fd(&beta, grads.get(&beta).unwrap(), &scalar)?;
+    Ok(())
+}
+
+#[test]
+fn fused_batch_norm_rejects_a_single_value_per_channel() -> Result<()> {
+    let (bn, _, _) = seeded_bn(3, 80)?;
+    let x = seeded(&[1, 3, 1, 1], 81)?;
+    assert!(ops::batch_norm_relu(&x, &bn, true, true).is_err());
+    Ok(())
+}
