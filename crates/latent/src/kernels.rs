@@ -513,11 +513,79 @@ fn padded_dims(g: &ConvGeometry) -> (usize, usize) {
     )
 }
 
+/// Copies `dst.len()` values from `src` at stride `S` (`W` of them: a fixed width the compiler
+/// unrolls; `W = 0` for any width, `S = 0` for the `stride` given).
+#[inline(always)]
+fn gather_line<const W: usize, const S: usize>(dst: &mut [f32], src: &[f32], stride: usize) {
+    if W > 0 && S > 0 {
+        let dst = &mut dst[..W];
+        let src = &src[..(W - 1) * S + 1];
+        for (o, d) in dst.iter_mut().enumerate() {
+            *d = src[o * S];
+        }
+    } else if stride == 1 {
+        dst.copy_from_slice(&src[..dst.len()]);
+    } else {
+        for (o, d) in dst.iter_mut().enumerate() {
+            *d = src[o * stride];
+        }
+    }
+}
+
+/// Adds `src` into `dst` at stride `S` (the adjoint of [`gather_line`]).
+#[inline(always)]
+fn scatter_line<const W: usize, const S: usize>(dst: &mut [f32], src: &[f32], stride: usize) {
+    if W > 0 && S > 0 {
+        let src = &src[..W];
+        let dst = &mut dst[..(W - 1) * S + 1];
+        for (o, s) in src.iter().enumerate() {
+            dst[o * S] += s;
+        }
+    } else {
+        for (o, s) in src.iter().enumerate() {
+            dst[o * stride] += s;
+        }
+    }
+}
+
+/// Calls `$f::<W, S>` with the small map's width and column stride fixed at compile time for
+/// the widths of the shipped and the paper architectures (lines of 7, 13 or 25 values, stride
+/// 1 or 2), `$f::<0, 0>` otherwise: the lines are so short that a call per line (`memcpy`)
+/// would cost more than the copy.
+macro_rules! dispatch_width {
+    ($g:expr, $f:ident($($arg:expr),*)) => {
+        match ($g.small_w, $g.stride_w) {
+            (7, 1) => $f::<7, 1>($($arg),*),
+            (7, 2) => $f::<7, 2>($($arg),*),
+            (13, 1) => $f::<13, 1>($($arg),*),
+            (13, 2) => $f::<13, 2>($($arg),*),
+            (25, 1) => $f::<25, 1>($($arg),*),
+            (25, 2) => $f::<25, 2>($($arg),*),
+            _ => $f::<0, 0>($($arg),*),
+        }
+    };
+}
+
 /// [`im2col`] of one sample into columns `col0 .. col0 + small_len` of a column matrix with
 /// row stride `ld`, through the zero-padded plane `padded` (`pw` wide, its border zero): every
 /// line of a tap is then one copy (stride 1) or one strided gather, with no bounds logic.
 #[allow(clippy::too_many_arguments)]
 fn im2col_block(
+    g: &ConvGeometry,
+    c_big: usize,
+    big: &[f32],
+    padded: &mut [f32],
+    pw: usize,
+    cols: &mut [f32],
+    ld: usize,
+    col0: usize,
+) {
+    dispatch_width!(g, im2col_block_w(g, c_big, big, padded, pw, cols, ld, col0));
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn im2col_block_w<const W: usize, const S: usize>(
     g: &ConvGeometry,
     c_big: usize,
     big: &[f32],
@@ -540,14 +608,7 @@ fn im2col_block(
                 let dst = &mut cols[row..row + sh * sw];
                 for (oy, line) in dst.chunks_exact_mut(sw).enumerate() {
                     let at = (oy * g.stride_h + ki) * pw + kj;
-                    let src = &padded[at..at + span];
-                    if g.stride_w == 1 {
-                        line.copy_from_slice(src);
-                    } else {
-                        for (d, s) in line.iter_mut().zip(src.iter().step_by(g.stride_w)) {
-                            *d = *s;
-                        }
-                    }
+                    gather_line::<W, S>(line, &padded[at..at + span], g.stride_w);
                 }
             }
         }
@@ -567,6 +628,21 @@ fn col2im_block(
     pw: usize,
     big: &mut [f32],
 ) {
+    dispatch_width!(g, col2im_block_w(g, c_big, cols, ld, col0, padded, pw, big));
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn col2im_block_w<const W: usize, const S: usize>(
+    g: &ConvGeometry,
+    c_big: usize,
+    cols: &[f32],
+    ld: usize,
+    col0: usize,
+    padded: &mut [f32],
+    pw: usize,
+    big: &mut [f32],
+) {
     let (sh, sw) = (g.small_h, g.small_w);
     let span = (sw - 1) * g.stride_w + 1;
     for (c, plane) in big.chunks_exact_mut(g.big_len()).take(c_big).enumerate() {
@@ -577,16 +653,7 @@ fn col2im_block(
                 let src = &cols[row..row + sh * sw];
                 for (oy, line) in src.chunks_exact(sw).enumerate() {
                     let at = (oy * g.stride_h + ki) * pw + kj;
-                    let dst = &mut padded[at..at + span];
-                    if g.stride_w == 1 {
-                        for (d, s) in dst.iter_mut().zip(line) {
-                            *d += s;
-                        }
-                    } else {
-                        for (d, s) in dst.iter_mut().step_by(g.stride_w).zip(line) {
-                            *d += s;
-                        }
-                    }
+                    scatter_line::<W, S>(&mut padded[at..at + span], line, g.stride_w);
                 }
             }
         }
@@ -891,6 +958,8 @@ mod tests {
         };
         for g in [
             ConvGeometry::conv(20, 25, 5, 2, 2).unwrap(),
+            ConvGeometry::conv(20, 25, 5, 1, 2).unwrap(),
+            ConvGeometry::conv(10, 13, 5, 2, 2).unwrap(),
             ConvGeometry::conv(7, 4, 3, 1, 1).unwrap(),
             ConvGeometry::conv(9, 6, 3, 2, 0).unwrap(),
             asym,
