@@ -269,7 +269,7 @@ impl ModuleT for Encoder {
     fn forward_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut x = x.clone();
         for (w, g, bn) in &self.convs {
-            x = ops::batch_norm_relu(&ops::conv2d(&x, w, g)?, bn, train, true)?;
+            x = ops::conv_bn_relu(&x, w, g, false, bn, train, true)?;
         }
         self.linear.forward(&x.flatten_from(1)?)
     }
@@ -317,7 +317,7 @@ impl ModuleT for Decoder {
         let x = self.linear.forward(z)?.reshape((n, c, h, w))?;
         let x = ops::batch_norm_relu(&x, &self.bn0, train, true)?;
         let (w1, g1, bn1) = &self.tconv1;
-        let x = ops::batch_norm_relu(&ops::conv_transpose2d(&x, w1, g1)?, bn1, train, true)?;
+        let x = ops::conv_bn_relu(&x, w1, g1, true, bn1, train, true)?;
         let (w2, g2, b2) = &self.tconv2;
         ops::conv_transpose2d(&x, w2, g2)?.broadcast_add(b2)
     }

@@ -10,7 +10,7 @@
 use std::cell::RefCell;
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
 use crate::kernels::{self, ConvGeometry, Scratch};
 
@@ -317,6 +317,28 @@ fn batch_stats(x: &[f32], n: usize, c: usize, px: usize, eps: f64) -> BatchStats
     stats
 }
 
+/// `max(0, gamma (x - mean) / std + beta)` (without the `max` unless `relu`) of `x [n, c, px]`.
+fn bn_relu_forward(
+    x: &[f32],
+    c: usize,
+    px: usize,
+    stats: &BatchStats,
+    gamma: &[f32],
+    beta: &[f32],
+    relu: bool,
+) -> Vec<f32> {
+    let mut y = vec![0.0f32; x.len()];
+    for (b, (xs, ys)) in x.chunks_exact(px).zip(y.chunks_exact_mut(px)).enumerate() {
+        let ch = b % c;
+        let (m, s, gm, bt) = (stats.mean[ch], stats.inv_std[ch], gamma[ch], beta[ch]);
+        for (o, &v) in ys.iter_mut().zip(xs) {
+            let pre = (v - m) * s * gm + bt;
+            *o = if relu { pre.max(0.0) } else { pre };
+        }
+    }
+    y
+}
+
 /// Training-mode batch norm with an optional ReLU after it, in one pass over the data:
 /// `x [n, c, ...]`, `gamma [c]`, `beta [c]`. The batch statistics it used are left in `stats`
 /// (for the running averages and for the backward pass).
@@ -337,7 +359,7 @@ struct BatchNormReluBwdOp {
     beta: Vec<f32>,
 }
 
-impl candle_core::CustomOp3 for BatchNormReluOp {
+impl CustomOp3 for BatchNormReluOp {
     fn name(&self) -> &'static str {
         "membrane-batch-norm-relu"
     }
@@ -364,15 +386,7 @@ impl candle_core::CustomOp3 for BatchNormReluOp {
             )
         }
         let stats = batch_stats(x, n, c, px, self.eps);
-        let mut y = vec![0.0f32; x.len()];
-        for (b, (xs, ys)) in x.chunks_exact(px).zip(y.chunks_exact_mut(px)).enumerate() {
-            let ch = b % c;
-            let (m, s, gm, bt) = (stats.mean[ch], stats.inv_std[ch], gamma[ch], beta[ch]);
-            for (o, &v) in ys.iter_mut().zip(xs) {
-                let pre = (v - m) * s * gm + bt;
-                *o = if self.relu { pre.max(0.0) } else { pre };
-            }
-        }
+        let y = bn_relu_forward(x, c, px, &stats, gamma, beta, self.relu);
         *self
             .stats
             .lock()
@@ -410,6 +424,66 @@ impl candle_core::CustomOp3 for BatchNormReluOp {
     }
 }
 
+/// The backward of the training-mode batch norm (+ ReLU) of `bn`'s statistics and parameters
+/// on `x [n, c, px]` with output gradient `dy`: writes `[dx | dgamma | dbeta]` into `g`
+/// (`x.len() + 2 c` long).
+fn bn_relu_backward(
+    x: &[f32],
+    dy: &[f32],
+    (n, c, px): (usize, usize, usize),
+    bn: &BatchNormReluBwdOp,
+    g: &mut [f32],
+) {
+    let st = &bn.stats;
+    // The gradient after the ReLU (the ReLU passes where its input is >= 0, as candle's),
+    // with the per-channel sums of it and of it times the normalised input.
+    let (gx, gp) = g.split_at_mut(x.len());
+    let (sum_g, sum_gx) = (&mut vec![0.0f64; c], &mut vec![0.0f64; c]);
+    for (b, ((xs, ds), gs)) in x
+        .chunks_exact(px)
+        .zip(dy.chunks_exact(px))
+        .zip(gx.chunks_exact_mut(px))
+        .enumerate()
+    {
+        let ch = b % c;
+        let (m, s, gm, bt) = (st.mean[ch], st.inv_std[ch], bn.gamma[ch], bn.beta[ch]);
+        for ((o, &v), &d) in gs.iter_mut().zip(xs).zip(ds) {
+            let pre = (v - m) * s * gm + bt;
+            *o = if !bn.relu || pre >= 0.0 { d } else { 0.0 };
+        }
+        sum_g[ch] += lane_sum(gs, |v| v);
+        let mut acc = [0.0f32; 8];
+        let (head, tail) = gs.split_at(gs.len() - gs.len() % 8);
+        let (xh, xt) = xs.split_at(head.len());
+        for (gc, xc) in head.chunks_exact(8).zip(xh.chunks_exact(8)) {
+            for ((a, &gv), &xv) in acc.iter_mut().zip(gc).zip(xc) {
+                *a += gv * ((xv - m) * s);
+            }
+        }
+        let rest: f32 = tail
+            .iter()
+            .zip(xt)
+            .map(|(&gv, &xv)| gv * ((xv - m) * s))
+            .sum();
+        sum_gx[ch] += acc.iter().map(|&a| f64::from(a)).sum::<f64>() + f64::from(rest);
+    }
+    let count = (n * px) as f32;
+    for (b, (xs, gs)) in x.chunks_exact(px).zip(gx.chunks_exact_mut(px)).enumerate() {
+        let ch = b % c;
+        let (m, s) = (st.mean[ch], st.inv_std[ch]);
+        let scale = bn.gamma[ch] * s;
+        let mg = sum_g[ch] as f32 / count;
+        let mgx = sum_gx[ch] as f32 / count;
+        for (o, &v) in gs.iter_mut().zip(xs) {
+            *o = scale * (*o - mg - (v - m) * s * mgx);
+        }
+    }
+    for ch in 0..c {
+        gp[ch] = sum_gx[ch] as f32;
+        gp[c + ch] = sum_g[ch] as f32;
+    }
+}
+
 impl CustomOp2 for BatchNormReluBwdOp {
     fn name(&self) -> &'static str {
         "membrane-batch-norm-relu-bwd"
@@ -428,55 +502,8 @@ impl CustomOp2 for BatchNormReluBwdOp {
         }
         let x = f32_slice(s1, l1, self.name())?;
         let dy = f32_slice(s2, l2, self.name())?;
-        let st = &self.stats;
-        // The gradient after the ReLU (the ReLU passes where its input is >= 0, as candle's),
-        // with the per-channel sums of it and of it times the normalised input.
         let mut g = vec![0.0f32; x.len() + 2 * c];
-        let (gx, gp) = g.split_at_mut(x.len());
-        let (sum_g, sum_gx) = (&mut vec![0.0f64; c], &mut vec![0.0f64; c]);
-        for (b, ((xs, ds), gs)) in x
-            .chunks_exact(px)
-            .zip(dy.chunks_exact(px))
-            .zip(gx.chunks_exact_mut(px))
-            .enumerate()
-        {
-            let ch = b % c;
-            let (m, s, gm, bt) = (st.mean[ch], st.inv_std[ch], self.gamma[ch], self.beta[ch]);
-            for ((o, &v), &d) in gs.iter_mut().zip(xs).zip(ds) {
-                let pre = (v - m) * s * gm + bt;
-                *o = if !self.relu || pre >= 0.0 { d } else { 0.0 };
-            }
-            sum_g[ch] += lane_sum(gs, |v| v);
-            let mut acc = [0.0f32; 8];
-            let (head, tail) = gs.split_at(gs.len() - gs.len() % 8);
-            let (xh, xt) = xs.split_at(head.len());
-            for (gc, xc) in head.chunks_exact(8).zip(xh.chunks_exact(8)) {
-                for ((a, &gv), &xv) in acc.iter_mut().zip(gc).zip(xc) {
-                    *a += gv * ((xv - m) * s);
-                }
-            }
-            let rest: f32 = tail
-                .iter()
-                .zip(xt)
-                .map(|(&gv, &xv)| gv * ((xv - m) * s))
-                .sum();
-            sum_gx[ch] += acc.iter().map(|&a| f64::from(a)).sum::<f64>() + f64::from(rest);
-        }
-        let count = (n * px) as f32;
-        for (b, (xs, gs)) in x.chunks_exact(px).zip(gx.chunks_exact_mut(px)).enumerate() {
-            let ch = b % c;
-            let (m, s) = (st.mean[ch], st.inv_std[ch]);
-            let scale = self.gamma[ch] * s;
-            let mg = sum_g[ch] as f32 / count;
-            let mgx = sum_gx[ch] as f32 / count;
-            for (o, &v) in gs.iter_mut().zip(xs) {
-                *o = scale * (*o - mg - (v - m) * s * mgx);
-            }
-        }
-        for ch in 0..c {
-            gp[ch] = sum_gx[ch] as f32;
-            gp[c + ch] = sum_g[ch] as f32;
-        }
+        bn_relu_backward(x, dy, (n, c, px), self, &mut g);
         Ok((CpuStorage::F32(g), Shape::from(x.len() + 2 * c)))
     }
 }
@@ -511,8 +538,19 @@ pub fn batch_norm_relu(
     let st = stats
         .lock()
         .map_err(|_| candle_core::Error::Msg("batch-norm statistics lock poisoned".into()))?;
-    // candle's update: running = (1 - momentum) running + momentum batch, the variance's
-    // batch term unbiased (count / (count - 1)).
+    update_running(bn, &st, count, x.device())?;
+    Ok(y)
+}
+
+/// candle's update of `bn`'s running averages from one batch of `count` values per channel:
+/// `running = (1 - momentum) running + momentum batch`, the variance's batch term unbiased
+/// (`count / (count - 1)`).
+fn update_running(
+    bn: &candle_nn::BatchNorm,
+    stats: &BatchStats,
+    count: usize,
+    device: &candle_core::Device,
+) -> candle_core::Result<()> {
     let momentum = bn.momentum();
     let unbias = momentum * count as f64 / (count as f64 - 1.0);
     let update = |running: &Tensor, batch: &[f32], w: f64| -> candle_core::Result<()> {
@@ -523,9 +561,254 @@ pub fn batch_norm_relu(
             .zip(batch)
             .map(|(&r, &b)| r * keep + b * w as f32)
             .collect();
-        candle_core::Var::from_tensor(running)?.set(&Tensor::from_vec(new, c, x.device())?)
+        candle_core::Var::from_tensor(running)?.set(&Tensor::from_vec(new, batch.len(), device)?)
     };
-    update(bn.running_mean(), &st.mean, momentum)?;
-    update(bn.running_var(), &st.var, unbias)?;
+    update(bn.running_mean(), &stats.mean, momentum)?;
+    update(bn.running_var(), &stats.var, unbias)
+}
+
+/// What [`ConvBnReluOp`]'s forward keeps for its backward: the convolution's output and the
+/// batch statistics.
+#[derive(Debug, Default)]
+struct ConvBnSaved {
+    pre: Vec<f32>,
+    stats: BatchStats,
+}
+
+/// A convolution (or a transposed one) followed by a training-mode batch norm and an optional
+/// ReLU, as one op: `x`, the weight, `[gamma | beta]`. The convolution's output never becomes
+/// a tensor of candle's graph, so neither it nor its gradient is allocated, zeroed and summed
+/// there.
+#[derive(Clone, Debug)]
+struct ConvBnReluOp {
+    geometry: ConvGeometry,
+    transposed: bool,
+    eps: f64,
+    relu: bool,
+    saved: std::sync::Arc<std::sync::Mutex<ConvBnSaved>>,
+}
+
+/// Backward of [`ConvBnReluOp`] (`x`, the weight, the output gradient) ->
+/// `[dx (when wanted) | dweight | dgamma | dbeta]` flattened into one vector.
+#[derive(Clone, Debug)]
+struct ConvBnReluBwdOp {
+    geometry: ConvGeometry,
+    transposed: bool,
+    want_dx: bool,
+    bn: BatchNormReluBwdOp,
+    saved: std::sync::Arc<std::sync::Mutex<ConvBnSaved>>,
+}
+
+fn poisoned() -> candle_core::Error {
+    candle_core::Error::Msg("saved activations lock poisoned".into())
+}
+
+impl ConvBnReluOp {
+    /// Checks `x` and the weight; returns `(n, c_in, c_out, c_big, c_small)`.
+    fn dims(&self, l1: &Layout, l2: &Layout) -> candle_core::Result<[usize; 5]> {
+        let g = &self.geometry;
+        let (cs, cb) = weight_dims(g, l2, self.name())?;
+        let (n, cin) = if self.transposed {
+            map_dims(l1, g.small_h, g.small_w, self.name())?
+        } else {
+            map_dims(l1, g.big_h, g.big_w, self.name())?
+        };
+        let (want, cout) = if self.transposed { (cs, cb) } else { (cb, cs) };
+        if cin != want {
+            candle_core::bail!(
+                "{}: input has {cin} channels, weight expects {want}",
+                self.name()
+            )
+        }
+        Ok([n, cin, cout, cb, cs])
+    }
+}
+
+impl CustomOp3 for ConvBnReluOp {
+    fn name(&self) -> &'static str {
+        "membrane-conv-batch-norm-relu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = &self.geometry;
+        let [n, _, cout, cb, cs] = self.dims(l1, l2)?;
+        let x = f32_slice(s1, l1, self.name())?;
+        let w = f32_slice(s2, l2, self.name())?;
+        let gb = f32_slice(s3, l3, self.name())?;
+        if gb.len() != 2 * cout {
+            candle_core::bail!(
+                "{}: {cout} channels, {} batch-norm parameters",
+                self.name(),
+                gb.len()
+            )
+        }
+        let (out_h, out_w) = if self.transposed {
+            (g.big_h, g.big_w)
+        } else {
+            (g.small_h, g.small_w)
+        };
+        let px = out_h * out_w;
+        let mut pre = vec![0.0f32; n * cout * px];
+        with_scratch(|s| {
+            if self.transposed {
+                kernels::conv_transpose_forward_batched(g, cb, cs, x, w, &mut pre, s)
+            } else {
+                kernels::conv_forward_batched(g, cb, cs, x, w, &mut pre, s)
+            }
+        });
+        let stats = batch_stats(&pre, n, cout, px, self.eps);
+        let (gamma, beta) = gb.split_at(cout);
+        let y = bn_relu_forward(&pre, cout, px, &stats, gamma, beta, self.relu);
+        *self.saved.lock().map_err(|_| poisoned())? = ConvBnSaved { pre, stats };
+        Ok((CpuStorage::F32(y), Shape::from((n, cout, out_h, out_w))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        gb: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let gb_v = gb.to_vec1::<f32>()?;
+        let c = gb_v.len() / 2;
+        let stats = self.saved.lock().map_err(|_| poisoned())?.stats.clone();
+        let want_dx = x.track_op();
+        let op = ConvBnReluBwdOp {
+            geometry: self.geometry,
+            transposed: self.transposed,
+            want_dx,
+            bn: BatchNormReluBwdOp {
+                relu: self.relu,
+                stats,
+                gamma: gb_v[..c].to_vec(),
+                beta: gb_v[c..].to_vec(),
+            },
+            saved: self.saved.clone(),
+        };
+        let packed = x.apply_op3_no_bwd(w, &grad.contiguous()?, &op)?;
+        let (nx, nw) = (x.elem_count(), w.elem_count());
+        let at = if want_dx { nx } else { 0 };
+        let dx = if want_dx {
+            Some(packed.narrow(0, 0, nx)?.reshape(x.shape())?)
+        } else {
+            None
+        };
+        let dw = packed.narrow(0, at, nw)?.reshape(w.shape())?;
+        let dgb = packed.narrow(0, at + nw, 2 * c)?;
+        Ok((dx, Some(dw), Some(dgb)))
+    }
+}
+
+impl CustomOp3 for ConvBnReluBwdOp {
+    fn name(&self) -> &'static str {
+        "membrane-conv-batch-norm-relu-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = &self.geometry;
+        let fwd = ConvBnReluOp {
+            geometry: *g,
+            transposed: self.transposed,
+            eps: 0.0,
+            relu: self.bn.relu,
+            saved: self.saved.clone(),
+        };
+        let [n, _, cout, cb, cs] = fwd.dims(l1, l2)?;
+        let x = f32_slice(s1, l1, self.name())?;
+        let w = f32_slice(s2, l2, self.name())?;
+        let dy = f32_slice(s3, l3, self.name())?;
+        let saved = self.saved.lock().map_err(|_| poisoned())?;
+        if saved.pre.len() != dy.len() || self.bn.gamma.len() != cout {
+            candle_core::bail!("{}: shapes disagree with the forward pass", self.name())
+        }
+        let px = dy.len() / (n * cout).max(1);
+        let mut dpre = vec![0.0f32; dy.len() + 2 * cout];
+        bn_relu_backward(&saved.pre, dy, (n, cout, px), &self.bn, &mut dpre);
+        drop(saved);
+        let (dpre, dgb) = dpre.split_at(dy.len());
+        let nx = if self.want_dx { x.len() } else { 0 };
+        let mut out = vec![0.0f32; nx + w.len() + 2 * cout];
+        let (dx, rest) = out.split_at_mut(nx);
+        let (dw, out_gb) = rest.split_at_mut(w.len());
+        out_gb.copy_from_slice(dgb);
+        with_scratch(|s| {
+            if self.transposed {
+                // x is the small map, the output the big one.
+                if self.want_dx {
+                    kernels::conv_forward_batched(g, cb, cs, dpre, w, dx, s);
+                }
+                kernels::weight_grad_batched(g, cb, cs, dpre, x, dw, s);
+            } else {
+                if self.want_dx {
+                    kernels::conv_transpose_forward_batched(g, cb, cs, dpre, w, dx, s);
+                }
+                kernels::weight_grad_batched(g, cb, cs, x, dpre, dw, s);
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from(nx + w.len() + 2 * cout)))
+    }
+}
+
+/// Convolution `w` of geometry `g` (transposed if `transposed`), then batch norm `bn`, then a
+/// ReLU if `relu`: in training mode on the CPU one fused op with its own backward (the running
+/// averages updated as candle's [`candle_nn::BatchNorm`] updates them); otherwise [`conv2d`] or
+/// [`conv_transpose2d`] and [`batch_norm_relu`].
+pub fn conv_bn_relu(
+    x: &Tensor,
+    w: &Tensor,
+    g: &ConvGeometry,
+    transposed: bool,
+    bn: &candle_nn::BatchNorm,
+    train: bool,
+    relu: bool,
+) -> candle_core::Result<Tensor> {
+    let fused = train && x.device().is_cpu() && x.dtype() == candle_core::DType::F32;
+    let Some((gamma, beta)) = bn.weight_and_bias().filter(|_| fused) else {
+        let y = if transposed {
+            conv_transpose2d(x, w, g)?
+        } else {
+            conv2d(x, w, g)?
+        };
+        return batch_norm_relu(&y, bn, train, relu);
+    };
+    let (n, px) = if transposed {
+        (x.dim(0)?, g.big_len())
+    } else {
+        (x.dim(0)?, g.small_len())
+    };
+    let count = n * px;
+    if count < 2 {
+        candle_core::bail!("batch norm in training mode needs two values per channel, got {count}")
+    }
+    let saved = std::sync::Arc::new(std::sync::Mutex::new(ConvBnSaved::default()));
+    let op = ConvBnReluOp {
+        geometry: *g,
+        transposed,
+        eps: bn.eps(),
+        relu,
+        saved: saved.clone(),
+    };
+    let gb = Tensor::cat(&[gamma, beta], 0)?;
+    let y = x.contiguous()?.apply_op3(&w.contiguous()?, &gb, op)?;
+    let saved = saved.lock().map_err(|_| poisoned())?;
+    update_running(bn, &saved.stats, count, x.device())?;
     Ok(y)
 }

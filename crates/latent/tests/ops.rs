@@ -234,3 +234,99 @@ fn fused_batch_norm_rejects_a_single_value_per_channel() -> Result<()> {
     assert!(ops::batch_norm_relu(&x, &bn, true, true).is_err());
     Ok(())
 }
+
+#[test]
+fn fused_conv_batch_norm_relu_matches_the_separate_ops() -> Result<()> {
+    use candle_core::ModuleT;
+    for (i, &(bh, bw, k, s, p)) in CASES.iter().enumerate() {
+        let g = ConvGeometry::conv(bh, bw, k, s, p)?;
+        let (n, cb, cs) = (3, 2, 4);
+        for transposed in [false, true] {
+            let seed = 100 + 10 * i as u64 + u64::from(transposed);
+            let (x_shape, c_out, out_shape) = if transposed {
+                ([n, cs, g.small_h, g.small_w], cb, [n, cb, bh, bw])
+            } else {
+                ([n, cb, bh, bw], cs, [n, cs, g.small_h, g.small_w])
+            };
+            let x = Var::from_tensor(&seeded(&x_shape, seed)?)?;
+            let w = Var::from_tensor(&seeded(&[cs, cb, k, k], seed + 1)?)?;
+            let r = seeded(&out_shape, seed + 2)?;
+            let (ours_bn, og, ob) = seeded_bn(c_out, seed + 3)?;
+            let (their_bn, tg, tb) = seeded_bn(c_out, seed + 3)?;
+            let ours = ops::conv_bn_relu(&x, &w, &g, transposed, &ours_bn, true, true)?;
+            let conv = if transposed {
+                ops::conv_transpose2d(&x, &w, &g)?
+            } else {
+                ops::conv2d(&x, &w, &g)?
+            };
+            let theirs = their_bn.forward_t(&conv, true)?.relu()?;
+            let what = format!("{g:?} transposed {transposed}");
+            assert_eq!(ours.dims(), theirs.dims(), "{what}");
+            assert!(max_abs_diff(&ours, &theirs)? < 1e-5, "forward {what}");
+            for (a, b) in [
+                (ours_bn.running_mean(), their_bn.running_mean()),
+                (ours_bn.running_var(), their_bn.running_var()),
+            ] {
+                assert!(max_abs_diff(a, b)? < 1e-5, "running statistics {what}");
+            }
+            let go = (ours * &r)?.sqr()?.sum_all()?.backward()?;
+            let gt = (theirs * &r)?.sqr()?.sum_all()?.backward()?;
+            for (name, a, b) in [
+                ("input", x.as_tensor(), x.as_tensor()),
+                ("weight", w.as_tensor(), w.as_tensor()),
+                ("gamma", og.as_tensor(), tg.as_tensor()),
+                ("beta", ob.as_tensor(), tb.as_tensor()),
+            ] {
+                let (a, b) = (go.get(a).unwrap(), gt.get(b).unwrap());
+                let scale = b.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?.max(1.0);
+                assert!(max_abs_diff(a, b)? < 1e-4 * scale, "{name} gradient {what}");
+            }
+            // No gradient is asked for an input that is not a variable.
+            let plain = x.as_tensor().detach();
+            let y = ops::conv_bn_relu(&plain, &w, &g, transposed, &ours_bn, true, true)?;
+            let grads = y.sum_all()?.backward()?;
+            assert!(grads.get(&plain).is_none() && grads.get(&w).is_some());
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn fused_conv_batch_norm_relu_gradients_match_finite_differences() -> Result<()> {
+    let g = ConvGeometry {
+        pad_top: 1,
+        pad_left: 2,
+        ..ConvGeometry::conv(7, 10, 5, 2, 2)?
+    };
+    g.validate()?;
+    for transposed in [false, true] {
+        let (n, cb, cs) = (3, 2, 3);
+        let x_shape = if transposed {
+            [n, cs, g.small_h, g.small_w]
+        } else {
+            [n, cb, g.big_h, g.big_w]
+        };
+        let out_shape = if transposed {
+            [n, cb, g.big_h, g.big_w]
+        } else {
+            [n, cs, g.small_h, g.small_w]
+        };
+        let x = Var::from_tensor(&seeded(&x_shape, 90)?)?;
+        let w = Var::from_tensor(&seeded(&[cs, cb, 5, 5], 91)?)?;
+        let r = seeded(&out_shape, 92)?;
+        let (bn, gamma, beta) = seeded_bn(out_shape[1], 93)?;
+        let loss = || -> Result<Tensor> {
+            Ok(
+                (ops::conv_bn_relu(&x, &w, &g, transposed, &bn, true, true)? * &r)?
+                    .sqr()?
+                    .sum_all()?,
+            )
+        };
+        let grads = loss()?.backward()?;
+        let scalar = || -> Result<f64> { Ok(f64::from(loss()?.to_scalar::<f32>()?)) };
+        for v in [&x, &w, &gamma, &beta] {
+            check_fd(v, grads.get(v).unwrap(), &scalar)?;
+        }
+    }
+    Ok(())
+}
