@@ -90,7 +90,10 @@ fn in_contact_estimates_match_the_simulator_truth() {
             ObservationConfig::default(),
         )
         .unwrap();
-        for i in 0..4 {
+        // Eight grasps per tool: with four, the median of ten errors sat at 2.31 deg on this
+        // seed on the 2026-12-16 VM (passing on CI's machine before): too few to judge a
+        // median against its 2 deg target. With eight, seeds 1-8 give 0.76-1.70 deg.
+        for i in 0..8 {
             let q = InHandPose::new(
                 rng.random_range(-0.008..0.008),
                 rng.random_range(-0.008..0.008),
@@ -130,7 +133,7 @@ fn in_contact_estimates_match_the_simulator_truth() {
             world.release();
         }
     }
-    assert!(dropped + slid <= 4, "{dropped} of 12 dropped, {slid} slid");
+    assert!(dropped + slid <= 8, "{dropped} of 24 dropped, {slid} slid");
     theta_err_deg.sort_by(f64::total_cmp);
     position_err_mm.sort_by(f64::total_cmp);
     // The accuracy targets (median orientation <= 2 deg, position <= 2 mm) on round tools.
