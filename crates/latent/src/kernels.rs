@@ -963,7 +963,17 @@ mod tests {
             ConvGeometry::conv(7, 4, 3, 1, 1).unwrap(),
             ConvGeometry::conv(9, 6, 3, 2, 0).unwrap(),
             asym,
+            ConvGeometry {
+                pad_left: 1,
+                ..ConvGeometry::conv(10, 13, 5, 2, 2).unwrap()
+            },
+            ConvGeometry {
+                pad_top: 1,
+                pad_left: 1,
+                ..ConvGeometry::conv(20, 25, 5, 2, 2).unwrap()
+            },
         ] {
+            g.validate().unwrap();
             let (batch, cb, cs) = (7, 3, 2);
             let big = pseudo(batch * cb * g.big_len(), 5);
             let small = pseudo(batch * cs * g.small_len(), 6);
