@@ -461,9 +461,11 @@ pub fn weight_grad(
     }
 }
 
-/// Column-matrix entries a chunk of the batched kernels aims for (1 MiB of `f32`): enough
-/// columns for an efficient GEMM, few enough that the matrix stays in the L2 cache.
-const CHUNK_ENTRIES: usize = 1 << 18;
+/// Column-matrix entries a chunk of the batched kernels aims for (256 KiB of `f32`): enough
+/// columns for an efficient GEMM, few enough that the matrix stays in the L2 cache beside the
+/// GEMM's packed panels (of 2^15 to 2^20 entries, this was the fastest training step on the
+/// 2-core VM, by 10-20% over 2^18).
+const CHUNK_ENTRIES: usize = 1 << 16;
 
 /// Samples per chunk for a layer whose one-sample column matrix has `per_sample` entries.
 fn chunk_samples(per_sample: usize, batch: usize) -> usize {
