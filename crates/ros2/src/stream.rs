@@ -229,24 +229,9 @@ impl<T: Clone> Stream<T> {
     /// Waits until a value newer than the `after`-th has arrived (`after` = values already
     /// taken) and returns it with the new count, or `None` after `timeout`.
     pub fn wait_newer(&self, after: u64, timeout: Duration) -> Option<(T, u64)> {
-        let end = Instant::now() + timeout;
-        let mut g = self.lock();
-        loop {
-            if g.count > after
-                && let Some((v, _)) = g.recent.back()
-            {
-                return Some((v.clone(), g.count));
-            }
-            let now = Instant::now();
-            if now >= end {
-                return None;
-            }
-            g = self
-                .cond
-                .wait_timeout(g, end - now)
-                .unwrap_or_else(|p| p.into_inner())
-                .0;
-        }
+        self.wait_after(after, timeout, |g| {
+            g.recent.back().map(|(v, _)| (v.clone(), g.count))
+        })
     }
 
     /// Waits until a value after the `after`-th has arrived (`after` = values already taken)
@@ -254,14 +239,29 @@ impl<T: Clone> Stream<T> {
     /// order while the reader keeps within the history, else the oldest held (the ones
     /// before it are gone). `None` after `timeout`.
     pub fn wait_next(&self, after: u64, timeout: Duration) -> Option<(T, u64)> {
+        self.wait_after(after, timeout, |g| {
+            let oldest = g.count - g.recent.len() as u64;
+            let index = after.max(oldest);
+            g.recent
+                .get((index - oldest) as usize)
+                .map(|(v, _)| (v.clone(), index + 1))
+        })
+    }
+
+    /// Waits until more than `after` values have arrived, then returns what `pick` takes.
+    fn wait_after(
+        &self,
+        after: u64,
+        timeout: Duration,
+        pick: impl Fn(&Inner<T>) -> Option<(T, u64)>,
+    ) -> Option<(T, u64)> {
         let end = Instant::now() + timeout;
         let mut g = self.lock();
         loop {
-            if g.count > after {
-                let oldest = g.count - g.recent.len() as u64;
-                let index = after.max(oldest);
-                let (v, _) = &g.recent[(index - oldest) as usize];
-                return Some((v.clone(), index + 1));
+            if g.count > after
+                && let Some(v) = pick(&g)
+            {
+                return Some(v);
             }
             let now = Instant::now();
             if now >= end {

@@ -288,6 +288,11 @@ impl NoiseStream {
     }
 }
 
+/// A wrench-shaped vector: `force` on the three force axes, `torque` on the torque axes.
+fn per_axis(force: f64, torque: f64) -> [f64; 6] {
+    [force, force, force, torque, torque, torque]
+}
+
 /// SplitMix64's finaliser: a bijective mix of 64 bits, to key the noise generators.
 fn splitmix64(x: u64) -> u64 {
     let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -1180,14 +1185,7 @@ impl World {
     /// sees, sample for sample. The drift takes one random-walk step per change of state.
     pub fn read_ft(&mut self) -> WrenchSample {
         let ft = self.config.ft;
-        let noise = [
-            ft.force_noise_n,
-            ft.force_noise_n,
-            ft.force_noise_n,
-            ft.torque_noise_nm,
-            ft.torque_noise_nm,
-            ft.torque_noise_nm,
-        ];
+        let noise = per_axis(ft.force_noise_n, ft.torque_noise_nm);
         let mut rng = self.noise_rng(NoiseStream::Wrench);
         let mut v = self.true_wrench().to_vector6() + self.ft_drift - self.ft_bias;
         for (i, s) in noise.iter().enumerate() {
@@ -1210,14 +1208,7 @@ impl World {
         self.epoch += 1;
         self.reads = [0; 4];
         let ft = self.config.ft;
-        let scale = [
-            ft.force_drift_n,
-            ft.force_drift_n,
-            ft.force_drift_n,
-            ft.torque_drift_nm,
-            ft.torque_drift_nm,
-            ft.torque_drift_nm,
-        ];
+        let scale = per_axis(ft.force_drift_n, ft.torque_drift_nm);
         let mut rng = self.noise_rng(NoiseStream::Drift);
         for (i, s) in scale.iter().enumerate() {
             let n: f64 = rng.sample(StandardNormal);
