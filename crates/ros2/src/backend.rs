@@ -114,9 +114,15 @@ fn quaternion(q: [f64; 4]) -> Option<UnitQuat> {
     if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
         return None;
     }
-    Some(UnitQuat::from_quaternion(nalgebra::Quaternion::new(
-        q[3], q[0], q[1], q[2],
-    )))
+    let q = nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]);
+    // A quaternion that is unit to rounding is taken as sent, bit for bit (renormalising it
+    // would move its last bits, and the sim bridge's poses would no longer be the
+    // simulator's); any other is normalised.
+    Some(if (n - 1.0).abs() <= 4.0 * f64::EPSILON {
+        UnitQuat::new_unchecked(q)
+    } else {
+        UnitQuat::from_quaternion(q)
+    })
 }
 
 /// A pose from a translation and an `(x, y, z, w)` quaternion; `None` when not finite or not a
@@ -235,15 +241,21 @@ impl Shared {
         let l = &self.limits;
         let (max_m, max_rad) = (GUARD_STEPS * l.max_step_m(), GUARD_STEPS * l.max_step_rad());
         let mut dt = desired.translation.vector - measured.translation.vector;
+        let (lo, hi) = (l.workspace_min_world_m(), l.workspace_max_world_m());
+        let dr = desired.rotation * measured.rotation.inverse();
+        let t = desired.translation.vector;
+        let inside = (0..3).all(|i| (lo[i]..=hi[i]).contains(&t[i]));
+        if dt.norm() <= max_m && dr.angle() <= max_rad && inside {
+            // Nothing to limit: the desired pose itself, bit for bit.
+            return *desired;
+        }
         if dt.norm() > max_m {
             dt *= max_m / dt.norm();
         }
         let mut p = measured.translation.vector + dt;
-        let (lo, hi) = (l.workspace_min_world_m(), l.workspace_max_world_m());
         for i in 0..3 {
             p[i] = p[i].clamp(lo[i], hi[i]);
         }
-        let dr = desired.rotation * measured.rotation.inverse();
         let dr = match dr.axis_angle() {
             Some((axis, angle)) if angle > max_rad => UnitQuat::from_axis_angle(&axis, max_rad),
             _ => dr,

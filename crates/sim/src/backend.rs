@@ -136,6 +136,15 @@ impl WrenchSensor for SimWrenchSensor {
     }
 }
 
+/// The step to which the simulated robot resolves a commanded width and motion: 1e-9 (m, rad),
+/// far below a real arm's encoders, far above the rounding of a pose's round trip.
+pub const COMMAND_RESOLUTION: f64 = 1e-9;
+
+fn resolve_command(a: GripperAction) -> GripperAction {
+    let r = |v: f64| (v / COMMAND_RESOLUTION).round() * COMMAND_RESOLUTION;
+    GripperAction::new(r(a.grasp_width_m), r(a.dy_m), r(a.dz_m), r(a.dphi_rad))
+}
+
 /// The simulated arm and gripper, enforcing its [`RobotLimits`].
 #[derive(Debug, Clone)]
 pub struct SimRobot {
@@ -156,12 +165,16 @@ impl Robot for SimRobot {
         self.limits
     }
 
+    /// Executes the action after [`RobotLimits::limit`], resolved to
+    /// [`COMMAND_RESOLUTION`] (1 nm, 1 nrad): a command that crossed a transport as an
+    /// absolute pose and came back as a relative motion (the ROS 2 sim bridge's) differs from
+    /// the direct one in its last bits only, and becomes the same command.
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         let mut world = lock(&self.world)?;
         let limited = self
             .limits
             .limit(&world.x_world_grasp_command(), &action.get());
-        world.execute(limited)?;
+        world.execute(resolve_command(limited))?;
         Ok(())
     }
 
@@ -191,7 +204,7 @@ impl Robot for SimRobot {
             &world.x_world_grasp_command(),
             &GripperAction::new(width_m, 0.0, 0.0, 0.0),
         );
-        world.execute(limited)?;
+        world.execute(resolve_command(limited))?;
         Ok(())
     }
 
