@@ -11,7 +11,11 @@ tolerances).
     python3 -m pip install open3d numpy
     cargo build --release -p membrane-observation --example icp
     python3 crates/observation/scripts/open3d_icp.py [--source-points 300] [--target-points 2000] \
-        [--iterations 20] [--seeds 5] [--open3d-threads 1] [--anderson-depth 0] [--keep DIR]
+        [--iterations 20] [--seeds 5] [--rounds 5] [--open3d-threads 1] [--anderson-depth 0] \
+        [--keep DIR]
+
+Each side is timed `--rounds` times, alternating, and the fastest round of each is reported:
+on a shared machine the minimum is what the other load moves least.
 
 Prints one JSON line per seed: {"seed", "open3d_us", "membrane_us", "speedup", "open3d_rmse_m",
 "membrane_rmse_m", "open3d_threads"}, then a summary line with the medians.
@@ -96,6 +100,13 @@ def main():
         "which ends at Open3D's transform; the observation model uses 2)",
     )
     parser.add_argument(
+        "--rounds",
+        type=int,
+        default=5,
+        help="times each side is timed, alternating; the fastest round of each counts (on a "
+        "shared machine the minimum is the figure least moved by the other load)",
+    )
+    parser.add_argument(
         "--keep",
         help="also write the clouds into this directory (sourceN.xyz, targetN.xyz), for the icp example",
     )
@@ -138,26 +149,34 @@ def main():
                     src, tgt, 1.0, np.eye(4), estimation, criteria
                 )
 
+            def run_ours():
+                out = subprocess.run(
+                    [
+                        args.example,
+                        "--source",
+                        str(a),
+                        "--target",
+                        str(b),
+                        "--iterations",
+                        str(args.iterations),
+                        "--anderson-depth",
+                        str(args.anderson_depth),
+                        "--json",
+                    ],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
+                return json.loads(out.stdout)
+
             result = run_open3d()
-            open3d_s = time_it(run_open3d)
-            out = subprocess.run(
-                [
-                    args.example,
-                    "--source",
-                    str(a),
-                    "--target",
-                    str(b),
-                    "--iterations",
-                    str(args.iterations),
-                    "--anderson-depth",
-                    str(args.anderson_depth),
-                    "--json",
-                ],
-                check=True,
-                capture_output=True,
-                text=True,
-            )
-            ours = json.loads(out.stdout)
+            open3d_rounds, ours_rounds = [], []
+            for _ in range(max(1, args.rounds)):
+                open3d_rounds.append(time_it(run_open3d))
+                ours = run_ours()
+                ours_rounds.append(ours["us_per_registration"])
+            open3d_s = min(open3d_rounds)
+            ours["us_per_registration"] = min(ours_rounds)
             row = {
                 "seed": seed,
                 "open3d_us": open3d_s * 1e6,
