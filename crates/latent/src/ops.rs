@@ -3,9 +3,15 @@
 //! On the CPU, [`conv2d`] and [`conv_transpose2d`] run the im2col + GEMM kernels of
 //! [`crate::kernels`] through candle's [`CustomOp2`] interface; their backward passes are the
 //! same kernels (the input gradient of one layer is the forward of the other, the weight
-//! gradient is [`crate::kernels::weight_grad`]). On any other device they fall back to candle's
-//! own kernels with explicit padding and cropping ([`candle_conv2d`],
+//! gradient is [`crate::kernels::weight_grad_batched`]). On any other device they fall back to
+//! candle's own kernels with explicit padding and cropping ([`candle_conv2d`],
 //! [`candle_conv_transpose2d`]), which are also the reference the tests compare against.
+//!
+//! For training, [`conv_bn_relu`] (convolution + batch norm + ReLU) and [`batch_norm_relu`]
+//! (batch norm + ReLU) are single ops with their own backward on plain slices: candle's
+//! training-mode batch norm is about ten full-size tensor ops, each with a gradient that its
+//! gradient store allocates, zeroes and adds, which cost more than the convolutions themselves
+//! on these small maps (see docs/learning.md). In evaluation mode they are candle's ops.
 
 use std::cell::RefCell;
 
@@ -603,25 +609,25 @@ fn poisoned() -> candle_core::Error {
     candle_core::Error::Msg("saved activations lock poisoned".into())
 }
 
-impl ConvBnReluOp {
-    /// Checks `x` and the weight; returns `(n, c_in, c_out, c_big, c_small)`.
-    fn dims(&self, l1: &Layout, l2: &Layout) -> candle_core::Result<[usize; 5]> {
-        let g = &self.geometry;
-        let (cs, cb) = weight_dims(g, l2, self.name())?;
-        let (n, cin) = if self.transposed {
-            map_dims(l1, g.small_h, g.small_w, self.name())?
-        } else {
-            map_dims(l1, g.big_h, g.big_w, self.name())?
-        };
-        let (want, cout) = if self.transposed { (cs, cb) } else { (cb, cs) };
-        if cin != want {
-            candle_core::bail!(
-                "{}: input has {cin} channels, weight expects {want}",
-                self.name()
-            )
-        }
-        Ok([n, cin, cout, cb, cs])
+/// Checks `x` and the weight of a [`ConvBnReluOp`]; returns `(n, c_out, c_big, c_small)`.
+fn conv_bn_dims(
+    g: &ConvGeometry,
+    transposed: bool,
+    l1: &Layout,
+    l2: &Layout,
+    what: &str,
+) -> candle_core::Result<[usize; 4]> {
+    let (cs, cb) = weight_dims(g, l2, what)?;
+    let (n, cin) = if transposed {
+        map_dims(l1, g.small_h, g.small_w, what)?
+    } else {
+        map_dims(l1, g.big_h, g.big_w, what)?
+    };
+    let (want, cout) = if transposed { (cs, cb) } else { (cb, cs) };
+    if cin != want {
+        candle_core::bail!("{what}: input has {cin} channels, weight expects {want}")
     }
+    Ok([n, cout, cb, cs])
 }
 
 impl CustomOp3 for ConvBnReluOp {
@@ -639,7 +645,7 @@ impl CustomOp3 for ConvBnReluOp {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = &self.geometry;
-        let [n, _, cout, cb, cs] = self.dims(l1, l2)?;
+        let [n, cout, cb, cs] = conv_bn_dims(g, self.transposed, l1, l2, self.name())?;
         let x = f32_slice(s1, l1, self.name())?;
         let w = f32_slice(s2, l2, self.name())?;
         let gb = f32_slice(s3, l3, self.name())?;
@@ -724,14 +730,7 @@ impl CustomOp3 for ConvBnReluBwdOp {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = &self.geometry;
-        let fwd = ConvBnReluOp {
-            geometry: *g,
-            transposed: self.transposed,
-            eps: 0.0,
-            relu: self.bn.relu,
-            saved: self.saved.clone(),
-        };
-        let [n, _, cout, cb, cs] = fwd.dims(l1, l2)?;
+        let [n, cout, cb, cs] = conv_bn_dims(g, self.transposed, l1, l2, self.name())?;
         let x = f32_slice(s1, l1, self.name())?;
         let w = f32_slice(s2, l2, self.name())?;
         let dy = f32_slice(s3, l3, self.name())?;

@@ -330,3 +330,23 @@ fn fused_conv_batch_norm_relu_gradients_match_finite_differences() -> Result<()>
     }
     Ok(())
 }
+
+#[test]
+fn fused_ops_reject_wrong_shapes() -> Result<()> {
+    let g = ConvGeometry::conv(6, 9, 5, 2, 2)?;
+    let (bn, _, _) = seeded_bn(4, 110)?;
+    let x = seeded(&[2, 3, 6, 9], 111)?;
+    // Weight for 2 input channels, input with 3.
+    let w = seeded(&[4, 2, 5, 5], 112)?;
+    assert!(ops::conv_bn_relu(&x, &w, &g, false, &bn, true, true).is_err());
+    // A map of the wrong size.
+    let w = seeded(&[4, 3, 5, 5], 113)?;
+    let x = seeded(&[2, 3, 7, 9], 114)?;
+    assert!(ops::conv_bn_relu(&x, &w, &g, false, &bn, true, true).is_err());
+    // A batch norm over another number of channels than the convolution writes.
+    let (bn3, _, _) = seeded_bn(3, 115)?;
+    let x = seeded(&[2, 3, 6, 9], 116)?;
+    assert!(ops::conv_bn_relu(&x, &w, &g, false, &bn3, true, true).is_err());
+    assert!(ops::batch_norm_relu(&seeded(&[2, 4, 3, 3], 117)?, &bn3, true, true).is_err());
+    Ok(())
+}
