@@ -38,6 +38,15 @@ struct Args {
     /// Anderson acceleration depth (0: plain ICP, Open3D's iteration).
     #[arg(long, default_value_t = IcpConfig::default().anderson_depth)]
     anderson_depth: usize,
+    /// Run all `--iterations` (no convergence test; every tolerance zero): the same work as
+    /// Open3D with its convergence criteria at zero.
+    #[arg(long, conflicts_with = "open3d_criteria")]
+    no_early_exit: bool,
+    /// Stop on Open3D's rule only: the inlier RMSE changes by less than this (metres,
+    /// absolute) with the same inliers (`ICPConvergenceCriteria(relative_rmse=M,
+    /// relative_fitness=M)`); the library's own tolerances off.
+    #[arg(long, value_name = "M")]
+    open3d_criteria: Option<f64>,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -102,6 +111,22 @@ fn run() -> anyhow::Result<()> {
         max_correspondence_m: args.max_correspondence,
         anderson_depth: args.anderson_depth,
         ..IcpConfig::default()
+    };
+    if let Some(m) = args.open3d_criteria
+        && !(m.is_finite() && m >= 0.0)
+    {
+        bail!("--open3d-criteria must be a distance >= 0 in metres, got {m}");
+    }
+    let config = if args.no_early_exit || args.open3d_criteria.is_some() {
+        IcpConfig {
+            tolerance_translation_m: 0.0,
+            tolerance_rotation_rad: 0.0,
+            relative_tolerance: 0.0,
+            rmse_change_tolerance_m: args.open3d_criteria.unwrap_or(0.0),
+            ..config
+        }
+    } else {
+        config
     };
     // Fewer than 3 points within --max-correspondence is the library's NoCorrespondence error.
     let result = register(&source, &target, Pose3::identity(), &config).with_context(|| {

@@ -5,14 +5,15 @@ radius 8 mm and length 100 mm with a hemispherical tip), and a source of M point
 the tip half of the same surface, moved by a known rigid transform (5 deg about a tilted axis,
 3 mm) with 0.1 mm Gaussian noise. Both registrations start from the identity, run at most
 `--iterations` iterations, take every pair as a correspondence (a 1 m distance), and stop early
-on convergence (Open3D: relative fitness and RMSE change below 1e-6; membrane: its default
-tolerances).
+on convergence by the same rule (Open3D's: absolute changes of fitness and inlier RMSE below
+1e-6, its `relative_*` criteria; membrane's `--open3d-criteria 1e-6`), or with
+`--no-early-exit` run all iterations.
 
     python3 -m pip install open3d numpy
     cargo build --release -p membrane-observation --example icp
     python3 crates/observation/scripts/open3d_icp.py [--source-points 300] [--target-points 2000] \
-        [--iterations 20] [--seeds 5] [--rounds 5] [--open3d-threads 1] [--anderson-depth 0] \
-        [--keep DIR]
+        [--iterations 20] [--seeds 5] [--rounds 5] [--no-early-exit] [--open3d-threads 1] \
+        [--anderson-depth 0] [--keep DIR]
 
 Each side is timed `--rounds` times, alternating, and the fastest round of each is reported:
 on a shared machine the minimum is what the other load moves least.
@@ -100,6 +101,13 @@ def main():
         "which ends at Open3D's transform; the observation model uses 2)",
     )
     parser.add_argument(
+        "--no-early-exit",
+        action="store_true",
+        help="both run all --iterations (Open3D's criteria at 0, membrane's --no-early-exit): the "
+        "same work on every seed. Without it both stop early on Open3D's rule (absolute changes "
+        "of fitness and inlier RMSE below 1e-6; membrane's --open3d-criteria 1e-6)",
+    )
+    parser.add_argument(
         "--rounds",
         type=int,
         default=5,
@@ -139,8 +147,9 @@ def main():
 
             src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source))
             tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+            stop = 0.0 if args.no_early_exit else 1e-6
             criteria = o3d.pipelines.registration.ICPConvergenceCriteria(
-                relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=args.iterations
+                relative_fitness=stop, relative_rmse=stop, max_iteration=args.iterations
             )
             estimation = o3d.pipelines.registration.TransformationEstimationPointToPoint()
 
@@ -162,7 +171,12 @@ def main():
                         "--anderson-depth",
                         str(args.anderson_depth),
                         "--json",
-                    ],
+                    ]
+                    + (
+                        ["--no-early-exit"]
+                        if args.no_early_exit
+                        else ["--open3d-criteria", "1e-6"]
+                    ),
                     check=True,
                     capture_output=True,
                     text=True,

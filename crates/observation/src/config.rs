@@ -87,6 +87,11 @@ pub struct IcpConfig {
     /// Also stop when a plain (unaccelerated) step lowers the squared error by less than this
     /// fraction (0: never).
     pub relative_tolerance: f64,
+    /// Also stop when the inlier RMSE changes by less than this (metres, absolute) from one
+    /// iterate to the next while the number of inliers stays the same: Open3D's
+    /// `ICPConvergenceCriteria` rule (it compares absolute changes of inlier RMSE and
+    /// fitness), for comparing the two on the same work. 0: never (the default).
+    pub rmse_change_tolerance_m: f64,
     /// Correspondences farther apart than this are left out of the update (`None`: all count).
     pub max_correspondence_m: Option<f64>,
     /// Start from the caller's last estimate instead of the imprint when one is given.
@@ -111,6 +116,7 @@ impl Default for IcpConfig {
             tolerance_translation_m: 1e-6,
             tolerance_rotation_rad: 1e-5,
             relative_tolerance: 1e-3,
+            rmse_change_tolerance_m: 0.0,
             max_correspondence_m: None,
             warm_start: true,
             axis_prior_grasp: [0.0, 0.0, 1.0],
@@ -273,7 +279,8 @@ impl ObservationConfig {
         }
         if !(c.tolerance_translation_m >= 0.0
             && c.tolerance_rotation_rad >= 0.0
-            && c.relative_tolerance >= 0.0)
+            && c.relative_tolerance >= 0.0
+            && c.rmse_change_tolerance_m >= 0.0)
         {
             return Err(invalid("icp.tolerance", "must be >= 0"));
         }

@@ -240,9 +240,12 @@ pub fn register_with<S: ClosestPoint + ?Sized>(
     if config.neighbour_hints && target.uses_hints() {
         hints.resize(source.len(), u32::MAX);
     }
+    // The last iterate's inlier RMSE and inlier count (Open3D's stopping rule).
+    let mut last_fit: Option<(f64, usize)> = None;
     for _ in 0..config.iterations {
         let mut x = from_params(&u, variant);
-        let (mut sums, mut err, _, _) = accumulate(source, target, &x, max_d2, hints);
+        let (mut sums, mut err, mut inl, mut inliers) =
+            accumulate(source, target, &x, max_d2, hints);
         if accelerated
             && err > e_prev
             && let Some(plain) = last_plain
@@ -251,12 +254,26 @@ pub fn register_with<S: ClosestPoint + ?Sized>(
             u = plain;
             hist_n = 0;
             x = from_params(&u, variant);
-            (sums, err, _, _) = accumulate(source, target, &x, max_d2, hints);
+            (sums, err, inl, inliers) = accumulate(source, target, &x, max_d2, hints);
         }
         let stalled = !accelerated && err >= e_prev * (1.0 - config.relative_tolerance);
         e_prev = err;
         if stalled && iterations > 0 {
             break;
+        }
+        if config.rmse_change_tolerance_m > 0.0 {
+            let rmse = if inliers > 0 {
+                (inl / inliers as f64).sqrt()
+            } else {
+                0.0
+            };
+            if let Some((last_rmse, last_inliers)) = last_fit
+                && inliers == last_inliers
+                && (rmse - last_rmse).abs() < config.rmse_change_tolerance_m
+            {
+                break;
+            }
+            last_fit = Some((rmse, inliers));
         }
         let Some(delta) = solve(&sums, variant) else {
             break;
@@ -380,6 +397,41 @@ mod tests {
         assert!(err.translation.vector.norm() < 1e-9, "{err:?}");
         assert!(err.rotation.angle() < 1e-9);
         assert!(r.rmse_m < 1e-9);
+    }
+
+    /// Open3D's rule stops once the inlier RMSE moves by less than the tolerance: a loose one
+    /// after the first update, none at all never on it.
+    #[test]
+    fn the_rmse_change_rule_stops_on_a_small_change() {
+        let pts: Vec<Point3> = (0..40)
+            .map(|i| {
+                let t = i as f64 * 0.3;
+                Point3::new(0.01 * t.sin(), 0.02 * t.cos(), 0.003 * t)
+            })
+            .collect();
+        let truth = Pose3::from_parts(
+            Vector3::new(0.001, 0.003, -0.002).into(),
+            UnitQuat::from_axis_angle(&Vector3::z_axis(), 0.15),
+        );
+        let moved: Vec<Point3> = pts.iter().map(|p| truth * p).collect();
+        let target = PointCloudSurface::new(&moved).unwrap();
+        let plain = IcpConfig {
+            variant: IcpVariant::Se3,
+            anderson_depth: 0,
+            tolerance_translation_m: 0.0,
+            tolerance_rotation_rad: 0.0,
+            relative_tolerance: 0.0,
+            ..IcpConfig::default()
+        };
+        let all = register(&pts, &target, Pose3::identity(), &plain).unwrap();
+        let loose = IcpConfig {
+            rmse_change_tolerance_m: 1.0,
+            ..plain
+        };
+        let early = register(&pts, &target, Pose3::identity(), &loose).unwrap();
+        assert_eq!(early.iterations, 1, "{early:?}");
+        assert!(all.iterations > 1, "{all:?}");
+        assert!(all.rmse_m < early.rmse_m, "{all:?} {early:?}");
     }
 
     #[test]
