@@ -1,8 +1,8 @@
 //! `membrane run --backend ros2` against `membrane ros2 sim-bridge --task` on loopback plays
-//! the episode of `membrane run --backend sim` with the same seed (the same feeding, the same
-//! actions, the same score, as printed), scored on the bridge's ground truth; and a stream that stays
-//! down ends an episode with an error naming it, the robot told to hold and the partial log
-//! saved. Every wait is bounded.
+//! the episode of `membrane run --backend sim` with the same seed, drawing and pivoting (the
+//! same feeding, the same actions, every printed figure and the score alike), scored on the
+//! bridge's ground truth; and a stream that stays down ends an episode with an error naming
+//! it, the robot told to hold and the partial log saved. Every wait is bounded.
 
 use membrane_app::ros2_rig::{RigOptions, connect_rig};
 use membrane_app::ros2_sim::TaskBridge;
@@ -145,15 +145,24 @@ fn coverage(score: &str) -> f64 {
 
 #[test]
 fn run_over_the_sim_bridge_plays_the_simulated_episode() {
+    plays_the_simulated_episode("drawing", 23);
+}
+
+#[test]
+fn a_pivoting_episode_over_the_sim_bridge_is_the_simulated_one() {
+    plays_the_simulated_episode("pivoting", 24);
+}
+
+fn plays_the_simulated_episode(task: &str, domain: u32) {
     let dir = tempfile::tempdir().unwrap();
     let ros2 = dir.path().join("ros2.toml");
-    std::fs::write(&ros2, ros2_toml(23, 30_000, 60.0)).unwrap();
+    std::fs::write(&ros2, ros2_toml(domain, 30_000, 60.0)).unwrap();
     let controller = dir.path().join("controller.toml");
     std::fs::write(&controller, controller_toml()).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let seed = SEED.to_string();
     let common = |cmd: &mut Command| {
-        cmd.args(["--task", "drawing", "--seed", &seed]);
+        cmd.args(["--task", task, "--seed", &seed]);
     };
 
     let mut bridge = membrane();
@@ -233,8 +242,8 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
     assert!(!sim_actions.is_empty(), "{both}");
     // The same episode up to transport timing: the bridge's `k`-th frame and wrench after
     // each command are the simulated backend's `k`-th reads of that state (the noise is keyed
-    // on the world's state), read in order; what differs is rounding in the pose and width
-    // messages, far below the printed 0.1 mm and 0.1 deg.
+    // on the world's state), read in order, and poses cross the transport bit for bit
+    // (docs/ros2.md).
     assert_eq!(live_actions, sim_actions, "{both}");
     // Every printed figure of the steps (cost, predicted and measured angle, force, action)
     // and of the score; only the clocks differ.
@@ -249,14 +258,18 @@ fn run_over_the_sim_bridge_plays_the_simulated_episode() {
             .collect()
     };
     assert_eq!(untimed(&live_stdout), untimed(&sim_stdout), "{both}");
-    for a in &sim_actions {
-        assert!(
-            (10.0..=40.0).contains(&a[0]) && (0.0..=20.0).contains(&a[1]),
-            "{a:?}\n{both}"
-        );
+    if task == "drawing" {
+        for a in &sim_actions {
+            assert!(
+                (10.0..=40.0).contains(&a[0]) && (0.0..=20.0).contains(&a[1]),
+                "{a:?}\n{both}"
+            );
+        }
+        let c_live = coverage(&live_score);
+        assert!((0.0..=1.0).contains(&c_live), "{both}");
+    } else {
+        assert!(live_score.starts_with("score: angle error "), "{both}");
     }
-    let c_live = coverage(&live_score);
-    assert!((0.0..=1.0).contains(&c_live), "{both}");
     let ended = |s: &str| {
         s.split("ended: ")
             .nth(1)
