@@ -48,8 +48,8 @@ use std::time::{Duration, Instant};
 /// How often a wrapper re-checks a stale or down input while it waits.
 pub const RIDE_POLL: Duration = Duration::from_millis(10);
 
-/// Frames or wrenches stamped before an acknowledgement that a wrapper discards at most
-/// before it reports an error (at 45 Hz, many seconds of frames).
+/// Frames stamped before an acknowledgement that a camera wrapper discards at most before it
+/// reports an error (at 45 Hz, many seconds of frames; wrenches: `Ros2Wrench::read_after`).
 pub const MAX_DISCARDED: usize = 10_000;
 
 /// How the rig is set up.
@@ -253,21 +253,6 @@ pub struct SyncWrench {
     sync: Arc<RigSync>,
 }
 
-impl SyncWrench {
-    fn next_fresh(&mut self) -> membrane_core::Result<WrenchSample> {
-        for _ in 0..MAX_DISCARDED {
-            let s = self.inner.read()?;
-            if s.stamp_sensor_ns >= self.sync.min_stamp() {
-                return Ok(s);
-            }
-        }
-        Err(device(
-            self.inner.frame_id(),
-            "no wrench stamped after the acknowledged command",
-        ))
-    }
-}
-
 impl WrenchSensor for SyncWrench {
     fn frame_id(&self) -> &str {
         self.inner.frame_id()
@@ -275,7 +260,7 @@ impl WrenchSensor for SyncWrench {
 
     fn read(&mut self) -> membrane_core::Result<WrenchSample> {
         let sync = Arc::clone(&self.sync);
-        sync.ride(|| self.next_fresh())
+        sync.ride(|| self.inner.read_after(sync.min_stamp()))
     }
 
     /// Biases on samples after the last acknowledged command.

@@ -1056,8 +1056,7 @@ impl CameraRig {
     pub fn poses(&self, grasp_width_m: f64) -> [Pose3; 2] {
         // `GripperModel::x_grasp_footprint`'s offset, then its product with the camera's
         // translation behind the plate (`Isometry * Isometry`).
-        let offset =
-            0.5 * self.gripper.apex_gap_m(grasp_width_m) + self.gripper.bubble.apex_height_m;
+        let offset = self.gripper.footprint_offset_m(grasp_width_m);
         let x = [-offset, offset];
         std::array::from_fn(|s| {
             Pose3::from_parts(

@@ -51,7 +51,8 @@ pub const DEPTH_HISTORY: usize = 16;
 /// Wrench samples the stream holds for an in-order reader ([`Ros2Wrench::set_in_order`]):
 /// 1 s at 500 Hz.
 pub const WRENCH_HISTORY: usize = 512;
-/// Samples stamped too early that [`Ros2Wrench::bias_after`] skips before it gives up.
+/// Samples stamped too early that [`Ros2Wrench::read_after`] and [`Ros2Wrench::bias_after`]
+/// skip before they give up.
 const MAX_SKIPPED: usize = 10_000;
 
 const LEFT: usize = 0;
@@ -869,19 +870,7 @@ impl Ros2Wrench {
     /// Biases on the mean of [`BIAS_SAMPLES`] samples, the first of them the first sample
     /// stamped at or after `min_stamp_ns` (the sender's clock); earlier ones are skipped.
     pub fn bias_after(&mut self, min_stamp_ns: u64) -> membrane_core::Result<()> {
-        let mut first = self.next_raw()?;
-        for _ in 0..MAX_SKIPPED {
-            if first.stamp_sensor_ns >= min_stamp_ns {
-                break;
-            }
-            first = self.next_raw()?;
-        }
-        if first.stamp_sensor_ns < min_stamp_ns {
-            return Err(device_err(
-                &self.shared.config.wrench.topic,
-                "no wrench stamped after the acknowledged command to bias on",
-            ));
-        }
+        let first = self.next_raw_after(min_stamp_ns)?;
         let (mut f, mut t) = (first.wrench.force_n, first.wrench.torque_nm);
         for _ in 1..BIAS_SAMPLES {
             let s = self.next_raw()?;
@@ -891,6 +880,36 @@ impl Ros2Wrench {
         let n = BIAS_SAMPLES as f64;
         self.bias = Wrench::new(f / n, t / n);
         Ok(())
+    }
+
+    /// [`WrenchSensor::read`] of the first sample stamped at or after `min_stamp_ns` (the
+    /// sender's clock); earlier ones are skipped.
+    pub fn read_after(&mut self, min_stamp_ns: u64) -> membrane_core::Result<WrenchSample> {
+        let s = self.next_raw_after(min_stamp_ns)?;
+        Ok(self.unbiased(s))
+    }
+
+    /// The next raw sample stamped at or after `min_stamp_ns`, skipping at most
+    /// [`MAX_SKIPPED`] earlier ones.
+    fn next_raw_after(&mut self, min_stamp_ns: u64) -> membrane_core::Result<WrenchSample> {
+        for _ in 0..=MAX_SKIPPED {
+            let s = self.next_raw()?;
+            if s.stamp_sensor_ns >= min_stamp_ns {
+                return Ok(s);
+            }
+        }
+        Err(device_err(
+            &self.shared.config.wrench.topic,
+            "no wrench stamped after the acknowledged command",
+        ))
+    }
+
+    fn unbiased(&self, mut s: WrenchSample) -> WrenchSample {
+        s.wrench = Wrench::new(
+            s.wrench.force_n - self.bias.force_n,
+            s.wrench.torque_nm - self.bias.torque_nm,
+        );
+        s
     }
 
     fn next_raw(&mut self) -> membrane_core::Result<WrenchSample> {
@@ -920,12 +939,8 @@ impl WrenchSensor for Ros2Wrench {
     }
 
     fn read(&mut self) -> membrane_core::Result<WrenchSample> {
-        let mut s = self.next_raw()?;
-        s.wrench = Wrench::new(
-            s.wrench.force_n - self.bias.force_n,
-            s.wrench.torque_nm - self.bias.torque_nm,
-        );
-        Ok(s)
+        let s = self.next_raw()?;
+        Ok(self.unbiased(s))
     }
 
     /// The mean of the next [`BIAS_SAMPLES`] samples becomes the bias.

@@ -263,9 +263,16 @@ impl GripperModel {
         self.apex_gap_at_zero_width_m + self.apex_gap_per_width * grasp_width_m
     }
 
+    /// How far each footprint plate lies from the grasp frame along grasp x at a commanded
+    /// width (the left one at `-offset`, the right one at `+offset`; see
+    /// [`GripperModel::x_grasp_footprint`]).
+    pub fn footprint_offset_m(&self, grasp_width_m: f64) -> f64 {
+        0.5 * self.apex_gap_m(grasp_width_m) + self.bubble.apex_height_m
+    }
+
     /// Pose of a bubble's footprint frame in the grasp frame for a commanded width.
     pub fn x_grasp_footprint(&self, side: Side, grasp_width_m: f64) -> Pose3 {
-        let offset = 0.5 * self.apex_gap_m(grasp_width_m) + self.bubble.apex_height_m;
+        let offset = self.footprint_offset_m(grasp_width_m);
         // Footprint x along grasp z; footprint z along the outward normal (towards the tool).
         let (x_axis, z_axis, x_pos) = match side {
             Side::Left => (Vector3::z(), Vector3::x(), -offset),
