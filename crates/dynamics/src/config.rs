@@ -64,6 +64,10 @@ pub struct TrainConfig {
     pub multi_step: usize,
     /// Loss weights.
     pub loss: LossWeights,
+    /// Start the bias-free linear baseline at the least-squares fit of its targets (next
+    /// latent and wrench) instead of a random matrix (ours: the paper does not say; it reaches
+    /// the validation minimum in tens of epochs instead of hundreds).
+    pub least_squares_init: bool,
 }
 
 impl Default for TrainConfig {
@@ -80,6 +84,7 @@ impl Default for TrainConfig {
             seed: 0,
             multi_step: 1,
             loss: LossWeights::default(),
+            least_squares_init: true,
         }
     }
 }

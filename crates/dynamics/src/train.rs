@@ -379,6 +379,42 @@ impl Setup<'_> {
     }
 }
 
+/// `W` (`out_dim x in_dim`, row-major) minimising `|X W^T - Y|^2 + ridge |W|^2` for the rows of
+/// `x` (`n x in_dim`) and `y` (`n x out_dim`); the ridge is 1e-6 of the mean diagonal of `X^T X`,
+/// enough to keep a constant or repeated input solvable. Zero when the system is degenerate.
+fn least_squares(x: &[f32], y: &[f32], in_dim: usize, out_dim: usize) -> Vec<f32> {
+    let mut xtx = nalgebra::DMatrix::<f64>::zeros(in_dim, in_dim);
+    let mut xty = nalgebra::DMatrix::<f64>::zeros(in_dim, out_dim);
+    for (xr, yr) in x.chunks_exact(in_dim).zip(y.chunks_exact(out_dim)) {
+        for a in 0..in_dim {
+            let xa = f64::from(xr[a]);
+            for b in 0..in_dim {
+                xtx[(a, b)] += xa * f64::from(xr[b]);
+            }
+            for b in 0..out_dim {
+                xty[(a, b)] += xa * f64::from(yr[b]);
+            }
+        }
+    }
+    let ridge = 1e-6 * xtx.trace() / in_dim.max(1) as f64 + 1e-12;
+    for a in 0..in_dim {
+        xtx[(a, a)] += ridge;
+    }
+    match xtx.cholesky() {
+        Some(c) => {
+            let wt = c.solve(&xty); // in_dim x out_dim
+            let mut w = vec![0.0f32; out_dim * in_dim];
+            for o in 0..out_dim {
+                for i in 0..in_dim {
+                    w[o * in_dim + i] = wt[(i, o)] as f32;
+                }
+            }
+            w
+        }
+        None => vec![0.0; out_dim * in_dim],
+    }
+}
+
 fn ids_tensor(ids: &[usize], device: &Device) -> Result<Tensor> {
     let v: Vec<u32> = ids.iter().map(|&i| i as u32).collect();
     Tensor::from_vec(v, ids.len(), device).ctx("row ids")
@@ -554,6 +590,33 @@ pub fn train_model(
     }
     dims.push(out_dim);
     let (mlp, v) = Mlp::init(cfg.seed.wrapping_add(1), &dims, kind.has_bias(), device)?;
+    if !kind.has_bias() && cfg.least_squares_init {
+        // The bias-free linear model starts at the least-squares fit of its normalised
+        // targets (next latent and wrench) from its state and action inputs; gradient steps
+        // on the decoded-map loss refine it from there. The tool embedding's columns start at
+        // zero: the embedding is trained with the model, and a fit to the initial random
+        // embedding (as many distinct values as tools) would put large weights on it.
+        let state_n = normalise(&state, &state_norm);
+        let action_n = normalise(&data.action, &action_norm);
+        let fit_dim = sd + ACTION_DIM;
+        let mut x = Vec::with_capacity(input.train.len() * fit_dim);
+        for &i in input.train {
+            x.extend_from_slice(&state_n[i * sd..(i + 1) * sd]);
+            x.extend_from_slice(&action_n[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+        }
+        let y = normalise(&rows(&targets, out_dim, input.train), &output_norm);
+        let fit = least_squares(&x, &y, fit_dim, out_dim);
+        let in_dim = kind.input_dim();
+        let mut w = vec![0.0f32; out_dim * in_dim];
+        for (row, fit_row) in w.chunks_exact_mut(in_dim).zip(fit.chunks_exact(fit_dim)) {
+            row[..sd].copy_from_slice(&fit_row[..sd]);
+            row[sd + EMBEDDING_DIM..].copy_from_slice(&fit_row[sd..]);
+        }
+        if let Some(var) = v.last() {
+            var.set(&Tensor::from_vec(w, (out_dim, in_dim), device).ctx("init")?)
+                .ctx("least-squares init")?;
+        }
+    }
     vars.extend(v);
     let mut opt = AdamW::new(
         vars,

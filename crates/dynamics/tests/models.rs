@@ -272,6 +272,8 @@ fn multi_step_loss_trains() {
     let f = fixture();
     let cfg = TrainConfig {
         multi_step: 3,
+        // From a random start, so that there is a loss to reduce.
+        least_squares_init: false,
         ..tiny_config(3)
     };
     let input = TrainInput {
@@ -286,4 +288,44 @@ fn multi_step_loss_trains() {
         train_model(LearnedKind::Linear, input, &cfg, &Device::Cpu, &mut |_| {}).unwrap();
     assert_eq!(report.epochs.len(), 3);
     assert!(report.epochs[2].train_loss < report.epochs[0].train_loss);
+}
+
+#[test]
+fn the_least_squares_start_puts_the_linear_model_near_its_fit() {
+    // The synthetic system is linear in the latent: after one epoch, the linear model started
+    // at the least-squares fit is far closer to it than one started at a random matrix. (Not
+    // at the fit itself: Adam's first steps are about the learning rate whatever the
+    // gradient, so they move an exact fit.)
+    let f = fixture();
+    let input = || TrainInput {
+        data: &f.data,
+        train: &f.train,
+        val: &f.val,
+        codec: Some(&f.codec),
+        latents: Some(&f.latents),
+        pointnet: &f.pointnet,
+    };
+    let map_mse = |least_squares_init: bool| {
+        let cfg = TrainConfig {
+            least_squares_init,
+            ..tiny_config(1)
+        };
+        let (_, report) = train_model(
+            LearnedKind::Linear,
+            input(),
+            &cfg,
+            &Device::Cpu,
+            &mut |_| {},
+        )
+        .unwrap();
+        report.best.map_mse_m2.unwrap()
+    };
+    let (fit, random) = (map_mse(true), map_mse(false));
+    assert!(fit < 0.2 * random, "least squares {fit}, random {random}");
+    // And it already predicts far better than assuming no change.
+    let fixed = one_step(&mut FixedModel::new(StateKind::Latent), eval_input(&f))
+        .unwrap()
+        .map_mse_m2
+        .unwrap();
+    assert!(fit < 0.01 * fixed, "least squares {fit}, fixed {fixed}");
 }

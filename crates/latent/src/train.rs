@@ -15,11 +15,56 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, CheckpointConfig, Normalisation, TrainingProvenance};
+use crate::codec::{Codec, Workspace};
 use crate::{
     Architecture, Autoencoder, LatentError, MAP_COLS, MAP_LEN, MAP_ROWS, MAP_SIDES, check_finite,
 };
 
-/// Training settings (defaults: the paper's Adam, batch 64, 80/20 split).
+/// How the learning rate moves over the epochs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind", deny_unknown_fields)]
+pub enum LrSchedule {
+    /// `lr` throughout (the paper's plain Adam).
+    Constant,
+    /// A linear warm-up from `lr / 10` to `lr` over `warmup_epochs`, then a half cosine down to
+    /// `lr * final_fraction` at `max_epochs`.
+    Cosine {
+        /// Epochs of the warm-up.
+        warmup_epochs: usize,
+        /// The last epoch's rate as a fraction of `lr`.
+        final_fraction: f64,
+    },
+}
+
+impl LrSchedule {
+    /// The rate of (0-based) `step` out of `total` steps, `warmup` of them warming up.
+    fn rate(self, lr: f64, step: usize, warmup: usize, total: usize) -> f64 {
+        match self {
+            Self::Constant => lr,
+            Self::Cosine { final_fraction, .. } => {
+                if step < warmup {
+                    let f = (step + 1) as f64 / warmup as f64;
+                    lr * (0.1 + 0.9 * f)
+                } else {
+                    let span = total.saturating_sub(warmup).max(1);
+                    let f = ((step - warmup) as f64 / span as f64).min(1.0);
+                    let c = 0.5 * (1.0 + (std::f64::consts::PI * f).cos());
+                    lr * (final_fraction + (1.0 - final_fraction) * c)
+                }
+            }
+        }
+    }
+
+    fn warmup_epochs(self) -> usize {
+        match self {
+            Self::Constant => 0,
+            Self::Cosine { warmup_epochs, .. } => warmup_epochs,
+        }
+    }
+}
+
+/// Training settings (defaults: the paper's Adam and batch 64, 80/20 split; the learning-rate
+/// schedule and its epoch budget are ours, see docs/learning.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
@@ -29,8 +74,10 @@ pub struct TrainConfig {
     pub max_epochs: usize,
     /// Samples per step.
     pub batch_size: usize,
-    /// Adam learning rate.
+    /// Adam learning rate (the peak of the schedule).
     pub lr: f64,
+    /// How the rate moves over `max_epochs`.
+    pub lr_schedule: LrSchedule,
     /// Adam beta 1.
     pub beta1: f64,
     /// Adam beta 2.
@@ -53,9 +100,13 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             architecture: Architecture::shipped(),
-            max_epochs: 300,
-            batch_size: 64,
-            lr: 1e-3,
+            max_epochs: 36,
+            batch_size: 32,
+            lr: 3e-3,
+            lr_schedule: LrSchedule::Cosine {
+                warmup_epochs: 2,
+                final_fraction: 0.01,
+            },
             beta1: 0.9,
             beta2: 0.999,
             eps: 1e-8,
@@ -90,6 +141,18 @@ impl TrainConfig {
         }
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return bad("eps", "must be finite and positive");
+        }
+        if let LrSchedule::Cosine {
+            warmup_epochs,
+            final_fraction,
+        } = self.lr_schedule
+        {
+            if warmup_epochs >= self.max_epochs {
+                return bad("lr_schedule.warmup_epochs", "must be below max_epochs");
+            }
+            if !(final_fraction.is_finite() && (0.0..=1.0).contains(&final_fraction)) {
+                return bad("lr_schedule.final_fraction", "must be in [0, 1]");
+            }
         }
         if !(self.val_fraction > 0.0 && self.val_fraction < 1.0) {
             return bad("val_fraction", "must be in (0, 1)");
@@ -173,9 +236,32 @@ impl TrainReport {
 }
 
 /// Sum of squared errors of the model (evaluation mode) on normalised maps.
+///
+/// On the CPU it runs the inference [`Codec`] (batch norms folded; the same function as
+/// candle's evaluation-mode graph to rounding, and about ten times faster); elsewhere candle's
+/// graph.
 fn eval_sse(model: &Autoencoder, maps: &[f32], device: &Device) -> Result<f64, LatentError> {
+    const CHUNK: usize = 256;
     let mut sse = 0.0;
-    for chunk in maps.chunks(MAP_LEN * 256) {
+    if device.is_cpu() {
+        let codec = Codec::new(model, Normalisation::identity())?;
+        let latent_dim = codec.architecture().latent_dim;
+        let mut ws = Workspace::new();
+        let mut latents = vec![0.0f32; CHUNK * latent_dim];
+        let mut out = vec![0.0f32; CHUNK * MAP_LEN];
+        for chunk in maps.chunks(MAP_LEN * CHUNK) {
+            let n = chunk.len() / MAP_LEN;
+            codec.encode_into(chunk, &mut latents[..n * latent_dim], &mut ws)?;
+            codec.decode_into(&latents[..n * latent_dim], &mut out[..n * MAP_LEN], &mut ws)?;
+            sse += chunk
+                .iter()
+                .zip(&out)
+                .map(|(a, b)| f64::from(a - b).powi(2))
+                .sum::<f64>();
+        }
+        return Ok(sse);
+    }
+    for chunk in maps.chunks(MAP_LEN * CHUNK) {
         let n = chunk.len() / MAP_LEN;
         let x = Tensor::from_slice(chunk, (n, MAP_SIDES, MAP_ROWS, MAP_COLS), device)?;
         let y = model.forward_t(&x, false)?;
@@ -255,6 +341,9 @@ pub fn train(
     let mut best: Option<(usize, f64, BTreeMap<String, Tensor>)> = None;
     let mut batch = vec![0.0f32; config.batch_size * MAP_LEN];
     let mut perm: Vec<usize> = (0..n_train).collect();
+    let total_steps = config.max_epochs * steps_per_epoch;
+    let warmup_steps = config.lr_schedule.warmup_epochs() * steps_per_epoch;
+    let mut global_step = 0usize;
     for epoch in 1..=config.max_epochs {
         let t0 = Instant::now();
         perm.shuffle(&mut rng);
@@ -263,6 +352,13 @@ pub fn train(
             if idx.len() < 2 {
                 continue; // a batch norm needs two samples
             }
+            opt.set_learning_rate(config.lr_schedule.rate(
+                config.lr,
+                global_step,
+                warmup_steps,
+                total_steps,
+            ));
+            global_step += 1;
             let b = idx.len();
             for (dst, &i) in batch.chunks_exact_mut(MAP_LEN).zip(idx) {
                 dst.copy_from_slice(&train_maps[i * MAP_LEN..(i + 1) * MAP_LEN]);
