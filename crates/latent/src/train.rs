@@ -26,8 +26,8 @@ use crate::{
 pub enum LrSchedule {
     /// `lr` throughout (the paper's plain Adam).
     Constant,
-    /// A linear warm-up from `lr / 10` to `lr` over `warmup_epochs`, then a half cosine down to
-    /// `lr * final_fraction` at `max_epochs`.
+    /// A linear warm-up from `lr / 10` to `lr` over `warmup_epochs` (at most half of
+    /// `max_epochs`), then a half cosine down to `lr * final_fraction` at `max_epochs`.
     Cosine {
         /// Epochs of the warm-up.
         warmup_epochs: usize,
@@ -142,14 +142,7 @@ impl TrainConfig {
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return bad("eps", "must be finite and positive");
         }
-        if let LrSchedule::Cosine {
-            warmup_epochs,
-            final_fraction,
-        } = self.lr_schedule
-        {
-            if warmup_epochs >= self.max_epochs {
-                return bad("lr_schedule.warmup_epochs", "must be below max_epochs");
-            }
+        if let LrSchedule::Cosine { final_fraction, .. } = self.lr_schedule {
             if !(final_fraction.is_finite() && (0.0..=1.0).contains(&final_fraction)) {
                 return bad("lr_schedule.final_fraction", "must be in [0, 1]");
             }
@@ -342,7 +335,11 @@ pub fn train(
     let mut batch = vec![0.0f32; config.batch_size * MAP_LEN];
     let mut perm: Vec<usize> = (0..n_train).collect();
     let total_steps = config.max_epochs * steps_per_epoch;
-    let warmup_steps = config.lr_schedule.warmup_epochs() * steps_per_epoch;
+    let warmup_steps = config
+        .lr_schedule
+        .warmup_epochs()
+        .min(config.max_epochs / 2)
+        * steps_per_epoch;
     let mut global_step = 0usize;
     for epoch in 1..=config.max_epochs {
         let t0 = Instant::now();
@@ -451,4 +448,26 @@ pub fn train(
         val_indices,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LrSchedule;
+
+    #[test]
+    fn the_cosine_schedule_warms_up_peaks_and_ends_at_its_fraction() {
+        let s = LrSchedule::Cosine {
+            warmup_epochs: 2,
+            final_fraction: 0.01,
+        };
+        let (lr, warmup, total) = (3e-3, 20, 100);
+        let r = |step| s.rate(lr, step, warmup, total);
+        assert!((r(0) - lr * (0.1 + 0.9 / 20.0)).abs() < 1e-15);
+        assert!((r(warmup - 1) - lr).abs() < 1e-15);
+        assert!((r(warmup) - lr).abs() < 1e-15);
+        assert!((r(60) - lr * (0.01 + 0.99 * 0.5)).abs() < 1e-12);
+        assert!((r(total) - lr * 0.01).abs() < 1e-15);
+        assert!((warmup..total).all(|k| r(k + 1) <= r(k)));
+        assert_eq!(LrSchedule::Constant.rate(lr, 57, warmup, total), lr);
+    }
 }
