@@ -64,6 +64,9 @@ pub struct TrainConfig {
     pub multi_step: usize,
     /// Loss weights.
     pub loss: LossWeights,
+    /// Adam learning rate of the bias-free linear baseline (ours: the paper's rate is the
+    /// membrane dynamics'; at 1e-3 the linear model was still improving after 300 epochs).
+    pub linear_learning_rate: f64,
     /// Start the bias-free linear baseline at the least-squares fit of its targets (next
     /// latent and wrench) instead of a random matrix (ours: the paper does not say; it reaches
     /// the validation minimum in tens of epochs instead of hundreds).
@@ -84,6 +87,7 @@ impl Default for TrainConfig {
             seed: 0,
             multi_step: 1,
             loss: LossWeights::default(),
+            linear_learning_rate: 1e-2,
             least_squares_init: true,
         }
     }
@@ -101,8 +105,11 @@ impl TrainConfig {
         if self.batch_size == 0 || self.multi_step == 0 {
             return bad("batch_size and multi_step must be at least 1");
         }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad("learning_rate must be positive");
+        if ![self.learning_rate, self.linear_learning_rate]
+            .iter()
+            .all(|r| *r > 0.0 && r.is_finite())
+        {
+            return bad("learning_rate and linear_learning_rate must be positive");
         }
         if !(0.0..1.0).contains(&self.val_fraction) || self.val_fraction <= 0.0 {
             return bad("val_fraction must lie in (0, 1)");

@@ -621,7 +621,11 @@ pub fn train_model(
     let mut opt = AdamW::new(
         vars,
         ParamsAdamW {
-            lr: cfg.learning_rate,
+            lr: if kind.has_bias() {
+                cfg.learning_rate
+            } else {
+                cfg.linear_learning_rate
+            },
             beta1: cfg.betas[0],
             beta2: cfg.betas[1],
             eps: cfg.eps,
