@@ -142,10 +142,10 @@ impl TrainConfig {
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return bad("eps", "must be finite and positive");
         }
-        if let LrSchedule::Cosine { final_fraction, .. } = self.lr_schedule {
-            if !(final_fraction.is_finite() && (0.0..=1.0).contains(&final_fraction)) {
-                return bad("lr_schedule.final_fraction", "must be in [0, 1]");
-            }
+        if let LrSchedule::Cosine { final_fraction, .. } = self.lr_schedule
+            && !(final_fraction.is_finite() && (0.0..=1.0).contains(&final_fraction))
+        {
+            return bad("lr_schedule.final_fraction", "must be in [0, 1]");
         }
         if !(self.val_fraction > 0.0 && self.val_fraction < 1.0) {
             return bad("val_fraction", "must be in (0, 1)");
