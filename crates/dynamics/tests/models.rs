@@ -65,16 +65,19 @@ fn tiny_config(epochs: usize) -> TrainConfig {
     }
 }
 
-fn train(f: &Fixture, kind: LearnedKind, cfg: &TrainConfig) -> LearnedDynamics {
-    let input = TrainInput {
+fn train_input(f: &Fixture) -> TrainInput<'_> {
+    TrainInput {
         data: &f.data,
         train: &f.train,
         val: &f.val,
         codec: Some(&f.codec),
         latents: Some(&f.latents),
         pointnet: &f.pointnet,
-    };
-    train_model(kind, input, cfg, &Device::Cpu, &mut |_| {})
+    }
+}
+
+fn train(f: &Fixture, kind: LearnedKind, cfg: &TrainConfig) -> LearnedDynamics {
+    train_model(kind, train_input(f), cfg, &Device::Cpu, &mut |_| {})
         .unwrap()
         .0
 }
@@ -276,16 +279,14 @@ fn multi_step_loss_trains() {
         least_squares_init: false,
         ..tiny_config(3)
     };
-    let input = TrainInput {
-        data: &f.data,
-        train: &f.train,
-        val: &f.val,
-        codec: Some(&f.codec),
-        latents: Some(&f.latents),
-        pointnet: &f.pointnet,
-    };
-    let (_, report) =
-        train_model(LearnedKind::Linear, input, &cfg, &Device::Cpu, &mut |_| {}).unwrap();
+    let (_, report) = train_model(
+        LearnedKind::Linear,
+        train_input(&f),
+        &cfg,
+        &Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(report.epochs.len(), 3);
     assert!(report.epochs[2].train_loss < report.epochs[0].train_loss);
 }
@@ -297,14 +298,6 @@ fn the_least_squares_start_puts_the_linear_model_near_its_fit() {
     // at the fit itself: Adam's first steps are about the learning rate whatever the
     // gradient, so they move an exact fit.)
     let f = fixture();
-    let input = || TrainInput {
-        data: &f.data,
-        train: &f.train,
-        val: &f.val,
-        codec: Some(&f.codec),
-        latents: Some(&f.latents),
-        pointnet: &f.pointnet,
-    };
     let map_mse = |least_squares_init: bool| {
         let cfg = TrainConfig {
             least_squares_init,
@@ -312,7 +305,7 @@ fn the_least_squares_start_puts_the_linear_model_near_its_fit() {
         };
         let (_, report) = train_model(
             LearnedKind::Linear,
-            input(),
+            train_input(&f),
             &cfg,
             &Device::Cpu,
             &mut |_| {},
