@@ -6,7 +6,7 @@ use membrane_dynamics::data::synthetic_linear;
 use membrane_dynamics::eval::{EvalInput, horizon_errors, one_step};
 use membrane_dynamics::pointnet::PretrainConfig;
 use membrane_dynamics::shapes::procedural_set;
-use membrane_dynamics::train::{Latents, TrainInput, encode_latents, train_model};
+use membrane_dynamics::train::{Latents, TrainInput, TrainReport, encode_latents, train_model};
 use membrane_dynamics::{
     DynamicsModel, Error, FixedModel, JacobianModel, LearnedDynamics, LearnedKind, LinearCodec,
     PointNet, PointNetConfig, StateKind, TrainConfig, Transitions,
@@ -74,6 +74,12 @@ fn train_input(f: &Fixture) -> TrainInput<'_> {
         latents: Some(&f.latents),
         pointnet: &f.pointnet,
     }
+}
+
+fn train_report(f: &Fixture, kind: LearnedKind, cfg: &TrainConfig) -> TrainReport {
+    train_model(kind, train_input(f), cfg, &Device::Cpu, &mut |_| {})
+        .unwrap()
+        .1
 }
 
 fn train(f: &Fixture, kind: LearnedKind, cfg: &TrainConfig) -> LearnedDynamics {
@@ -279,14 +285,7 @@ fn multi_step_loss_trains() {
         least_squares_init: false,
         ..tiny_config(3)
     };
-    let (_, report) = train_model(
-        LearnedKind::Linear,
-        train_input(&f),
-        &cfg,
-        &Device::Cpu,
-        &mut |_| {},
-    )
-    .unwrap();
+    let report = train_report(&f, LearnedKind::Linear, &cfg);
     assert_eq!(report.epochs.len(), 3);
     assert!(report.epochs[2].train_loss < report.epochs[0].train_loss);
 }
@@ -303,15 +302,10 @@ fn the_least_squares_start_puts_the_linear_model_near_its_fit() {
             least_squares_init,
             ..tiny_config(1)
         };
-        let (_, report) = train_model(
-            LearnedKind::Linear,
-            train_input(&f),
-            &cfg,
-            &Device::Cpu,
-            &mut |_| {},
-        )
-        .unwrap();
-        report.best.map_mse_m2.unwrap()
+        train_report(&f, LearnedKind::Linear, &cfg)
+            .best
+            .map_mse_m2
+            .unwrap()
     };
     let (fit, random) = (map_mse(true), map_mse(false));
     assert!(fit < 0.2 * random, "least squares {fit}, random {random}");
