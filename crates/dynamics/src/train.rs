@@ -533,6 +533,8 @@ pub fn train_model(
             .flat_map(|r| (0..d).map(move |j| (r[j] - norm.mean[j]) / norm.std[j]))
             .collect()
     };
+    let state_n = normalise(&state, &state_norm);
+    let action_n = normalise(&data.action, &action_norm);
     let mut feats = Vec::new();
     let mut stats = Vec::new();
     for tool in &data.tools {
@@ -550,8 +552,8 @@ pub fn train_model(
     );
     let row_t = |v: &[f32]| tensor(v.to_vec(), v.len(), device);
     let t = Tensors {
-        state_n: tensor(normalise(&state, &state_norm), sd, device)?,
-        action_n: tensor(normalise(&data.action, &action_norm), ACTION_DIM, device)?,
+        state_n: tensor(state_n.clone(), sd, device)?,
+        action_n: tensor(action_n.clone(), ACTION_DIM, device)?,
         block_t: tensor(block_t.to_vec(), bd, device)?,
         block_next: tensor(block_next.to_vec(), bd, device)?,
         wrench_t: tensor(data.wrench_t.clone(), WRENCH_DIM, device)?,
@@ -596,8 +598,6 @@ pub fn train_model(
         // on the decoded-map loss refine it from there. The tool embedding's columns start at
         // zero: the embedding is trained with the model, and a fit to the initial random
         // embedding (as many distinct values as tools) would put large weights on it.
-        let state_n = normalise(&state, &state_norm);
-        let action_n = normalise(&data.action, &action_norm);
         let fit_dim = sd + ACTION_DIM;
         let mut x = Vec::with_capacity(input.train.len() * fit_dim);
         for &i in input.train {

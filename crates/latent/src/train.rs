@@ -63,8 +63,8 @@ impl LrSchedule {
     }
 }
 
-/// Training settings (defaults: the paper's Adam and batch 64, 80/20 split; the learning-rate
-/// schedule and its epoch budget are ours, see docs/learning.md).
+/// Training settings (defaults: Adam with the paper's betas, 80/20 split; the learning-rate
+/// schedule, its epoch budget and the batch of 32 are ours, see docs/learning.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {

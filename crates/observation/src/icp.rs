@@ -350,6 +350,22 @@ mod tests {
     use super::*;
     use crate::surface::PointCloudSurface;
 
+    /// `n` points along a helix-like curve, a few centimetres long.
+    fn helix(n: usize) -> Vec<Point3> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.3;
+                Point3::new(0.01 * t.sin(), 0.02 * t.cos(), 0.003 * t)
+            })
+            .collect()
+    }
+
+    /// The points moved by `truth`, as a registration target.
+    fn moved_target(pts: &[Point3], truth: &Pose3) -> PointCloudSurface {
+        let moved: Vec<Point3> = pts.iter().map(|p| truth * p).collect();
+        PointCloudSurface::new(&moved).unwrap()
+    }
+
     #[test]
     fn no_point_within_the_correspondence_distance_is_an_error() {
         let model: Vec<Point3> = (0..10)
@@ -380,18 +396,12 @@ mod tests {
 
     #[test]
     fn planar_solve_recovers_a_rotation() {
-        let pts: Vec<Point3> = (0..20)
-            .map(|i| {
-                let t = i as f64 * 0.3;
-                Point3::new(0.01 * t.sin(), 0.02 * t.cos(), 0.003 * t)
-            })
-            .collect();
+        let pts = helix(20);
         let truth = Pose3::from_parts(
             Vector3::new(0.0, 0.004, -0.002).into(),
             UnitQuat::from_axis_angle(&Vector3::x_axis(), 0.2),
         );
-        let moved: Vec<Point3> = pts.iter().map(|p| truth * p).collect();
-        let target = PointCloudSurface::new(&moved).unwrap();
+        let target = moved_target(&pts, &truth);
         let r = register(&pts, &target, Pose3::identity(), &IcpConfig::default()).unwrap();
         let err = r.x_target_source.inverse() * truth;
         assert!(err.translation.vector.norm() < 1e-9, "{err:?}");
@@ -403,18 +413,12 @@ mod tests {
     /// after the first update, none at all never on it.
     #[test]
     fn the_rmse_change_rule_stops_on_a_small_change() {
-        let pts: Vec<Point3> = (0..40)
-            .map(|i| {
-                let t = i as f64 * 0.3;
-                Point3::new(0.01 * t.sin(), 0.02 * t.cos(), 0.003 * t)
-            })
-            .collect();
+        let pts = helix(40);
         let truth = Pose3::from_parts(
             Vector3::new(0.001, 0.003, -0.002).into(),
             UnitQuat::from_axis_angle(&Vector3::z_axis(), 0.15),
         );
-        let moved: Vec<Point3> = pts.iter().map(|p| truth * p).collect();
-        let target = PointCloudSurface::new(&moved).unwrap();
+        let target = moved_target(&pts, &truth);
         let plain = IcpConfig {
             variant: IcpVariant::Se3,
             anderson_depth: 0,
