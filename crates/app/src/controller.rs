@@ -816,10 +816,9 @@ mod tests {
             (shipped.num_samples, shipped.horizon),
             (paper.num_samples, paper.horizon)
         );
-        assert_eq!(
-            (shipped.lambda, shipped.noise_fraction),
-            (paper.lambda, paper.noise_fraction)
-        );
+        assert_eq!(shipped.lambda, paper.lambda);
+        // The one departure in the sampling (docs/control.md): less noise than the paper's.
+        assert!(shipped.noise_fraction > 0.0 && shipped.noise_fraction < paper.noise_fraction);
         let text =
             std::fs::read_to_string(membrane_scene::assets_dir().join("config/controller.toml"))
                 .unwrap();

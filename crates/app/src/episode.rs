@@ -78,6 +78,12 @@ pub struct StepLine {
     pub measured_theta_rad: f64,
     /// The force the wrist measured along the surface normal after the action, N.
     pub force_n: f64,
+    /// The true in-hand tool angle after the action, radians (a simulated world's ground
+    /// truth; `None` on a robot). Never seen by the controller.
+    pub true_theta_rad: Option<f64>,
+    /// Drawing in a simulated world: the true marker tip after the action in the board frame
+    /// `[x, y, height above the board]`, metres. Never seen by the controller.
+    pub true_tip_board_m: Option<[f64; 3]>,
     /// Time per stage of the step.
     pub times: StageTimes,
 }

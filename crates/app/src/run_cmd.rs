@@ -74,8 +74,20 @@ fn print_step(l: &StepLine) {
         || "   -   ".to_string(),
         |t| format!("{:7.2}", t.to_degrees()),
     );
+    // Ground truth, where a simulated world gives it.
+    let truth = match (l.true_theta_rad, l.true_tip_board_m) {
+        (Some(t), Some(p)) => format!(
+            "  true {:7.2} deg tip ({:6.1} {:5.1} {:5.1} mm)",
+            t.to_degrees(),
+            p[0] * 1e3,
+            p[1] * 1e3,
+            p[2] * 1e3
+        ),
+        (Some(t), None) => format!("  true {:7.2} deg", t.to_degrees()),
+        _ => String::new(),
+    };
     outln!(
-        "step {:3}  cost {:10.3e}  theta pred {pred} meas {:7.2} deg  force {:6.2} N  \
+        "step {:3}  cost {:10.3e}  theta pred {pred} meas {:7.2} deg{truth}  force {:6.2} N  \
          a [{:5.1} {:5.1} {:5.1} mm {:6.2} deg]  plan {:6.1} ms (dyn {:.1} dec {:.1} pose {:.1} cost {:.1})  exec {:6.1} ms",
         l.step,
         l.cost,

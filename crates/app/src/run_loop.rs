@@ -36,7 +36,7 @@ use std::time::Instant;
 /// The schema of `/controller/step`: the chosen action and the predicted state of each step.
 pub const CONTROLLER_STEP_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.ControllerStep",
-    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"force_n":{"type":"number"},"times":{"type":"object"}}}"#,
+    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"force_n":{"type":"number"},"true_theta_rad":{"type":["number","null"]},"true_tip_board_m":{"type":["array","null"],"items":{"type":"number"}},"times":{"type":"object"}}}"#,
 };
 
 /// The schema of `/episode/info`.
@@ -249,6 +249,13 @@ impl TaskObj {
             Self::Pivoting(t) => t.action_bounds(),
         }
     }
+
+    fn grip(&self) -> membrane_tasks::config::GripConfig {
+        match self {
+            Self::Drawing(t) => t.config().grip,
+            Self::Pivoting(t) => t.config().grip,
+        }
+    }
 }
 
 enum EpisodeState {
@@ -388,7 +395,9 @@ where
         observer: &observer,
         cost,
         plane_world: plane,
-        bounds: task.bounds(),
+        bounds: task
+            .grip()
+            .planning_bounds(&task.bounds(), tool.radius_m, &gripper)?,
         points_tool: &tool.points_tool,
         tool_name: &tool.name,
         config: runner.config,
@@ -490,6 +499,7 @@ where
         {
             return Err(abort(rig, log, e));
         }
+        let mut true_tip = None;
         if let (Some(o), Some(tip)) = (oracle, drawing_tip)
             && let Some(q) = o.in_hand()
             && let TaskObj::Drawing(t) = &task
@@ -500,7 +510,9 @@ where
                 .x_world_surface
                 .inverse_transform_point(&tip_world);
             tip_board.push([p.x, p.y]);
+            true_tip = Some([p.x, p.y, p.z]);
         }
+        let true_theta_rad = oracle.and_then(|o| o.in_hand()).map(|q| q.theta_rad);
         let force_n = normal_force_n(&observed, &gripper, &task.surface().normal_world);
         let line = StepLine {
             step: actions - 1,
@@ -514,6 +526,8 @@ where
             predicted_theta_rad: plan.predicted_theta_rad,
             measured_theta_rad: planar_from_pose(&est.x_grasp_tool).theta_rad,
             force_n,
+            true_theta_rad,
+            true_tip_board_m: true_tip,
             times: StageTimes {
                 execute_s,
                 ..plan.times

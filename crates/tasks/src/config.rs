@@ -47,14 +47,69 @@ impl StartConfig {
         gripper: &membrane_scene::GripperModel,
         bounds: &ActionBounds,
     ) -> f64 {
-        let gap = 2.0 * radius_m - 2.0 * self.squeeze_m;
-        let w = if gripper.apex_gap_per_width.abs() > 1e-12 {
-            (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width
-        } else {
-            bounds.low().grasp_width_m
-        };
-        w.clamp(bounds.low().grasp_width_m, bounds.high().grasp_width_m)
+        width_for_squeeze_m(radius_m, gripper, self.squeeze_m)
+            .unwrap_or(bounds.low().grasp_width_m)
+            .clamp(bounds.low().grasp_width_m, bounds.high().grasp_width_m)
     }
+}
+
+/// The grip the controller may use (planning only: data collection samples the task's whole
+/// action space, as the paper's does).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GripConfig {
+    /// The grip floor: the planner's widths (every method's, the pseudo-random policy's too)
+    /// stay where each membrane is pressed at least this far into the grasped tool, metres
+    /// (from the tool's grasp radius and the gripper's width-to-gap map; 0: the whole width
+    /// range). Our width axis is the commanded closure (apex gap 18 mm - 0.7 w), not the
+    /// paper's finger distance: at the drawing range's low end (10 mm) a 9 mm marker is held
+    /// by 3.5 mm, its imprint barely passes the observation model's 3 mm threshold, and a
+    /// loose marker turns in the hand instead of sliding its tip (docs/control.md).
+    pub min_squeeze_m: f64,
+}
+
+impl GripConfig {
+    /// `bounds` with the grip floor for a tool of grasp radius `radius_m` held by `gripper`.
+    /// Where no width inside the bounds reaches the floor, the width is pinned at the bound
+    /// that squeezes most.
+    pub fn planning_bounds(
+        &self,
+        bounds: &ActionBounds,
+        radius_m: f64,
+        gripper: &membrane_scene::GripperModel,
+    ) -> Result<ActionBounds> {
+        let (mut lo, mut hi) = (bounds.low(), bounds.high());
+        if self.min_squeeze_m <= 0.0 || !radius_m.is_finite() {
+            return Ok(*bounds);
+        }
+        let Some(w) = width_for_squeeze_m(radius_m, gripper, self.min_squeeze_m) else {
+            return Ok(*bounds);
+        };
+        let w = w.clamp(lo.grasp_width_m, hi.grasp_width_m);
+        if gripper.apex_gap_per_width < 0.0 {
+            // Wider closes the gap: the floor is a lower bound.
+            lo.grasp_width_m = w;
+        } else {
+            hi.grasp_width_m = w;
+        }
+        ActionBounds::new(lo, hi).map_err(|e| Error::InvalidParameter {
+            field: "grip.min_squeeze_m".into(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+/// The commanded grasp width at which `gripper` presses each membrane `squeeze_m` into a tool
+/// of grasp radius `radius_m` (the apexes `2 (radius - squeeze)` apart), unclamped; `None` for
+/// a gripper whose apex gap does not change with the width.
+pub fn width_for_squeeze_m(
+    radius_m: f64,
+    gripper: &membrane_scene::GripperModel,
+    squeeze_m: f64,
+) -> Option<f64> {
+    let gap = 2.0 * radius_m - 2.0 * squeeze_m;
+    (gripper.apex_gap_per_width.abs() > 1e-12)
+        .then(|| (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width)
 }
 
 /// Episode termination shared by both tasks.
@@ -137,6 +192,8 @@ pub struct DrawingConfig {
     pub line: LineConfig,
     /// Episode start.
     pub start: StartConfig,
+    /// The grip the controller may use.
+    pub grip: GripConfig,
     /// Goal force.
     pub goal: ForceGoal,
     /// Cost weights.
@@ -208,6 +265,8 @@ pub struct PivotingConfig {
     pub feed: FeedConfig,
     /// Episode start.
     pub start: StartConfig,
+    /// The grip the controller may use.
+    pub grip: GripConfig,
     /// The goal.
     pub goal: PivotGoalConfig,
     /// Cost weights.
@@ -353,6 +412,7 @@ impl DrawingConfig {
     fn validate(&self, path: &Path) -> Result<()> {
         check_bounds(path, &self.action_bounds)?;
         check_common(path, &self.start, &self.cost, &self.episode)?;
+        check_non_negative(path, "grip.min_squeeze_m", self.grip.min_squeeze_m)?;
         check_non_negative(
             path,
             "board.workspace_margin_m",
@@ -413,6 +473,7 @@ impl PivotingConfig {
     fn validate(&self, path: &Path) -> Result<()> {
         check_bounds(path, &self.action_bounds)?;
         check_common(path, &self.start, &self.cost, &self.episode)?;
+        check_non_negative(path, "grip.min_squeeze_m", self.grip.min_squeeze_m)?;
         check_finite(path, "table.contact_point_m", self.table.contact_point_m[0])?;
         check_finite(path, "table.contact_point_m", self.table.contact_point_m[1])?;
         check_range(path, "feed.angle_range_rad", self.feed.angle_range_rad)?;

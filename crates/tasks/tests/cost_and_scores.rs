@@ -250,3 +250,52 @@ fn shipped_configs_load_and_unknown_keys_name_file_and_key() {
         "{err}"
     );
 }
+
+#[test]
+fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() {
+    use membrane_tasks::config::{GripConfig, width_for_squeeze_m};
+    let gripper = membrane_scene::GripperModel::load_default().unwrap();
+    let drawing = DrawingConfig::load_default().unwrap();
+    let bounds = drawing.action_bounds;
+    let floor = GripConfig {
+        min_squeeze_m: 0.010,
+    };
+    // A 9 mm marker: 10 mm of squeeze lies inside the range, and the width that gives it is
+    // the new low bound (this gripper closes as the width grows).
+    let w = width_for_squeeze_m(0.009, &gripper, 0.010).unwrap();
+    assert!(w > bounds.low().grasp_width_m && w < bounds.high().grasp_width_m);
+    let b = floor.planning_bounds(&bounds, 0.009, &gripper).unwrap();
+    assert!((b.low().grasp_width_m - w).abs() < 1e-12);
+    assert_eq!(b.high(), bounds.high());
+    assert_eq!(
+        (b.low().dy_m, b.low().dz_m, b.low().dphi_rad),
+        (bounds.low().dy_m, bounds.low().dz_m, bounds.low().dphi_rad)
+    );
+    // The apex gap at that width is the tool's diameter less twice the squeeze.
+    let gap = gripper.apex_gap_at_zero_width_m + gripper.apex_gap_per_width * w;
+    assert!((gap - (0.018 - 0.020)).abs() < 1e-12, "gap {gap}");
+    // A thin tool cannot reach the floor inside the range: pinned at the tightest width.
+    let thin = floor.planning_bounds(&bounds, 0.002, &gripper).unwrap();
+    assert_eq!(thin.low().grasp_width_m, bounds.high().grasp_width_m);
+    assert_eq!(thin.high().grasp_width_m, bounds.high().grasp_width_m);
+    // No floor: the task's bounds.
+    let none = GripConfig { min_squeeze_m: 0.0 };
+    assert_eq!(
+        none.planning_bounds(&bounds, 0.009, &gripper).unwrap(),
+        bounds
+    );
+    // The shipped pivoting task keeps its loose grips.
+    let pivoting = PivotingConfig::load_default().unwrap();
+    assert_eq!(
+        pivoting
+            .grip
+            .planning_bounds(&pivoting.action_bounds, 0.009, &gripper)
+            .unwrap(),
+        pivoting.action_bounds
+    );
+    // A negative floor in a file is refused, naming the key.
+    let text = std::fs::read_to_string(tasks_config_dir().join("drawing.toml")).unwrap();
+    let bad = text.replace("min_squeeze_m = 0.010", "min_squeeze_m = -0.001");
+    let err = DrawingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
+    assert!(err.to_string().contains("grip.min_squeeze_m"), "{err}");
+}
