@@ -143,6 +143,46 @@ fn a_drawing_episode_leaves_ink_and_scores_it() {
     assert!(d.tip_board_m[3][0] > d.tip_board_m[0][0]);
 }
 
+/// Table 1's bottom row at a small size: on fixed seeds (three 40-action drawing episodes of
+/// the first train marker, the shipped models and controller settings), the pseudo-random
+/// policy draws less of the line than the learned membrane dynamics. (Measured with the
+/// release build: 0.25 against 0.09 mean coverage; the full protocol is in docs/results.md.)
+#[test]
+fn pseudo_random_draws_less_of_the_line_than_the_learned_model() {
+    let tool = resolve_tools("train", ToolKind::Marker).unwrap().remove(0);
+    let config = ControllerConfig::load_default().unwrap();
+    let mean_coverage = |method: Method| {
+        let models = Models::load(
+            &membrane_app::default_models_dir(),
+            TaskName::Drawing,
+            &[method],
+        )
+        .unwrap();
+        let runner = Runner::new(TaskName::Drawing, models, config);
+        let scores: Vec<f64> = (0..3)
+            .map(|seed| {
+                let options = EpisodeOptions {
+                    seed,
+                    record: None,
+                    max_actions: Some(40),
+                };
+                runner
+                    .run(&tool, method, &options, &mut |_| {})
+                    .unwrap()
+                    .score
+            })
+            .collect();
+        assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)), "{scores:?}");
+        scores.iter().sum::<f64>() / scores.len() as f64
+    };
+    let learned = mean_coverage(Method::BubbleDynamics);
+    let random = mean_coverage(Method::PseudoRandom);
+    assert!(
+        random + 0.05 < learned,
+        "pseudo-random {random:.3} is not below bubble dynamics {learned:.3}"
+    );
+}
+
 #[test]
 fn tools_of_the_wrong_kind_and_unknown_methods_are_refused() {
     let runner = small_runner(TaskName::Drawing, Method::PseudoRandom);
