@@ -499,9 +499,10 @@ where
         {
             return Err(abort(rig, log, e));
         }
+        // The simulator's truth after the action (log, display, overlay; never the planner).
+        let in_hand = oracle.and_then(|o| o.in_hand());
         let mut true_tip = None;
-        if let (Some(o), Some(tip)) = (oracle, drawing_tip)
-            && let Some(q) = o.in_hand()
+        if let (Some(q), Some(tip)) = (in_hand, drawing_tip)
             && let TaskObj::Drawing(t) = &task
         {
             let tip_world = observed.state.x_world_grasp * q.to_pose() * tip;
@@ -512,7 +513,6 @@ where
             tip_board.push([p.x, p.y]);
             true_tip = Some([p.x, p.y, p.z]);
         }
-        let true_theta_rad = oracle.and_then(|o| o.in_hand()).map(|q| q.theta_rad);
         let force_n = normal_force_n(&observed, &gripper, &task.surface().normal_world);
         let line = StepLine {
             step: actions - 1,
@@ -526,7 +526,7 @@ where
             predicted_theta_rad: plan.predicted_theta_rad,
             measured_theta_rad: planar_from_pose(&est.x_grasp_tool).theta_rad,
             force_n,
-            true_theta_rad,
+            true_theta_rad: in_hand.map(|q| q.theta_rad),
             true_tip_board_m: true_tip,
             times: StageTimes {
                 execute_s,

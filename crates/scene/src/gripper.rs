@@ -263,6 +263,14 @@ impl GripperModel {
         self.apex_gap_at_zero_width_m + self.apex_gap_per_width * grasp_width_m
     }
 
+    /// The commanded grasp width that puts the undeformed apexes `apex_gap_m` apart (the
+    /// inverse of [`GripperModel::apex_gap_m`], unclamped); `None` when the gap does not
+    /// change with the width.
+    pub fn width_for_apex_gap_m(&self, apex_gap_m: f64) -> Option<f64> {
+        (self.apex_gap_per_width.abs() > 1e-12)
+            .then(|| (apex_gap_m - self.apex_gap_at_zero_width_m) / self.apex_gap_per_width)
+    }
+
     /// How far each footprint plate lies from the grasp frame along grasp x at a commanded
     /// width (the left one at `-offset`, the right one at `+offset`; see
     /// [`GripperModel::x_grasp_footprint`]).

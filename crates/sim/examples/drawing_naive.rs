@@ -124,7 +124,9 @@ fn episode(tool: &membrane_scene::ToolModel, pr: &Protocol, seed: u64) -> anyhow
     let rot = UnitQuat::from_matrix(&Matrix3::from_columns(&[y.cross(&z), y, z]));
     let radius = support_point(tool, &Pose3::identity(), &Vector3::x()).x;
     let gap = 2.0 * radius - 2.0 * pr.squeeze_m;
-    let width = ((gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width)
+    let width = gripper
+        .width_for_apex_gap_m(gap)
+        .ok_or_else(|| anyhow::anyhow!("the gripper's apex gap does not change with the width"))?
         .clamp(pr.low[0], pr.high[0]);
     let board_pt = |s: f64| x_ws * Point3::new(pr.line_start[0] + s, pr.line_start[1], 0.0);
     let q0 = InHandPose::default();

@@ -107,9 +107,7 @@ pub fn width_for_squeeze_m(
     gripper: &membrane_scene::GripperModel,
     squeeze_m: f64,
 ) -> Option<f64> {
-    let gap = 2.0 * radius_m - 2.0 * squeeze_m;
-    (gripper.apex_gap_per_width.abs() > 1e-12)
-        .then(|| (gap - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width)
+    gripper.width_for_apex_gap_m(2.0 * radius_m - 2.0 * squeeze_m)
 }
 
 /// Episode termination shared by both tasks.

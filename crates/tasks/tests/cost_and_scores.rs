@@ -272,7 +272,7 @@ fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() 
         (bounds.low().dy_m, bounds.low().dz_m, bounds.low().dphi_rad)
     );
     // The apex gap at that width is the tool's diameter less twice the squeeze.
-    let gap = gripper.apex_gap_at_zero_width_m + gripper.apex_gap_per_width * w;
+    let gap = gripper.apex_gap_m(w);
     assert!((gap - (0.018 - 0.020)).abs() < 1e-12, "gap {gap}");
     // A thin tool cannot reach the floor inside the range: pinned at the tightest width.
     let thin = floor.planning_bounds(&bounds, 0.002, &gripper).unwrap();
