@@ -9,7 +9,7 @@ use membrane_core::math::{Pose3, Vector3};
 use membrane_core::processing::CropWindow;
 use membrane_core::{
     ActionBounds, BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, InHandPose,
-    MembraneState, Robot, RobotLimits, Side, StateAssembler, WrenchSample, WrenchSensor,
+    MembraneState, Payload, Robot, RobotLimits, Side, StateAssembler, WrenchSample, WrenchSensor,
 };
 use membrane_scene::{Catalogue, GripperModel};
 use membrane_sensors::record::{
@@ -145,9 +145,15 @@ fn episode<C: DepthCamera, W: WrenchSensor>(
     assembler: &mut StateAssembler<C, W>,
     robot: &mut dyn Robot,
     bias: bool,
+    payload: Payload,
 ) -> membrane_core::Result<Vec<MembraneState>> {
+    // The hand's weight is compensated as the last action turns the wrist; the replay
+    // compensates the recorded (already biased) wrenches from the pose the live run biased at.
     if bias {
-        assembler.bias_wrench()?;
+        assembler.bias_wrench_with_payload(robot, payload)?;
+    } else {
+        let x_world_grasp = robot.grasp_pose()?;
+        assembler.compensate_payload(payload, &x_world_grasp)?;
     }
     let start = robot.grasp_pose()? * Pose3::translation(0.0, 0.0, -0.0005);
     robot.move_to(start)?;
@@ -202,6 +208,7 @@ fn states_from_a_replayed_log_equal_the_live_ones() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("episode.mcap");
 
+    let payload = GripperModel::load_default()?.payload();
     let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 3)?;
     world.set_surface(Some(Surface::load("table")?));
     let oracle = Oracle::new(world);
@@ -242,7 +249,7 @@ fn states_from_a_replayed_log_equal_the_live_ones() -> anyhow::Result<()> {
     }
     let limits = RobotLimits::reach(1.0)?;
     let mut robot = TeeRobot::new(backend.robot(limits), Arc::clone(&rec))?;
-    let live_states = episode(&mut live, &mut robot, true)?;
+    let live_states = episode(&mut live, &mut robot, true, payload)?;
     drop((live, robot));
     Arc::try_unwrap(rec)
         .map_err(|_| anyhow::anyhow!("recorder still shared"))?
@@ -257,7 +264,7 @@ fn states_from_a_replayed_log_equal_the_live_ones() -> anyhow::Result<()> {
     replayed.capture_references(2)?;
     let mut robot = ReplayRobot::open(&path, limits)?;
     // The recorded wrenches were biased live; biasing the replay again would zero them twice.
-    let replayed_states = episode(&mut replayed, &mut robot, false)?;
+    let replayed_states = episode(&mut replayed, &mut robot, false, payload)?;
 
     assert_eq!(robot.commands(), 5, "move_to, three actions, set_width");
     assert_eq!(live_states.len(), replayed_states.len());

@@ -4,17 +4,21 @@
 //! [`StateAssembler`] owns both cameras and the wrist F/T sensor and keeps the per-grasp
 //! references: the undeformed reference frame of each membrane ([`StateAssembler::capture_references`],
 //! taken with nothing touching the membranes) and the F/T bias ([`StateAssembler::bias_wrench`],
-//! taken with the tool in hand and nothing else touching it). [`StateAssembler::assemble`] then
+//! taken with the tool in hand and nothing else touching it; with
+//! [`StateAssembler::bias_wrench_with_payload`] the hand's weight is compensated as the wrist
+//! turns). [`StateAssembler::assemble`] then
 //! reads both cameras, the sensor and the robot and yields a [`MembraneState`] with full-resolution
 //! (2x175x140) and pooled (2x25x20) maps.
 
 use crate::camera::DepthCamera;
 use crate::error::{Error, Result};
 use crate::frame::DepthFrame;
+use crate::math::Pose3;
 use crate::processing::{CropWindow, Reference, avg_pool, crop, deformation};
 use crate::robot::Robot;
 use crate::side::Side;
 use crate::state::{MembraneState, POOL};
+use crate::wrench::{Payload, Wrench};
 use crate::wrench_sensor::WrenchSensor;
 
 /// Reads both cameras and the wrist F/T sensor, keeps the per-grasp references and assembles
@@ -24,6 +28,8 @@ pub struct StateAssembler<C: DepthCamera, W: WrenchSensor> {
     wrench: W,
     window: CropWindow,
     references: Option<[Reference; 2]>,
+    /// The load compensated since the last bias, with its gravity wrench at the bias.
+    gravity: Option<(Payload, Wrench)>,
 }
 
 impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
@@ -35,6 +41,7 @@ impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
             wrench,
             window,
             references: None,
+            gravity: None,
         }
     }
 
@@ -78,9 +85,55 @@ impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
         Ok(())
     }
 
-    /// Zeroes the F/T sensor at its current load (the grasped tool's weight, drift).
+    /// Zeroes the F/T sensor at its current load (the grasped tool's weight, drift); no
+    /// gravity compensation afterwards (see [`StateAssembler::bias_wrench_with_payload`]).
     pub fn bias_wrench(&mut self) -> Result<()> {
+        self.gravity = None;
         self.wrench.bias()
+    }
+
+    /// Zeroes the F/T sensor at its current load, and from then on subtracts the change of
+    /// `payload`'s gravity wrench as the wrist turns away from the orientation it has now
+    /// (read from `robot`): the states' wrench is then what the world exerts on the hand, plus
+    /// the tool's weight as it hung at the bias. A payload of zero mass compensates nothing.
+    pub fn bias_wrench_with_payload(
+        &mut self,
+        robot: &mut dyn Robot,
+        payload: Payload,
+    ) -> Result<()> {
+        let x_world_grasp = robot.grasp_pose()?;
+        self.wrench.bias()?;
+        self.compensate_payload(payload, &x_world_grasp)
+    }
+
+    /// Compensates `payload`'s weight relative to the grasp pose `x_world_grasp_at_bias` the
+    /// sensor was zeroed at, without zeroing it: for recorded wrenches, which were biased
+    /// live (`ReplayWrench`), with the pose the live run biased at.
+    pub fn compensate_payload(
+        &mut self,
+        payload: Payload,
+        x_world_grasp_at_bias: &Pose3,
+    ) -> Result<()> {
+        if !(payload.mass_kg.is_finite() && payload.mass_kg >= 0.0) {
+            return Err(Error::InvalidParameter {
+                field: "payload mass_kg".to_owned(),
+                reason: format!("must be finite and non-negative, got {}", payload.mass_kg),
+            });
+        }
+        self.gravity = (payload.mass_kg > 0.0)
+            .then(|| (payload, payload.gravity_wrench_ft(x_world_grasp_at_bias)));
+        Ok(())
+    }
+
+    /// `wrench`, a reading of the sensor with the grasp frame at `x_world_grasp`, less the
+    /// change of the compensated payload's weight since the bias (unchanged without one).
+    pub fn compensate(&self, wrench: Wrench, x_world_grasp: &Pose3) -> Wrench {
+        match &self.gravity {
+            Some((payload, at_bias)) => {
+                wrench - (payload.gravity_wrench_ft(x_world_grasp) - *at_bias)
+            }
+            None => wrench,
+        }
     }
 
     /// Drops the references (after a release); [`StateAssembler::assemble`] fails until new
@@ -128,7 +181,7 @@ impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
         Ok(MembraneState {
             deformation,
             pooled,
-            wrench: sample.wrench,
+            wrench: self.compensate(sample.wrench, &x_world_grasp),
             x_world_grasp,
             grasp_width_m,
             stamp_ns,

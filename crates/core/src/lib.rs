@@ -57,5 +57,5 @@ pub use math::InHandPose;
 pub use robot::{Robot, RobotLimits};
 pub use side::Side;
 pub use state::MembraneState;
-pub use wrench::{Wrench, WrenchSample};
+pub use wrench::{GRAVITY_M_PER_S2, Payload, Wrench, WrenchSample};
 pub use wrench_sensor::{BIAS_SAMPLES, WrenchSensor};

@@ -9,8 +9,8 @@
 
 use std::path::Path;
 
-use membrane_core::Side;
 use membrane_core::math::{Matrix3, Pose3, UnitQuat, Vector3};
+use membrane_core::{Payload, Side};
 use serde::{Deserialize, Serialize};
 
 use crate::Result;
@@ -111,6 +111,13 @@ pub struct GripperModel {
     /// Change of the apex gap per metre of commanded grasp width (negative: a larger
     /// command closes the gripper harder, as in the paper's action spaces).
     pub apex_gap_per_width: f64,
+    /// Mass of the hand below the F/T sensor, kg: the `<inertial>` masses of every link the
+    /// sensor's link carries (0 when the URDF gives none).
+    #[serde(default)]
+    pub hand_mass_kg: f64,
+    /// The hand's centre of mass in the grasp frame, metres.
+    #[serde(default)]
+    pub hand_com_grasp_m: Vector3,
 }
 
 impl GripperModel {
@@ -160,11 +167,14 @@ impl GripperModel {
         };
         let x_root_grasp = pose(GRASP_FRAME)?;
         let x_grasp_ft = x_root_grasp.inverse() * pose(FT_FRAME)?;
+        let (hand_mass_kg, hand_com_grasp_m) = hand_inertia(&src, &poses, &x_root_grasp)?;
         let nominal = Self {
             x_grasp_ft,
             bubble,
             apex_gap_at_zero_width_m: 0.0,
             apex_gap_per_width,
+            hand_mass_kg,
+            hand_com_grasp_m,
         };
         let mut gaps = [0.0; 2];
         let mut depths = [0.0; 2];
@@ -246,6 +256,16 @@ impl GripperModel {
         })
     }
 
+    /// The hand below the wrist sensor as a payload, for the F/T sensor's gravity compensation
+    /// ([`membrane_core::StateAssembler::bias_wrench_with_payload`]).
+    pub fn payload(&self) -> Payload {
+        Payload {
+            mass_kg: self.hand_mass_kg,
+            com_grasp_m: self.hand_com_grasp_m.into(),
+            x_grasp_ft: self.x_grasp_ft,
+        }
+    }
+
     /// Loads the shipped gripper, `assets/urdf/gripper.urdf` (see [`crate::assets_dir`]).
     pub fn load_default() -> Result<Self> {
         Self::from_urdf(crate::assets_dir().join("urdf/gripper.urdf"))
@@ -300,6 +320,53 @@ impl GripperModel {
     }
 }
 
+/// The mass and centre of mass (grasp frame) of every link below [`FT_FRAME`] in the joint
+/// tree, from their `<inertial>` elements; fails on a negative or non-finite mass.
+fn hand_inertia(
+    src: &Source<'_>,
+    poses: &std::collections::HashMap<String, Pose3>,
+    x_root_grasp: &Pose3,
+) -> Result<(f64, Vector3)> {
+    let mut below = vec![FT_FRAME.to_owned()];
+    let mut i = 0;
+    while i < below.len() {
+        let parent = below[i].clone();
+        below.extend(
+            src.robot
+                .joints
+                .iter()
+                .filter(|j| j.parent.link == parent)
+                .map(|j| j.child.link.clone()),
+        );
+        i += 1;
+    }
+    let (mut mass_kg, mut moment) = (0.0, Vector3::zeros());
+    for name in below.iter().skip(1) {
+        let link = src.link(name)?;
+        let m = link.inertial.mass.value;
+        if !(m.is_finite() && m >= 0.0) {
+            return Err(src.error_at(
+                "link",
+                Some(name),
+                format!("inertial mass must be finite and non-negative, got {m}"),
+            ));
+        }
+        let Some(x_root_link) = poses.get(name) else {
+            continue;
+        };
+        let origin = Vector3::from(link.inertial.origin.xyz.0);
+        let com_grasp = x_root_grasp.inverse() * (x_root_link * nalgebra::Point3::from(origin));
+        mass_kg += m;
+        moment += m * com_grasp.coords;
+    }
+    let com = if mass_kg > 0.0 {
+        moment / mass_kg
+    } else {
+        Vector3::zeros()
+    };
+    Ok((mass_kg, com))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,9 +413,16 @@ mod tests {
             (g.bubble.camera_depth_m, 0.080),
             (g.apex_gap_at_zero_width_m, 0.018),
             (g.apex_gap_per_width, -0.7),
+            // The hand below the sensor: 1.2 kg, 70 mm behind the grasp frame.
+            (g.hand_mass_kg, 1.2),
+            (g.hand_com_grasp_m.z, -0.07),
+            (g.hand_com_grasp_m.xy().norm(), 0.0),
         ] {
             assert!((a - b).abs() < 1e-12, "{a} != {b}");
         }
+        let payload = g.payload();
+        assert_eq!(payload.mass_kg, 1.2);
+        assert_eq!(payload.x_grasp_ft, g.x_grasp_ft);
     }
 
     #[test]

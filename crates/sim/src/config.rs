@@ -177,7 +177,8 @@ pub struct FtParams {
     pub force_drift_n: f64,
     /// Random-walk step of the torque bias per sample, N m.
     pub torque_drift_nm: f64,
-    /// Mass of the hand below the sensor (gripper and bubbles), kg.
+    /// Mass of the hand below the sensor (gripper and bubbles), kg; it hangs at the gripper
+    /// URDF's centre of mass (`GripperModel::hand_com_grasp_m`).
     pub hand_mass_kg: f64,
 }
 

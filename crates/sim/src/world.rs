@@ -1151,10 +1151,11 @@ impl World {
     pub fn true_wrench(&self) -> Wrench {
         let x_world_ft = self.x_world_grasp() * self.gripper.x_grasp_ft;
         let x_world_grasp = self.x_world_grasp();
+        // The hand's weight (the config's mass) at the gripper URDF's centre of mass.
         let hand_w = Vector3::new(0.0, 0.0, -self.config.ft.hand_mass_kg * GRAVITY_M_PER_S2);
+        let hand_com_w = x_world_grasp * Point3::from(self.gripper.hand_com_grasp_m);
         let mut force_w = hand_w;
-        let mut torque_w =
-            (x_world_grasp.translation.vector - x_world_ft.translation.vector).cross(&hand_w);
+        let mut torque_w = (hand_com_w.coords - x_world_ft.translation.vector).cross(&hand_w);
         if let Some(h) = &self.held {
             let f = &h.forces;
             let rot = self.x_world_cmd.rotation;

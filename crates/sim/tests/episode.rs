@@ -187,3 +187,49 @@ fn ink_mask_is_addressed_in_board_metres() {
     assert!((x + 0.0995).abs() < 1e-12 && (y + 0.0495).abs() < 1e-12);
     assert_eq!(mask.inked_at(0.0, 0.0), Some(false));
 }
+
+#[test]
+fn the_hands_weight_is_compensated_as_the_wrist_turns() {
+    // An empty hand in free air, the sensor zeroed, then the wrist turned by 0.5 rad about the
+    // grasp axis: uncompensated, the 1.2 kg hand's weight shows as m g sin(0.5) = 5.6 N; with
+    // the gripper URDF's payload it is gone but for the sensor's noise and drift.
+    let world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        3,
+    )
+    .unwrap();
+    let oracle = Oracle::new(world);
+    let mut robot = oracle.backend().robot(RobotLimits::reach(1.0).unwrap());
+    robot.move_to(start_pose()).unwrap();
+    let gripper = GripperModel::load_default().unwrap();
+    let mut plain = assembler(&oracle);
+    let mut compensated = assembler(&oracle);
+    for asm in [&mut plain, &mut compensated] {
+        asm.capture_references(1).unwrap();
+    }
+    plain.bias_wrench().unwrap();
+    compensated
+        .bias_wrench_with_payload(&mut robot, gripper.payload())
+        .unwrap();
+    let at_bias = compensated.assemble(&mut robot).unwrap().wrench;
+    assert!(at_bias.force_n.norm() < 0.2, "{at_bias:?}");
+    for _ in 0..5 {
+        robot
+            .execute(bounds().clamp(GripperAction::new(0.02, 0.0, 0.0, 0.1)))
+            .unwrap();
+    }
+    let raw = plain.assemble(&mut robot).unwrap().wrench;
+    let expected_n = gripper.hand_mass_kg * 9.81 * 0.5f64.sin();
+    assert!(
+        (raw.force_n.norm() - expected_n).abs() < 0.1 * expected_n,
+        "{raw:?} against {expected_n} N"
+    );
+    let w = compensated.assemble(&mut robot).unwrap().wrench;
+    assert!(w.force_n.norm() < 0.2, "{w:?}");
+    assert!(w.torque_nm.norm() < 0.02, "{w:?}");
+    assert!(
+        raw.torque_nm.norm() > 10.0 * w.torque_nm.norm(),
+        "{raw:?} {w:?}"
+    );
+}

@@ -9,12 +9,12 @@
 
 use crate::error::{Error, Result};
 use membrane_core::ActionBounds;
-use membrane_core::StateAssembler;
 use membrane_core::math::Pose3;
 use membrane_core::processing::CropWindow;
 use membrane_core::{
     DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, Wrench, WrenchSensor,
 };
+use membrane_core::{Payload, StateAssembler};
 use membrane_scene::ToolModel;
 
 /// Pooling kernel from the 175x140 crop to 25x20.
@@ -187,9 +187,13 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         Ok(self.assembler.capture_references(frames.max(1))?)
     }
 
-    /// Zeroes the wrist sensor at the current load.
-    pub fn bias_wrench(&mut self) -> Result<()> {
-        Ok(self.assembler.bias_wrench()?)
+    /// Zeroes the wrist sensor at the current load, and from then on compensates the weight of
+    /// `payload` (the hand below the sensor, [`membrane_scene::GripperModel::payload`]) as the
+    /// wrist turns away from its orientation now.
+    pub fn bias_wrench(&mut self, payload: Payload) -> Result<()> {
+        Ok(self
+            .assembler
+            .bias_wrench_with_payload(&mut self.robot, payload)?)
     }
 
     /// Clamps `action` to the task's bounds, executes it and returns what was executed.
@@ -223,8 +227,10 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         Ok(self.robot.gripper_width_m()?)
     }
 
-    /// Reads one wrench sample.
+    /// Reads one wrench sample, the hand's weight compensated as in [`SensorRig::observe`].
     pub fn read_wrench(&mut self) -> Result<Wrench> {
-        Ok(self.assembler.wrench_sensor().read()?.wrench)
+        let wrench = self.assembler.wrench_sensor().read()?.wrench;
+        let x_world_grasp = self.robot.grasp_pose()?;
+        Ok(self.assembler.compensate(wrench, &x_world_grasp))
     }
 }

@@ -191,8 +191,8 @@ where
     let est = observer.estimate(&input, seed)?;
     let x_world_grasp = place(&est);
     rig.feeder().move_to(&x_world_grasp)?;
-    rig.bias_wrench()?;
     let gripper = observer.gripper().clone();
+    rig.bias_wrench(gripper.payload())?;
     let n = surface.normal_world;
     let down_g = x_world_grasp.rotation.inverse() * -n;
     let planar = nalgebra::Vector2::new(down_g.y, down_g.z);
