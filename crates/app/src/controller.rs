@@ -9,6 +9,7 @@
 //! from the measured estimate), and costed against the step's goal; the importance-weighted
 //! update gives the action to send.
 
+use crate::episode::TaskName;
 use crate::methods::Method;
 use anyhow::{Context, bail};
 use membrane_core::math::{
@@ -56,6 +57,42 @@ pub struct ControllerConfig {
     /// (the samples still explore around it). `false` is the paper's: the nominal starts at
     /// the action space's mean width and keeps whatever the updates made of it.
     pub nominal_width_measured: bool,
+    /// Per-task changes to the settings above (`[tasks.drawing]`, `[tasks.pivoting]`), applied
+    /// by [`ControllerConfig::for_task`].
+    #[serde(default)]
+    pub tasks: TaskOverrides,
+}
+
+/// The per-task tables of `controller.toml`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskOverrides {
+    /// Changes for drawing.
+    pub drawing: Option<ControllerOverride>,
+    /// Changes for pivoting.
+    pub pivoting: Option<ControllerOverride>,
+}
+
+/// Settings of [`ControllerConfig`] one task changes; a missing key keeps the shared value.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerOverride {
+    /// [`ControllerConfig::num_samples`].
+    pub num_samples: Option<usize>,
+    /// [`ControllerConfig::horizon`].
+    pub horizon: Option<usize>,
+    /// [`ControllerConfig::lambda`].
+    pub lambda: Option<f64>,
+    /// [`ControllerConfig::noise_fraction`].
+    pub noise_fraction: Option<f64>,
+    /// [`ControllerConfig::cost_scale`].
+    pub cost_scale: Option<f64>,
+    /// [`ControllerConfig::failed_estimate_cost`].
+    pub failed_estimate_cost: Option<f64>,
+    /// [`ControllerConfig::pseudo_random_tries`].
+    pub pseudo_random_tries: Option<usize>,
+    /// [`ControllerConfig::nominal_width_measured`].
+    pub nominal_width_measured: Option<bool>,
 }
 
 impl ControllerConfig {
@@ -70,6 +107,30 @@ impl ControllerConfig {
             failed_estimate_cost: 1.0,
             pseudo_random_tries: 1000,
             nominal_width_measured: false,
+            tasks: TaskOverrides::default(),
+        }
+    }
+
+    /// The settings of `task`: the shared ones with that task's table applied (the result has
+    /// no per-task tables left).
+    pub fn for_task(&self, task: TaskName) -> Self {
+        let o = match task {
+            TaskName::Drawing => self.tasks.drawing,
+            TaskName::Pivoting => self.tasks.pivoting,
+        }
+        .unwrap_or_default();
+        Self {
+            num_samples: o.num_samples.unwrap_or(self.num_samples),
+            horizon: o.horizon.unwrap_or(self.horizon),
+            lambda: o.lambda.unwrap_or(self.lambda),
+            noise_fraction: o.noise_fraction.unwrap_or(self.noise_fraction),
+            cost_scale: o.cost_scale.unwrap_or(self.cost_scale),
+            failed_estimate_cost: o.failed_estimate_cost.unwrap_or(self.failed_estimate_cost),
+            pseudo_random_tries: o.pseudo_random_tries.unwrap_or(self.pseudo_random_tries),
+            nominal_width_measured: o
+                .nominal_width_measured
+                .unwrap_or(self.nominal_width_measured),
+            tasks: TaskOverrides::default(),
         }
     }
 
@@ -102,8 +163,18 @@ impl ControllerConfig {
         }
     }
 
-    /// Checks every field.
+    /// Checks every field, and every task's settings.
     pub fn validate(&self) -> crate::Result<()> {
+        self.validate_shared()?;
+        for task in [TaskName::Drawing, TaskName::Pivoting] {
+            self.for_task(task)
+                .validate_shared()
+                .with_context(|| format!("[tasks.{}]", task.as_str()))?;
+        }
+        Ok(())
+    }
+
+    fn validate_shared(&self) -> crate::Result<()> {
         if self.num_samples == 0 {
             bail!("num_samples must be at least 1");
         }
@@ -832,5 +903,33 @@ mod tests {
             ControllerConfig::from_toml_str(&bad, "my.toml").unwrap_err()
         );
         assert!(msg.contains("lambda"), "{msg}");
+    }
+
+    #[test]
+    fn a_task_table_changes_only_that_task_and_is_checked() {
+        let base = "num_samples = 100\nhorizon = 2\nlambda = 0.01\nnoise_fraction = 0.05\n\
+                    cost_scale = 1e3\nfailed_estimate_cost = 1.0\npseudo_random_tries = 10\n\
+                    nominal_width_measured = false\n";
+        let c = ControllerConfig::from_toml_str(
+            &format!("{base}[tasks.pivoting]\nnoise_fraction = 0.3\nhorizon = 3\n"),
+            "my.toml",
+        )
+        .unwrap();
+        let pivoting = c.for_task(TaskName::Pivoting);
+        assert_eq!((pivoting.noise_fraction, pivoting.horizon), (0.3, 3));
+        assert_eq!(pivoting.cost_scale, 1e3);
+        assert_eq!(pivoting.tasks, TaskOverrides::default());
+        let drawing = c.for_task(TaskName::Drawing);
+        assert_eq!((drawing.noise_fraction, drawing.horizon), (0.05, 2));
+        for (table, key) in [
+            ("[tasks.pivoting]\nnoise_fractoin = 0.3\n", "noise_fractoin"),
+            ("[tasks.drawing]\nnoise_fraction = -1.0\n", "tasks.drawing"),
+            ("[tasks.stacking]\nhorizon = 3\n", "stacking"),
+        ] {
+            let err =
+                ControllerConfig::from_toml_str(&format!("{base}{table}"), "my.toml").unwrap_err();
+            let msg = format!("{err:#}");
+            assert!(msg.contains("my.toml") && msg.contains(key), "{msg}");
+        }
     }
 }

@@ -156,12 +156,13 @@ pub struct Runner {
 }
 
 impl Runner {
-    /// A runner of `task` with `models` and controller settings `config`.
+    /// A runner of `task` with `models` and controller settings `config` (with the task's
+    /// table applied, [`ControllerConfig::for_task`]).
     pub fn new(task: TaskName, models: Models, config: ControllerConfig) -> Self {
         Self {
             task,
             models,
-            config,
+            config: config.for_task(task),
             observation: None,
         }
     }
