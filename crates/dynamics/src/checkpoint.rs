@@ -479,7 +479,7 @@ mod header_tests {
 
     #[test]
     fn the_header_is_written_in_sorted_order_whatever_the_maps_order() {
-        let data = vec![0u8; 16];
+        let data = [0u8; 16];
         let views = vec![
             (
                 "b".to_string(),
