@@ -102,8 +102,9 @@ impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
         payload: Payload,
     ) -> Result<()> {
         let x_world_grasp = robot.grasp_pose()?;
-        self.wrench.bias()?;
-        self.compensate_payload(payload, &x_world_grasp)
+        // Checks the payload before the sensor is touched.
+        self.compensate_payload(payload, &x_world_grasp)?;
+        self.wrench.bias()
     }
 
     /// Compensates `payload`'s weight relative to the grasp pose `x_world_grasp_at_bias` the

@@ -31,8 +31,8 @@ pub const MIRROR_TOLERANCE_M: f64 = 1e-12;
 /// Slack of the ink's edge, metres: far below a pixel, above the rounding of a tip position.
 const INK_SLACK_M: f64 = 1e-9;
 
-/// Standard gravity, m/s^2.
-pub const GRAVITY_M_PER_S2: f64 = 9.81;
+/// Standard gravity, m/s^2 (the core's, which the F/T compensation uses too).
+pub use membrane_core::GRAVITY_M_PER_S2;
 
 /// A binary ink mask over a surface at a fixed resolution, row-major, rows along the surface's
 /// y axis and columns along its x axis, pixel (0, 0) at the surface's (-x, -y) corner.

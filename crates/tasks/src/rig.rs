@@ -12,7 +12,7 @@ use membrane_core::ActionBounds;
 use membrane_core::math::Pose3;
 use membrane_core::processing::CropWindow;
 use membrane_core::{
-    DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, Wrench, WrenchSensor,
+    DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, WrenchSensor,
 };
 use membrane_core::{Payload, StateAssembler};
 use membrane_scene::ToolModel;
@@ -225,12 +225,5 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
     /// The measured gripper width, metres.
     pub fn width_m(&mut self) -> Result<f64> {
         Ok(self.robot.gripper_width_m()?)
-    }
-
-    /// Reads one wrench sample, the hand's weight compensated as in [`SensorRig::observe`].
-    pub fn read_wrench(&mut self) -> Result<Wrench> {
-        let wrench = self.assembler.wrench_sensor().read()?.wrench;
-        let x_world_grasp = self.robot.grasp_pose()?;
-        Ok(self.assembler.compensate(wrench, &x_world_grasp))
     }
 }
