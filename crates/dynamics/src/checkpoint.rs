@@ -19,6 +19,7 @@ use crate::learned::{LearnedDynamics, LearnedKind, LearnedParts, ModelMeta};
 use crate::nn::{LinearT, Mlp, flat};
 use crate::norm::Normaliser;
 use crate::pointnet::{PointNet, PointNetConfig};
+use crate::robot_model::GraspFrame;
 use crate::{EMBEDDING_DIM, Error, Result};
 
 /// The format tag of dynamics checkpoints.
@@ -80,6 +81,11 @@ pub struct CheckpointConfig {
     pub output_normalisation: Normaliser,
     /// Whether the grasp-pose output is applied.
     pub use_pose_correction: bool,
+    /// The rotation vector (world frame) of the reference orientation the grasp-pose inputs
+    /// are expressed in ([`crate::robot_model::GraspFrame`]); zero, the world frame, when
+    /// absent (checkpoints written before it existed).
+    #[serde(default)]
+    pub grasp_rotation_reference: [f32; 3],
     /// Provenance.
     pub meta: ModelMeta,
     /// Versions.
@@ -316,6 +322,7 @@ pub fn save(model: &LearnedDynamics, weights: &Path) -> Result<()> {
         input_normalisation: p.input_norm.clone(),
         output_normalisation: p.output_norm.clone(),
         use_pose_correction: p.use_pose_correction,
+        grasp_rotation_reference: p.grasp_frame.rotation_vector(),
         meta: model.meta.clone(),
         written_by: WrittenBy {
             membrane_dynamics: env!("CARGO_PKG_VERSION").into(),
@@ -375,6 +382,12 @@ pub fn load(weights: &Path, expected: Option<LearnedKind>) -> Result<LearnedDyna
     {
         return bad("normalisation: wrong width or non-finite / non-positive values".into());
     }
+    if !cfg.grasp_rotation_reference.iter().all(|v| v.is_finite()) {
+        return bad(format!(
+            "grasp_rotation_reference {:?} is not finite",
+            cfg.grasp_rotation_reference
+        ));
+    }
     let mut tensors = read_checked(weights, &expected_tensors(kind, a))?;
     let mut take = |name: &str| -> Result<Tensor> {
         tensors
@@ -407,6 +420,7 @@ pub fn load(weights: &Path, expected: Option<LearnedKind>) -> Result<LearnedDyna
         input_norm: cfg.input_normalisation,
         output_norm: cfg.output_normalisation,
         use_pose_correction: cfg.use_pose_correction && kind.has_pose_output(),
+        grasp_frame: GraspFrame::from_rotation_vector(cfg.grasp_rotation_reference),
     };
     LearnedDynamics::from_parts(parts, cfg.meta)
 }

@@ -23,7 +23,7 @@ use crate::model::{DynamicsModel, StateKind, check_batch};
 use crate::nn::{LinearT, Mlp};
 use crate::norm::Normaliser;
 use crate::pointnet::PointNet;
-use crate::robot_model::next_grasp_pose_vector6;
+use crate::robot_model::{GraspFrame, next_grasp_pose_vector6};
 use crate::{ACTION_DIM, EMBEDDING_DIM, Error, POSE_DIM, Result, ToolCloud, WRENCH_DIM};
 
 /// Which learned model.
@@ -99,6 +99,8 @@ pub(crate) struct LearnedParts {
     pub(crate) input_norm: Normaliser,
     pub(crate) output_norm: Normaliser,
     pub(crate) use_pose_correction: bool,
+    /// The reference orientation of the grasp-pose inputs.
+    pub(crate) grasp_frame: GraspFrame,
 }
 
 /// A trained model ready for batched inference.
@@ -177,6 +179,11 @@ impl LearnedDynamics {
         self.parts.use_pose_correction
     }
 
+    /// The reference orientation the grasp-pose inputs are expressed in.
+    pub fn grasp_frame(&self) -> GraspFrame {
+        self.parts.grasp_frame
+    }
+
     /// Named tensors in PyTorch layout (for checkpoints).
     pub(crate) fn named_tensors(&self) -> Vec<(String, Tensor)> {
         let mut out = Vec::new();
@@ -220,8 +227,14 @@ impl DynamicsModel for LearnedDynamics {
             .zip(state.chunks_exact(sd))
             .zip(action.chunks_exact(ACTION_DIM))
         {
-            for j in 0..sd {
+            let pose_at = sd - POSE_DIM;
+            for j in 0..pose_at {
                 row[j] = (st[j] - m[j]) / s[j];
+            }
+            let pose = self.parts.grasp_frame.features(&st[pose_at..]);
+            for (j, &pj) in pose.iter().enumerate() {
+                let c = pose_at + j;
+                row[c] = (pj - m[c]) / s[c];
             }
             row[sd..sd + EMBEDDING_DIM].copy_from_slice(&embedding);
             for (j, &aj) in a.iter().enumerate() {

@@ -23,6 +23,7 @@ use crate::nn::{LinearT, Mlp};
 use crate::norm::Normaliser;
 use crate::object_pose::{PoseLossStats, object_pose_loss_stats, object_pose_loss_tensor};
 use crate::pointnet::PointNet;
+use crate::robot_model::GraspFrame;
 use crate::robot_model::next_grasp_pose_vector6;
 use crate::{
     ACTION_DIM, EMBEDDING_DIM, Error, LATENT_DIM, MAP_LEN, POSE_DIM, Result, StateKind,
@@ -151,7 +152,8 @@ struct Tensors {
     block_next: Tensor,
     wrench_t: Tensor,
     wrench_next: Tensor,
-    pose_t: Tensor,
+    /// The grasp-pose inputs at t ([`GraspFrame::features`]).
+    pose_in: Tensor,
     pose_model: Tensor,
     pose_next: Tensor,
     maps_next: Option<Tensor>,
@@ -329,7 +331,7 @@ impl Setup<'_> {
                 None => obj,
             });
             if let Some(next_ids) = steps.get(j + 1) {
-                let pose = t.pose_t.index_select(next_ids, 0)?;
+                let pose = t.pose_in.index_select(next_ids, 0)?;
                 let raw = Tensor::cat(&[&p.block, &p.wrench, &pose], 1)?;
                 let m = t.in_mean.narrow(1, 0, self.sd)?;
                 let s = t.in_std.narrow(1, 0, self.sd)?;
@@ -482,11 +484,24 @@ pub fn train_model(
         .zip(data.action.chunks_exact(ACTION_DIM))
         .flat_map(|(p, a)| next_grasp_pose_vector6(p, a))
         .collect();
+    // The grasp-pose inputs relative to the training rows' mean orientation
+    // (`GraspFrame`); the targets and the robot action model stay in the world frame.
+    let grasp_frame = GraspFrame::fit(
+        input
+            .train
+            .iter()
+            .map(|&i| &data.pose_t[i * POSE_DIM..(i + 1) * POSE_DIM]),
+    );
+    let pose_in: Vec<f32> = data
+        .pose_t
+        .chunks_exact(POSE_DIM)
+        .flat_map(|p| grasp_frame.features(p))
+        .collect();
     let state = hcat(
         &[
             (block_t, bd),
             (&data.wrench_t, WRENCH_DIM),
-            (&data.pose_t, POSE_DIM),
+            (&pose_in, POSE_DIM),
         ],
         n,
     );
@@ -558,7 +573,7 @@ pub fn train_model(
         block_next: tensor(block_next.to_vec(), bd, device)?,
         wrench_t: tensor(data.wrench_t.clone(), WRENCH_DIM, device)?,
         wrench_next: tensor(data.wrench_next.clone(), WRENCH_DIM, device)?,
-        pose_t: tensor(data.pose_t.clone(), POSE_DIM, device)?,
+        pose_in: tensor(pose_in, POSE_DIM, device)?,
         pose_model: tensor(pose_model, POSE_DIM, device)?,
         pose_next: tensor(data.pose_next.clone(), POSE_DIM, device)?,
         maps_next: match sk {
@@ -706,6 +721,7 @@ pub fn train_model(
         input_norm,
         output_norm,
         use_pose_correction: setup.correct,
+        grasp_frame,
     };
     let meta = ModelMeta {
         training_data_hash: data.subset(input.train).hash_hex(),

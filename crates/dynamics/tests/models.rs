@@ -225,6 +225,7 @@ fn checkpoint_round_trip_and_errors() {
     b.predict(&state, &action, &mut pb).unwrap();
     assert_eq!(pa, pb);
     assert_eq!(a.meta, b.meta);
+    assert_eq!(a.grasp_frame(), b.grasp_frame());
 
     // Another model kind.
     let e = checkpoint::load(&path, Some(LearnedKind::Linear))
