@@ -27,8 +27,10 @@
 //! )?;
 //! let action = bounds.clamp(GripperAction::new(0.1, 0.05, 0.0, 0.0)).get();
 //! assert_eq!(action.grasp_width_m, 0.040);
-//! let next = robot_model::next_grasp_pose(&Pose3::identity(), &action);
-//! assert!((next.translation.vector - Vector3::new(0.0, 0.020, 0.0)).norm() < 1e-12);
+//! // A grasp facing down (z along world -z): dy is horizontal, +dz presses down.
+//! let facing_down = Pose3::new(Vector3::zeros(), Vector3::x() * std::f64::consts::PI);
+//! let next = robot_model::next_grasp_pose(&facing_down, &action);
+//! assert!((next.translation.vector - Vector3::new(0.0, -0.020, 0.0)).norm() < 1e-12);
 //! # Ok::<(), membrane_core::Error>(())
 //! ```
 #![warn(missing_docs)]

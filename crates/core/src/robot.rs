@@ -195,7 +195,7 @@ impl RobotLimits {
             dz *= s;
         }
         let p0 = x_world_grasp.translation.vector;
-        let delta = x_world_grasp.rotation * Vector3::new(0.0, dy, dz);
+        let delta = crate::robot_model::action_frame(x_world_grasp) * Vector3::new(0.0, dy, dz);
         let mut s = 1.0f64;
         for k in 0..3 {
             let (lo, hi) = (self.workspace_min_world_m[k], self.workspace_max_world_m[k]);
@@ -245,18 +245,19 @@ mod tests {
     #[test]
     fn limit_stops_at_the_workspace_box() {
         let l = limits();
-        // 4 mm above the floor of the box, moving 10 mm down along grasp z = world z.
+        // 4 mm above the floor of the box, moving 10 mm down (+dz is straight down,
+        // `robot_model::action_frame`).
         let a = l.limit(
-            &Pose3::translation(0.0, 0.0, 0.004),
-            &GripperAction::new(0.02, 0.0, -0.01, 0.0),
-        );
-        assert!((a.dz_m + 0.004).abs() < 1e-12, "{a:?}");
-        // Moving up is not restricted.
-        let up = l.limit(
             &Pose3::translation(0.0, 0.0, 0.004),
             &GripperAction::new(0.02, 0.0, 0.01, 0.0),
         );
-        assert!((up.dz_m - 0.01).abs() < 1e-12);
+        assert!((a.dz_m - 0.004).abs() < 1e-12, "{a:?}");
+        // Moving up is not restricted.
+        let up = l.limit(
+            &Pose3::translation(0.0, 0.0, 0.004),
+            &GripperAction::new(0.02, 0.0, -0.01, 0.0),
+        );
+        assert!((up.dz_m + 0.01).abs() < 1e-12);
         assert!(l.contains(&Vector3::new(0.0, 0.0, 0.5)));
         assert!(!l.contains(&Vector3::new(0.0, 0.0, -0.1)));
     }

@@ -1,6 +1,7 @@
 //! The batched dynamics interface and the analytic baselines.
 
-use membrane_core::math::{planar_from_pose, planar_pose};
+use membrane_core::math::{Vector6, planar_from_pose, planar_pose, pose_from_vector6};
+use membrane_core::robot_model::grasp_motion;
 
 use crate::robot_model::next_grasp_pose_vector6;
 use crate::{
@@ -184,7 +185,15 @@ impl DynamicsModel for JacobianModel {
             if force >= self.contact_force_n {
                 // x_world_tool fixed: H(q') = H(a)^-1 H(q).
                 let h_q = planar_pose(f64::from(s[0]), f64::from(s[1]), f64::from(s[2]));
-                let h_a = planar_pose(f64::from(a[1]), f64::from(a[2]), f64::from(a[3]));
+                let x_world_grasp = pose_from_vector6(&Vector6::from_iterator(
+                    s[pose_at..].iter().map(|&v| f64::from(v)),
+                ));
+                let h_a = grasp_motion(
+                    &x_world_grasp,
+                    f64::from(a[1]),
+                    f64::from(a[2]),
+                    f64::from(a[3]),
+                );
                 let q = planar_from_pose(&(h_a.inverse() * h_q));
                 n[0] = q.y_m as f32;
                 n[1] = q.z_m as f32;

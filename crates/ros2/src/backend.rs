@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, SampleInfo, Subscription, unix_time_ns};
 use crate::stream::{Stream, StreamStats};
-use membrane_core::math::{Pose3, UnitQuat, Vector3, planar_pose};
+use membrane_core::math::{Pose3, UnitQuat, Vector3};
 use membrane_core::{
     BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, Wrench,
     WrenchSample, WrenchSensor,
@@ -1004,7 +1004,13 @@ impl Robot for Ros2Robot {
         let base = self.base()?;
         let a = action.get();
         let limited = self.shared.limits.limit(&base, &a);
-        let desired = base * planar_pose(limited.dy_m, limited.dz_m, limited.dphi_rad);
+        let desired = base
+            * membrane_core::robot_model::grasp_motion(
+                &base,
+                limited.dy_m,
+                limited.dz_m,
+                limited.dphi_rad,
+            );
         self.shared
             .command(desired, Some(limited.grasp_width_m), limited != a)
     }

@@ -28,7 +28,8 @@ use crate::sim::{
     FEEDER_TOPIC, FeederRequest, GROUND_TRUTH_TOPIC, GroundTruthMsg, INK_PERIOD, SimControl,
     StringMsg, TRUTH_PERIOD,
 };
-use membrane_core::math::{Pose3, planar_from_pose, planar_pose};
+use membrane_core::math::{Pose3, planar_from_pose};
+use membrane_core::robot_model::{action_for_motion, grasp_motion};
 use membrane_core::{ActionBounds, DepthCamera, DepthFrame, GripperAction, Robot, WrenchSensor};
 use membrane_sensors::record::ros2::{
     CameraInfoMsg, Header, Image, JointState, JointTrajectory, PoseStamped, TfMessage,
@@ -342,13 +343,10 @@ fn execute(
         None => robot.gripper_width_m()?,
     };
     let (dy, dz, dphi) = match &command.pose {
-        Some(target) => {
-            let q = planar_from_pose(&(base.inverse() * target));
-            (q.y_m, q.z_m, q.theta_rad)
-        }
+        Some(target) => action_for_motion(&base, &planar_from_pose(&(base.inverse() * target))),
         None => (0.0, 0.0, 0.0),
     };
-    *reference = Some(base * planar_pose(dy, dz, dphi));
+    *reference = Some(base * grasp_motion(&base, dy, dz, dphi));
     robot.execute(bounds.clamp(GripperAction::new(width, dy, dz, dphi)))?;
     Ok(())
 }

@@ -439,7 +439,7 @@ impl Robot for Rig {
         let a = action.get();
         self.executed.lock().unwrap().push(a);
         let mut p = self.pose.lock().unwrap();
-        p.0 *= membrane_core::math::planar_pose(a.dy_m, a.dz_m, a.dphi_rad);
+        p.0 = membrane_core::robot_model::next_grasp_pose(&p.0, &a);
         p.1 = a.grasp_width_m;
         Ok(())
     }
@@ -510,15 +510,15 @@ fn the_bridge_serves_the_backend_end_to_end() {
     assert_eq!(ft.read().unwrap().wrench.force_n.z, -2.0);
     let mut robot = backend.robot();
     let before = robot.grasp_pose().unwrap();
-    robot
-        .execute(bounds().clamp(GripperAction::new(0.02, 0.004, -0.002, 0.0)))
-        .unwrap();
-    // The bridge executed it and the backend measured the new pose.
+    let action = GripperAction::new(0.02, 0.004, -0.002, 0.0);
+    robot.execute(bounds().clamp(action)).unwrap();
+    // The bridge executed it (in the action frame, `robot_model`) and the backend measured
+    // the new pose.
+    let want = membrane_core::robot_model::next_grasp_pose(&before, &action);
     wait_until("the new pose measured", || {
         robot.grasp_pose().is_ok_and(|p| {
-            let q = planar_from_pose(&(before.inverse() * p));
-            let (dy, dz) = (q.y_m, q.z_m);
-            (dy - 0.004).abs() < 1e-9 && (dz + 0.002).abs() < 1e-9
+            let q = planar_from_pose(&(want.inverse() * p));
+            q.y_m.abs() < 1e-9 && q.z_m.abs() < 1e-9 && q.theta_rad.abs() < 1e-9
         })
     });
     wait_until("the new width measured", || {

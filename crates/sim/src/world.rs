@@ -12,6 +12,7 @@ use crate::render::MembraneRenderer;
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Point3, Pose3, Vector3, planar_from_pose, planar_pose};
+use membrane_core::robot_model::{action_for_motion, grasp_motion};
 use membrane_core::{CameraInfo, DepthFrame, GripperAction, Wrench, WrenchSample};
 use membrane_scene::{GripperModel, ToolKind, ToolModel};
 use nalgebra::{Vector2, Vector6};
@@ -600,9 +601,10 @@ impl World {
         self.teleport(x);
         self.bias_ft();
         let step = planar.normalize() * step_m;
+        let (dy, dz, _) = action_for_motion(&x, &InHandPose::new(step.x, step.y, 0.0));
         let mut reached = 0.0;
         for _ in 0..max_steps {
-            self.execute(GripperAction::new(width, step.x, step.y, 0.0))?;
+            self.execute(GripperAction::new(width, dy, dz, 0.0))?;
             if self.dropped {
                 return Err(state_error("the tool dropped out of the hand"));
             }
@@ -750,7 +752,13 @@ impl World {
         let mut w_from = w0;
         for i in 1..=n {
             let s = i as f64 / n as f64;
-            let cmd = start * planar_pose(s * action.dy_m, s * action.dz_m, s * action.dphi_rad);
+            let cmd = start
+                * grasp_motion(
+                    &start,
+                    s * action.dy_m,
+                    s * action.dz_m,
+                    s * action.dphi_rad,
+                );
             let w = w0 + s * dw;
             if !self.substep_split(from, cmd, w_from, w, 0, &mut report) {
                 report.failed = true;

@@ -245,8 +245,8 @@ impl DrawingTask {
         let target = self.goal_pose(line, tip_tool, s, self.config.collect.press_depth_m);
         let x_target_grasp = target * x_grasp_tool.inverse();
         let rel = x_world_grasp.inverse() * x_target_grasp;
-        let p = planar_from_pose(&rel);
-        let (dy, dz, dphi) = (p.y_m, p.z_m, p.theta_rad);
+        let (dy, dz, dphi) =
+            membrane_core::robot_model::action_for_motion(x_world_grasp, &planar_from_pose(&rel));
         self.config
             .action_bounds
             .clamp(GripperAction::new(width_m, dy, dz, dphi))

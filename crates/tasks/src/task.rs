@@ -202,12 +202,16 @@ where
         });
     }
     let step = planar.normalize() * start.press_step_m;
+    let (dy, dz, _) = membrane_core::robot_model::action_for_motion(
+        &x_world_grasp,
+        &membrane_core::InHandPose::new(step.x, step.y, 0.0),
+    );
     let mut observed = rig.observe()?;
     for _ in 0..start.press_max_steps {
         if normal_force_n(&observed, &gripper, &n) >= start.press_force_n {
             break;
         }
-        rig.execute(GripperAction::new(width, step.x, step.y, 0.0))?;
+        rig.execute(GripperAction::new(width, dy, dz, 0.0))?;
         observed = rig.observe()?;
     }
     let est = estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
