@@ -33,7 +33,7 @@ pub trait Robot: Send {
     fn limits(&self) -> RobotLimits;
 
     /// Executes an already bounded action (within [`Robot::limits`]) and blocks until it has
-    /// settled.
+    /// settled. The grasp frame moves as [`crate::robot_model::next_grasp_pose`] says.
     fn execute(&mut self, action: BoundedAction) -> Result<()>;
 
     /// Moves the grasp frame to `x_world_grasp` and blocks until it has settled.

@@ -183,7 +183,7 @@ impl DynamicsModel for JacobianModel {
             let w = &s[TOOL_POSE_DIM..TOOL_POSE_DIM + WRENCH_DIM];
             let force = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
             if force >= self.contact_force_n {
-                // x_world_tool fixed: H(q') = H(a)^-1 H(q).
+                // x_world_tool fixed: H(q') = M(a)^-1 H(q), M(a) the action's grasp motion.
                 let h_q = planar_pose(f64::from(s[0]), f64::from(s[1]), f64::from(s[2]));
                 let x_world_grasp = pose_from_vector6(&Vector6::from_iterator(
                     s[pose_at..].iter().map(|&v| f64::from(v)),

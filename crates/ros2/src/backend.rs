@@ -995,7 +995,7 @@ impl Robot for Ros2Robot {
         self.shared.limits
     }
 
-    /// The grasp frame moves by `(dy, dz)` and turns by `dphi` in its own frame from the last
+    /// The grasp frame moves as `membrane_core::robot_model::next_grasp_pose` says from the last
     /// commanded pose (the measured one after a hold), after [`RobotLimits::limit`] from that
     /// pose, as the simulated robot does; the target is then kept within [`GUARD_STEPS`] steps
     /// of the measured pose and inside the workspace box. Blocks until settled.

@@ -732,8 +732,9 @@ impl World {
     }
 
     /// Executes one action in substeps (see `membrane_core::Robot::execute`): the grasp
-    /// frame moves by `(dy, dz)` and turns by `dphi` in its own frame at the start, the width
-    /// goes to `grasp_width_m`.
+    /// frame follows `membrane_core::robot_model::grasp_motion` from its pose at the start
+    /// (`(dy, dz)` along the horizontal and downward vertical of the grasp plane, `dphi` about
+    /// the grasp axis), the width goes to `grasp_width_m`.
     ///
     /// Rejects a non-finite or out-of-range action ([`World::validate_action`]) with an error
     /// and leaves the world as it was. Every substep ends in an equilibrium; one that has none
