@@ -26,7 +26,7 @@ pub fn action_frame(x_world_grasp: &Pose3) -> UnitQuat {
     let up = Vector3::z();
     let v = up - x * x.dot(&up);
     let n = v.norm();
-    if !(n > 1e-9) {
+    if n.is_nan() || n <= 1e-9 {
         return r;
     }
     let z = -v / n;
