@@ -146,7 +146,7 @@ fn a_drawing_episode_leaves_ink_and_scores_it() {
 /// Table 1's bottom row at a small size: on fixed seeds (three 40-action drawing episodes of
 /// the first train marker, the shipped models and controller settings), the pseudo-random
 /// policy draws less of the line than the learned membrane dynamics. (Measured with the
-/// release build: 0.28 against 0.09 mean coverage; the full protocol is in docs/results.md.)
+/// release build: 0.53 against 0.22 mean coverage; the full protocol is in docs/results.md.)
 #[test]
 fn pseudo_random_draws_less_of_the_line_than_the_learned_model() {
     let tool = resolve_tools("train", ToolKind::Marker).unwrap().remove(0);
