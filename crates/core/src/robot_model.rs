@@ -4,14 +4,14 @@
 //!
 //! An action's `(dy, dz)` is a Cartesian displacement in the grasp frame's y-z plane (the plane
 //! of the jaws, the plane of the drawn line) along that plane's horizontal and vertical, not
-//! along the grasp frame's own y and z: the *action frame* is the grasp frame turned about its
+//! along the grasp frame's own y and z. The *action frame* is the grasp frame turned about its
 //! x axis until its z axis points straight down, so `+dz` always presses towards the surface
-//! below and `dy` is horizontal, whatever the wrist's turn (continuous in it: the frame
-//! depends only on the grasp's x axis). A wrist turned by `dphi` to hold a marker upright thus still moves it along
-//! the board, not up off it, as the paper's authors' action models do (drawing: "length"
-//! along the intersection of the base plane and the grasp plane; pivoting: world y and z).
-//! `dphi` turns the grasp frame about its own x axis. For a grasp whose z axis points straight
-//! down (the tasks' nominal grasps) the two frames coincide.
+//! below and `dy` is horizontal, whatever the wrist's turn. The frame depends only on the
+//! grasp's x axis, so it is continuous in the turn. A wrist turned by `dphi` to hold a marker
+//! upright thus still moves it along the board, not up off it, as the paper's authors' action
+//! models do (drawing: "length" along the intersection of the base plane and the grasp plane;
+//! pivoting: world y and z). `dphi` turns the grasp frame about its own x axis. For a grasp
+//! whose z axis points straight down (the tasks' nominal grasps) the two frames coincide.
 
 use crate::action::GripperAction;
 use crate::math::{InHandPose, Matrix3, Pose3, UnitQuat, Vector3};
