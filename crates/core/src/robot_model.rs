@@ -68,14 +68,18 @@ mod tests {
     use super::*;
     use crate::math::{Vector3, planar_from_pose};
 
-    #[test]
-    fn an_upright_grasp_moves_in_its_own_frame() {
-        // The drawing grasp of a 0-deg marker: grasp z down, x along world y.
-        let r = UnitQuat::from_matrix(&Matrix3::from_columns(&[
+    /// The drawing grasp of a 0-deg marker: grasp z down, x along world y.
+    fn facing_down() -> UnitQuat {
+        UnitQuat::from_matrix(&Matrix3::from_columns(&[
             Vector3::y(),
             Vector3::x(),
             -Vector3::z(),
-        ]));
+        ]))
+    }
+
+    #[test]
+    fn an_upright_grasp_moves_in_its_own_frame() {
+        let r = facing_down();
         let x = Pose3::from_parts(Vector3::new(0.3, 0.0, 0.2).into(), r);
         let a = GripperAction::new(0.02, 0.01, 0.004, 0.1);
         let next = next_grasp_pose(&x, &a);
@@ -88,11 +92,7 @@ mod tests {
 
     #[test]
     fn a_tilted_grasp_moves_along_the_horizontal_and_vertical_of_its_plane() {
-        let upright = UnitQuat::from_matrix(&Matrix3::from_columns(&[
-            Vector3::y(),
-            Vector3::x(),
-            -Vector3::z(),
-        ]));
+        let upright = facing_down();
         for tilt in [-2.5, -0.6, -0.2, 0.3, 1.2, 1.6] {
             let r = upright * UnitQuat::from_scaled_axis(Vector3::x() * tilt);
             let x = Pose3::from_parts(Vector3::new(0.3, 0.0, 0.2).into(), r);

@@ -1,9 +1,9 @@
 //! The batched dynamics interface and the analytic baselines.
 
-use membrane_core::math::{Vector6, planar_from_pose, planar_pose, pose_from_vector6};
+use membrane_core::math::{planar_from_pose, planar_pose};
 use membrane_core::robot_model::grasp_motion;
 
-use crate::robot_model::next_grasp_pose_vector6;
+use crate::robot_model::{next_grasp_pose_vector6, pose_from_row};
 use crate::{
     ACTION_DIM, Error, LATENT_DIM, POSE_DIM, Result, TOOL_POSE_DIM, ToolCloud, WRENCH_DIM,
 };
@@ -185,11 +185,8 @@ impl DynamicsModel for JacobianModel {
             if force >= self.contact_force_n {
                 // x_world_tool fixed: H(q') = M(a)^-1 H(q), M(a) the action's grasp motion.
                 let h_q = planar_pose(f64::from(s[0]), f64::from(s[1]), f64::from(s[2]));
-                let x_world_grasp = pose_from_vector6(&Vector6::from_iterator(
-                    s[pose_at..].iter().map(|&v| f64::from(v)),
-                ));
                 let h_a = grasp_motion(
-                    &x_world_grasp,
+                    &pose_from_row(&s[pose_at..]),
                     f64::from(a[1]),
                     f64::from(a[2]),
                     f64::from(a[3]),

@@ -4,7 +4,7 @@
 
 use membrane_core::action::GripperAction;
 use membrane_core::math::{
-    Matrix3, UnitQuat, Vector3, Vector6, pose_from_vector6, pose_to_vector6,
+    Matrix3, Pose3, UnitQuat, Vector3, Vector6, pose_from_vector6, pose_to_vector6,
 };
 use membrane_core::robot_model::next_grasp_pose;
 use nalgebra::Rotation3;
@@ -13,15 +13,21 @@ use nalgebra::Rotation3;
 /// models store poses. `pose` holds at least 6 values and `action` at least 4
 /// (`[grasp width, dy, dz, dphi]`).
 pub fn next_grasp_pose_vector6(pose: &[f32], action: &[f32]) -> [f32; 6] {
-    let v = Vector6::from_iterator(pose.iter().take(6).map(|&x| f64::from(x)));
     let a = GripperAction::new(
         f64::from(action[0]),
         f64::from(action[1]),
         f64::from(action[2]),
         f64::from(action[3]),
     );
-    let next = pose_to_vector6(&next_grasp_pose(&pose_from_vector6(&v), &a));
+    let next = pose_to_vector6(&next_grasp_pose(&pose_from_row(pose), &a));
     std::array::from_fn(|i| next[i] as f32)
+}
+
+/// The pose of a state row's grasp-pose part (at least 6 f32 values, position + axis-angle).
+pub fn pose_from_row(pose: &[f32]) -> Pose3 {
+    pose_from_vector6(&Vector6::from_iterator(
+        pose.iter().take(6).map(|&x| f64::from(x)),
+    ))
 }
 
 /// The learned models' view of a grasp pose: the position as it is, the orientation as the

@@ -23,8 +23,7 @@ use crate::nn::{LinearT, Mlp};
 use crate::norm::Normaliser;
 use crate::object_pose::{PoseLossStats, object_pose_loss_stats, object_pose_loss_tensor};
 use crate::pointnet::PointNet;
-use crate::robot_model::GraspFrame;
-use crate::robot_model::next_grasp_pose_vector6;
+use crate::robot_model::{GraspFrame, next_grasp_pose_vector6};
 use crate::{
     ACTION_DIM, EMBEDDING_DIM, Error, LATENT_DIM, MAP_LEN, POSE_DIM, Result, StateKind,
     TrainConfig, Transitions, WRENCH_DIM,
