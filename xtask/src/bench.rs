@@ -95,6 +95,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 seed,
                 record: None,
                 max_actions: Some(steps - times.len()),
+                log_clock: None,
             };
             let before = times.len();
             runner.run(&tool, method, &options, &mut |line| times.push(line.times))?;

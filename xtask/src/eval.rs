@@ -544,6 +544,7 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
                             seed,
                             record,
                             max_actions: args.max_actions,
+                            log_clock: None,
                         };
                         let outcome = runner
                             .run(tool, p.method, &options, &mut |_| {})

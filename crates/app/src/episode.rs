@@ -60,6 +60,13 @@ pub struct EpisodeOptions {
     pub record: Option<PathBuf>,
     /// Stop after this many actions instead of the task's own budget (tests).
     pub max_actions: Option<usize>,
+    /// The clock of the episode log's records that carry no sensor stamp (the episode's info,
+    /// the static camera transforms, the chosen actions and the controller's steps): each takes
+    /// this clock's time when it is written. A live backend stamps its sensors with the host
+    /// clock, so it passes one here and the whole log is on that clock. `None`: those records
+    /// take the stamp of the state they belong to, and the info and the static transforms are
+    /// at 0, the start of the simulated backend's clock.
+    pub log_clock: Option<std::sync::Arc<dyn membrane_core::clock::Clock>>,
 }
 
 /// One control step as the live display and the episode log show it.

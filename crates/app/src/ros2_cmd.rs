@@ -79,6 +79,11 @@ struct RecordArgs {
     /// Output MCAP file.
     #[arg(long)]
     out: PathBuf,
+    /// A configured topic that may stay silent for the whole recording (repeatable); without
+    /// it, a configured stream that delivered nothing fails the command (after the file is
+    /// written with what the other streams delivered).
+    #[arg(long, value_name = "TOPIC")]
+    allow_missing: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -327,6 +332,22 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
     let deadline = deadline(args.duration)?;
     let stop = interrupt_flag()?;
     let backend = Arc::new(Ros2Backend::new(Arc::clone(&c.node), c.config.clone())?);
+    let configured: Vec<String> = backend
+        .health()
+        .streams
+        .into_iter()
+        .map(|s| s.topic)
+        .collect();
+    if let Some(t) = args
+        .allow_missing
+        .iter()
+        .find(|t| !configured.iter().any(|c| c == *t))
+    {
+        bail!(
+            "--allow-missing {t}: not a configured stream (configured: {})",
+            configured.join(", ")
+        );
+    }
     let mut rec = Recorder::create(&args.out, RecorderOptions::default())
         .with_context(|| format!("creating {}", args.out.display()))?;
     let (tx, rx) = mpsc::sync_channel::<Rec>(256);
@@ -405,7 +426,28 @@ fn record_cmd(args: &RecordArgs) -> Result<()> {
     let health = backend.health();
     outln!("recorded {n} messages into {}", args.out.display());
     outln!("{}", serde_json::to_string_pretty(&health)?);
+    let silent = silent_streams(&health, &args.allow_missing);
+    if !silent.is_empty() {
+        bail!(
+            "{} configured stream(s) delivered nothing for the whole recording: {} (the file \
+             {} holds what the others delivered; check the topic names in the ROS 2 config, \
+             or pass --allow-missing TOPIC to record without one on purpose)",
+            silent.len(),
+            silent.join(", "),
+            args.out.display()
+        );
+    }
     Ok(())
+}
+
+/// The configured streams of `health` that delivered no value, but those in `allowed`.
+fn silent_streams(health: &membrane_ros2::backend::Health, allowed: &[String]) -> Vec<String> {
+    health
+        .streams
+        .iter()
+        .filter(|s| s.received == 0 && !allowed.contains(&s.topic))
+        .map(|s| s.topic.clone())
+        .collect()
 }
 
 fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {

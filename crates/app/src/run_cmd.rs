@@ -16,6 +16,7 @@ use membrane_app::{
     ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner, StepLine, TaskName,
 };
 use membrane_cli::outln;
+use membrane_core::clock::MonotonicClock;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -140,6 +141,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         seed: args.seed,
         record: args.record.clone(),
         max_actions: args.max_actions,
+        log_clock: None,
     };
     let outcome = match args.backend {
         Backend::Sim => runner.run(&tool, method, &options, &mut print_step)?,
@@ -210,6 +212,11 @@ fn run_ros2(
         }
     }
     let truth = r.truth.as_ref().map(|t| t as &dyn EpisodeTruth);
+    // The live sensors are stamped with the host clock: the log's other records too.
+    let options = EpisodeOptions {
+        log_clock: Some(Arc::new(MonotonicClock::new())),
+        ..options.clone()
+    };
     let outcome = run_on_rig(
         runner,
         &mut r.rig,
@@ -217,7 +224,7 @@ fn run_ros2(
         tap,
         tool,
         method,
-        options,
+        &options,
         &mut print_step,
     );
     let h = r.backend.health();

@@ -14,6 +14,7 @@ use crate::episode::{
 };
 use crate::methods::Method;
 use anyhow::{Context, anyhow};
+use membrane_core::clock::Clock;
 use membrane_core::math::{InHandPose, Pose3, planar_from_pose};
 use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Robot, Side, WrenchSample, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel, ObservationSettings};
@@ -157,9 +158,17 @@ impl<W: WrenchSensor> WrenchSensor for TapWrench<W> {
 struct Log {
     rec: Recorder,
     tap: Arc<Mutex<Tap>>,
+    /// The clock of records without a sensor stamp (see [`EpisodeOptions::log_clock`]).
+    clock: Option<Arc<dyn Clock>>,
 }
 
 impl Log {
+    /// The stamp of a record without a sensor stamp that belongs to the state stamped
+    /// `state_ns`.
+    fn stamp_ns(&self, state_ns: u64) -> u64 {
+        self.clock.as_ref().map_or(state_ns, |c| c.now_ns())
+    }
+
     fn state(
         &mut self,
         observed: &Observed,
@@ -346,6 +355,7 @@ where
             &gripper,
             rig,
             tap.clone(),
+            options.log_clock.clone(),
             runner,
             tool,
             method,
@@ -452,9 +462,8 @@ where
         };
         let t_exec = Instant::now();
         if let Some(l) = &mut log {
-            let _ = l
-                .rec
-                .action(topics::ACTION, observed.state.stamp_ns, &plan.action);
+            let stamp = l.stamp_ns(observed.state.stamp_ns);
+            let _ = l.rec.action(topics::ACTION, stamp, &plan.action);
         }
         if let Err(e) = rig.execute(plan.action) {
             return Err(abort(
@@ -536,12 +545,10 @@ where
         if let Some(l) = &mut log {
             let mut v = serde_json::to_value(&line)?;
             v["method"] = serde_json::Value::String(method.name().into());
-            let _ = l.rec.json(
-                CONTROLLER_STEP,
-                &CONTROLLER_STEP_SCHEMA,
-                observed.state.stamp_ns,
-                &v,
-            );
+            let stamp = l.stamp_ns(observed.state.stamp_ns);
+            let _ = l
+                .rec
+                .json(CONTROLLER_STEP, &CONTROLLER_STEP_SCHEMA, stamp, &v);
         }
         on_step(&line);
         steps.push(line);
@@ -646,6 +653,7 @@ fn open_log<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder>(
     gripper: &GripperModel,
     rig: &mut SensorRig<C, W, R, F>,
     tap: Arc<Mutex<Tap>>,
+    clock: Option<Arc<dyn Clock>>,
     runner: &Runner,
     tool: &ToolModel,
     method: Method,
@@ -653,11 +661,13 @@ fn open_log<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder>(
 ) -> crate::Result<Log> {
     let mut rec = Recorder::create(path, RecorderOptions::default())
         .with_context(|| format!("creating the episode log {}", path.display()))?;
+    // Before the first state: the clock's time, else the simulated backend's start.
+    let start_ns = clock.as_ref().map_or(0, |c| c.now_ns());
     let width = rig.width_m().unwrap_or(0.02);
     for side in Side::BOTH {
         rec.transform(
             topics::TF,
-            0,
+            start_ns,
             "grasp",
             side.camera_frame_id(),
             &gripper.x_grasp_camera(side, width),
@@ -670,6 +680,6 @@ fn open_log<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder>(
         "method": method.name(),
         "seed": seed,
     });
-    rec.json(topics::EPISODE_INFO, &EPISODE_INFO_SCHEMA, 0, &info)?;
-    Ok(Log { rec, tap })
+    rec.json(topics::EPISODE_INFO, &EPISODE_INFO_SCHEMA, start_ns, &info)?;
+    Ok(Log { rec, tap, clock })
 }

@@ -54,6 +54,7 @@ fn a_pivoting_episode_scores_and_logs_every_channel() {
                 seed: 3,
                 record: Some(log.clone()),
                 max_actions: Some(3),
+                log_clock: None,
             },
             &mut |_| lines += 1,
         )
@@ -105,6 +106,7 @@ fn a_pivoting_episode_scores_and_logs_every_channel() {
                 seed: 3,
                 record: None,
                 max_actions: Some(3),
+                log_clock: None,
             },
             &mut |_| {},
         )
@@ -128,6 +130,7 @@ fn a_drawing_episode_leaves_ink_and_scores_it() {
                 seed: 1,
                 record: None,
                 max_actions: Some(4),
+                log_clock: None,
             },
             &mut |_| {},
         )
@@ -165,6 +168,7 @@ fn pseudo_random_draws_less_of_the_line_than_the_learned_model() {
                     seed,
                     record: None,
                     max_actions: Some(40),
+                    log_clock: None,
                 };
                 runner
                     .run(&tool, method, &options, &mut |_| {})
@@ -315,6 +319,7 @@ fn a_camera_dropout_mid_episode_holds_the_robot_and_keeps_the_partial_log() {
         seed: 5,
         record: Some(log.clone()),
         max_actions: Some(200),
+        log_clock: None,
     };
     let err = run_on_rig(
         &runner,

@@ -45,6 +45,7 @@ fn steps(hints: bool) -> Vec<StepLine> {
                 seed: 11,
                 record: None,
                 max_actions: Some(3),
+                log_clock: None,
             },
             &mut |l| lines.push(l.clone()),
         )

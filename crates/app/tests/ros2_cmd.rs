@@ -1,6 +1,7 @@
 //! `membrane ros2 sim-bridge --duration` serving the simulated world on loopback, and
 //! `membrane ros2 record --duration` recording it into an MCAP file that `membrane inspect`
-//! reads; `membrane ros2 topics` lists what the bridge publishes.
+//! reads; `membrane ros2 topics` lists what the bridge publishes; a recording in which a
+//! configured stream stays silent fails naming it and keeps what the others delivered.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -35,7 +36,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut bridge = membrane()
         .args(["ros2", "sim-bridge", "--listen", &endpoint, "--domain", "7"])
-        .args(["--duration", "8", "--camera-hz", "20", "--state-hz", "200"])
+        .args(["--duration", "14", "--camera-hz", "20", "--state-hz", "200"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -105,6 +106,58 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
         assert!(messages(topic) > 0, "{topic}: {channels:?}");
     }
     assert!(messages("/wrist_ft/wrench") > messages("/bubble_left/depth"));
+
+    // A wrench topic that nobody publishes: the recording fails naming it, and the file holds
+    // what the other streams delivered.
+    let config = dir.path().join("ros2.toml");
+    std::fs::write(&config, "[wrench]\ntopic = \"/netft_elsewhere\"\n").unwrap();
+    let partial = dir.path().join("partial.mcap");
+    let record_missing = |extra: &[&str]| {
+        membrane()
+            .args(["ros2", "record", "--connect", &endpoint, "--domain", "7"])
+            .args(["--ros2-config", config.to_str().unwrap()])
+            .args(["--duration", "1", "--out", partial.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let failed = record_missing(&[]);
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success(), "{}", report("record", &failed));
+    assert!(
+        stderr.contains("delivered nothing") && stderr.contains("/netft_elsewhere"),
+        "{}",
+        report("record", &failed)
+    );
+    assert!(
+        !stderr.contains("/pico_flexx_left/image_depth"),
+        "a live stream named as silent: {}",
+        report("record", &failed)
+    );
+    let inspect = membrane()
+        .args(["inspect", partial.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(inspect.status.success(), "{}", report("inspect", &inspect));
+    let v: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let kept = v["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/bubble_left/depth")
+        .map_or(0, |c| c["messages"].as_u64().unwrap());
+    assert!(kept > 0, "the partial recording lost the depth frames: {v}");
+    // On purpose: the same recording without the wrench succeeds.
+    let allowed = record_missing(&["--allow-missing", "/netft_elsewhere"]);
+    assert!(allowed.status.success(), "{}", report("record", &allowed));
+    // A typo in --allow-missing is an error naming it.
+    let typo = record_missing(&["--allow-missing", "/netft_elswhere"]);
+    assert!(!typo.status.success(), "{}", report("record", &typo));
+    assert!(
+        String::from_utf8_lossy(&typo.stderr).contains("/netft_elswhere"),
+        "{}",
+        report("record", &typo)
+    );
 
     // The bridge ends by itself at its --duration and prints its counters.
     let end = Instant::now() + Duration::from_secs(30);

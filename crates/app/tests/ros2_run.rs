@@ -9,6 +9,7 @@ use membrane_app::ros2_sim::TaskBridge;
 use membrane_app::run_loop::{Tap, run_on_rig};
 use membrane_app::tools::resolve_tools;
 use membrane_app::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
+use membrane_core::clock::MonotonicClock;
 use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::session::{SessionOptions, resolve};
 use membrane_ros2::{KeyMode, Node, Ros2Config};
@@ -160,6 +161,7 @@ fn plays_the_simulated_episode(task: &str, domain: u32) {
     let controller = dir.path().join("controller.toml");
     std::fs::write(&controller, controller_toml()).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let live_log = dir.path().join("live.mcap");
     let seed = SEED.to_string();
     let common = |cmd: &mut Command| {
         cmd.args(["--task", task, "--seed", &seed]);
@@ -206,15 +208,21 @@ fn plays_the_simulated_episode(task: &str, domain: u32) {
         if backend == "ros2" {
             cmd.args(["--connect", &endpoint]);
             cmd.args(["--ros2-config", ros2.to_str().unwrap()]);
+            cmd.args(["--record", live_log.to_str().unwrap()]);
         }
         run_bounded(cmd)
     };
+    let live_from_ns = unix_now_ns();
     let live = episode("ros2");
+    let live_to_ns = unix_now_ns();
     assert!(
         live.status.success(),
         "{}",
         report("run --backend ros2", &live)
     );
+    // The live log is on the host clock throughout (the sensors' stamps and the records
+    // without one alike), within the wall-clock span of the run.
+    assert_on_one_clock(&live_log, live_from_ns, live_to_ns);
     let sim = episode("sim");
     assert!(
         sim.status.success(),
@@ -279,6 +287,32 @@ fn plays_the_simulated_episode(task: &str, domain: u32) {
     drop(bridge);
 }
 
+/// The host's Unix time, ns.
+fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+/// Every message of the log at `path` has its log and publish time within the wall-clock span
+/// `[from_ns, to_ns]` of the episode that wrote it (one clock for the whole file).
+fn assert_on_one_clock(path: &std::path::Path, from_ns: u64, to_ns: u64) {
+    let mut n = 0;
+    for m in McapReader::open(path).unwrap() {
+        let m = m.unwrap();
+        for (what, t) in [("log", m.log_time_ns), ("publish", m.publish_time_ns)] {
+            assert!(
+                (from_ns..=to_ns).contains(&t),
+                "{} message {n}: {what} time {t} ns outside the episode's span {from_ns}..{to_ns} ns",
+                m.channel.topic
+            );
+        }
+        n += 1;
+    }
+    assert!(n > 0, "{}: no messages", path.display());
+}
+
 /// Two peers on loopback, the second connected to the first.
 fn two_sessions() -> (zenoh::Session, zenoh::Session) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -313,6 +347,8 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     }
     .build()
     .unwrap();
+    // Before the bridge exists: every stamp of the episode is later.
+    let started_unix_ns = unix_now_ns();
     let (a, b) = two_sessions();
     let stop = Arc::new(AtomicBool::new(false));
     let bridge = {
@@ -348,6 +384,8 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
         seed: SEED,
         record: Some(log.clone()),
         max_actions: Some(50),
+        // A live backend: the sensors are on the host clock, and so is the rest of the log.
+        log_clock: Some(Arc::new(MonotonicClock::new())),
     };
     // The bridge (every stream) stops after the first step.
     let mut steps = 0;
@@ -390,8 +428,10 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
         health.holds >= 1,
         "the robot was not told to hold: {health:?}"
     );
+    let ended_unix_ns = unix_now_ns();
     let stats = bridge.join().unwrap().unwrap();
     assert!(stats.feeder_requests >= 3, "{stats:?}");
+    assert_on_one_clock(&log, started_unix_ns, ended_unix_ns);
     let mut counts = std::collections::BTreeMap::new();
     for m in McapReader::open(&log).unwrap() {
         *counts
