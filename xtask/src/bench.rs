@@ -3,9 +3,9 @@
 //! T); `--criterion` runs the criterion benches instead.
 
 use anyhow::{Context, bail};
-use membrane_app::controller::StageTimes;
-use membrane_app::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
-use membrane_cli::outln;
+use membrane_control::controller::StageTimes;
+use membrane_control::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
+use membrane_output::outln;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::process::Command;
@@ -20,8 +20,8 @@ pub struct BenchArgs {
     /// With `--criterion`: only this package, e.g. `membrane-mppi`.
     #[arg(long, short, requires = "criterion")]
     package: Option<String>,
-    /// The task whose episodes give the states.
-    #[arg(long, value_enum, default_value = "drawing")]
+    /// The task whose episodes give the states (`drawing` or `pivoting`).
+    #[arg(long, default_value = "drawing")]
     task: TaskName,
     /// The method planned with.
     #[arg(long, default_value = "bubble-dynamics")]
@@ -69,11 +69,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         bail!("--steps and --scaling-steps must be at least 1");
     }
     if let Some(path) = &args.json {
-        membrane_cli::check_output_file("--json", path)?;
+        membrane_output::check_output_file("--json", path)?;
     }
     let method = Method::parse(&args.method)?;
     let spec = args.tool.clone().unwrap_or_else(|| "train".into());
-    let tool = membrane_app::tools::resolve_tools(&spec, args.task.tool_kind())?
+    let tool = membrane_control::tools::resolve_tools(&spec, args.task.tool_kind())?
         .into_iter()
         .next()
         .context("no tool selected")?;
@@ -81,7 +81,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let dir = args
         .models
         .clone()
-        .unwrap_or_else(membrane_app::default_models_dir);
+        .unwrap_or_else(membrane_control::default_models_dir);
     let threads = rayon::current_num_threads();
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
     let sample = |config: ControllerConfig, steps: usize| -> anyhow::Result<Vec<StageTimes>> {

@@ -18,48 +18,20 @@ use membrane_sensors::record::dataset::{
 };
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
-use membrane_tasks::collect::{
-    BlockOutcome, CollectTask, Sample, StateRecord, block_seed, collect_block,
-};
-use membrane_tasks::drawing::DrawingTask;
-use membrane_tasks::pivoting::PivotingTask;
+use membrane_tasks::collect::{BlockOutcome, Sample, StateRecord, block_seed, collect_block};
 use membrane_tasks::rig::Label;
+use membrane_tasks::{AnyTask, TaskName};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::Instant;
 
-/// The task to collect for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TaskName {
-    /// Drawing with a marker.
-    Drawing,
-    /// In-hand pivoting.
-    Pivoting,
-}
-
-impl TaskName {
-    fn as_str(self) -> &'static str {
-        match self {
-            Self::Drawing => "drawing",
-            Self::Pivoting => "pivoting",
-        }
-    }
-
-    fn kind(self) -> ToolKind {
-        match self {
-            Self::Drawing => ToolKind::Marker,
-            Self::Pivoting => ToolKind::Pivot,
-        }
-    }
-}
-
 /// Arguments of `cargo xtask collect`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CollectArgs {
-    /// The task.
-    #[arg(long, value_enum)]
+    /// The task: `drawing` or `pivoting`.
+    #[arg(long)]
     pub task: TaskName,
     /// Total samples (default: the task's samples_per_tool times the number of tools).
     #[arg(long)]
@@ -128,7 +100,10 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
 
 /// Resolves `--tools` for a task: `train`, `test`, names from the catalogue, URDF files.
 pub fn resolve_tools(spec: &str, task: TaskName) -> Result<Vec<ToolModel>> {
-    membrane_app::tools::resolve_tools(spec, task.kind())
+    Ok(membrane_control::tools::resolve_tools(
+        spec,
+        task.tool_kind(),
+    )?)
 }
 
 /// The canonical block list of a run.
@@ -163,64 +138,15 @@ pub fn plan(
     out
 }
 
-use membrane_app::sim_rig::{SimLabeller, SimRig};
+use membrane_control::sim_rig::{SimLabeller, SimRig};
 
-/// The task objects of a run.
-pub enum Tasks {
-    /// Drawing.
-    Drawing(DrawingTask),
-    /// Pivoting.
-    Pivoting(PivotingTask),
-}
-
-impl Tasks {
-    fn load(task: TaskName) -> Result<Self> {
-        Ok(match task {
-            TaskName::Drawing => Self::Drawing(DrawingTask::load_default()?),
-            TaskName::Pivoting => Self::Pivoting(PivotingTask::load_default()?),
-        })
-    }
-
-    fn collect(&self) -> CollectTask<'_> {
-        match self {
-            Self::Drawing(t) => CollectTask::Drawing(t),
-            Self::Pivoting(t) => CollectTask::Pivoting(t),
-        }
-    }
-
-    fn surface(&self) -> &membrane_scene::Surface {
-        use membrane_tasks::task::Task;
-        match self {
-            Self::Drawing(t) => t.surface(),
-            Self::Pivoting(t) => t.surface(),
-        }
-    }
-
-    fn bounds(&self) -> membrane_core::ActionBounds {
-        match self {
-            Self::Drawing(t) => t.config().action_bounds,
-            Self::Pivoting(t) => t.config().action_bounds,
-        }
-    }
-
-    fn block_samples(&self) -> usize {
-        match self {
-            Self::Drawing(t) => t.config().collect.block_samples,
-            Self::Pivoting(t) => t.config().collect.block_samples,
-        }
-    }
-
-    fn samples_per_tool(&self) -> usize {
-        match self {
-            Self::Drawing(t) => t.config().collect.samples_per_tool,
-            Self::Pivoting(t) => t.config().collect.samples_per_tool,
-        }
-    }
-}
-
-fn build_rig(tasks: &Tasks, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
-    let (rig, labeller, _oracle) =
-        membrane_app::sim_rig::build_rig(tasks.surface(), tasks.bounds(), gripper, seed)?;
+fn build_rig(tasks: &AnyTask, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
+    let (rig, labeller, _oracle) = membrane_control::sim_rig::build_rig(
+        tasks.surface(),
+        tasks.action_bounds(),
+        gripper,
+        seed,
+    )?;
     Ok((rig, labeller))
 }
 
@@ -349,7 +275,7 @@ fn block_data(task: &str, tool: &ToolModel, plan: &BlockPlan, outcome: BlockOutc
 
 /// Runs one block on a fresh world.
 fn run_block(
-    tasks: &Tasks,
+    tasks: &AnyTask,
     task: &str,
     gripper: &GripperModel,
     tool: &ToolModel,
@@ -359,7 +285,7 @@ fn run_block(
 ) -> Result<BlockData> {
     let (mut rig, mut labeller) = build_rig(tasks, gripper, plan.seed)?;
     let outcome = collect_block(
-        tasks.collect(),
+        tasks,
         &mut rig,
         &mut labeller,
         tool,
@@ -478,7 +404,7 @@ fn cpu_time_s() -> Option<f64> {
 pub fn run(args: CollectArgs) -> Result<()> {
     let started = Instant::now();
     let cpu0 = cpu_time_s();
-    let tasks = Arc::new(Tasks::load(args.task)?);
+    let tasks = Arc::new(args.task.load()?);
     let task_name = args.task.as_str();
     let tools = Arc::new(resolve_tools(&args.tools, args.task)?);
     let names: Vec<&str> = tools.iter().map(|t| t.name.as_str()).collect();

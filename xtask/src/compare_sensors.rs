@@ -3,7 +3,7 @@
 
 use crate::plot::{self, Axis, Figure, Panel};
 use anyhow::{Context, Result, bail};
-use membrane_cli::outln;
+use membrane_output::outln;
 use membrane_sim::experiments::compare_sensors::{self, CompareConfig, Sample, SensorRun};
 use std::path::{Path, PathBuf};
 

@@ -88,11 +88,8 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
     std::fs::create_dir_all(&data_dir)
         .with_context(|| format!("creating {}", data_dir.display()))?;
     let mut data = Vec::new();
-    for task in [collect::TaskName::Drawing, collect::TaskName::Pivoting] {
-        let name = match task {
-            collect::TaskName::Drawing => "drawing",
-            collect::TaskName::Pivoting => "pivoting",
-        };
+    for task in TaskName::ALL {
+        let name = task.as_str();
         let file = data_dir.join(format!("{name}.mcap"));
         let t0 = Instant::now();
         collect::run(CollectArgs {
@@ -159,6 +156,6 @@ pub fn run(args: &PipelineArgs, size: Size) -> Result<()> {
         threads: args.threads,
         quiet: false,
     })?;
-    membrane_cli::outln!("{table}");
+    membrane_output::outln!("{table}");
     Ok(())
 }

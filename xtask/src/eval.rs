@@ -17,10 +17,12 @@ use crate::collect::parse_shard;
 use crate::eval_plot;
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use membrane_app::{ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner};
+use membrane_control::{ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner};
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Split, ToolModel};
 use membrane_tasks::score::BoardMask;
+use rand_xoshiro::SplitMix64;
+use rand_xoshiro::rand_core::{RngCore, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -28,7 +30,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-pub use membrane_app::TaskName;
+pub use membrane_tasks::TaskName;
 
 /// Trials per tool whose drawing masks the results keep for the overlay figures (trial 0 of
 /// every tool).
@@ -322,12 +324,12 @@ pub fn plan(tools: usize, trials: usize, methods: &[Method]) -> Vec<Planned> {
 /// The seed of trial `trial` of the tool named `tool` in a run seeded `seed` (the same for
 /// every method).
 pub fn episode_seed(seed: u64, tool: &str, trial: usize) -> u64 {
-    // splitmix64 of the name hash and the trial.
-    let mut z =
-        tool_seed(seed, tool).wrapping_add((trial as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
+    // Output `trial` (from 0) of a SplitMix64 seeded with the name hash.
+    let mut rng = SplitMix64::seed_from_u64(tool_seed(seed, tool));
+    for _ in 0..trial {
+        rng.next_u64();
+    }
+    rng.next_u64()
 }
 
 fn split_name(split: Split) -> &'static str {
@@ -470,13 +472,13 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
                 .join(", ")
         );
     }
-    let tools = membrane_app::tools::resolve_tools(&args.tools, task.tool_kind())?;
+    let tools = membrane_control::tools::resolve_tools(&args.tools, task.tool_kind())?;
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     let (si, sn) = shard.unwrap_or((0, 1));
     let models_dir = args
         .models
         .clone()
-        .unwrap_or_else(membrane_app::default_models_dir);
+        .unwrap_or_else(membrane_control::default_models_dir);
     let config = ControllerConfig::load_or_default(args.config.as_deref())?;
     // Load once up front so that a missing model fails before any episode runs.
     let first_models = Models::load(&models_dir, task, &methods)?;
@@ -821,11 +823,10 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<PathBuf> {
             }
         );
     }
-    let task = match first.task.as_str() {
-        "drawing" => TaskName::Drawing,
-        "pivoting" => TaskName::Pivoting,
-        other => bail!("{}: unknown task {other:?}", inputs[0].display()),
-    };
+    let task: TaskName = first
+        .task
+        .parse()
+        .with_context(|| format!("{}: unknown task {:?}", inputs[0].display(), first.task))?;
     let merged = EvalFile {
         task: first.task.clone(),
         methods: aggregate(

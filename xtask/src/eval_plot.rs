@@ -30,16 +30,15 @@ const ROW_H: u32 = 28;
 
 /// A deterministic jitter in `[-half, half]` from an episode's ordinal.
 fn jitter(ordinal: usize, half: f64) -> f64 {
-    let mut z = (ordinal as u64)
-        .wrapping_add(1)
-        .wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 31)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    use rand_xoshiro::rand_core::{RngCore, SeedableRng};
+    let z = rand_xoshiro::SplitMix64::seed_from_u64(ordinal as u64).next_u64();
     let u = (z >> 11) as f64 / (1u64 << 53) as f64;
     (2.0 * u - 1.0) * half
 }
 
 fn label(method: &str) -> String {
-    membrane_app::Method::parse(method).map_or(method.to_string(), |m| m.paper_label().to_string())
+    membrane_control::Method::parse(method)
+        .map_or(method.to_string(), |m| m.paper_label().to_string())
 }
 
 /// The legend rows: entries (colour, text) packed into rows no wider than `width`.

@@ -125,5 +125,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

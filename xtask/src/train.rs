@@ -198,15 +198,36 @@ fn train_latent(
         maps.extend_from_slice(&t.transitions.maps_t);
         maps.extend_from_slice(&t.transitions.maps_next);
     }
-    let mut cfg = membrane_latent::TrainConfig {
-        progress: true,
-        ..Default::default()
-    };
+    let mut cfg = membrane_latent::TrainConfig::default();
     if quick {
         cfg.max_epochs = cfg.max_epochs.min(8);
         cfg.patience = cfg.patience.min(3);
     }
-    let report = membrane_latent::train(&maps, &cfg, device)?;
+    let pb = ProgressBar::new(0);
+    if let Ok(style) =
+        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+    {
+        pb.set_style(style);
+    }
+    pb.set_prefix("latent");
+    let report = membrane_latent::train_with_progress(&maps, &cfg, device, &mut |p| {
+        pb.set_length(p.total_steps as u64);
+        pb.set_position(p.step as u64);
+        let best = p
+            .best
+            .map_or(String::new(), |(e, v)| format!(" best {v:.4e}@{e}"));
+        match p.val_mse {
+            Some(val) => pb.set_message(format!(
+                "epoch {} train {:.4e} val {val:.4e}{best}",
+                p.epoch, p.train_mse
+            )),
+            None if p.step % 8 == 0 => {
+                pb.set_message(format!("epoch {} train {:.4e}{best}", p.epoch, p.train_mse))
+            }
+            None => {}
+        }
+    })?;
+    pb.finish_and_clear();
     let weights = out.join("latent.safetensors");
     report.save_checkpoint(&weights)?;
     report.write_csv(&out.join("latent.csv"))?;
@@ -568,7 +589,7 @@ pub fn run(args: Args) -> Result<()> {
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
-    membrane_cli::outln!("wrote {}", path.display());
+    membrane_output::outln!("wrote {}", path.display());
     Ok(())
 }
 

@@ -1,7 +1,7 @@
 //! `cargo xtask` as a user meets it: quiet on a closed stdout, user errors in one line without
 //! a backtrace.
 
-use membrane_cli::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
+use membrane_output::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
 use std::process::Command;
 
 fn xtask(args: &[&str]) -> Command {

@@ -8,7 +8,7 @@
 //! start with the MCAP magic is refused as not an MCAP file before anything is printed.
 
 use anyhow::{Context, bail};
-use membrane_cli::{out, outln};
+use membrane_output::{out, outln};
 use membrane_sensors::Error as SensorError;
 use membrane_sensors::record::inspect::{ChannelSummary, Inspection};
 use membrane_sensors::record::read::MAGIC;

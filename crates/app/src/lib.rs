@@ -5,23 +5,11 @@
 //! `netft-emulator` (the ATI Net F/T RDT protocol served on UDP), `record-sim` (a recording of
 //! the simulated sensors, the sample MCAP file), `ros2 topics|record|sim-bridge` (the live ROS 2
 //! backend over Zenoh) and `version`. Output, errors
-//! and broken pipes go through `membrane-cli`, like every binary and example of the workspace.
+//! and broken pipes go through `membrane-output`, like every binary and example of the workspace.
 #![warn(missing_docs)]
 
-pub mod controller;
-pub mod episode;
-pub mod methods;
-pub mod models;
 pub mod ros2_rig;
 pub mod ros2_sim;
-pub mod run_loop;
-pub mod sim_rig;
-pub mod tools;
-
-pub use controller::ControllerConfig;
-pub use episode::{EpisodeOptions, EpisodeOutcome, Runner, StepLine, TaskName};
-pub use methods::Method;
-pub use models::{Models, default_models_dir};
 
 /// The result type of the library half (`anyhow`: this is the application's wiring).
 pub type Result<T> = anyhow::Result<T>;
@@ -29,16 +17,13 @@ pub type Result<T> = anyhow::Result<T>;
 /// The workspace crates this build of `membrane` links, in layering order (the `[dependencies]`
 /// of this package that are workspace crates; a test keeps the list in step with the manifest).
 pub const CRATES: &[&str] = &[
-    "membrane-cli",
+    "membrane-output",
     "membrane-core",
     "membrane-sensors",
     "membrane-scene",
     "membrane-sim",
-    "membrane-observation",
-    "membrane-latent",
-    "membrane-dynamics",
-    "membrane-mppi",
     "membrane-tasks",
+    "membrane-control",
     "membrane-ros2",
 ];
 

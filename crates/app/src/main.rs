@@ -1,7 +1,7 @@
 //! The `membrane` command-line tool.
 
 use clap::{Parser, Subcommand};
-use membrane_cli::out;
+use membrane_output::out;
 use std::process::ExitCode;
 
 mod inspect_cmd;
@@ -49,5 +49,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

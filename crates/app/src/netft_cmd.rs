@@ -100,9 +100,9 @@ pub fn run(args: &NetftEmulatorArgs) -> Result<()> {
     let (config, source) = config(args);
     let emulator = NetFtEmulator::spawn(config, source)
         .with_context(|| format!("starting the net f/t emulator on {}", args.bind))?;
-    membrane_cli::outln!("net f/t emulator: rdt on udp {}", emulator.local_addr());
+    membrane_output::outln!("net f/t emulator: rdt on udp {}", emulator.local_addr());
     if let Some(tcp) = emulator.calibration_addr() {
-        membrane_cli::outln!("net f/t emulator: calibration on tcp {tcp}");
+        membrane_output::outln!("net f/t emulator: calibration on tcp {tcp}");
     }
     emulator.wait().context("net f/t emulator stopped")
 }

@@ -9,9 +9,9 @@
 //! extrinsics once, first).
 
 use anyhow::{Context, bail};
-use membrane_cli::outln;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{GripperAction, InHandPose, Side};
+use membrane_output::outln;
 use membrane_scene::{Catalogue, GripperModel};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
 use membrane_sim::{SimConfig, Surface, World};
@@ -38,7 +38,7 @@ pub fn run(args: &RecordSimArgs) -> anyhow::Result<()> {
     if args.steps == 0 {
         bail!("--steps must be at least 1");
     }
-    membrane_cli::check_output_file("OUT", &args.out)?;
+    membrane_output::check_output_file("OUT", &args.out)?;
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let tool = catalogue
         .tool(&args.tool)

@@ -3,9 +3,9 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use membrane_cli::outln;
 use membrane_core::Side;
 use membrane_core::{DepthCamera, WrenchSensor};
+use membrane_output::outln;
 use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::keyexpr::{self, KeyMode};
@@ -91,8 +91,8 @@ struct SimBridgeArgs {
     /// Serve the world of this task's episode (the task's surface, the hand empty, the tool
     /// fed by the episode over /membrane/sim/feeder), as `membrane run --backend sim` builds
     /// it with the same --seed; without it, a tool grasped above the table.
-    #[arg(long, value_enum)]
-    task: Option<membrane_app::TaskName>,
+    #[arg(long)]
+    task: Option<membrane_tasks::TaskName>,
     /// Simulator preset (soft-bubble, gelslim; without --task only: a task's world is the
     /// simulated backend's, soft-bubble).
     #[arg(long, default_value = "soft-bubble")]
@@ -412,7 +412,7 @@ fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
     let devices = match args.task {
         Some(task) => {
             let spec = args.tool.as_deref().unwrap_or("train");
-            let tool = membrane_app::tools::resolve_tools(spec, task.tool_kind())?
+            let tool = membrane_control::tools::resolve_tools(spec, task.tool_kind())?
                 .into_iter()
                 .next()
                 .context("no tool selected")?;

@@ -24,23 +24,23 @@
 //!   robot has no truth: a drawing's coverage is unavailable and pivoting is scored on the
 //!   estimated angle.
 
-use crate::episode::TaskName;
-use crate::run_loop::{EpisodeTruth, Tap, TapCamera, TapWrench};
 use anyhow::Context;
+use membrane_control::run_loop::{EpisodeTruth, Tap, TapCamera, TapWrench};
 use membrane_core::math::{InHandPose, Pose3};
 use membrane_core::{
     BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, WrenchSample,
     WrenchSensor,
 };
 use membrane_ros2::backend::{Ros2Backend, Ros2Camera, Ros2Robot, Ros2Wrench};
+use membrane_ros2::pose::pose_to_array;
 use membrane_ros2::sim::{
-    FeederClient, FeederOp, GROUND_TRUTH_TOPIC, GroundTruthMsg, TruthListener, pose_to_array,
+    FeederClient, FeederOp, GROUND_TRUTH_TOPIC, GroundTruthMsg, TruthListener,
 };
 use membrane_ros2::{Node, Ros2Config};
 use membrane_scene::ToolModel;
+use membrane_tasks::TaskName;
 use membrane_tasks::rig::{Feeder, SensorRig};
 use membrane_tasks::score::BoardMask;
-use membrane_tasks::task::Task;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -452,11 +452,11 @@ impl EpisodeTruth for BridgeTruth {
             .is_some_and(|t| t.world.last_action_failed)
     }
 
-    fn ink(&self) -> crate::Result<Option<BoardMask>> {
+    fn ink(&self) -> membrane_control::Result<Option<BoardMask>> {
         let Some(ink) = self.listener.ink() else {
             return Ok(None);
         };
-        let data = ink.to_mask()?;
+        let data = membrane_control::Context::context(ink.to_mask(), "the bridge's ink")?;
         Ok(Some(BoardMask::from_parts(
             ink.width_px as usize,
             ink.height_px as usize,
@@ -479,16 +479,6 @@ pub struct Ros2Rig {
     pub truth: Option<BridgeTruth>,
     /// The backend.
     pub backend: Arc<Ros2Backend>,
-}
-
-/// The task's action bounds.
-fn task_bounds(task: TaskName) -> crate::Result<membrane_core::ActionBounds> {
-    Ok(match task {
-        TaskName::Drawing => membrane_tasks::drawing::DrawingTask::load_default()?.action_bounds(),
-        TaskName::Pivoting => {
-            membrane_tasks::pivoting::PivotingTask::load_default()?.action_bounds()
-        }
-    })
 }
 
 /// Subscribes the backend on `node`, waits for every input, listens for a sim bridge's
@@ -560,7 +550,7 @@ pub fn connect_rig(
         },
         Arc::clone(&tap),
     );
-    let rig = SensorRig::new(cameras, wrench, robot(&sync), feeder, task_bounds(task)?);
+    let rig = SensorRig::new(cameras, wrench, robot(&sync), feeder, task.action_bounds()?);
     Ok(Ros2Rig {
         rig,
         truth: truth.map(|listener| BridgeTruth { listener }),

@@ -6,18 +6,16 @@
 //! same seed (the task's surface, the hand empty), whose feeder the episode drives over the
 //! side channel of [`membrane_ros2::sim`]. Both publish their ground truth there.
 
-use crate::episode::TaskName;
 use anyhow::Context;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{InHandPose, RobotLimits, Side};
 use membrane_ros2::bridge::BridgeDevices;
-use membrane_ros2::sim::{
-    FeederOp, InkRle, SimControl, WorldTruth, pose_from_array, pose_to_array,
-};
+use membrane_ros2::pose::{pose_from_array, pose_to_array};
+use membrane_ros2::sim::{FeederOp, InkRle, SimControl, WorldTruth};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimConfig, Surface, World};
+use membrane_tasks::TaskName;
 use membrane_tasks::rig::Feeder;
-use membrane_tasks::task::Task;
 
 /// What the bridge's world is made of.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,16 +112,10 @@ impl TaskBridge {
     /// The devices for [`membrane_ros2::bridge::run`] (the robot with the simulated backend's
     /// limits, so that the bridge executes what `--backend sim` executes) and the oracle.
     pub fn build(&self) -> anyhow::Result<(BridgeDevices, Oracle)> {
-        let surface = match self.task {
-            TaskName::Drawing => membrane_tasks::drawing::DrawingTask::load_default()?
-                .surface()
-                .clone(),
-            TaskName::Pivoting => membrane_tasks::pivoting::PivotingTask::load_default()?
-                .surface()
-                .clone(),
-        };
+        let surface = self.task.load()?.surface().clone();
         let gripper = GripperModel::load_default()?;
-        let (parts, oracle) = crate::sim_rig::build_parts(&surface, &gripper, self.seed)?;
+        let (parts, oracle) =
+            membrane_control::sim_rig::build_parts(&surface, &gripper, self.seed)?;
         let [left, right] = parts.cameras;
         let devices = BridgeDevices {
             left: Box::new(left),
@@ -150,7 +142,7 @@ pub fn task_label(task: TaskName, tool: &str, seed: u64) -> String {
 /// may feed (`None`: feeding refused).
 struct OracleControl {
     oracle: Oracle,
-    feeder: Option<(crate::sim_rig::SimFeeder, ToolModel)>,
+    feeder: Option<(membrane_control::sim_rig::SimFeeder, ToolModel)>,
     label: Option<String>,
 }
 

@@ -11,11 +11,11 @@
 use crate::ros2_cmd::ConnectArgs;
 use anyhow::Context;
 use membrane_app::ros2_rig::{RigOptions, connect_rig};
-use membrane_app::run_loop::{EpisodeTruth, Tap, run_on_rig};
-use membrane_app::{
+use membrane_control::run_loop::{EpisodeTruth, Tap, run_on_rig};
+use membrane_control::{
     ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner, StepLine, TaskName,
 };
-use membrane_cli::outln;
+use membrane_output::outln;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -32,8 +32,8 @@ pub enum Backend {
 /// Arguments of `membrane run`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// The task.
-    #[arg(long, value_enum)]
+    /// The task: `drawing` or `pivoting`.
+    #[arg(long)]
     pub task: TaskName,
     /// The backend.
     #[arg(long, value_enum, default_value = "sim")]
@@ -116,16 +116,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             TaskName::Pivoting => "train".into(),
         },
     };
-    let tools = membrane_app::tools::resolve_tools(&tool_spec, args.task.tool_kind())?;
+    let tools = membrane_control::tools::resolve_tools(&tool_spec, args.task.tool_kind())?;
     let tool = tools.into_iter().next().context("no tool selected")?;
     if let Some(path) = &args.record {
-        membrane_cli::check_output_file("--record", path)?;
+        membrane_output::check_output_file("--record", path)?;
     }
     let config = ControllerConfig::load_or_default(args.config.as_deref())?;
     let dir = args
         .models
         .clone()
-        .unwrap_or_else(membrane_app::default_models_dir);
+        .unwrap_or_else(membrane_control::default_models_dir);
     let models = Models::load(&dir, args.task, &[method])?;
     let runner = Runner::new(args.task, models, config);
     outln!(

@@ -1,9 +1,9 @@
 //! `membrane inspect` on generated recordings: the `--json` shape, statistics, the table, a
 //! truncated file, files that are not MCAP, missing files, a closed stdout.
 
-use membrane_cli::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
 use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{CameraInfo, DepthFrame, Wrench, WrenchSample};
+use membrane_output::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
 use membrane_sensors::record::{JsonSchema, Recorder, RecorderOptions};
 use std::path::Path;
 use std::process::Command;

@@ -6,9 +6,9 @@
 
 use membrane_app::ros2_rig::{RigOptions, connect_rig};
 use membrane_app::ros2_sim::TaskBridge;
-use membrane_app::run_loop::{Tap, run_on_rig};
-use membrane_app::tools::resolve_tools;
-use membrane_app::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
+use membrane_control::run_loop::{Tap, run_on_rig};
+use membrane_control::tools::resolve_tools;
+use membrane_control::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
 use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::session::{SessionOptions, resolve};
 use membrane_ros2::{KeyMode, Node, Ros2Config};
@@ -331,7 +331,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     let mut r = connect_rig(node, config, task, tap.clone(), &RigOptions::default()).unwrap();
     assert!(r.truth.is_some(), "the bridge's ground truth");
     let models = Models::load(
-        &membrane_app::default_models_dir(),
+        &membrane_control::default_models_dir(),
         task,
         &[Method::Jacobian],
     )
@@ -356,7 +356,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     let truth = r
         .truth
         .as_ref()
-        .map(|t| t as &dyn membrane_app::run_loop::EpisodeTruth);
+        .map(|t| t as &dyn membrane_control::run_loop::EpisodeTruth);
     let err = run_on_rig(
         &runner,
         &mut r.rig,

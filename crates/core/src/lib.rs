@@ -41,6 +41,7 @@ pub mod clock;
 pub mod episode;
 pub mod error;
 pub mod frame;
+pub mod hash;
 pub mod math;
 pub mod processing;
 pub mod robot;

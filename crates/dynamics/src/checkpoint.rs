@@ -12,11 +12,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
-use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
 use crate::learned::{LearnedDynamics, LearnedKind, LearnedParts, ModelMeta};
-use crate::nn::{LinearT, Mlp, flat};
+use crate::nn::{LinearT, Mlp};
 use crate::norm::Normaliser;
 use crate::pointnet::{PointNet, PointNetConfig};
 use crate::robot_model::GraspFrame;
@@ -147,73 +147,22 @@ fn expected_tensors(kind: LearnedKind, arch: &Architecture) -> Vec<(String, Vec<
     out
 }
 
+/// Writes `named` with the checkpoint metadata through the workspace's one safetensors writer
+/// (`membrane_latent::checkpoint::write_safetensors`).
 fn write_safetensors(
     path: &Path,
     named: &[(String, Tensor)],
     format: &str,
 ) -> Result<BTreeMap<String, Vec<usize>>> {
-    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, t) in named {
-        let v = flat(t)?;
-        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-        data.push((name.clone(), t.dims().to_vec(), bytes));
-    }
-    let views = data
-        .iter()
-        .map(|(n, s, b)| {
-            TensorView::new(Dtype::F32, s.clone(), b)
-                .map(|v| (n.clone(), v))
-                .map_err(|e| ckpt_err(path, format!("tensor {n}: {e}")))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let mut info = std::collections::HashMap::new();
-    info.insert("format".to_string(), "pt".to_string());
-    info.insert("membrane_format".to_string(), format.to_string());
-    let mut bytes = safetensors::serialize(views, Some(info))
-        .map_err(|e| ckpt_err(path, format!("cannot serialise: {e}")))?;
-    sort_header(&mut bytes).map_err(|e| ckpt_err(path, e))?;
-    std::fs::write(path, bytes).map_err(|source| Error::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    Ok(data.into_iter().map(|(n, s, _)| (n, s)).collect())
-}
-
-/// Rewrites a serialised safetensors header with its keys in sorted order, in place.
-///
-/// `safetensors::serialize` writes the `__metadata__` map in a `HashMap`'s order, which
-/// changes from one process to the next; sorted, the same weights give the same bytes (the
-/// header's length, and so every data offset, stays the same).
-fn sort_header(bytes: &mut [u8]) -> std::result::Result<(), String> {
-    let len_bytes: [u8; 8] = bytes
-        .get(..8)
-        .and_then(|b| b.try_into().ok())
-        .ok_or("no header length")?;
-    let n = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
-    let header = bytes.get_mut(8..8 + n).ok_or("header past the end")?;
-    let value: BTreeMap<String, serde_json::Value> =
-        serde_json::from_slice(header).map_err(|e| format!("header: {e}"))?;
-    let sorted: BTreeMap<String, serde_json::Value> = value
-        .into_iter()
-        .map(|(k, v)| {
-            let v = match v {
-                serde_json::Value::Object(m) if k == "__metadata__" => serde_json::to_value(
-                    m.into_iter()
-                        .collect::<BTreeMap<String, serde_json::Value>>(),
-                )
-                .unwrap_or(serde_json::Value::Null),
-                v => v,
-            };
-            (k, v)
-        })
-        .collect();
-    let mut text = serde_json::to_vec(&sorted).map_err(|e| format!("header: {e}"))?;
-    if text.len() > n {
-        return Err(format!("sorted header is {} bytes, not {n}", text.len()));
-    }
-    text.resize(n, b' ');
-    header.copy_from_slice(&text);
-    Ok(())
+    membrane_latent::checkpoint::write_safetensors(
+        path,
+        named,
+        &[("format", "pt"), ("membrane_format", format)],
+    )
+    .map_err(|e| match e {
+        membrane_latent::LatentError::Checkpoint { reason, .. } => ckpt_err(path, reason),
+        e => ckpt_err(path, e.to_string()),
+    })
 }
 
 /// Reads a safetensors file and checks it holds exactly `expected` (names, f32, shapes).
@@ -485,47 +434,4 @@ pub fn load_pointnet(weights: &Path) -> Result<(PointNet, crate::pointnet::Pretr
         PointNet::from_named(&cfg.config, "trunk", &mut take)?,
         cfg.report,
     ))
-}
-
-#[cfg(test)]
-mod header_tests {
-    use super::*;
-
-    #[test]
-    fn the_header_is_written_in_sorted_order_whatever_the_maps_order() {
-        let data = [0u8; 16];
-        let views = vec![
-            (
-                "b".to_string(),
-                TensorView::new(Dtype::F32, vec![2], &data[..8]).unwrap(),
-            ),
-            (
-                "a".to_string(),
-                TensorView::new(Dtype::F32, vec![2], &data[8..]).unwrap(),
-            ),
-        ];
-        let mut info = std::collections::HashMap::new();
-        for (k, v) in [
-            ("zeta", "1"),
-            ("alpha", "2"),
-            ("mid", "3"),
-            ("format", "pt"),
-        ] {
-            info.insert(k.to_string(), v.to_string());
-        }
-        let mut bytes = safetensors::serialize(views, Some(info)).unwrap();
-        let before = bytes.len();
-        sort_header(&mut bytes).unwrap();
-        assert_eq!(bytes.len(), before);
-        let text = String::from_utf8_lossy(&bytes[8..]).into_owned();
-        assert!(
-            text.contains(r#"{"alpha":"2","format":"pt","mid":"3","zeta":"1"}"#),
-            "{text}"
-        );
-        // Still a valid file with the same tensors.
-        let st = SafeTensors::deserialize(&bytes).unwrap();
-        assert_eq!(st.tensor("a").unwrap().shape(), &[2]);
-        assert_eq!(st.tensor("b").unwrap().shape(), &[2]);
-        assert!(sort_header(&mut [0u8; 4]).is_err());
-    }
 }

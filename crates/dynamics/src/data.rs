@@ -188,13 +188,8 @@ impl Transitions {
     /// A 64-bit FNV-1a hash of every array and tool, hex: recorded in checkpoints so a model
     /// names the data it was trained on.
     pub fn hash_hex(&self) -> String {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |bytes: &[u8]| {
-            for &b in bytes {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        };
+        let mut h = membrane_core::hash::Fnv1a64::new();
+        let mut eat = |bytes: &[u8]| h.write(bytes);
         for t in &self.tools {
             eat(t.name.as_bytes());
             for p in &t.points_tool {
@@ -223,7 +218,7 @@ impl Transitions {
                 eat(&v.to_le_bytes());
             }
         }
-        format!("{h:016x}")
+        format!("{:016x}", h.finish())
     }
 
     /// The seeded 80/20 split (`val_fraction` held out) by episode, so that held-out

@@ -171,10 +171,24 @@ fn every_model_fits_the_contract_and_the_learned_ones_beat_fixed() {
         bub_err < 0.5 * fixed_err,
         "bubble {bub_err} fixed {fixed_err}"
     );
-    let obj = one_step(&mut object, eval_input(&f)).unwrap();
+    // The tool poses drift with the action: the learned object-pose model predicts them
+    // better than keeping the pose fixed.
+    let obj_err = one_step(&mut object, eval_input(&f))
+        .unwrap()
+        .pose_loss_m2
+        .unwrap();
+    let mut fixed_pose = FixedModel::new(StateKind::ToolPose);
+    let fixed_pose_err = one_step(&mut fixed_pose, eval_input(&f))
+        .unwrap()
+        .pose_loss_m2
+        .unwrap();
+    assert!(
+        obj_err < 0.5 * fixed_pose_err,
+        "object pose {obj_err} fixed {fixed_pose_err}"
+    );
     let mut jac = JacobianModel::default();
     let jac_err = one_step(&mut jac, eval_input(&f)).unwrap();
-    assert!(obj.pose_loss_m2.unwrap().is_finite() && jac_err.pose_loss_m2.unwrap().is_finite());
+    assert!(jac_err.pose_loss_m2.unwrap().is_finite());
     let h = horizon_errors(&mut linear, eval_input(&f), 3).unwrap();
     assert_eq!(h.len(), 3);
     assert!(
@@ -187,7 +201,7 @@ fn every_model_fits_the_contract_and_the_learned_ones_beat_fixed() {
         Box::new(linear),
         Box::new(object),
         Box::new(fixed),
-        Box::new(FixedModel::new(StateKind::ToolPose)),
+        Box::new(fixed_pose),
         Box::new(jac),
     ];
     for m in &mut models {

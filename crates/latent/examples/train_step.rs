@@ -10,25 +10,30 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use membrane_latent::checkpoint::Normalisation;
 use membrane_latent::{Architecture, Autoencoder, MAP_LEN, synthetic};
 
-fn main() -> anyhow::Result<()> {
-    let mut steps = 3usize;
-    let mut arch = Architecture::shipped();
-    let mut args = std::env::args().skip(1);
-    while let Some(a) = args.next() {
-        match a.as_str() {
-            "--steps" => steps = args.next().unwrap_or_default().parse()?,
-            "--arch" => {
-                arch = match args.next().as_deref() {
-                    Some("paper") => Architecture::paper(),
-                    Some(s) if s.starts_with("compact") => {
-                        Architecture::compact(s["compact".len()..].parse()?)
-                    }
-                    other => anyhow::bail!("unknown architecture {other:?}"),
-                }
-            }
-            other => anyhow::bail!("unknown argument {other}"),
-        }
-    }
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// Training steps to run.
+    #[arg(long, default_value_t = 3)]
+    steps: usize,
+    /// The architecture: `paper` or `compactN` (default: the shipped one).
+    #[arg(long)]
+    arch: Option<String>,
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_output::exit(run())
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = <Args as clap::Parser>::parse();
+    let steps = args.steps;
+    let arch = match args.arch.as_deref() {
+        None => Architecture::shipped(),
+        Some("paper") => Architecture::paper(),
+        Some(s) if s.starts_with("compact") => Architecture::compact(s["compact".len()..].parse()?),
+        Some(other) => anyhow::bail!("unknown architecture {other:?} (paper, compactN)"),
+    };
     let dev = Device::Cpu;
     let maps = synthetic::imprint_maps(64, 1);
     let norm = Normalisation::from_maps(&maps);
@@ -48,7 +53,7 @@ fn main() -> anyhow::Result<()> {
         let y = model.forward_t(&x, true)?;
         let loss = (y - &x)?.sqr()?.mean_all()?;
         opt.backward_step(&loss)?;
-        println!(
+        membrane_output::outln!(
             "step {i}: loss {:.6e}, {:.2} ms",
             loss.to_scalar::<f32>()?,
             t0.elapsed().as_secs_f64() * 1e3

@@ -10,10 +10,11 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use candle_core::Device;
 use membrane_latent::{
-    Architecture, Codec, LATENT_DIM, MAP_LEN, TrainConfig, Workspace, synthetic, train,
+    Architecture, Codec, LATENT_DIM, MAP_LEN, TrainConfig, Workspace, synthetic,
+    train_with_progress,
 };
 
 fn arch(name: &str) -> Result<Architecture> {
@@ -26,19 +27,34 @@ fn arch(name: &str) -> Result<Architecture> {
     }
 }
 
-fn main() -> Result<()> {
-    let mut args = std::env::args().skip(1);
-    let (mut n_maps, mut max_epochs, mut names, mut out) = (4000usize, 150usize, Vec::new(), None);
-    while let Some(a) = args.next() {
-        match a.as_str() {
-            "--maps" => n_maps = args.next().context("--maps N")?.parse()?,
-            "--max-epochs" => max_epochs = args.next().context("--max-epochs N")?.parse()?,
-            "--out" => out = Some(std::path::PathBuf::from(args.next().context("--out DIR")?)),
-            "--arch" => {}
-            other if !other.starts_with("--") => names.push(other.to_string()),
-            other => bail!("unknown flag {other}"),
-        }
-    }
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// Synthetic maps to train on.
+    #[arg(long = "maps", default_value_t = 4000)]
+    n_maps: usize,
+    /// Epoch budget of each training.
+    #[arg(long, default_value_t = 150)]
+    max_epochs: usize,
+    /// Architectures: `paper` or `compactN` (default compact8 compact12 compact16).
+    #[arg(long = "arch", num_args = 1..)]
+    names: Vec<String>,
+    /// Write each training's CSV and checkpoint here.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_output::exit(run())
+}
+
+fn run() -> Result<()> {
+    let Args {
+        n_maps,
+        max_epochs,
+        mut names,
+        out,
+    } = <Args as clap::Parser>::parse();
     if names.is_empty() {
         names = ["compact8", "compact12", "compact16"]
             .map(String::from)
@@ -53,10 +69,16 @@ fn main() -> Result<()> {
         let config = TrainConfig {
             architecture: architecture.clone(),
             max_epochs,
-            progress: true,
             ..TrainConfig::default()
         };
-        let report = train(&maps, &config, &Device::Cpu)?;
+        let report = train_with_progress(&maps, &config, &Device::Cpu, &mut |p| {
+            if let Some(val) = p.val_mse {
+                eprintln!(
+                    "{name}: epoch {} train {:.4e} val {val:.4e}",
+                    p.epoch, p.train_mse
+                );
+            }
+        })?;
         if let Some(dir) = &out {
             std::fs::create_dir_all(dir)?;
             report.write_csv(&dir.join(format!("{name}.csv")))?;
@@ -86,7 +108,7 @@ fn main() -> Result<()> {
             &report.epochs[..]
         };
         let train_epoch_s = timed.iter().map(|e| e.train_seconds).sum::<f64>() / timed.len() as f64;
-        println!(
+        membrane_output::outln!(
             "{}",
             serde_json::json!({
                 "arch": name,

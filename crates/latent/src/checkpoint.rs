@@ -118,14 +118,11 @@ impl CheckpointConfig {
 
 /// FNV-1a 64 of the maps' f32 little-endian bytes, as `fnv1a64:HEX`.
 pub fn data_hash(maps: &[f32]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = membrane_core::hash::Fnv1a64::new();
     for v in maps {
-        for byte in v.to_le_bytes() {
-            h ^= u64::from(byte);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
+        h.write(&v.to_le_bytes());
     }
-    format!("fnv1a64:{h:016x}")
+    format!("fnv1a64:{:016x}", h.finish())
 }
 
 /// The JSON path beside a weights path (`NAME.safetensors` -> `NAME.json`).
@@ -159,13 +156,95 @@ pub fn save(
             "config architecture differs from the model's",
         ));
     }
-    let tensors: HashMap<String, Tensor> = model.tensors()?.into_iter().collect();
-    candle_core::safetensors::save(&tensors, weights)
-        .map_err(|e| ck_err(weights, format!("writing: {e}")))?;
+    let tensors: Vec<(String, Tensor)> = model.tensors()?.into_iter().collect();
+    write_safetensors(weights, &tensors, &[])?;
     let json = serde_json::to_string_pretty(config)
         .map_err(|e| ck_err(weights, format!("config: {e}")))?;
     let cpath = config_path(weights);
     std::fs::write(&cpath, json + "\n").map_err(io_err(&cpath))
+}
+
+/// Writes f32 `tensors` (PyTorch `state_dict` names) as a safetensors file with `metadata` in
+/// its header (none when empty), the metadata's keys sorted so that the same tensors and
+/// metadata give the same bytes in every process. Returns each tensor's shape by name. The one
+/// safetensors writer of the workspace: the latent and the dynamics checkpoints use it.
+pub fn write_safetensors(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    metadata: &[(&str, &str)],
+) -> Result<BTreeMap<String, Vec<usize>>, LatentError> {
+    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, t) in tensors {
+        let v = t
+            .flatten_all()
+            .and_then(|t| t.to_device(&Device::Cpu))
+            .and_then(|t| t.to_dtype(DType::F32))
+            .and_then(|t| t.to_vec1::<f32>())
+            .map_err(|e| ck_err(path, format!("tensor {name}: {e}")))?;
+        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        data.push((name.clone(), t.dims().to_vec(), bytes));
+    }
+    let views = data
+        .iter()
+        .map(|(n, s, b)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+                .map_err(|e| ck_err(path, format!("tensor {n}: {e}")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let info = (!metadata.is_empty()).then(|| {
+        metadata
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect::<HashMap<String, String>>()
+    });
+    let sort = info.is_some();
+    let mut bytes = safetensors::serialize(views, info)
+        .map_err(|e| ck_err(path, format!("cannot serialise: {e}")))?;
+    if sort {
+        // Only the metadata map comes out in a `HashMap`'s order: the tensors are written
+        // sorted already.
+        sort_header(&mut bytes).map_err(|e| ck_err(path, e))?;
+    }
+    std::fs::write(path, bytes).map_err(io_err(path))?;
+    Ok(data.into_iter().map(|(n, s, _)| (n, s)).collect())
+}
+
+/// Rewrites a serialised safetensors header with its keys in sorted order, in place.
+///
+/// `safetensors::serialize` writes the `__metadata__` map in a `HashMap`'s order, which
+/// changes from one process to the next; sorted, the same weights give the same bytes (the
+/// header's length, and so every data offset, stays the same).
+fn sort_header(bytes: &mut [u8]) -> std::result::Result<(), String> {
+    let len_bytes: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or("no header length")?;
+    let n = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
+    let header = bytes.get_mut(8..8 + n).ok_or("header past the end")?;
+    let value: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(header).map_err(|e| format!("header: {e}"))?;
+    let sorted: BTreeMap<String, serde_json::Value> = value
+        .into_iter()
+        .map(|(k, v)| {
+            let v = match v {
+                serde_json::Value::Object(m) if k == "__metadata__" => serde_json::to_value(
+                    m.into_iter()
+                        .collect::<BTreeMap<String, serde_json::Value>>(),
+                )
+                .unwrap_or(serde_json::Value::Null),
+                v => v,
+            };
+            (k, v)
+        })
+        .collect();
+    let mut text = serde_json::to_vec(&sorted).map_err(|e| format!("header: {e}"))?;
+    if text.len() > n {
+        return Err(format!("sorted header is {} bytes, not {n}", text.len()));
+    }
+    text.resize(n, b' ');
+    header.copy_from_slice(&text);
+    Ok(())
 }
 
 /// Reads a checkpoint: the JSON config beside `weights`, then every tensor, checked by name,
@@ -268,4 +347,49 @@ pub fn load_expecting(
         ));
     }
     load(weights, device)
+}
+
+#[cfg(test)]
+mod header_tests {
+    use super::*;
+    use safetensors::tensor::TensorView;
+    use safetensors::{Dtype, SafeTensors};
+
+    #[test]
+    fn the_header_is_written_in_sorted_order_whatever_the_maps_order() {
+        let data = [0u8; 16];
+        let views = vec![
+            (
+                "b".to_string(),
+                TensorView::new(Dtype::F32, vec![2], &data[..8]).unwrap(),
+            ),
+            (
+                "a".to_string(),
+                TensorView::new(Dtype::F32, vec![2], &data[8..]).unwrap(),
+            ),
+        ];
+        let mut info = std::collections::HashMap::new();
+        for (k, v) in [
+            ("zeta", "1"),
+            ("alpha", "2"),
+            ("mid", "3"),
+            ("format", "pt"),
+        ] {
+            info.insert(k.to_string(), v.to_string());
+        }
+        let mut bytes = safetensors::serialize(views, Some(info)).unwrap();
+        let before = bytes.len();
+        sort_header(&mut bytes).unwrap();
+        assert_eq!(bytes.len(), before);
+        let text = String::from_utf8_lossy(&bytes[8..]).into_owned();
+        assert!(
+            text.contains(r#"{"alpha":"2","format":"pt","mid":"3","zeta":"1"}"#),
+            "{text}"
+        );
+        // Still a valid file with the same tensors.
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        assert_eq!(st.tensor("a").unwrap().shape(), &[2]);
+        assert_eq!(st.tensor("b").unwrap().shape(), &[2]);
+        assert!(sort_header(&mut [0u8; 4]).is_err());
+    }
 }

@@ -29,7 +29,9 @@ mod train;
 pub use checkpoint::{CheckpointConfig, Normalisation, TrainingProvenance};
 pub use codec::{Codec, Workspace};
 pub use model::{Architecture, Autoencoder, Decoder, Encoder};
-pub use train::{EpochMetrics, TrainConfig, TrainReport, train};
+pub use train::{
+    EpochMetrics, TrainConfig, TrainProgress, TrainReport, train, train_with_progress,
+};
 
 /// Both bubbles.
 pub const MAP_SIDES: usize = 2;

@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use candle_core::{Device, ModuleT, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -92,8 +91,6 @@ pub struct TrainConfig {
     pub min_rel_improvement: f64,
     /// Seed of the split, the initialisation and the shuffles.
     pub seed: u64,
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
 }
 
 impl Default for TrainConfig {
@@ -114,7 +111,6 @@ impl Default for TrainConfig {
             patience: 20,
             min_rel_improvement: 1e-3,
             seed: 0,
-            progress: false,
         }
     }
 }
@@ -263,6 +259,24 @@ fn eval_sse(model: &Autoencoder, maps: &[f32], device: &Device) -> Result<f64, L
     Ok(sse)
 }
 
+/// Where training stands, for a progress display: after every optimiser step, and after
+/// every epoch's validation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainProgress {
+    /// Optimiser steps done.
+    pub step: usize,
+    /// Optimiser steps of the whole budget (`max_epochs` epochs).
+    pub total_steps: usize,
+    /// The epoch, from 1.
+    pub epoch: usize,
+    /// Mean training MSE of the epoch so far (normalised maps).
+    pub train_mse: f64,
+    /// The epoch's validation MSE, once the epoch is done (`None` during it).
+    pub val_mse: Option<f64>,
+    /// The best epoch so far and its validation MSE.
+    pub best: Option<(usize, f64)>,
+}
+
 /// Trains an autoencoder on `maps` (`n x 2 x 20 x 25`, metres, any order; `n >= 4`).
 ///
 /// The split, the initialisation and the shuffles follow `config.seed`; the normalisation is
@@ -272,6 +286,16 @@ pub fn train(
     maps: &[f32],
     config: &TrainConfig,
     device: &Device,
+) -> Result<TrainReport, LatentError> {
+    train_with_progress(maps, config, device, &mut |_| {})
+}
+
+/// [`train`], calling `progress` after every optimiser step and every epoch.
+pub fn train_with_progress(
+    maps: &[f32],
+    config: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&TrainProgress),
 ) -> Result<TrainReport, LatentError> {
     let start = Instant::now();
     config.validate()?;
@@ -317,19 +341,6 @@ pub fn train(
 
     let steps_per_epoch =
         n_train / config.batch_size + usize::from(n_train % config.batch_size >= 2);
-    let bar = if config.progress {
-        let bar = ProgressBar::new((config.max_epochs * steps_per_epoch) as u64);
-        if let Ok(style) =
-            ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
-        {
-            bar.set_style(style);
-        }
-        bar.set_prefix("latent");
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
-
     let mut epochs: Vec<EpochMetrics> = Vec::new();
     let mut best: Option<(usize, f64, BTreeMap<String, Tensor>)> = None;
     let mut batch = vec![0.0f32; config.batch_size * MAP_LEN];
@@ -345,7 +356,7 @@ pub fn train(
         let t0 = Instant::now();
         perm.shuffle(&mut rng);
         let (mut sum, mut count) = (0.0f64, 0usize);
-        for (step, idx) in perm.chunks(config.batch_size).enumerate() {
+        for idx in perm.chunks(config.batch_size) {
             if idx.len() < 2 {
                 continue; // a batch norm needs two samples
             }
@@ -377,16 +388,14 @@ pub fn train(
             }
             sum += l * b as f64;
             count += b;
-            bar.inc(1);
-            if step.is_multiple_of(8) {
-                let best_msg = best
-                    .as_ref()
-                    .map_or(String::new(), |(e, v, _)| format!(" best {v:.4e}@{e}"));
-                bar.set_message(format!(
-                    "epoch {epoch} train {:.4e}{best_msg}",
-                    sum / count as f64
-                ));
-            }
+            progress(&TrainProgress {
+                step: global_step,
+                total_steps,
+                epoch,
+                train_mse: sum / count as f64,
+                val_mse: None,
+                best: best.as_ref().map(|(e, v, _)| (*e, *v)),
+            });
         }
         let train_seconds = t0.elapsed().as_secs_f64();
         let val_mse = eval_sse(&model, &val_maps, device)? / val_maps.len() as f64;
@@ -412,12 +421,14 @@ pub fn train(
                 .collect::<Result<_, _>>()?;
             best = Some((epoch, val_mse, snapshot));
         }
-        bar.set_message(format!(
-            "epoch {epoch} train {:.4e} val {val_mse:.4e} best {:.4e}@{}",
-            metrics.train_mse,
-            best.as_ref().map_or(val_mse, |b| b.1),
-            best.as_ref().map_or(epoch, |b| b.0)
-        ));
+        progress(&TrainProgress {
+            step: global_step,
+            total_steps,
+            epoch,
+            train_mse: metrics.train_mse,
+            val_mse: Some(val_mse),
+            best: best.as_ref().map(|(e, v, _)| (*e, *v)),
+        });
         if best
             .as_ref()
             .is_some_and(|(e, _, _)| epoch - e >= config.patience)
@@ -425,7 +436,6 @@ pub fn train(
             break;
         }
     }
-    bar.finish_and_clear();
     let (best_epoch, best_val, snapshot) = best.ok_or_else(|| LatentError::Config {
         field: "max_epochs",
         reason: "no epoch ran".into(),

@@ -229,7 +229,22 @@ fn training_reduces_the_error_and_keeps_the_best_weights() -> Result<()> {
     assert_eq!(report.split, (77, 19));
     let first = report.epochs[0];
     let best = report.best();
-    assert!(best.val_mse < first.val_mse || best.epoch == 1);
+    // Training reduced the error: the kept epoch validates better than the first, and the last
+    // epoch trains better than the first.
+    assert!(
+        best.epoch > 1 && best.val_mse < first.val_mse,
+        "best epoch {} val {} vs first {}",
+        best.epoch,
+        best.val_mse,
+        first.val_mse
+    );
+    let last = *report.epochs.last().unwrap();
+    assert!(
+        last.train_mse < first.train_mse,
+        "train {} -> {}",
+        first.train_mse,
+        last.train_mse
+    );
     assert!(report.epochs.iter().all(|e| e.val_mse >= best.val_mse));
     // The returned model holds the best epoch's weights: its validation MSE is the best one.
     let t = report.config.training.clone().unwrap();

@@ -9,7 +9,7 @@
 //! counts as upright within 0.1 rad of the top; `upright_at_step` is the first step from which
 //! it stays there until the end (`null` if it does not).
 
-use membrane_cli::outln;
+use membrane_output::outln;
 use std::f64::consts::PI;
 use std::time::Instant;
 
@@ -102,5 +102,5 @@ fn run() -> Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

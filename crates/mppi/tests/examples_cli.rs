@@ -1,7 +1,7 @@
 //! The pendulum example as a user meets it: quiet on a closed stdout, errors without a
 //! backtrace.
 
-use membrane_cli::testing::{
+use membrane_output::testing::{
     assert_quiet_exit, assert_user_error, example, output_with_closed_stdout,
 };
 use std::process::Command;

@@ -28,7 +28,6 @@
 
 use anyhow::Context;
 use clap::Parser;
-use membrane_cli::outln;
 use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::Wrench;
@@ -41,6 +40,7 @@ use membrane_observation::{
     Deformation, ObservationConfig, ObservationInput, ObservationModel, ObservationSettings,
     RestSurface,
 };
+use membrane_output::outln;
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel};
 use membrane_sim::{SimConfig, Surface, World};
@@ -142,7 +142,7 @@ fn run() -> anyhow::Result<()> {
         anyhow::bail!("--poses must be at least 1");
     }
     if let Some(path) = &args.json {
-        membrane_cli::check_output_file("--json", path)?;
+        membrane_output::check_output_file("--json", path)?;
     }
     let catalogue = Catalogue::load_default().context("loading the tool catalogue")?;
     let gripper = GripperModel::load_default()?;
@@ -343,5 +343,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

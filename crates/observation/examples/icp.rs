@@ -13,10 +13,10 @@
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use membrane_cli::outln;
 use membrane_core::math::{Point3, Pose3};
 use membrane_observation::icp::register;
 use membrane_observation::{IcpConfig, IcpVariant, PointCloudSurface};
+use membrane_output::outln;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -179,5 +179,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

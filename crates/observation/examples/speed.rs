@@ -17,12 +17,12 @@
 
 use anyhow::Context;
 use clap::Parser;
-use membrane_cli::outln;
 use membrane_core::Side;
 use membrane_core::math::planar_pose;
 use membrane_core::processing::avg_pool;
 use membrane_observation::synthetic::render_deformation;
 use membrane_observation::{Deformation, ObservationInput, ObservationModel, ObservationSettings};
+use membrane_output::outln;
 use membrane_scene::{Catalogue, GripperModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -239,5 +239,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

@@ -1,7 +1,7 @@
 //! The examples as a user meets them: quiet on a closed stdout, arguments and output paths
 //! checked before any work, errors that name the argument or file and carry no backtrace.
 
-use membrane_cli::testing::{
+use membrane_output::testing::{
     assert_quiet_exit, assert_user_error, example, output_with_closed_stdout,
 };
 use std::path::Path;

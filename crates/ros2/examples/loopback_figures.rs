@@ -46,12 +46,16 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
 
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// Seconds of each throughput measurement.
+    #[arg(default_value_t = 10.0)]
+    seconds: f64,
+}
+
 fn main() -> AnyResult<()> {
-    let seconds: f64 = std::env::args()
-        .nth(1)
-        .map(|s| s.parse())
-        .transpose()?
-        .unwrap_or(10.0);
+    let seconds = <Args as clap::Parser>::parse().seconds;
     let port = std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port();

@@ -21,6 +21,7 @@ use crate::config::{PoseKind, Ros2Config};
 use crate::error::{Error, Result};
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, SampleInfo, Subscription, unix_time_ns};
+use crate::pose::{pose_from_parts, pose_to_parts};
 use crate::stream::{Stream, StreamStats};
 use membrane_core::math::{Pose3, UnitQuat, Vector3};
 use membrane_core::{
@@ -109,35 +110,6 @@ fn device_err(device: &str, reason: impl Into<String>) -> membrane_core::Error {
     }
 }
 
-/// The unit quaternion of `(x, y, z, w)`, `None` when not finite or far from unit length.
-fn quaternion(q: [f64; 4]) -> Option<UnitQuat> {
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
-        return None;
-    }
-    let q = nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]);
-    // A quaternion that is unit to rounding is taken as sent, bit for bit (renormalising it
-    // would move its last bits, and the sim bridge's poses would no longer be the
-    // simulator's); any other is normalised.
-    Some(if (n - 1.0).abs() <= 4.0 * f64::EPSILON {
-        UnitQuat::new_unchecked(q)
-    } else {
-        UnitQuat::from_quaternion(q)
-    })
-}
-
-/// A pose from a translation and an `(x, y, z, w)` quaternion; `None` when not finite or not a
-/// unit quaternion.
-pub fn pose_from_parts(t: [f64; 3], q: [f64; 4]) -> Option<Pose3> {
-    if !t.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    Some(Pose3::from_parts(
-        Vector3::new(t[0], t[1], t[2]).into(),
-        quaternion(q)?,
-    ))
-}
-
 fn strip(frame: &str) -> &str {
     frame.trim_start_matches('/')
 }
@@ -203,12 +175,11 @@ impl Shared {
                 }],
             })?;
         }
-        let t = target.translation.vector;
-        let q = target.rotation.quaternion();
+        let (position, orientation) = pose_to_parts(target);
         c.pose.publish(&PoseStamped {
             header: Header::new(unix_time_ns(), self.config.command.frame_id.clone()),
-            position: [t.x, t.y, t.z],
-            orientation: [q.i, q.j, q.k, q.w],
+            position,
+            orientation,
         })?;
         c.target = Some(*target);
         c.commands += 1;

@@ -155,7 +155,7 @@ pub fn run(
             move |r| {
                 if let Received::Message(m, _) = r
                     && m.header.frame_id.trim_start_matches('/') == frame.trim_start_matches('/')
-                    && let Some(pose) = crate::backend::pose_from_parts(m.position, m.orientation)
+                    && let Some(pose) = crate::pose::pose_from_parts(m.position, m.orientation)
                 {
                     p.lock().unwrap_or_else(|e| e.into_inner()).pose = Some(pose);
                 }
@@ -378,24 +378,23 @@ fn publish_state(
             return Ok(());
         }
     };
-    let t = pose.translation.vector;
-    let q = pose.rotation.quaternion();
+    let (t, q) = crate::pose::pose_to_parts(&pose);
     let header = Header::new(stamp, config.pose.parent_frame.clone());
     if let Some(tf) = &out.tf {
         tf.publish(&TfMessage {
             transforms: vec![TransformStamped {
                 header: header.clone(),
                 child_frame_id: config.pose.child_frame.clone(),
-                translation: [t.x, t.y, t.z],
-                rotation: [q.i, q.j, q.k, q.w],
+                translation: t,
+                rotation: q,
             }],
         })?;
     }
     if let Some(p) = &out.pose {
         p.publish(&PoseStamped {
             header: header.clone(),
-            position: [t.x, t.y, t.z],
-            orientation: [q.i, q.j, q.k, q.w],
+            position: t,
+            orientation: q,
         })?;
     }
     let g = &config.gripper;

@@ -9,7 +9,8 @@
 //! - [`session`]: the Zenoh session (rmw_zenoh's default client of `tcp/localhost:7447`,
 //!   endpoints, JSON5 config files, the domain id).
 //! - [`node`]: publishers and subscriptions of typed messages.
-//! - [`config`]: the backend's TOML configuration.
+//! - [`config`]: the backend's TOML configuration; [`pose`]: pose conversions to and from
+//!   the wire.
 //! - [`backend`]: the cameras, F/T sensor and robot behind the hardware traits; [`bridge`]:
 //!   the other side, serving any devices (the simulated world) on the same topics; [`sim`]:
 //!   the simulator's side channel (ground truth, feeder) between a bridge and an episode.
@@ -25,6 +26,7 @@ pub mod error;
 pub mod keyexpr;
 pub mod liveliness;
 pub mod node;
+pub mod pose;
 pub mod session;
 pub mod sim;
 pub mod stream;

@@ -22,9 +22,10 @@
 use crate::error::{Error, Result};
 use crate::liveliness::Qos;
 use crate::node::{Node, Publisher, Received, Subscription};
-use membrane_core::math::Pose3;
+use crate::pose::pose_from_array;
+use crate::type_hash::STRING;
 use membrane_sensors::record::cdr::{CdrReader, CdrResult, CdrWriter, Endian};
-use membrane_sensors::record::ros2::{Field, Message, MessageSchema};
+use membrane_sensors::record::ros2::Message;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -44,18 +45,6 @@ pub const INK_PERIOD: Duration = Duration::from_millis(500);
 
 /// Largest ink mask accepted from the wire, pixels (a 4 m x 4 m board at 1 px/mm).
 pub const MAX_INK_PIXELS: u64 = 16_000_000;
-
-/// Type name of `std_msgs/msg/String`.
-pub const STRING: &str = "std_msgs/msg/String";
-
-/// The layout of `std_msgs/msg/String` (for its type hash).
-pub const STRING_SCHEMA: MessageSchema = MessageSchema {
-    name: STRING,
-    fields: &[Field {
-        name: "data",
-        ty: "string",
-    }],
-};
 
 /// `std_msgs/msg/String`.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -77,18 +66,6 @@ impl Message for StringMsg {
         w.string(&self.data);
         w.finish()
     }
-}
-
-/// A pose as `[x, y, z, qx, qy, qz, qw]` (metres, unit quaternion).
-pub fn pose_to_array(p: &Pose3) -> [f64; 7] {
-    let t = p.translation.vector;
-    let q = p.rotation.quaternion();
-    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
-}
-
-/// The pose of `[x, y, z, qx, qy, qz, qw]`; `None` when not finite or not a unit quaternion.
-pub fn pose_from_array(a: &[f64; 7]) -> Option<Pose3> {
-    crate::backend::pose_from_parts([a[0], a[1], a[2]], [a[3], a[4], a[5], a[6]])
 }
 
 /// A binary ink mask, run-length encoded: row-major pixels, `runs` of `[first, length]` inked

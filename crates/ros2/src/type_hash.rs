@@ -10,16 +10,28 @@
 //! whose layout differs from the peer's never matches.
 
 use crate::error::{Error, Result};
-use membrane_sensors::record::ros2::{self, MessageSchema};
+use membrane_sensors::record::ros2::{self, Field, MessageSchema};
 use sha2::{Digest, Sha256};
 use std::fmt::Write as _;
 
 /// Prefix of version 1 of the ROS interface hashing standard.
 pub const RIHS01_PREFIX: &str = "RIHS01_";
 
+/// Type name of `std_msgs/msg/String`.
+pub const STRING: &str = "std_msgs/msg/String";
+
+/// The layout of `std_msgs/msg/String` (for its type hash).
+pub const STRING_SCHEMA: MessageSchema = MessageSchema {
+    name: STRING,
+    fields: &[Field {
+        name: "data",
+        ty: "string",
+    }],
+};
+
 /// Layouts this crate adds to the shared ones: `std_msgs/msg/String` of the simulator's side
 /// channel ([`crate::sim`]), whose fields are all primitive.
-pub const OWN_SCHEMAS: [MessageSchema; 1] = [crate::sim::STRING_SCHEMA];
+pub const OWN_SCHEMAS: [MessageSchema; 1] = [STRING_SCHEMA];
 
 fn schema(name: &str) -> Option<&'static MessageSchema> {
     static OWN: [MessageSchema; 1] = OWN_SCHEMAS;

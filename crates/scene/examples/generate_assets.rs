@@ -11,7 +11,7 @@
 //! identical, so edit this table, not the generated files. A hand-written tool URDF needs only
 //! to follow `docs/formats.md`; it does not have to come from here.
 
-use membrane_cli::outln;
+use membrane_output::outln;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::path::{Path, PathBuf};
 
@@ -818,5 +818,5 @@ fn run() -> anyhow::Result<()> {
 
 #[allow(dead_code)]
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

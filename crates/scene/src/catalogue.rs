@@ -14,12 +14,9 @@ pub struct Catalogue {
 /// A stable per-tool seed: the catalogue seed mixed with the tool's name (FNV-1a), so adding a
 /// tool does not change the other tools' point clouds.
 pub fn tool_seed(seed: u64, name: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in name.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h ^ seed
+    let mut h = membrane_core::hash::Fnv1a64::new();
+    h.write(name.as_bytes());
+    h.finish() ^ seed
 }
 
 impl Catalogue {

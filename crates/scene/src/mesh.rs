@@ -224,26 +224,27 @@ impl Mesh {
         s
     }
 
-    /// The mesh as binary STL (`f32` coordinates, facet normals from the winding).
+    /// The mesh as binary STL through `stl_io` (`f32` coordinates, facet normals from the
+    /// winding), with `header` (up to 80 bytes) as the file's free-text header.
     pub fn to_stl_binary(&self, header: &str) -> Vec<u8> {
-        let mut out = vec![0u8; 80];
-        for (o, b) in out.iter_mut().zip(header.bytes()) {
-            *o = b;
-        }
-        out.extend_from_slice(&(self.triangles.len() as u32).to_le_bytes());
-        for t in &self.triangles {
-            let n = self.triangle_normal(t);
-            let n = if n.norm() > 0.0 { n.normalize() } else { n };
-            for c in [n.x, n.y, n.z] {
-                out.extend_from_slice(&(c as f32).to_le_bytes());
-            }
-            for &i in t {
-                let v = self.vertices[i as usize];
-                for c in [v.x, v.y, v.z] {
-                    out.extend_from_slice(&(c as f32).to_le_bytes());
+        let f = |v: Vector3| stl_io::Vector::new([v.x as f32, v.y as f32, v.z as f32]);
+        let triangles: Vec<stl_io::Triangle> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let n = self.triangle_normal(t);
+                let n = if n.norm() > 0.0 { n.normalize() } else { n };
+                stl_io::Triangle {
+                    normal: f(n),
+                    vertices: t.map(|i| f(self.vertices[i as usize].coords)),
                 }
-            }
-            out.extend_from_slice(&0u16.to_le_bytes());
+            })
+            .collect();
+        let mut out = Vec::new();
+        stl_io::write_stl(&mut out, triangles.iter()).expect("writing STL into memory cannot fail");
+        // stl_io leaves the 80-byte header zeroed: put the text in.
+        for (o, b) in out.iter_mut().zip(header.bytes().take(80)) {
+            *o = b;
         }
         out
     }

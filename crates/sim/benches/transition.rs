@@ -2,7 +2,7 @@
 //! frames and one F/T sample; plus its parts (membrane solves, mechanics, rendering).
 //!
 //! `random/drawing` and `random/pivoting` run seeded random actions drawn uniformly from the
-//! paper's action spaces on the tasks' start states
+//! tasks' action spaces (`assets/config/tasks/*.toml`) on the tasks' start states
 //! (`membrane_sim::experiments::random_actions`). Each iteration is one episode of
 //! [`EPISODE`] transitions (fewer if the tool drops): divide the time by it.
 
@@ -15,8 +15,9 @@ use membrane_core::InHandPose;
 use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::{GripperModel, ToolBuilder};
-use membrane_sim::experiments::random_actions::{Task, run_transitions};
+use membrane_sim::experiments::random_actions::{StartState, random_actions, run_transitions};
 use membrane_sim::{SimConfig, Surface, World};
+use membrane_tasks::TaskName;
 use std::hint::black_box;
 
 /// A marker grasped fingertips-down with `width_m`, pressed on the whiteboard.
@@ -48,15 +49,19 @@ const EPISODE: usize = 5;
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("random");
-    for (name, task) in [("drawing", Task::Drawing), ("pivoting", Task::Pivoting)] {
-        let starts = [task.start(0).unwrap(), task.start(1).unwrap()];
+    for (task, start) in [
+        (TaskName::Drawing, StartState::MarkerOnBoard),
+        (TaskName::Pivoting, StartState::ProbeOnTable),
+    ] {
+        let bounds = task.action_bounds().unwrap();
+        let starts = [start.world(0).unwrap(), start.world(1).unwrap()];
         let mut seed = 0u64;
-        group.bench_function(name, |b| {
+        group.bench_function(task.as_str(), |b| {
             b.iter_batched(
                 || {
                     seed += 1;
                     let start = &starts[(seed % 2) as usize];
-                    (start.clone(), task.random_actions(EPISODE, seed))
+                    (start.clone(), random_actions(&bounds, EPISODE, seed))
                 },
                 |(mut w, actions)| black_box(run_transitions(&mut w, &actions).unwrap()),
                 BatchSize::SmallInput,

@@ -1,13 +1,22 @@
 //! Prints the membrane calibration table of `docs/simulator.md` for the soft-bubble preset.
-use membrane_cli::outln;
 use membrane_core::InHandPose;
 use membrane_core::Side;
+use membrane_output::outln;
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::{SimConfig, World};
 
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// The membrane grid spacing, metres (default: the preset's).
+    grid_spacing_m: Option<String>,
+}
+
 fn run() -> anyhow::Result<()> {
     let mut cfg = SimConfig::soft_bubble()?;
-    if let Some(h) = std::env::args().nth(1) {
+    if let Some(h) = <Args as clap::Parser>::parse().grid_spacing_m {
+        // Parsed here rather than by clap: a bad value is a user error of this crate's form
+        // (`error: ...`, status 1), which the example's test keeps.
         cfg.membrane.grid_spacing_m = h
             .parse()
             .map_err(|e| anyhow::anyhow!("grid spacing {h:?} (metres) is not a number: {e}"))?;
@@ -44,5 +53,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

@@ -1,5 +1,5 @@
 //! Runs the sensor comparison and prints its curves and observations.
-use membrane_cli::outln;
+use membrane_output::outln;
 use membrane_sim::experiments::compare_sensors::{self, CompareConfig};
 
 fn run() -> anyhow::Result<()> {
@@ -29,5 +29,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

@@ -216,8 +216,15 @@ fn episode(tool: &membrane_scene::ToolModel, pr: &Protocol, seed: u64) -> anyhow
     })
 }
 
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// Only the marker of this name (default: every marker).
+    only: Option<String>,
+}
+
 fn main() -> anyhow::Result<()> {
-    let only = std::env::args().nth(1);
+    let only = <Args as clap::Parser>::parse().only;
     let catalogue = Catalogue::load_default()?;
     let protocol = Protocol::load()?;
     // The catalogue's markers, plus the code-built marker of the benches (analytic shapes: a

@@ -4,11 +4,24 @@
 //! Besides the wall-clock rate it prints the process CPU time spent in the transitions (Linux:
 //! `/proc/self/stat`, all threads), whose inverse is the rate one idle core would give: on a
 //! machine loaded by other work, wall-clock rates understate it.
-use membrane_sim::experiments::random_actions::{Task, run_transitions};
+use membrane_sim::experiments::random_actions::{StartState, random_actions, run_transitions};
+use membrane_tasks::TaskName;
+
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// Transitions per task.
+    #[arg(default_value_t = 200)]
+    n: usize,
+}
 
 fn main() -> anyhow::Result<()> {
-    let n: usize = std::env::args().nth(1).map_or(Ok(200), |a| a.parse())?;
-    for task in [Task::Drawing, Task::Pivoting] {
+    let n = <Args as clap::Parser>::parse().n;
+    for (task, start) in [
+        (TaskName::Drawing, StartState::MarkerOnBoard),
+        (TaskName::Pivoting, StartState::ProbeOnTable),
+    ] {
+        let bounds = task.action_bounds()?;
         let mut total = std::time::Duration::ZERO;
         let (mut transitions, mut failed, mut drops, mut descents, mut solves, mut splits) =
             (0, 0, 0, 0, 0, 0);
@@ -16,8 +29,8 @@ fn main() -> anyhow::Result<()> {
         let mut episode = 0u64;
         let mut cpu = 0.0;
         while transitions < n {
-            let mut world = task.start(episode)?;
-            let actions = task.random_actions(5.min(n - transitions), 1000 + episode);
+            let mut world = start.world(episode)?;
+            let actions = random_actions(&bounds, 5.min(n - transitions), 1000 + episode);
             let t = std::time::Instant::now();
             let c = cpu_s();
             let reports = run_transitions(&mut world, &actions)?;

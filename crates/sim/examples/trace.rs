@@ -1,8 +1,8 @@
 //! Runs the bench's transitions once and prints solver counters and timings.
-use membrane_cli::outln;
 use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
+use membrane_output::outln;
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::{SimConfig, Surface, World};
 
@@ -32,5 +32,5 @@ fn run() -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    membrane_cli::exit(run())
+    membrane_output::exit(run())
 }

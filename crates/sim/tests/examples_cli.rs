@@ -1,7 +1,7 @@
 //! The simulator's examples as a user meets them: quiet on a closed stdout, errors that name
 //! the argument and carry no backtrace.
 
-use membrane_cli::testing::{
+use membrane_output::testing::{
     assert_quiet_exit, assert_user_error, example, output_with_closed_stdout,
 };
 use std::process::Command;

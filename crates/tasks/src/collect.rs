@@ -16,6 +16,7 @@
 
 use crate::drawing::{DrawingTask, uniform_action};
 use crate::error::{Error, Result};
+use crate::identity::AnyTask;
 use crate::pivoting::PivotingTask;
 use crate::rig::{Feeder, Label, Labeller, Observed, SensorRig};
 use crate::task::{EndReason, Task, estimate, surface_plane, task_state};
@@ -134,25 +135,6 @@ pub fn block_seed(seed: u64, tool: &str, block: usize) -> u64 {
     item_seed(membrane_scene::catalogue::tool_seed(seed, tool), block)
 }
 
-/// The task data is collected for.
-#[derive(Debug, Clone, Copy)]
-pub enum CollectTask<'a> {
-    /// Drawing.
-    Drawing(&'a DrawingTask),
-    /// Pivoting.
-    Pivoting(&'a PivotingTask),
-}
-
-impl CollectTask<'_> {
-    /// `drawing` or `pivoting`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Drawing(t) => t.name(),
-            Self::Pivoting(t) => t.name(),
-        }
-    }
-}
-
 /// Most set-ups in a row that may fail before a block gives up.
 const MAX_SETUP_FAILURES: u32 = 50;
 
@@ -160,7 +142,7 @@ const MAX_SETUP_FAILURES: u32 = 50;
 /// kept so far whenever it grows.
 #[allow(clippy::too_many_arguments)]
 pub fn collect_block<C, W, R, F, L>(
-    task: CollectTask<'_>,
+    task: &AnyTask,
     rig: &mut SensorRig<C, W, R, F>,
     labeller: &mut L,
     tool: &ToolModel,
@@ -177,10 +159,10 @@ where
     L: Labeller,
 {
     match task {
-        CollectTask::Drawing(t) => {
+        AnyTask::Drawing(t) => {
             drawing_block(t, rig, labeller, tool, observer, seed, n_samples, progress)
         }
-        CollectTask::Pivoting(t) => {
+        AnyTask::Pivoting(t) => {
             pivoting_block(t, rig, labeller, tool, observer, seed, n_samples, progress)
         }
     }

@@ -7,6 +7,7 @@ pub mod config;
 pub mod cost;
 pub mod drawing;
 pub mod error;
+pub mod identity;
 pub mod pivoting;
 pub mod rig;
 pub mod robot_model;
@@ -14,3 +15,4 @@ pub mod score;
 pub mod task;
 
 pub use error::{Error, Result};
+pub use identity::{AnyTask, TaskName};

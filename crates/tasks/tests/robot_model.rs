@@ -46,7 +46,7 @@ fn action_model_matches_a_stiff_simulated_robot() {
         assert!(dt < 2e-6 && dr < 2e-5, "action {a:?}: {dt} m, {dr} rad off");
         assert!(!oracle.world().unwrap().dropped());
     }
-    // The default (soft) impedance lags under the tool's weight: the model is an idealisation.
+    // An empty hand follows the model exactly whatever the impedance: nothing loads it.
     let mut world = World::new(
         SimConfig::soft_bubble().unwrap(),
         GripperModel::load_default().unwrap(),
@@ -61,5 +61,41 @@ fn action_model_matches_a_stiff_simulated_robot() {
     assert!(
         dt < 1e-12 && dr < 1e-12,
         "an empty hand follows exactly: {dt} {dr}"
+    );
+}
+
+#[test]
+fn the_soft_impedance_lags_under_the_tools_weight() {
+    // The shipped (soft) impedance with a tool in the hand: the hand sags under the tool's
+    // weight, so the action model (an idealisation) is off by far more than the stiff robot's
+    // tolerance above, and the hand ends below where the model puts it.
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("hex_marker")
+        .unwrap()
+        .clone();
+    let mut world = World::new(
+        SimConfig::soft_bubble().unwrap(),
+        GripperModel::load_default().unwrap(),
+        3,
+    )
+    .unwrap();
+    let start = Pose3::new(Vector3::new(0.1, -0.05, 0.3), Vector3::new(0.3, -0.2, 0.1));
+    world
+        .grasp(tool, start, 0.03, InHandPose::default())
+        .unwrap();
+    let before = world.x_world_grasp();
+    let a = GripperAction::new(0.03, 0.01, -0.01, 0.2);
+    world.execute(a).unwrap();
+    assert!(!world.dropped());
+    let predicted = next_grasp_pose(&before, &a);
+    let after = world.x_world_grasp();
+    let (dt, _) = close(&predicted, &after);
+    assert!(dt > 1e-5, "the soft hand follows the model to {dt} m");
+    assert!(
+        after.translation.vector.z < predicted.translation.vector.z,
+        "the hand is not below the model's pose: {} vs {} m",
+        after.translation.vector.z,
+        predicted.translation.vector.z
     );
 }

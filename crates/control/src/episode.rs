@@ -3,50 +3,17 @@
 //!
 //! [`Runner`] holds what stays the same across episodes of one task (the task, the loaded
 //! models, the controller settings); [`Runner::run`] plays one episode of one tool with one
-//! method and returns an [`EpisodeOutcome`] with the score and the trace the evaluation plots.
+//! method and returns an [`EpisodeOutcome`] with the score and the trace the evaluation plots
+//! (the loop itself is in [`crate::run_loop`]).
 
 use crate::controller::{ControllerConfig, StageTimes};
 use crate::methods::Method;
 use crate::models::Models;
-use membrane_scene::{ToolKind, ToolModel};
+use membrane_tasks::TaskName;
 use membrane_tasks::drawing::Line;
 use membrane_tasks::score::BoardMask;
 use serde::Serialize;
 use std::path::PathBuf;
-
-/// A task of the paper.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum TaskName {
-    /// Drawing a line with a grasped marker.
-    Drawing,
-    /// Pivoting a tool in hand against a table.
-    Pivoting,
-}
-
-impl TaskName {
-    /// `drawing` or `pivoting`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Drawing => "drawing",
-            Self::Pivoting => "pivoting",
-        }
-    }
-
-    /// The kind of tool the task grasps.
-    pub fn tool_kind(self) -> ToolKind {
-        match self {
-            Self::Drawing => ToolKind::Marker,
-            Self::Pivoting => ToolKind::Pivot,
-        }
-    }
-}
-
-impl std::fmt::Display for TaskName {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
 
 /// What varies between episodes of the same tool and method.
 #[derive(Debug, Clone, Default)]
@@ -190,16 +157,5 @@ impl Runner {
     /// The loaded models.
     pub fn models(&self) -> &Models {
         &self.models
-    }
-
-    /// Plays one episode of `tool` with `method`, calling `on_step` after every step.
-    pub fn run(
-        &self,
-        tool: &ToolModel,
-        method: Method,
-        options: &EpisodeOptions,
-        on_step: &mut dyn FnMut(&StepLine),
-    ) -> crate::Result<EpisodeOutcome> {
-        crate::run_loop::run_episode(self, tool, method, options, on_step)
     }
 }

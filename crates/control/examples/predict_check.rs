@@ -1,4 +1,4 @@
-//! `cargo run --release -p membrane-app --example predict_check -- [TOOL] [MODELS] [SEEDS]`:
+//! `cargo run --release -p membrane-control --example predict_check -- [TOOL] [MODELS] [SEEDS]`:
 //! what the object-pose dynamics model predicts one pivoting action does to the in-hand angle,
 //! against what the simulator does, over a grid of actions from the start of an episode.
 //!
@@ -6,9 +6,9 @@
 //! each action of the grid is then executed from that same start (the world rebuilt from the
 //! seed), and the simulator's true change of the in-hand angle is printed beside the model's.
 
-use membrane_app::sim_rig::build_rig;
-use membrane_app::tools::resolve_tools;
-use membrane_app::{Method, Models, TaskName};
+use membrane_control::sim_rig::build_rig;
+use membrane_control::tools::resolve_tools;
+use membrane_control::{Method, Models, TaskName};
 use membrane_core::GripperAction;
 use membrane_core::math::{planar_from_pose, pose_to_vector6};
 use membrane_dynamics::ToolCloud;
@@ -17,11 +17,29 @@ use membrane_scene::GripperModel;
 use membrane_tasks::pivoting::PivotingTask;
 use membrane_tasks::task::Task;
 
-fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let tool_name = args.get(1).map_or("brush", String::as_str);
-    let models_dir = args.get(2).map_or("assets/models", String::as_str);
-    let seeds: u64 = args.get(3).map_or(Ok(3), |s| s.parse())?;
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// A catalogue tool name or a tool URDF file of a pivoting tool.
+    #[arg(default_value = "brush")]
+    tool: String,
+    /// The models directory (its `pivoting/object-pose.safetensors`).
+    #[arg(default_value = "assets/models")]
+    models: std::path::PathBuf,
+    /// Seeds 0..SEEDS.
+    #[arg(default_value_t = 3)]
+    seeds: u64,
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_output::exit(run())
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = <Args as clap::Parser>::parse();
+    let tool_name = args.tool.as_str();
+    let models_dir = args.models.as_path();
+    let seeds = args.seeds;
     let gripper = GripperModel::load_default()?;
     let settings = ObservationSettings::load_default()?;
     let task = PivotingTask::load_default()?;
@@ -31,11 +49,7 @@ fn main() -> anyhow::Result<()> {
         gripper.clone(),
         settings.config_for(&tool.name),
     )?;
-    let models = Models::load(
-        std::path::Path::new(models_dir),
-        TaskName::Pivoting,
-        &[Method::ObjectPose],
-    )?;
+    let models = Models::load(models_dir, TaskName::Pivoting, &[Method::ObjectPose])?;
     let mut model = models
         .dynamics(Method::ObjectPose)?
         .ok_or_else(|| anyhow::anyhow!("no object-pose model"))?;
@@ -50,11 +64,11 @@ fn main() -> anyhow::Result<()> {
     let widths_mm = [8.0, 15.0, 22.0, 30.0];
     let dzs_mm = [-10.0, -5.0, 0.0];
     let dphis_deg = [-25.0, -10.0, 10.0, 25.0];
-    println!(
+    membrane_output::outln!(
         "tool {}; dtheta = change of the in-hand angle, deg",
         tool.name
     );
-    println!("seed  width  dz  dphi   true   model");
+    membrane_output::outln!("seed  width  dz  dphi   true   model");
     let (mut err_model, mut err_still) = (Vec::new(), Vec::new());
     let (mut sum_mt, mut sum_tt) = (0.0, 0.0);
     let mut dropped = 0usize;
@@ -97,7 +111,9 @@ fn main() -> anyhow::Result<()> {
                     model.predict(&row, &action, &mut next)?;
                     let d_true = (theta1 - theta0).to_degrees();
                     let d_model = f64::from(next[2] - row[2]).to_degrees();
-                    println!("{seed:4} {w:6.0} {dz:4.0} {dphi:5.0} {d_true:7.1} {d_model:7.1}");
+                    membrane_output::outln!(
+                        "{seed:4} {w:6.0} {dz:4.0} {dphi:5.0} {d_true:7.1} {d_model:7.1}"
+                    );
                     if !d_true.is_finite() {
                         dropped += 1;
                         continue;
@@ -114,7 +130,7 @@ fn main() -> anyhow::Result<()> {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    println!(
+    membrane_output::outln!(
         "median |model - true| {:.1} deg; median |true| (a model of no change) {:.1} deg; \
          least-squares slope of model on true {:.2}; {dropped} actions dropped the tool",
         median(&mut err_model),

@@ -1,4 +1,5 @@
-//! Command-line plumbing shared by the `membrane` binary, `xtask` and every example.
+//! What a command prints and how it exits, shared by the `membrane` binary, `xtask` and every
+//! example (the command line itself is `membrane-app`'s).
 //!
 //! Three behaviours a command-line tool owes its user, in one place so that every binary and
 //! example gets them the same way:
@@ -19,7 +20,7 @@
 //! The pattern for a binary or example:
 //!
 //! ```no_run
-//! use membrane_cli::outln;
+//! use membrane_output::outln;
 //!
 //! fn run() -> anyhow::Result<()> {
 //!     outln!("hello");
@@ -27,7 +28,7 @@
 //! }
 //!
 //! fn main() -> std::process::ExitCode {
-//!     membrane_cli::exit(run())
+//!     membrane_output::exit(run())
 //! }
 //! ```
 //!
@@ -255,7 +256,7 @@ mod tests {
 
     #[test]
     fn output_files_are_checked_without_leaving_one() {
-        let dir = std::env::temp_dir().join(format!("membrane-cli-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("membrane-output-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let new = dir.join("x.json");
         check_output_file("--json", &new).unwrap();

@@ -1,10 +1,11 @@
-//! `cargo run --release -p membrane-app --example observe_check -- [TASK] [TOOL] [MODELS]`: how
+//! `cargo run --release -p membrane-control --example observe_check -- [TASK] [TOOL] [MODELS]`: how
 //! well the controller sees the tool, at the start of an episode: the in-hand angle estimated
 //! from the full-resolution maps, from the pooled maps, and from the pooled maps after the
 //! latent round trip (encode, decode), against the simulator's ground truth, over several seeds.
 
-use membrane_app::sim_rig::build_rig;
-use membrane_app::tools::resolve_tools;
+use membrane_control::TaskName;
+use membrane_control::sim_rig::build_rig;
+use membrane_control::tools::resolve_tools;
 use membrane_core::DeformationMap;
 use membrane_core::math::planar_from_pose;
 use membrane_core::state::{POOLED_HEIGHT, POOLED_WIDTH};
@@ -14,36 +15,49 @@ use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
 use membrane_tasks::task::{Task, surface_plane};
 
-fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let task = args.get(1).map_or("drawing", String::as_str);
-    let tool_name = args.get(2).map_or("bullet_marker", String::as_str);
-    let models = args.get(3).map_or("assets/models", String::as_str);
+/// Arguments.
+#[derive(clap::Parser)]
+struct Args {
+    /// The task: `drawing` or `pivoting`.
+    #[arg(default_value = "drawing")]
+    task: TaskName,
+    /// A catalogue tool name or a tool URDF file of the task's kind.
+    #[arg(default_value = "bullet_marker")]
+    tool: String,
+    /// The models directory (its `latent.safetensors`).
+    #[arg(default_value = "assets/models")]
+    models: std::path::PathBuf,
+}
+
+fn main() -> std::process::ExitCode {
+    membrane_output::exit(run())
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = <Args as clap::Parser>::parse();
+    let task = args.task;
+    let tool_name = args.tool.as_str();
+    let models = args.models.as_path();
     let gripper = GripperModel::load_default()?;
     let settings = ObservationSettings::load_default()?;
     let (ae, cfg) = membrane_latent::checkpoint::load(
-        &std::path::Path::new(models).join("latent.safetensors"),
+        &models.join("latent.safetensors"),
         &candle_core::Device::Cpu,
     )?;
     let codec = membrane_latent::Codec::new(&ae, cfg.normalisation)?;
     let mut ws = membrane_latent::Workspace::new();
-    let kind = if task == "drawing" {
-        membrane_scene::ToolKind::Marker
-    } else {
-        membrane_scene::ToolKind::Pivot
-    };
-    let tool = resolve_tools(tool_name, kind)?.remove(0);
+    let tool = resolve_tools(tool_name, task.tool_kind())?.remove(0);
     let observer = ObservationModel::with_nominal_rest(
         &tool,
         gripper.clone(),
         settings.config_for(&tool.name),
     )?;
-    println!(
+    membrane_output::outln!(
         "seed  true  full  pooled  roundtrip  (in-hand angle, deg; {task}, {})",
         tool.name
     );
     for seed in 0..8u64 {
-        let (surface, bounds) = if task == "drawing" {
+        let (surface, bounds) = if task == TaskName::Drawing {
             let t = DrawingTask::load_default()?;
             (t.surface().clone(), t.action_bounds())
         } else {
@@ -51,7 +65,7 @@ fn main() -> anyhow::Result<()> {
             (t.surface().clone(), t.action_bounds())
         };
         let (mut rig, _l, oracle) = build_rig(&surface, bounds, &gripper, seed)?;
-        let (observed, _est) = if task == "drawing" {
+        let (observed, _est) = if task == TaskName::Drawing {
             let t = DrawingTask::load_default()?;
             let (_, o, e) = t.start(&mut rig, &tool, &observer, seed)?;
             (o, e)
@@ -115,7 +129,7 @@ fn main() -> anyhow::Result<()> {
             })
         };
         let max = |v: &[f32]| v.iter().fold(0.0f32, |a, b| a.max(*b)) * 1e3;
-        println!(
+        membrane_output::outln!(
             "{seed:4} {:6.1} {:6.1} {} {}   max def pooled {:.1} mm, roundtrip {:.1} mm",
             truth.to_degrees(),
             planar_from_pose(&e_full.x_grasp_tool)

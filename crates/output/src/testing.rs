@@ -4,9 +4,9 @@
 //! ```no_run
 //! use std::process::Command;
 //!
-//! let mut cmd = Command::new(membrane_cli::testing::example("pendulum").unwrap());
-//! let out = membrane_cli::testing::output_with_closed_stdout(&mut cmd).unwrap();
-//! membrane_cli::testing::assert_quiet_exit(&out);
+//! let mut cmd = Command::new(membrane_output::testing::example("pendulum").unwrap());
+//! let out = membrane_output::testing::output_with_closed_stdout(&mut cmd).unwrap();
+//! membrane_output::testing::assert_quiet_exit(&out);
 //! ```
 
 use crate::{Error, Result};

@@ -10,20 +10,19 @@
 
 use crate::controller::{Measured, Planner, PlannerParts, StageTimes};
 use crate::episode::{
-    DrawingTrace, EpisodeOptions, EpisodeOutcome, PivotingTrace, Runner, StepLine, TaskName,
+    DrawingTrace, EpisodeOptions, EpisodeOutcome, PivotingTrace, Runner, StepLine,
 };
 use crate::methods::Method;
-use anyhow::{Context, anyhow};
+use crate::{Context, Error, bail};
 use membrane_core::math::{InHandPose, Pose3, planar_from_pose};
 use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Robot, Side, WrenchSample, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel, ObservationSettings};
-use membrane_scene::{GripperModel, Surface, ToolModel};
+use membrane_scene::{GripperModel, ToolModel};
 use membrane_sensors::record::schema::JsonSchema;
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
 use membrane_sim::Oracle;
+use membrane_tasks::AnyTask;
 use membrane_tasks::cost::{Goal, TaskState};
-use membrane_tasks::drawing::DrawingTask;
-use membrane_tasks::pivoting::PivotingTask;
 use membrane_tasks::rig::{Feeder, Observed, SensorRig};
 use membrane_tasks::score::BoardMask;
 use membrane_tasks::task::{EndReason, Task, estimate, normal_force_n, surface_plane, task_state};
@@ -171,7 +170,7 @@ impl Log {
             let mut t = self
                 .tap
                 .lock()
-                .map_err(|_| anyhow!("episode log tap poisoned"))?;
+                .map_err(|_| Error::Invalid("episode log tap poisoned".into()))?;
             let infos = if t.infos_written {
                 [None, None]
             } else {
@@ -222,45 +221,23 @@ impl Log {
     }
 }
 
-/// The task objects.
-enum TaskObj {
-    Drawing(DrawingTask),
-    Pivoting(PivotingTask),
-}
-
-impl TaskObj {
-    fn load(task: TaskName) -> crate::Result<Self> {
-        Ok(match task {
-            TaskName::Drawing => Self::Drawing(DrawingTask::load_default()?),
-            TaskName::Pivoting => Self::Pivoting(PivotingTask::load_default()?),
-        })
-    }
-
-    fn surface(&self) -> &Surface {
-        match self {
-            Self::Drawing(t) => t.surface(),
-            Self::Pivoting(t) => t.surface(),
-        }
-    }
-
-    fn bounds(&self) -> membrane_core::ActionBounds {
-        match self {
-            Self::Drawing(t) => t.action_bounds(),
-            Self::Pivoting(t) => t.action_bounds(),
-        }
-    }
-
-    fn grip(&self) -> membrane_tasks::config::GripConfig {
-        match self {
-            Self::Drawing(t) => t.config().grip,
-            Self::Pivoting(t) => t.config().grip,
-        }
-    }
-}
-
 enum EpisodeState {
     Drawing(membrane_tasks::drawing::DrawingEpisode),
     Pivoting(membrane_tasks::pivoting::PivotingEpisode),
+}
+
+impl Runner {
+    /// Plays one episode of `tool` with `method` on the simulated backend, calling `on_step`
+    /// after every step.
+    pub fn run(
+        &self,
+        tool: &ToolModel,
+        method: Method,
+        options: &EpisodeOptions,
+        on_step: &mut dyn FnMut(&StepLine),
+    ) -> crate::Result<EpisodeOutcome> {
+        run_episode(self, tool, method, options, on_step)
+    }
 }
 
 /// Plays one episode on the simulated backend (see [`Runner::run`]).
@@ -271,7 +248,7 @@ pub fn run_episode(
     options: &EpisodeOptions,
     on_step: &mut dyn FnMut(&StepLine),
 ) -> crate::Result<EpisodeOutcome> {
-    let task = TaskObj::load(runner.task)?;
+    let task = runner.task.load()?;
     let gripper = GripperModel::load_default()?;
     let (parts, oracle) = crate::sim_rig::build_parts(task.surface(), &gripper, options.seed)?;
     let tap = Arc::new(Mutex::new(Tap::default()));
@@ -284,7 +261,7 @@ pub fn run_episode(
         TapWrench::new(parts.wrench, tap.clone()),
         parts.robot,
         parts.feeder,
-        task.bounds(),
+        task.action_bounds(),
     );
     run_on_rig(
         runner,
@@ -320,7 +297,7 @@ where
 {
     let t_start = Instant::now();
     if tool.kind != runner.task.tool_kind() {
-        anyhow::bail!(
+        bail!(
             "tool {} is a {:?} tool; the {} task needs {:?} tools",
             tool.name,
             tool.kind,
@@ -328,7 +305,7 @@ where
             runner.task.tool_kind()
         );
     }
-    let task = TaskObj::load(runner.task)?;
+    let task = runner.task.load()?;
     let gripper = GripperModel::load_default()?;
     let settings = match &runner.observation {
         Some(s) => s.clone(),
@@ -356,10 +333,10 @@ where
 
     // The start protocol of the task.
     let started = match &task {
-        TaskObj::Drawing(t) => t
+        AnyTask::Drawing(t) => t
             .start(rig, tool, &observer, seed)
             .map(|(e, o, est)| (EpisodeState::Drawing(e), o, est)),
-        TaskObj::Pivoting(t) => {
+        AnyTask::Pivoting(t) => {
             let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0050_4956_4f54);
             let feed = t.sample_feed_angle(&mut rng);
             let goal = t.sample_goal_angle(&mut rng);
@@ -370,7 +347,7 @@ where
     let (mut episode, mut observed, mut est) = match started {
         Ok(v) => v,
         Err(e) => {
-            let err = anyhow::Error::from(e).context(format!(
+            let err = Error::from(e).context(format!(
                 "starting the {} episode of {}",
                 runner.task, tool.name
             ));
@@ -384,8 +361,8 @@ where
     }
 
     let cost = match &task {
-        TaskObj::Drawing(t) => t.cost(tool, &gripper)?,
-        TaskObj::Pivoting(t) => t.cost(tool, &gripper)?,
+        AnyTask::Drawing(t) => t.cost(tool, &gripper)?,
+        AnyTask::Pivoting(t) => t.cost(tool, &gripper)?,
     };
     let dynamics = runner.models.dynamics(method)?;
     let mut planner = Planner::new(PlannerParts {
@@ -397,7 +374,7 @@ where
         plane_world: plane,
         bounds: task
             .grip()
-            .planning_bounds(&task.bounds(), tool.radius_m, &gripper)?,
+            .planning_bounds(&task.action_bounds(), tool.radius_m, &gripper)?,
         points_tool: &tool.points_tool,
         tool_name: &tool.name,
         config: runner.config,
@@ -425,10 +402,10 @@ where
         }
         let xs = x.unwrap_or_else(|| task_state(&observed, &est));
         match (&task, &episode) {
-            (TaskObj::Drawing(t), EpisodeState::Drawing(e)) => {
+            (AnyTask::Drawing(t), EpisodeState::Drawing(e)) => {
                 t.goals(e, &xs, runner.config.horizon, &mut goals)
             }
-            (TaskObj::Pivoting(t), EpisodeState::Pivoting(e)) => {
+            (AnyTask::Pivoting(t), EpisodeState::Pivoting(e)) => {
                 t.goals(e, &xs, runner.config.horizon, &mut goals)
             }
             _ => unreachable!("task and episode kinds match"),
@@ -460,7 +437,7 @@ where
             return Err(abort(
                 rig,
                 log,
-                anyhow::Error::from(e).context(format!("executing action {actions}")),
+                Error::from(e).context(format!("executing action {actions}")),
             ));
         }
         if oracle.is_some_and(|o| o.last_action_failed()) {
@@ -473,8 +450,7 @@ where
                 return Err(abort(
                     rig,
                     log,
-                    anyhow::Error::from(e)
-                        .context(format!("reading the sensors after action {actions}")),
+                    Error::from(e).context(format!("reading the sensors after action {actions}")),
                 ));
             }
         };
@@ -503,7 +479,7 @@ where
         let in_hand = oracle.and_then(|o| o.in_hand());
         let mut true_tip = None;
         if let (Some(q), Some(tip)) = (in_hand, drawing_tip)
-            && let TaskObj::Drawing(t) = &task
+            && let AnyTask::Drawing(t) = &task
         {
             let tip_world = observed.state.x_world_grasp * q.to_pose() * tip;
             let p = t
@@ -546,10 +522,10 @@ where
         on_step(&line);
         steps.push(line);
         let ended = match (&task, &mut episode) {
-            (TaskObj::Drawing(t), EpisodeState::Drawing(e)) => {
+            (AnyTask::Drawing(t), EpisodeState::Drawing(e)) => {
                 t.update(e, &observed, x.as_ref(), actions)
             }
-            (TaskObj::Pivoting(t), EpisodeState::Pivoting(e)) => {
+            (AnyTask::Pivoting(t), EpisodeState::Pivoting(e)) => {
                 t.update(e, &observed, x.as_ref(), actions)
             }
             _ => unreachable!("task and episode kinds match"),
@@ -561,11 +537,11 @@ where
     }
 
     let (score, precision, drawing, pivoting) = match (&task, &episode) {
-        (TaskObj::Drawing(_), EpisodeState::Drawing(_)) if oracle.is_none() => {
+        (AnyTask::Drawing(_), EpisodeState::Drawing(_)) if oracle.is_none() => {
             // A live robot: no ink to read, so no coverage.
             (f64::NAN, None, None, None)
         }
-        (TaskObj::Drawing(t), EpisodeState::Drawing(e)) => {
+        (AnyTask::Drawing(t), EpisodeState::Drawing(e)) => {
             let ink = oracle
                 .map(|o| o.ink())
                 .transpose()?
@@ -586,7 +562,7 @@ where
                 None,
             )
         }
-        (TaskObj::Pivoting(_), EpisodeState::Pivoting(e)) => {
+        (AnyTask::Pivoting(_), EpisodeState::Pivoting(e)) => {
             let true_rad = oracle.and_then(|o| o.in_hand()).map(|q| q.theta_rad);
             (
                 e.score_deg(),
@@ -626,8 +602,8 @@ where
 fn abort<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder>(
     rig: &mut SensorRig<C, W, R, F>,
     log: Option<Log>,
-    err: anyhow::Error,
-) -> anyhow::Error {
+    err: Error,
+) -> Error {
     let mut err = err;
     if let Err(e) = rig.robot().hold() {
         err = err.context(format!("and holding the robot failed too: {e}"));

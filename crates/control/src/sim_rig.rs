@@ -102,7 +102,7 @@ pub fn build_parts(
     surface: &membrane_scene::Surface,
     gripper: &GripperModel,
     seed: u64,
-) -> anyhow::Result<(SimParts, Oracle)> {
+) -> crate::Result<(SimParts, Oracle)> {
     let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
     world.set_surface(Some(membrane_sim::Surface::from_scene(surface.clone())));
     let oracle = Oracle::new(world);
@@ -132,7 +132,7 @@ pub fn build_rig(
     bounds: membrane_core::ActionBounds,
     gripper: &GripperModel,
     seed: u64,
-) -> anyhow::Result<(SimRig, SimLabeller, Oracle)> {
+) -> crate::Result<(SimRig, SimLabeller, Oracle)> {
     let (p, oracle) = build_parts(surface, gripper, seed)?;
     let rig = SensorRig::new(p.cameras, p.wrench, p.robot, p.feeder, bounds);
     Ok((rig, p.labeller, oracle))

@@ -1,6 +1,7 @@
 //! The evaluated methods of the paper's Table 1.
 
-use crate::episode::TaskName;
+use crate::bail;
+use membrane_tasks::TaskName;
 use serde::Serialize;
 
 /// A method: a dynamics model MPPI plans through, or the pseudo-random policy.
@@ -63,10 +64,10 @@ impl Method {
             .into_iter()
             .find(|m| m.name() == name.trim())
             .ok_or_else(|| {
-                anyhow::anyhow!(
+                crate::Error::Invalid(format!(
                     "unknown method {name:?}; the methods are {}",
                     Self::ALL.map(Self::name).join(", ")
-                )
+                ))
             })
     }
 
@@ -104,12 +105,12 @@ impl Method {
         for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
             let m = Self::parse(item)?;
             if out.contains(&m) {
-                anyhow::bail!("method {item} is listed twice");
+                bail!("method {item} is listed twice");
             }
             out.push(m);
         }
         if out.is_empty() {
-            anyhow::bail!("--methods {spec:?} selects no method");
+            bail!("--methods {spec:?} selects no method");
         }
         Ok(out)
     }

@@ -2,11 +2,11 @@
 //! and a sensor dropout mid-episode (the robot holds, the partial log stays readable, the
 //! error names the cause).
 
-use membrane_app::controller::ControllerConfig;
-use membrane_app::run_loop::{Tap, TapCamera, TapWrench, run_on_rig};
-use membrane_app::sim_rig::build_parts;
-use membrane_app::tools::resolve_tools;
-use membrane_app::{EpisodeOptions, Method, Models, Runner, TaskName};
+use membrane_control::controller::ControllerConfig;
+use membrane_control::run_loop::{Tap, TapCamera, TapWrench, run_on_rig};
+use membrane_control::sim_rig::build_parts;
+use membrane_control::tools::resolve_tools;
+use membrane_control::{EpisodeOptions, Method, Models, Runner, TaskName};
 use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Robot, Side};
 use membrane_scene::{GripperModel, ToolKind};
 use membrane_sensors::record::McapReader;
@@ -26,7 +26,7 @@ fn small_config() -> ControllerConfig {
 
 /// A runner of `task` with the shipped models of `method` and the small config.
 fn small_runner(task: TaskName, method: Method) -> Runner {
-    let models = Models::load(&membrane_app::default_models_dir(), task, &[method]).unwrap();
+    let models = Models::load(&membrane_control::default_models_dir(), task, &[method]).unwrap();
     Runner::new(task, models, small_config())
 }
 
@@ -66,10 +66,15 @@ fn a_pivoting_episode_scores_and_logs_every_channel() {
     assert_eq!(lines, out.actions);
     assert_eq!(out.steps.len(), out.actions);
     let p = out.pivoting.unwrap();
-    assert!(out.score.is_finite() && out.score >= 0.0);
+    // The score is the angle from the last stable estimate to the goal, the short way round.
+    let d = p.goal_rad - p.achieved_rad;
+    let expected_deg = d.sin().atan2(d.cos()).abs().to_degrees();
     assert!(
-        (out.score - (p.goal_rad - p.achieved_rad).abs().to_degrees()).abs() < 1e-6
-            || out.score <= 180.0
+        (out.score - expected_deg).abs() < 1e-9,
+        "score {} deg, goal {} rad, achieved {} rad",
+        out.score,
+        p.goal_rad,
+        p.achieved_rad
     );
     for s in &out.steps {
         assert!(s.times.total_s > 0.0 && s.cost.is_finite());
@@ -153,7 +158,7 @@ fn pseudo_random_draws_less_of_the_line_than_the_learned_model() {
     let config = ControllerConfig::load_default().unwrap();
     let mean_coverage = |method: Method| {
         let models = Models::load(
-            &membrane_app::default_models_dir(),
+            &membrane_control::default_models_dir(),
             TaskName::Drawing,
             &[method],
         )

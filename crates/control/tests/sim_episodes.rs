@@ -1,104 +1,26 @@
-//! The tasks driven through the simulator: the drop detector on real sensor noise, the
+//! The tasks driven through the simulated rig of [`membrane_control::sim_rig`]: the drop detector on real sensor noise, the
 //! in-hand angle's range, and what a held tool's labels say.
 
-use membrane_core::math::Pose3;
-use membrane_core::{GripperAction, InHandPose, RobotLimits, Side};
+use membrane_control::sim_rig::{SimLabeller, SimRig, build_rig};
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
-use membrane_sim::{Oracle, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
-use membrane_tasks::collect::{CollectTask, block_seed, collect_block};
+use membrane_sim::{Oracle, SimConfig};
+use membrane_tasks::AnyTask;
+use membrane_tasks::collect::{block_seed, collect_block};
 use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
-use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
+use membrane_tasks::rig::Feeder;
 use membrane_tasks::task::Task;
 
-/// Feeds tools in the simulator (as `cargo xtask collect` does).
-struct SimFeeder {
-    oracle: Oracle,
-}
-
-fn sim_err(e: membrane_sim::Error) -> membrane_tasks::Error {
-    membrane_tasks::Error::Hardware(e.into())
-}
-
-impl Feeder for SimFeeder {
-    fn release(&mut self) -> membrane_tasks::Result<()> {
-        self.oracle.world().map_err(sim_err)?.release();
-        Ok(())
-    }
-
-    fn feed(&mut self, tool: &ToolModel, width_m: f64, q: [f64; 3]) -> membrane_tasks::Result<()> {
-        let mut w = self.oracle.world().map_err(sim_err)?;
-        let mut x = w.x_world_grasp();
-        x.translation.vector.z += 0.3;
-        w.teleport(x);
-        w.grasp(tool.clone(), x, width_m, InHandPose::new(q[0], q[1], q[2]))
-            .map_err(sim_err)?;
-        w.execute(GripperAction::new(width_m, 0.0, 0.0, 0.0))
-            .map_err(sim_err)?;
-        Ok(())
-    }
-
-    fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
-        self.oracle
-            .world()
-            .map_err(sim_err)?
-            .teleport(*x_world_grasp);
-        Ok(())
-    }
-}
-
-struct SimLabeller {
-    oracle: Oracle,
-}
-
-impl Labeller for SimLabeller {
-    fn label(&mut self) -> Option<Label> {
-        let g = self.oracle.world().ok()?.ground_truth();
-        Some(Label {
-            in_hand: g.in_hand.map(|q| [q.y_m, q.z_m, q.theta_rad]),
-            grip_n: g.grip_n,
-            dropped: g.dropped,
-            env_contact: g.env_contact_world.is_some(),
-            converged: g.converged,
-            ..Label::default()
-        })
-    }
-}
-
-type Rig = SensorRig<SimCamera, SimWrenchSensor, SimRobot, SimFeeder>;
-
-fn rig(task: &impl Task, seed: u64) -> (Rig, SimLabeller, Oracle) {
-    let mut world = World::new(
-        SimConfig::soft_bubble().unwrap(),
-        GripperModel::load_default().unwrap(),
+/// The simulated rig of `task` (the one `cargo xtask collect` and the episodes build).
+fn rig(task: &impl Task, seed: u64) -> (SimRig, SimLabeller, Oracle) {
+    build_rig(
+        task.surface(),
+        task.action_bounds(),
+        &GripperModel::load_default().unwrap(),
         seed,
     )
-    .unwrap();
-    world.set_surface(Some(membrane_sim::Surface::from_scene(
-        task.surface().clone(),
-    )));
-    let oracle = Oracle::new(world);
-    let backend = oracle.backend();
-    let rig = SensorRig::new(
-        [
-            backend.camera(Side::Left).unwrap(),
-            backend.camera(Side::Right).unwrap(),
-        ],
-        backend.wrench_sensor(),
-        backend.robot(RobotLimits::reach(1.0).unwrap()),
-        SimFeeder {
-            oracle: oracle.clone(),
-        },
-        task.action_bounds(),
-    );
-    (
-        rig,
-        SimLabeller {
-            oracle: oracle.clone(),
-        },
-        oracle,
-    )
+    .unwrap()
 }
 
 fn observer(tool: &ToolModel) -> ObservationModel {
@@ -160,7 +82,7 @@ fn a_pivoting_block_keeps_no_sample_whose_tool_has_dropped() {
     let observer = observer(&tool);
     let (mut rig, mut labeller, _) = rig(&task, 4);
     let out = collect_block(
-        CollectTask::Pivoting(&task),
+        &AnyTask::Pivoting(task.clone()),
         &mut rig,
         &mut labeller,
         &tool,
@@ -208,7 +130,7 @@ fn a_marker_pushed_out_of_the_grasp_is_dropped_not_held_with_no_grip() {
     let seed = block_seed(0, &tool.name, 0);
     let (mut rig, mut labeller, _) = rig(&task, seed);
     let out = collect_block(
-        CollectTask::Drawing(&task),
+        &AnyTask::Drawing(task.clone()),
         &mut rig,
         &mut labeller,
         &tool,

@@ -5,12 +5,12 @@
 //! `DIR/TASK/{bubble-dynamics,linear,object-pose}.safetensors` (+ `.json`), each holding its
 //! frozen PointNet trunk and tool head.
 
-use crate::episode::TaskName;
 use crate::methods::Method;
-use anyhow::{Context, bail};
+use crate::{Context, bail};
 use membrane_dynamics::{
     DynamicsModel, FixedModel, JacobianModel, LearnedDynamics, LearnedKind, StateKind,
 };
+use membrane_tasks::TaskName;
 use std::path::{Path, PathBuf};
 
 /// The shipped models directory (`assets/models`).

@@ -3,8 +3,8 @@
 //! error in one line without a backtrace under `RUST_BACKTRACE=1`, and a panic keeps its
 //! backtrace. A harness-less test (`harness = false`) so the child prints nothing else.
 
-use membrane_cli::outln;
-use membrane_cli::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
+use membrane_output::outln;
+use membrane_output::testing::{assert_quiet_exit, assert_user_error, output_with_closed_stdout};
 use std::process::{Command, ExitCode};
 
 fn child(mode: &str) -> ExitCode {
@@ -16,12 +16,12 @@ fn child(mode: &str) -> ExitCode {
             // Reached only if stdout was not closed.
             ExitCode::from(3)
         }
-        "error" => membrane_cli::exit(
+        "error" => membrane_output::exit(
             std::fs::read("/no/such/file")
                 .map(drop)
                 .map_err(|e| anyhow::Error::new(e).context("reading /no/such/file")),
         ),
-        "pipe-error" => membrane_cli::exit(Err(anyhow::Error::new(std::io::Error::from(
+        "pipe-error" => membrane_output::exit(Err(anyhow::Error::new(std::io::Error::from(
             std::io::ErrorKind::BrokenPipe,
         ))
         .context("writing the table"))),

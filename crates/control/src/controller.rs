@@ -9,9 +9,8 @@
 //! from the measured estimate), and costed against the step's goal; the importance-weighted
 //! update gives the action to send.
 
-use crate::episode::TaskName;
 use crate::methods::Method;
-use anyhow::{Context, bail};
+use crate::{Context, bail};
 use membrane_core::math::{
     Point3, Pose3, Vector6, planar_from_pose, planar_pose, pose_from_vector6, pose_to_vector6,
 };
@@ -21,6 +20,7 @@ use membrane_core::{ActionBounds, DeformationMap, GripperAction, Wrench};
 use membrane_dynamics::{DynamicsModel, LATENT_DIM, MAP_LEN, StateKind, ToolCloud};
 use membrane_mppi::{Batch, BatchBuf, BatchMut, Covariance, Mppi, MppiConfig, RunningCost};
 use membrane_observation::{Deformation, Estimate, ObservationInput, ObservationModel, Plane};
+use membrane_tasks::TaskName;
 use membrane_tasks::cost::{Goal, PreparedGoal, TaskCost, TaskState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -3,9 +3,9 @@
 //! point's last neighbour and with every search from scratch sends the same actions, to
 //! rounding, and predicts the same in-hand angles.
 
-use membrane_app::controller::ControllerConfig;
-use membrane_app::tools::resolve_tools;
-use membrane_app::{EpisodeOptions, Method, Models, Runner, StepLine, TaskName};
+use membrane_control::controller::ControllerConfig;
+use membrane_control::tools::resolve_tools;
+use membrane_control::{EpisodeOptions, Method, Models, Runner, StepLine, TaskName};
 use membrane_observation::ObservationSettings;
 use membrane_scene::ToolKind;
 
@@ -21,7 +21,7 @@ fn steps(hints: bool) -> Vec<StepLine> {
     let text = text.replace(line, &format!("neighbour_hints = {hints}"));
     let settings = ObservationSettings::from_toml_str(&text, "test").unwrap();
     let models = Models::load(
-        &membrane_app::default_models_dir(),
+        &membrane_control::default_models_dir(),
         TaskName::Drawing,
         &[Method::BubbleDynamics],
     )

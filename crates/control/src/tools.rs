@@ -1,7 +1,7 @@
 //! Tool selection as the command line spells it: `train`, `test`, catalogue names, or the
 //! paths of tool URDF files (any file following the URDF extension of `docs/formats.md`).
 
-use anyhow::{Context, anyhow, bail};
+use crate::{Context, Error, bail};
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, Split, ToolKind, ToolModel};
 use std::path::Path;
@@ -59,7 +59,9 @@ pub fn resolve_tools(spec: &str, kind: ToolKind) -> crate::Result<Vec<ToolModel>
             }
             (path, _) if path.ends_with(".urdf") => add(load_tool_file(Path::new(path))?)?,
             (name, Some(c)) => {
-                let t = c.tool(name).map_err(|e| anyhow!("--tools: {e}"))?;
+                let t = c
+                    .tool(name)
+                    .map_err(|e| Error::Invalid(format!("--tools: {e}")))?;
                 add(t.clone())?;
             }
             (name, None) => bail!("--tools: unknown tool {name:?}"),
