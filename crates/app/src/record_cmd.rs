@@ -14,7 +14,7 @@ use membrane_core::{GripperAction, InHandPose, Side};
 use membrane_output::outln;
 use membrane_scene::{Catalogue, GripperModel};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 use std::path::PathBuf;
 
 /// Arguments of `membrane record-sim`.
@@ -49,7 +49,7 @@ pub fn run(args: &RecordSimArgs) -> anyhow::Result<()> {
         GripperModel::load_default()?,
         args.seed,
     )?;
-    world.set_surface(Some(Surface::load("table")?));
+    world.set_surface(Some(InkedSurface::load("table")?));
     let width_m = 0.028;
     let fingertips_down =
         Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);

@@ -13,7 +13,7 @@ use membrane_ros2::bridge::BridgeDevices;
 use membrane_ros2::pose::{pose_from_array, pose_to_array};
 use membrane_ros2::sim::{FeederOp, InkRle, SimControl, WorldTruth};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
-use membrane_sim::{Oracle, SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, Oracle, SimConfig, World};
 use membrane_tasks::TaskName;
 use membrane_tasks::rig::Feeder;
 
@@ -59,7 +59,7 @@ impl BridgeWorld {
             GripperModel::load_default()?,
             self.seed,
         )?;
-        world.set_surface(Some(Surface::load("table")?));
+        world.set_surface(Some(InkedSurface::load("table")?));
         let fingertips_down = Pose3::translation(0.0, 0.0, 0.5)
             * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
         world

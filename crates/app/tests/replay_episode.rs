@@ -15,7 +15,7 @@ use membrane_scene::{Catalogue, GripperModel};
 use membrane_sensors::record::{
     Recorder, RecorderOptions, ReplayCamera, ReplayRobot, ReplayWrench, topics,
 };
-use membrane_sim::{Oracle, SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, Oracle, SimConfig, World};
 use std::fs::File;
 use std::io::BufWriter;
 use std::sync::{Arc, Mutex};
@@ -210,7 +210,7 @@ fn states_from_a_replayed_log_equal_the_live_ones() -> anyhow::Result<()> {
 
     let payload = GripperModel::load_default()?.payload();
     let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 3)?;
-    world.set_surface(Some(Surface::load("table")?));
+    world.set_surface(Some(InkedSurface::load("table")?));
     let oracle = Oracle::new(world);
     let backend = oracle.backend();
     let rec: SharedRecorder = Arc::new(Mutex::new(Recorder::create(

@@ -104,7 +104,9 @@ pub fn build_parts(
     seed: u64,
 ) -> crate::Result<(SimParts, Oracle)> {
     let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
-    world.set_surface(Some(membrane_sim::Surface::from_scene(surface.clone())));
+    world.set_surface(Some(membrane_sim::InkedSurface::from_scene(
+        surface.clone(),
+    )));
     let oracle = Oracle::new(world);
     let backend = oracle.backend();
     let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];

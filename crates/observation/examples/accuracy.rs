@@ -43,7 +43,7 @@ use membrane_observation::{
 use membrane_output::outln;
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel};
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -188,7 +188,7 @@ fn run() -> anyhow::Result<()> {
         ));
     }
     let gripper = world.gripper().clone();
-    let table = Surface::load("table")?;
+    let table = InkedSurface::load("table")?;
     for tool in catalogue.tools() {
         let config = configure(settings.config_for(&tool.name));
         let model = if args.synthetic {

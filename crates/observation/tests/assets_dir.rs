@@ -68,7 +68,7 @@ fn check_edited_values() {
     let gripper = GripperModel::load_default().unwrap();
     assert_eq!(gripper.bubble.apex_height_m, 0.026);
     assert_eq!(Surface::load("whiteboard").unwrap().friction, 0.35);
-    let sim_board = membrane_sim::Surface::load("whiteboard").unwrap();
+    let sim_board = membrane_sim::InkedSurface::load("whiteboard").unwrap();
     assert_eq!(sim_board.scene.friction, 0.35);
     let catalogue = Catalogue::load_default().unwrap();
     assert_eq!(catalogue.tool("brush").unwrap().friction_membrane, 0.65);

@@ -8,7 +8,7 @@ use membrane_core::processing::{CropWindow, Reference, crop, deformation};
 use membrane_observation::{Deformation, ObservationConfig, ObservationInput, ObservationModel};
 use membrane_observation::{Plane, RestSurface};
 use membrane_scene::Catalogue;
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
@@ -75,7 +75,7 @@ fn in_contact_estimates_match_the_simulator_truth() {
         let camera = window.camera_info(&world.renderer(side).info).unwrap();
         RestSurface::from_reference(&camera, &references[side.index()]).unwrap()
     });
-    world.set_surface(Some(Surface::load("table").unwrap()));
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
     let down = Pose3::translation(0.0, 0.0, 0.5) * Pose3::rotation(Vector3::x() * PI);
     let table = Plane::new(Point3::origin(), Vector3::z()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);

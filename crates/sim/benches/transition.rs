@@ -16,7 +16,7 @@ use membrane_core::Side;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::experiments::random_actions::{StartState, random_actions, run_transitions};
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 use membrane_tasks::TaskName;
 use std::hint::black_box;
 
@@ -28,7 +28,7 @@ fn drawing_world(width_m: f64) -> World {
         1,
     )
     .unwrap();
-    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    world.set_surface(Some(InkedSurface::load("whiteboard").unwrap()));
     let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
         .mass_kg(0.015)
         .build()

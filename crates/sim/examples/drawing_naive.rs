@@ -20,7 +20,7 @@ use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from
 use membrane_core::{GripperAction, InHandPose};
 use membrane_scene::{Catalogue, GripperModel, ToolKind};
 use membrane_sim::geometry::support_point;
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 
 const REACHED_M: f64 = 0.001;
 
@@ -110,7 +110,7 @@ struct Outcome {
 fn episode(tool: &membrane_scene::ToolModel, pr: &Protocol, seed: u64) -> anyhow::Result<Outcome> {
     let gripper = GripperModel::load_default()?;
     let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
-    let board = Surface::load("whiteboard")?;
+    let board = InkedSurface::load("whiteboard")?;
     let x_ws = *board.x_world_surface();
     world.set_surface(Some(board));
     let tip = tool

@@ -4,12 +4,12 @@ use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_output::outln;
 use membrane_scene::{GripperModel, ToolBuilder};
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 
 fn run() -> anyhow::Result<()> {
     for (w0, w1) in [(0.032, 0.034), (0.025, 0.027)] {
         let mut world = World::new(SimConfig::soft_bubble()?, GripperModel::load_default()?, 1)?;
-        world.set_surface(Some(Surface::load("whiteboard")?));
+        world.set_surface(Some(InkedSurface::load("whiteboard")?));
         let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
             .mass_kg(0.015)
             .build()?;

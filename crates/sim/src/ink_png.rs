@@ -1,7 +1,7 @@
 //! Ink masks exported as PNG images.
 
 use crate::error::{Error, Result};
-use crate::world::InkMask;
+use crate::ink::InkMask;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;

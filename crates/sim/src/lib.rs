@@ -7,7 +7,9 @@
 //! - [`mechanics`]: elasto-plastic in-hand grasp, environment stick/slide, gravity and
 //!   Cartesian impedance, solved per substep;
 //! - [`render`]: ToF depth images of the deformed membranes;
-//! - [`world`]: the state and its ground truth (tool pose, forces, ink);
+//! - [`world`]: the state and its ground truth (tool pose, forces), the substeps and the
+//!   sensor reads;
+//! - [`surface`] and [`ink`]: the environment surface and the ink a marker leaves on it;
 //! - [`backend`]: [`SimCamera`], [`SimWrenchSensor`] and [`SimRobot`] over one shared world;
 //! - [`experiments`]: the paper's sensor comparison.
 //!
@@ -35,14 +37,18 @@ pub mod config;
 pub mod error;
 pub mod experiments;
 pub mod geometry;
+pub mod ink;
 mod ink_png;
 pub mod mechanics;
 pub mod membrane;
 pub mod render;
+pub mod surface;
 pub mod world;
 
 pub use backend::{Oracle, SimBackend, SimCamera, SimRobot, SimWrenchSensor};
 pub use config::SimConfig;
 pub use error::{Error, Result};
+pub use ink::InkMask;
 pub use membrane::ContactStats;
-pub use world::{GroundTruth, InkMask, Surface, World};
+pub use surface::InkedSurface;
+pub use world::{GroundTruth, World};

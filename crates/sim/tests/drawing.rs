@@ -7,7 +7,7 @@ use membrane_scene::{Catalogue, GripperModel, ToolKind, ToolModel};
 use membrane_sim::geometry::support_point;
 use membrane_sim::mechanics::SOLVER_TOLERANCE_N;
 use membrane_sim::world::ink_width_m;
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 fn drag(tool: &ToolModel, actions: usize, dz_m: f64) -> (World, f64) {
     let gripper = GripperModel::load_default().unwrap();
     let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 11).unwrap();
-    let board = Surface::load("whiteboard").unwrap();
+    let board = InkedSurface::load("whiteboard").unwrap();
     let x_ws = *board.x_world_surface();
     world.set_surface(Some(board));
     let tip = tool.marker.expect("a marker").tip_tool;

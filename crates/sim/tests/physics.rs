@@ -7,7 +7,7 @@ use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, RobotLimits, WrenchSensor};
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{Oracle, SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, Oracle, SimConfig, World};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
@@ -131,7 +131,7 @@ fn force_balance_at_equilibrium() {
         .mass_kg(0.05)
         .build()
         .unwrap();
-    world.set_surface(Some(Surface::load("table").unwrap()));
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
     world
         .grasp(
             tool,
@@ -194,7 +194,7 @@ fn press_onto_surface_reaches_the_force_from_just_above() {
         )
         .unwrap();
     assert!(world.press_onto_surface(3.0, 0.001, 0.001, 25).is_err());
-    world.set_surface(Some(Surface::load("table").unwrap()));
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
     let step = 0.0005;
     let force = world.press_onto_surface(3.0, 0.001, step, 50).unwrap();
     let gt = world.ground_truth();
@@ -390,7 +390,7 @@ fn tool_drops_when_the_grip_is_lost() {
 fn same_seed_same_run_and_backend_handles() {
     let run_once = |seed: u64| {
         let mut world = bubble_world(seed);
-        world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+        world.set_surface(Some(InkedSurface::load("whiteboard").unwrap()));
         let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
             .mass_kg(0.015)
             .build()
@@ -536,7 +536,7 @@ fn sensor_comparison_observations_hold() {
 /// where the marker tips over in the hand.
 fn loose_drag(step_m: f64, steps: usize) -> (World, Vec<membrane_sim::world::ActionReport>) {
     let mut world = bubble_world(21);
-    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    world.set_surface(Some(InkedSurface::load("whiteboard").unwrap()));
     let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
         .build()
         .unwrap();
@@ -606,7 +606,7 @@ fn a_dragged_marker_trails_its_tip() {
 #[test]
 fn commands_are_validated_at_the_door() {
     let mut world = bubble_world(22);
-    world.set_surface(Some(Surface::load("table").unwrap()));
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
     let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
         .build()
         .unwrap();
@@ -687,7 +687,7 @@ fn the_hand_stops_at_the_surface_and_the_wrist_feels_it() {
     // A tool held across the fingers (along grasp y) does not reach beyond the fingertips:
     // driving the hand down into the table stops the fingertips at the surface.
     let mut world = bubble_world(24);
-    world.set_surface(Some(Surface::load("table").unwrap()));
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
     let tool = ToolBuilder::cylinder("bar", 0.05, 0.007)
         .mass_kg(0.02)
         .build()

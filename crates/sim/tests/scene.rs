@@ -4,7 +4,7 @@
 use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_scene::{GripperModel, ToolBuilder};
-use membrane_sim::{SimConfig, Surface, World};
+use membrane_sim::{InkedSurface, SimConfig, World};
 
 #[test]
 fn sim_surfaces_are_the_urdf_surfaces() {
@@ -25,7 +25,7 @@ fn sim_surfaces_are_the_urdf_surfaces() {
         };
         let top_z = robot.joints[0].origin.xyz.0[2] + size.0[2] / 2.0;
 
-        let sim = Surface::load(name).unwrap();
+        let sim = InkedSurface::load(name).unwrap();
         assert_eq!(sim.scene.name, name);
         // The extents in the URDF's order: x along the surface frame's x.
         assert_eq!(sim.scene.extent_m, [size.0[0], size.0[1]], "{name}");
@@ -48,7 +48,7 @@ fn sim_surfaces_are_the_urdf_surfaces() {
         );
         assert_eq!(
             sim,
-            Surface::from_scene(membrane_scene::Surface::load(name).unwrap())
+            InkedSurface::from_scene(membrane_scene::Surface::load(name).unwrap())
         );
     }
 }
@@ -62,7 +62,7 @@ fn a_scene_built_marker_pressed_with_1_n_reaches_about_1_n_at_its_tip() {
     let tip_tool = marker.marker.unwrap().tip_tool;
     let gripper = GripperModel::load_default().unwrap();
     let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper, 1).unwrap();
-    world.set_surface(Some(Surface::load("whiteboard").unwrap()));
+    world.set_surface(Some(InkedSurface::load("whiteboard").unwrap()));
     let down =
         Pose3::translation(0.0, 0.0, 0.3) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
     world

@@ -15,7 +15,8 @@
 
 use crate::config::SimConfig;
 use crate::error::Result;
-use crate::world::{Surface, World};
+use crate::surface::InkedSurface;
+use crate::world::World;
 use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::Side;
@@ -227,7 +228,7 @@ fn setup(preset: &SimConfig, config: &CompareConfig) -> Result<World> {
     let height = config.lever_m + 0.0005;
     let x_world_grasp =
         Pose3::translation(0.0, 0.0, height) * Pose3::rotation(Vector3::x() * std::f64::consts::PI);
-    world.set_surface(Some(Surface::load("table")?));
+    world.set_surface(Some(InkedSurface::load("table")?));
     world.grasp(tool, x_world_grasp, config.width_m, q)?;
     world.execute(GripperAction::new(config.width_m, 0.0, 0.0, 0.0))?;
     // Approach until the table pushes back.

@@ -6,7 +6,8 @@
 
 use crate::config::SimConfig;
 use crate::error::Result;
-use crate::world::{ActionReport, Surface, World};
+use crate::surface::InkedSurface;
+use crate::world::{ActionReport, World};
 use membrane_core::InHandPose;
 use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{ActionBounds, GripperAction};
@@ -37,14 +38,14 @@ impl StartState {
         let down = Pose3::translation(0.0, 0.0, 0.3) * Pose3::rotation(Vector3::x() * PI);
         let (tool, theta) = match self {
             Self::MarkerOnBoard => {
-                world.set_surface(Some(Surface::load("whiteboard")?));
+                world.set_surface(Some(InkedSurface::load("whiteboard")?));
                 (
                     ToolBuilder::marker("marker", 0.13, 0.007, 0.01).build()?,
                     0.0,
                 )
             }
             Self::ProbeOnTable => {
-                world.set_surface(Some(Surface::load("table")?));
+                world.set_surface(Some(InkedSurface::load("table")?));
                 let sign = if episode.is_multiple_of(2) { 1.0 } else { -1.0 };
                 (
                     ToolBuilder::capsule("probe", 0.14, 0.007)
