@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod inspect_cmd;
 mod netft_cmd;
 mod record_cmd;
+mod ros2_check;
 mod ros2_cmd;
 mod run_cmd;
 

@@ -31,6 +31,9 @@ pub struct Ros2Args {
 enum Ros2Command {
     /// List what is live on the Zenoh network: topics, types, publishers, subscribers, rates.
     Topics(TopicsArgs),
+    /// Read every configured stream for a few seconds and report rates, stamps, camera
+    /// models, the F/T bias and the robot's pose and width; exits non-zero naming the faults.
+    Check(crate::ros2_check::CheckArgs),
     /// Record the configured live topics into an MCAP dataset file.
     Record(RecordArgs),
     /// Publish the simulated world on the backend's topics and obey its commands.
@@ -206,6 +209,7 @@ fn running(stop: &AtomicBool, deadline: Option<Instant>) -> bool {
 pub fn run(args: &Ros2Args) -> Result<()> {
     match &args.command {
         Ros2Command::Topics(a) => topics_cmd(a),
+        Ros2Command::Check(a) => crate::ros2_check::check_cmd(a),
         Ros2Command::Record(a) => record_cmd(a),
         Ros2Command::SimBridge(a) => sim_bridge_cmd(a),
     }

@@ -1,7 +1,8 @@
 //! `membrane ros2 sim-bridge --duration` serving the simulated world on loopback, and
 //! `membrane ros2 record --duration` recording it into an MCAP file that `membrane inspect`
 //! reads; `membrane ros2 topics` lists what the bridge publishes; a recording in which a
-//! configured stream stays silent fails naming it and keeps what the others delivered.
+//! configured stream stays silent fails naming it and keeps what the others delivered;
+//! `membrane ros2 check` finds every stream of the bridge healthy and names a silent one.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -36,7 +37,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut bridge = membrane()
         .args(["ros2", "sim-bridge", "--listen", &endpoint, "--domain", "7"])
-        .args(["--duration", "14", "--camera-hz", "20", "--state-hz", "200"])
+        .args(["--duration", "25", "--camera-hz", "20", "--state-hz", "200"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -150,6 +151,35 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     // On purpose: the same recording without the wrench succeeds.
     let allowed = record_missing(&["--allow-missing", "/netft_elsewhere"]);
     assert!(allowed.status.success(), "{}", report("record", &allowed));
+    // The pre-flight check: every stream of the bridge healthy; with the wrench topic nobody
+    // publishes, a fault naming it.
+    let check = |extra: &[&str]| {
+        membrane()
+            .args(["ros2", "check", "--connect", &endpoint, "--domain", "7"])
+            .args(["--duration", "1"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let healthy = check(&[]);
+    let text = String::from_utf8_lossy(&healthy.stdout);
+    assert!(healthy.status.success(), "{}", report("check", &healthy));
+    assert!(text.contains("all 7 streams healthy"), "{text}");
+    assert!(text.contains("robot: grasp at ["), "{text}");
+    assert!(text.contains("gripper: width "), "{text}");
+    let missing = check(&["--ros2-config", config.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(!missing.status.success(), "{}", report("check", &missing));
+    assert!(
+        stderr.contains("/netft_elsewhere: delivered nothing"),
+        "{}",
+        report("check", &missing)
+    );
+    assert!(
+        !stderr.contains("/pico_flexx_left/image_depth:"),
+        "a live stream named as faulty: {}",
+        report("check", &missing)
+    );
     // A typo in --allow-missing is an error naming it.
     let typo = record_missing(&["--allow-missing", "/netft_elswhere"]);
     assert!(!typo.status.success(), "{}", report("record", &typo));
@@ -160,7 +190,7 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     );
 
     // The bridge ends by itself at its --duration and prints its counters.
-    let end = Instant::now() + Duration::from_secs(30);
+    let end = Instant::now() + Duration::from_secs(45);
     let status = loop {
         if let Some(s) = bridge.try_wait().unwrap() {
             break s;
