@@ -22,6 +22,22 @@ fn report(what: &str, out: &std::process::Output) -> String {
     )
 }
 
+/// `out` failed with `named` in its stderr and without `live` (a stream that was not silent).
+fn fails_naming(what: &str, out: &std::process::Output, named: &str, live: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{}", report(what, out));
+    assert!(
+        stderr.contains(named),
+        "{named} not named: {}",
+        report(what, out)
+    );
+    assert!(
+        !stderr.contains(live),
+        "a live stream named as faulty: {}",
+        report(what, out)
+    );
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -122,18 +138,11 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
             .output()
             .unwrap()
     };
-    let failed = record_missing(&[]);
-    let stderr = String::from_utf8_lossy(&failed.stderr);
-    assert!(!failed.status.success(), "{}", report("record", &failed));
-    assert!(
-        stderr.contains("delivered nothing") && stderr.contains("/netft_elsewhere"),
-        "{}",
-        report("record", &failed)
-    );
-    assert!(
-        !stderr.contains("/pico_flexx_left/image_depth"),
-        "a live stream named as silent: {}",
-        report("record", &failed)
+    fails_naming(
+        "record",
+        &record_missing(&[]),
+        "delivered nothing for the whole recording: /netft_elsewhere",
+        "/pico_flexx_left/image_depth",
     );
     let inspect = membrane()
         .args(["inspect", partial.to_str().unwrap(), "--json"])
@@ -167,18 +176,11 @@ fn sim_bridge_and_record_on_loopback_give_a_readable_mcap() {
     assert!(text.contains("all 7 streams healthy"), "{text}");
     assert!(text.contains("robot: grasp at ["), "{text}");
     assert!(text.contains("gripper: width "), "{text}");
-    let missing = check(&["--ros2-config", config.to_str().unwrap()]);
-    let stderr = String::from_utf8_lossy(&missing.stderr);
-    assert!(!missing.status.success(), "{}", report("check", &missing));
-    assert!(
-        stderr.contains("/netft_elsewhere: delivered nothing"),
-        "{}",
-        report("check", &missing)
-    );
-    assert!(
-        !stderr.contains("/pico_flexx_left/image_depth:"),
-        "a live stream named as faulty: {}",
-        report("check", &missing)
+    fails_naming(
+        "check",
+        &check(&["--ros2-config", config.to_str().unwrap()]),
+        "/netft_elsewhere: delivered nothing",
+        "/pico_flexx_left/image_depth:",
     );
     // A typo in --allow-missing is an error naming it.
     let typo = record_missing(&["--allow-missing", "/netft_elswhere"]);
