@@ -613,6 +613,20 @@ pub fn run(args: CollectArgs) -> Result<()> {
         cpu_s.map_or(String::new(), |c| format!(", {c:.1} s CPU")),
         path.display()
     );
+    if let Some(worst) = summary["perception"]["worst_tool"].as_str() {
+        let s = &summary["perception"]["tools"][worst];
+        let f = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.2}"));
+        let (a, p) = (&s["angle_error_deg"], &s["position_error_mm"]);
+        eprintln!(
+            "perception, worst tool {worst}: angle error median {} / p90 {} / p99 {} deg, \
+             position p90 {} mm, contact agreement {} (targets 2 / 5 / 15 deg, 3 mm, 0.9)",
+            f(&a["median"]),
+            f(&a["p90"]),
+            f(&a["p99"]),
+            f(&p["p90"]),
+            f(&s["contact_agreement"])
+        );
+    }
     Ok(())
 }
 

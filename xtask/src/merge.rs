@@ -160,6 +160,9 @@ fn percentiles(mut v: Vec<f64>) -> Value {
 }
 
 /// The summary of a dataset file (computed from the file, so a resumed or merged file has the
+/// A state's recorded estimate `(y, z, theta)` and contact flag.
+type StateEstimate = (Option<[f64; 3]>, bool);
+
 /// summary of an uninterrupted run apart from the timing fields).
 pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut samples = 0u64;
@@ -174,6 +177,9 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut angles = Vec::new();
     let mut est_angles = Vec::new();
     let mut depths = Vec::new();
+    // The estimates of each transition's two states, until its ground truth arrives.
+    let mut estimates: BTreeMap<u64, (String, [StateEstimate; 2])> = BTreeMap::new();
+    let mut truths: BTreeMap<u64, [Option<dataset::LabelMsg>; 2]> = BTreeMap::new();
     for m in McapReader::open(path)? {
         let m = m.with_context(|| format!("summarising {}", path.display()))?;
         match m.channel.topic.as_str() {
@@ -205,21 +211,44 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
                     None => est_fail += 1,
                 }
                 est_contact += u64::from(t.t.estimate_in_contact);
+                let states = [&t.t, &t.t1].map(|s| (s.estimate, s.estimate_in_contact));
+                estimates.insert(t.index, (t.tool, states));
             }
             dataset::GROUND_TRUTH => {
                 let g: GroundTruthMsg = serde_json::from_slice(&m.data)?;
-                if let Some(l) = g.t {
+                if let Some(l) = &g.t {
                     labelled += 1;
                     contact += u64::from(l.env_contact);
                     if let Some(q) = l.in_hand {
                         angles.push(q[2].to_degrees());
                     }
                 }
-                if let Some(l) = g.t1 {
+                if let Some(l) = &g.t1 {
                     drops += u64::from(l.dropped);
                 }
+                truths.insert(g.index, [g.t, g.t1]);
             }
             _ => {}
+        }
+    }
+    let mut perception = membrane_tasks::perception::PerceptionSummary::new();
+    for (index, (tool, states)) in estimates {
+        let Some(labels) = truths.remove(&index) else {
+            continue;
+        };
+        for ((estimate, estimate_in_contact), label) in states.into_iter().zip(labels) {
+            if let Some(l) = label
+                && let Some(truth) = l.in_hand
+            {
+                let truth_contact = l.env_contact;
+                let s = membrane_tasks::perception::PerceptionSample {
+                    estimate,
+                    estimate_in_contact,
+                    truth,
+                    truth_contact,
+                };
+                perception.add(&tool, s);
+            }
         }
     }
     let frac = |a: u64, b: u64| {
@@ -248,6 +277,7 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
         "in_hand_angle_deg": percentiles(angles),
         "estimated_in_hand_angle_deg": percentiles(est_angles),
         "max_imprint_depth_mm": percentiles(depths),
+        "perception": if perception.is_empty() { Value::Null } else { serde_json::to_value(perception.report())? },
         "wall_time_s": info.wall_time_s,
         "cpu_time_s": info.cpu_time_s,
         "threads": info.threads,
