@@ -159,10 +159,10 @@ fn percentiles(mut v: Vec<f64>) -> Value {
     })
 }
 
-/// The summary of a dataset file (computed from the file, so a resumed or merged file has the
 /// A state's recorded estimate `(y, z, theta)` and contact flag.
 type StateEstimate = (Option<[f64; 3]>, bool);
 
+/// The summary of a dataset file (computed from the file, so a resumed or merged file has the
 /// summary of an uninterrupted run apart from the timing fields).
 pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut samples = 0u64;
@@ -177,9 +177,10 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut angles = Vec::new();
     let mut est_angles = Vec::new();
     let mut depths = Vec::new();
-    // The estimates of each transition's two states, until its ground truth arrives.
+    // The estimates of each transition's two states, until its ground truth (written right
+    // after it, docs/formats.md) arrives.
     let mut estimates: BTreeMap<u64, (String, [StateEstimate; 2])> = BTreeMap::new();
-    let mut truths: BTreeMap<u64, [Option<dataset::LabelMsg>; 2]> = BTreeMap::new();
+    let mut perception = membrane_tasks::perception::PerceptionSummary::new();
     for m in McapReader::open(path)? {
         let m = m.with_context(|| format!("summarising {}", path.display()))?;
         match m.channel.topic.as_str() {
@@ -226,29 +227,25 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
                 if let Some(l) = &g.t1 {
                     drops += u64::from(l.dropped);
                 }
-                truths.insert(g.index, [g.t, g.t1]);
+                if let Some((tool, states)) = estimates.remove(&g.index) {
+                    for ((estimate, estimate_in_contact), label) in
+                        states.into_iter().zip([g.t, g.t1])
+                    {
+                        if let Some(l) = label
+                            && let Some(truth) = l.in_hand
+                        {
+                            let s = membrane_tasks::perception::PerceptionSample {
+                                estimate,
+                                estimate_in_contact,
+                                truth,
+                                truth_contact: l.env_contact,
+                            };
+                            perception.add(&tool, s);
+                        }
+                    }
+                }
             }
             _ => {}
-        }
-    }
-    let mut perception = membrane_tasks::perception::PerceptionSummary::new();
-    for (index, (tool, states)) in estimates {
-        let Some(labels) = truths.remove(&index) else {
-            continue;
-        };
-        for ((estimate, estimate_in_contact), label) in states.into_iter().zip(labels) {
-            if let Some(l) = label
-                && let Some(truth) = l.in_hand
-            {
-                let truth_contact = l.env_contact;
-                let s = membrane_tasks::perception::PerceptionSample {
-                    estimate,
-                    estimate_in_contact,
-                    truth,
-                    truth_contact,
-                };
-                perception.add(&tool, s);
-            }
         }
     }
     let frac = |a: u64, b: u64| {

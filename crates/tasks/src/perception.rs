@@ -153,22 +153,25 @@ impl PerceptionSummary {
             .collect()
     }
 
-    /// The tool with the largest shortfall and its figures.
-    pub fn worst(&self, targets: &PerceptionTargets) -> Option<(String, PerceptionStats)> {
-        self.stats(targets)
-            .into_iter()
-            .max_by(|a, b| a.1.shortfall.total_cmp(&b.1.shortfall))
-    }
-
     /// The report against the default targets (serialised into the collection summary).
     pub fn report(&self) -> PerceptionReport {
         let targets = PerceptionTargets::default();
+        let tools = self.stats(&targets);
+        let worst_tool = worst_of(&tools).cloned();
         PerceptionReport {
             targets,
-            tools: self.stats(&targets),
-            worst_tool: self.worst(&targets).map(|w| w.0),
+            tools,
+            worst_tool,
         }
     }
+}
+
+/// The name of the tool with the largest shortfall.
+fn worst_of(stats: &BTreeMap<String, PerceptionStats>) -> Option<&String> {
+    stats
+        .iter()
+        .max_by(|a, b| a.1.shortfall.total_cmp(&b.1.shortfall))
+        .map(|(name, _)| name)
 }
 
 /// What the collection summary records: `{"targets": .., "tools": {name: stats},
