@@ -11,6 +11,7 @@ use membrane_control::tools::resolve_tools;
 use membrane_control::{ControllerConfig, EpisodeOptions, Method, Models, Runner, TaskName};
 use membrane_core::clock::MonotonicClock;
 use membrane_ros2::bridge::{self, BridgeRates};
+use membrane_ros2::node::unix_time_ns;
 use membrane_ros2::session::{SessionOptions, resolve};
 use membrane_ros2::{KeyMode, Node, Ros2Config};
 use membrane_sensors::record::McapReader;
@@ -212,9 +213,9 @@ fn plays_the_simulated_episode(task: &str, domain: u32) {
         }
         run_bounded(cmd)
     };
-    let live_from_ns = unix_now_ns();
+    let live_from_ns = unix_time_ns();
     let live = episode("ros2");
-    let live_to_ns = unix_now_ns();
+    let live_to_ns = unix_time_ns();
     assert!(
         live.status.success(),
         "{}",
@@ -287,14 +288,6 @@ fn plays_the_simulated_episode(task: &str, domain: u32) {
     drop(bridge);
 }
 
-/// The host's Unix time, ns.
-fn unix_now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
-
 /// Every message of the log at `path` has its log and publish time within the wall-clock span
 /// `[from_ns, to_ns]` of the episode that wrote it (one clock for the whole file).
 fn assert_on_one_clock(path: &std::path::Path, from_ns: u64, to_ns: u64) {
@@ -348,7 +341,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     .build()
     .unwrap();
     // Before the bridge exists: every stamp of the episode is later.
-    let started_unix_ns = unix_now_ns();
+    let started_unix_ns = unix_time_ns();
     let (a, b) = two_sessions();
     let stop = Arc::new(AtomicBool::new(false));
     let bridge = {
@@ -428,7 +421,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
         health.holds >= 1,
         "the robot was not told to hold: {health:?}"
     );
-    let ended_unix_ns = unix_now_ns();
+    let ended_unix_ns = unix_time_ns();
     let stats = bridge.join().unwrap().unwrap();
     assert!(stats.feeder_requests >= 3, "{stats:?}");
     assert_on_one_clock(&log, started_unix_ns, ended_unix_ns);
