@@ -78,7 +78,7 @@ pub fn parse_off(text: &str, path: &str) -> Result<Mesh> {
                 format!("vertex {k}: expected three finite numbers, found {l:?}"),
             ));
         }
-        mesh.vertices.push([v[0], v[1], v[2]]);
+        mesh.vertices.push(nalgebra::Point3::new(v[0], v[1], v[2]));
     }
     for k in 0..nf {
         let (line, l) = lines
@@ -182,10 +182,11 @@ pub fn load_modelnet(
         for file in files.into_iter().take(max_per_class) {
             let mesh = read_off(&file)?;
             let mut cloud =
-                mesh.sample_surface(points, rng.random())
-                    .map_err(|e| Error::Dataset {
+                crate::shapes::sample_surface(&mesh, points, rng.random()).map_err(|e| {
+                    Error::Dataset {
                         reason: format!("{}: {e}", file.display()),
-                    })?;
+                    }
+                })?;
             let radius = rng.random_range(0.05f32..0.15);
             normalise_radius(&mut cloud, radius);
             set.clouds.push(cloud);

@@ -12,89 +12,27 @@
 //! | `box` | rectangular box | sides 0.01-0.08, height 0.01-0.12 |
 //! | `handle-with-head` | cylinder handle with a box or wide cylinder head at its end | handle radius 0.004-0.015, length 0.06-0.2; head 2-5 handle radii wide, 0.01-0.05 long |
 
+use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::{Error, Result};
 
-/// A triangle mesh: vertices and index triples.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Mesh {
-    /// Vertex positions.
-    pub vertices: Vec<[f32; 3]>,
-    /// Triangles as vertex indices.
-    pub triangles: Vec<[u32; 3]>,
-}
+/// A triangle mesh in `f32` (the scene's [`membrane_scene::Mesh`]).
+pub type Mesh = membrane_scene::Mesh<f32>;
 
-impl Mesh {
-    /// Appends another mesh.
-    pub fn merge(&mut self, other: &Mesh) {
-        let base = self.vertices.len() as u32;
-        self.vertices.extend_from_slice(&other.vertices);
-        self.triangles.extend(
-            other
-                .triangles
-                .iter()
-                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
-        );
-    }
-
-    /// `n` points sampled uniformly on the surface (area-weighted triangle choice, uniform
-    /// barycentric coordinates), seeded.
-    pub fn sample_surface(&self, n: usize, seed: u64) -> Result<Vec<[f32; 3]>> {
-        let area = |t: &[u32; 3]| -> f32 {
-            let [a, b, c] = t.map(|i| self.vertices[i as usize]);
-            let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-            let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let cr = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
-            0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
-        };
-        if let Some(t) = self
-            .triangles
-            .iter()
-            .find(|t| t.iter().any(|&i| i as usize >= self.vertices.len()))
-        {
-            return Err(Error::Dataset {
-                reason: format!(
-                    "triangle {t:?} indexes past {} vertices",
-                    self.vertices.len()
-                ),
-            });
-        }
-        let mut cumulative = Vec::with_capacity(self.triangles.len());
-        let mut total = 0.0f64;
-        for t in &self.triangles {
-            total += f64::from(area(t));
-            cumulative.push(total);
-        }
-        if !(total > 0.0 && total.is_finite()) {
-            return Err(Error::Dataset {
-                reason: "mesh has no surface area".into(),
-            });
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut out = Vec::with_capacity(n);
-        for _ in 0..n {
-            let r = rng.random_range(0.0..total);
-            let i = cumulative
-                .partition_point(|&c| c < r)
-                .min(self.triangles.len() - 1);
-            let [a, b, c] = self.triangles[i].map(|j| self.vertices[j as usize]);
-            let (mut u, mut v) = (rng.random::<f32>(), rng.random::<f32>());
-            if u + v > 1.0 {
-                u = 1.0 - u;
-                v = 1.0 - v;
-            }
-            out.push(std::array::from_fn(|k| {
-                a[k] + u * (b[k] - a[k]) + v * (c[k] - a[k])
-            }));
-        }
-        Ok(out)
-    }
+/// `n` points sampled uniformly on `mesh`'s surface (area-weighted triangle choice, uniform
+/// barycentric coordinates; the scene's [`membrane_scene::SurfaceSampler`]), seeded.
+pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> Result<Vec<[f32; 3]>> {
+    let sampler = mesh.sampler().map_err(|e| Error::Dataset {
+        reason: e.to_string(),
+    })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    Ok(sampler
+        .sample(n, &mut rng)
+        .into_iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect())
 }
 
 /// A polygon in the x-y plane extruded from `z0` to `z1`, with both caps.
@@ -102,10 +40,10 @@ pub fn extrude(polygon: &[[f32; 2]], z0: f32, z1: f32) -> Mesh {
     let n = polygon.len() as u32;
     let mut m = Mesh::default();
     for &[x, y] in polygon {
-        m.vertices.push([x, y, z0]);
+        m.vertices.push(Point3::new(x, y, z0));
     }
     for &[x, y] in polygon {
-        m.vertices.push([x, y, z1]);
+        m.vertices.push(Point3::new(x, y, z1));
     }
     for i in 0..n {
         let j = (i + 1) % n;
@@ -125,12 +63,13 @@ pub fn cone(sides: usize, radius: f32, top_radius: f32, z0: f32, z1: f32) -> Mes
     let n = sides as u32;
     for i in 0..sides {
         let a = i as f32 * std::f32::consts::TAU / sides as f32;
-        m.vertices.push([radius * a.cos(), radius * a.sin(), z0]);
+        m.vertices
+            .push(Point3::new(radius * a.cos(), radius * a.sin(), z0));
     }
     for i in 0..sides {
         let a = i as f32 * std::f32::consts::TAU / sides as f32;
         m.vertices
-            .push([top_radius * a.cos(), top_radius * a.sin(), z1]);
+            .push(Point3::new(top_radius * a.cos(), top_radius * a.sin(), z1));
     }
     for i in 0..n {
         let j = (i + 1) % n;
@@ -243,8 +182,8 @@ pub fn procedural_mesh(class: usize, rng: &mut ChaCha8Rng) -> Mesh {
     let turn = rng.random_range(0.0..std::f32::consts::TAU);
     let (s, c) = turn.sin_cos();
     for v in &mut mesh.vertices {
-        let [x, y, z] = *v;
-        *v = [c * x - s * y, s * x + c * y, z];
+        let (x, y, z) = (v.x, v.y, v.z);
+        *v = Point3::new(c * x - s * y, s * x + c * y, z);
     }
     mesh
 }
@@ -261,7 +200,7 @@ pub fn procedural_set(per_class: usize, points: usize, seed: u64) -> Result<Shap
         for class in 0..PROCEDURAL_CLASSES.len() {
             let mesh = procedural_mesh(class, &mut rng);
             let cloud_seed = seed ^ ((i * PROCEDURAL_CLASSES.len() + class) as u64) << 20;
-            set.clouds.push(mesh.sample_surface(points, cloud_seed)?);
+            set.clouds.push(sample_surface(&mesh, points, cloud_seed)?);
             set.labels.push(class as u32);
         }
     }
@@ -293,7 +232,7 @@ mod tests {
     #[test]
     fn samples_lie_on_the_box() {
         let m = extrude(&rectangle(0.02, 0.04), -0.05, 0.05);
-        let pts = m.sample_surface(500, 1).unwrap();
+        let pts = sample_surface(&m, 500, 1).unwrap();
         for p in pts {
             let on_face = (p[0].abs() - 0.01).abs() < 1e-5
                 || (p[1].abs() - 0.02).abs() < 1e-5

@@ -12,10 +12,10 @@ use crate::config::SurfaceConfig;
 use crate::error::{Error, Result};
 use crate::kdtree::KdTree;
 use membrane_core::math::{Matrix3, Point3, Pose3, Vector3};
-use membrane_scene::ToolModel;
+use membrane_scene::{SurfaceSampler, ToolModel};
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::{ShapeType, SharedShape};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// Something ICP can register points against.
@@ -456,7 +456,14 @@ fn push_shape(
     let kind = if is_primitive(t) {
         PartKind::Primitive(shape.clone(), Projector::new(shape))
     } else if let Some(mesh) = shape.as_trimesh() {
-        let samples = sample_mesh(mesh.vertices(), mesh.indices(), config);
+        // Area-weighted samples at about the configured spacing, plus the vertices.
+        let mut rng = ChaCha8Rng::seed_from_u64(config.mesh_sample_seed);
+        let samples = SurfaceSampler::new(mesh.vertices(), mesh.indices())
+            .map_err(|e| Error::InvalidParameter {
+                field: format!("tool {tool:?}: mesh"),
+                reason: e.to_string(),
+            })?
+            .sample_at_spacing(config.mesh_sample_spacing_m, &mut rng);
         let cloud = PointCloudSurface::new(&samples)?;
         PartKind::Sampled {
             cloud,
@@ -472,42 +479,11 @@ fn push_shape(
     Ok(())
 }
 
-/// Area-weighted samples of a triangle mesh at about `spacing` apart, plus its vertices.
-fn sample_mesh(vertices: &[Point3], indices: &[[u32; 3]], config: &SurfaceConfig) -> Vec<Point3> {
-    let mut rng = ChaCha8Rng::seed_from_u64(config.mesh_sample_seed);
-    let spacing2 = config.mesh_sample_spacing_m * config.mesh_sample_spacing_m;
-    let mut out: Vec<Point3> = vertices.to_vec();
-    for tri in indices {
-        let [a, b, c] = tri.map(|i| vertices.get(i as usize).copied());
-        let (Some(a), Some(b), Some(c)) = (a, b, c) else {
-            continue;
-        };
-        let area = 0.5 * (b - a).cross(&(c - a)).norm();
-        if !area.is_finite() {
-            continue;
-        }
-        // Expected count area / spacing^2, the fractional part drawn at random.
-        let expected = area / spacing2;
-        let mut n = expected.floor() as usize;
-        if rng.random::<f64>() < expected - expected.floor() {
-            n += 1;
-        }
-        for _ in 0..n {
-            let (mut r1, mut r2) = (rng.random::<f64>(), rng.random::<f64>());
-            if r1 + r2 > 1.0 {
-                r1 = 1.0 - r1;
-                r2 = 1.0 - r2;
-            }
-            out.push(a + (b - a) * r1 + (c - a) * r2);
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use membrane_scene::{ToolBuilder, ToolShape};
+    use rand::Rng;
 
     /// A tool of the scene's builder whose only shape is `shape` (shapes the builder has no
     /// primitive for included).

@@ -38,7 +38,7 @@ pub use builder::{Primitive, ToolBuilder};
 pub use catalogue::Catalogue;
 pub use error::{Error, Result};
 pub use gripper::{BubbleGeometry, GripperModel};
-pub use mesh::Mesh;
+pub use mesh::{Mesh, SurfaceSampler};
 pub use surface::Surface;
 pub use tool::{MarkerTip, Split, ToolKind, ToolModel, ToolShape};
 pub use urdf::{MEMBRANE_NS, assets_dir, resolve_uri};

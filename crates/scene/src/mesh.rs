@@ -6,20 +6,167 @@
 //! vertices, at least one triangle, and for collision meshes ([`Mesh::check_closed_outward`]) a
 //! closed surface wound outward. Vertices are in the file's units; the URDF `scale` attribute
 //! converts them.
+//!
+//! The mesh is generic over its coordinate scalar: `f64` (the default: the scene, the simulator,
+//! the observation model) or `f32` (the learned models' point clouds, `membrane-dynamics`'s
+//! procedural and ModelNet40 shapes). [`SurfaceSampler`] is the one area-weighted sampler of a
+//! triangle surface in the workspace: independent points ([`SurfaceSampler::sample`], for the
+//! tools' surface points and PointNet's clouds) or points at about a spacing
+//! ([`SurfaceSampler::sample_at_spacing`], for the observation model's searchable clouds).
 
 use std::path::Path;
 
 use membrane_core::math::{Point3, Vector3};
+use nalgebra::{RealField, Scalar};
+use rand::Rng;
+use rand::distr::{Distribution, StandardUniform};
 
 use crate::{Error, Result};
 
-/// An indexed triangle mesh.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Mesh {
+/// An indexed triangle mesh, with coordinates of type `T` (`f64` unless named).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Mesh<T: Scalar = f64> {
     /// Vertex positions.
-    pub vertices: Vec<Point3>,
+    pub vertices: Vec<nalgebra::Point3<T>>,
     /// Triangles as indices into `vertices`, counter-clockwise seen from outside.
     pub triangles: Vec<[u32; 3]>,
+}
+
+impl<T: Scalar> Mesh<T> {
+    /// Appends another mesh (its indices shifted past this one's vertices).
+    pub fn merge(&mut self, other: &Mesh<T>) {
+        let base = self.vertices.len() as u32;
+        self.vertices.extend_from_slice(&other.vertices);
+        self.triangles.extend(
+            other
+                .triangles
+                .iter()
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
+    }
+}
+
+impl<T> Mesh<T>
+where
+    T: RealField + Copy + Into<f64>,
+    StandardUniform: Distribution<T>,
+{
+    /// The area-weighted sampler of this mesh's surface; an error if a triangle indexes past
+    /// the vertices or the surface has no (finite) area.
+    pub fn sampler(&self) -> Result<SurfaceSampler<'_, T>> {
+        SurfaceSampler::new(&self.vertices, &self.triangles)
+    }
+}
+
+/// Area-weighted sampling on the surface of a triangle mesh (vertices and index triples),
+/// seeded by the caller's random number generator. Each triangle's area is computed once, in
+/// the mesh's scalar, and accumulated in `f64`.
+#[derive(Debug, Clone)]
+pub struct SurfaceSampler<'a, T: Scalar> {
+    vertices: &'a [nalgebra::Point3<T>],
+    triangles: &'a [[u32; 3]],
+    /// Area of each triangle.
+    areas: Vec<f64>,
+    /// Running sum of `areas`.
+    cumulative: Vec<f64>,
+}
+
+impl<'a, T> SurfaceSampler<'a, T>
+where
+    T: RealField + Copy + Into<f64>,
+    StandardUniform: Distribution<T>,
+{
+    /// A sampler of the surface of `triangles` over `vertices`; an error if a triangle indexes
+    /// past the vertices or the surface has no (finite) area.
+    pub fn new(vertices: &'a [nalgebra::Point3<T>], triangles: &'a [[u32; 3]]) -> Result<Self> {
+        if let Some(t) = triangles
+            .iter()
+            .find(|t| t.iter().any(|&i| i as usize >= vertices.len()))
+        {
+            return Err(Error::InvalidParameter {
+                field: "mesh".into(),
+                reason: format!("triangle {t:?} indexes past {} vertices", vertices.len()),
+            });
+        }
+        let half = T::from_subset(&0.5);
+        let mut areas = Vec::with_capacity(triangles.len());
+        let mut cumulative = Vec::with_capacity(triangles.len());
+        let mut total = 0.0f64;
+        for t in triangles {
+            let [a, b, c] = t.map(|i| vertices[i as usize]);
+            let area: f64 = (half * (b - a).cross(&(c - a)).norm()).into();
+            total += area;
+            areas.push(area);
+            cumulative.push(total);
+        }
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(Error::InvalidParameter {
+                field: "mesh".into(),
+                reason: format!("the surface has no finite area (total {total:e})"),
+            });
+        }
+        Ok(Self {
+            vertices,
+            triangles,
+            areas,
+            cumulative,
+        })
+    }
+
+    /// Total surface area, in the mesh's units squared.
+    pub fn area(&self) -> f64 {
+        self.cumulative.last().copied().unwrap_or(0.0)
+    }
+
+    /// One point uniform by area: a triangle drawn by area, then uniform barycentric
+    /// coordinates on it (three draws from `rng`).
+    pub fn sample_one<R: Rng + ?Sized>(&self, rng: &mut R) -> nalgebra::Point3<T> {
+        let u = rng.random::<f64>() * self.area();
+        let i = self
+            .cumulative
+            .partition_point(|&c| c <= u)
+            .min(self.triangles.len() - 1);
+        self.point_on(i, rng)
+    }
+
+    /// `n` independent points uniform by area.
+    pub fn sample<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<nalgebra::Point3<T>> {
+        (0..n).map(|_| self.sample_one(rng)).collect()
+    }
+
+    /// The vertices, then on each triangle `area / spacing^2` points (the fractional part of
+    /// the count drawn at random): a cloud about `spacing` apart that covers every triangle,
+    /// however small.
+    pub fn sample_at_spacing<R: Rng + ?Sized>(
+        &self,
+        spacing: f64,
+        rng: &mut R,
+    ) -> Vec<nalgebra::Point3<T>> {
+        let spacing2 = spacing * spacing;
+        let mut out = self.vertices.to_vec();
+        for (i, area) in self.areas.iter().enumerate() {
+            let expected = area / spacing2;
+            let mut n = expected.floor() as usize;
+            if rng.random::<f64>() < expected - expected.floor() {
+                n += 1;
+            }
+            for _ in 0..n {
+                out.push(self.point_on(i, rng));
+            }
+        }
+        out
+    }
+
+    /// A uniform point on triangle `i`.
+    fn point_on<R: Rng + ?Sized>(&self, i: usize, rng: &mut R) -> nalgebra::Point3<T> {
+        let [a, b, c] = self.triangles[i].map(|j| self.vertices[j as usize]);
+        let (mut s, mut r) = (rng.random::<T>(), rng.random::<T>());
+        if s + r > T::one() {
+            s = T::one() - s;
+            r = T::one() - r;
+        }
+        a + (b - a) * s + (c - a) * r
+    }
 }
 
 fn load_err(path: &Path, reason: impl Into<String>) -> Error {
@@ -356,5 +503,93 @@ mod tests {
                 .to_string()
                 .contains("supported")
         );
+    }
+
+    /// Two triangles in the z = 0 plane: one of area 0.5 at x in [0, 1], one of area 1.5 at
+    /// x in [2, 5].
+    fn two_triangles() -> Mesh {
+        Mesh {
+            vertices: vec![
+                Point3::new(0.0, 0.0, 0.0),
+                Point3::new(1.0, 0.0, 0.0),
+                Point3::new(0.0, 1.0, 0.0),
+                Point3::new(2.0, 0.0, 0.0),
+                Point3::new(5.0, 0.0, 0.0),
+                Point3::new(2.0, 1.0, 0.0),
+            ],
+            triangles: vec![[0, 1, 2], [3, 4, 5]],
+        }
+    }
+
+    #[test]
+    fn sampler_is_uniform_by_area_and_on_the_triangles() {
+        use rand::SeedableRng;
+        let m = two_triangles();
+        let sampler = m.sampler().unwrap();
+        assert!((sampler.area() - 2.0).abs() < 1e-12);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let points = sampler.sample(20_000, &mut rng);
+        let mut on_big = 0;
+        for p in &points {
+            assert_eq!(p.z, 0.0);
+            // Inside one of the triangles (x + y <= 1, or (x - 2) / 3 + y <= 1 right of x = 2).
+            if p.x >= 2.0 {
+                on_big += 1;
+                assert!((p.x - 2.0) / 3.0 + p.y <= 1.0 + 1e-12 && p.y >= 0.0, "{p}");
+            } else {
+                assert!(p.x + p.y <= 1.0 + 1e-12 && p.x >= 0.0 && p.y >= 0.0, "{p}");
+            }
+        }
+        // Three quarters of the area: binomial standard deviation about 0.003.
+        let share = on_big as f64 / points.len() as f64;
+        assert!((share - 0.75).abs() < 0.015, "{share}");
+        // Uniform on the big triangle: its centroid is (3, 1/3).
+        let big: Vec<_> = points.iter().filter(|p| p.x >= 2.0).collect();
+        let mean_x = big.iter().map(|p| p.x).sum::<f64>() / big.len() as f64;
+        let mean_y = big.iter().map(|p| p.y).sum::<f64>() / big.len() as f64;
+        assert!((mean_x - 3.0).abs() < 0.03 && (mean_y - 1.0 / 3.0).abs() < 0.01);
+        // Same seed, same points.
+        let mut again = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(sampler.sample(20_000, &mut again), points);
+    }
+
+    #[test]
+    fn spacing_sampler_keeps_the_vertices_and_the_density() {
+        use rand::SeedableRng;
+        let m = two_triangles();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let spacing = 0.05;
+        let points = m.sampler().unwrap().sample_at_spacing(spacing, &mut rng);
+        assert_eq!(&points[..6], &m.vertices[..]);
+        // 2.0 / 0.05^2 = 800 expected samples, each triangle's count within one of its share.
+        let small = points[6..].iter().filter(|p| p.x < 2.0).count();
+        let big = points.len() - 6 - small;
+        assert!(
+            (199..=201).contains(&small) && (599..=601).contains(&big),
+            "{small} {big}"
+        );
+    }
+
+    #[test]
+    fn sampler_rejects_bad_indices_and_empty_surfaces() {
+        let mut m = two_triangles();
+        m.triangles.push([0, 1, 9]);
+        let e = m.sampler().unwrap_err().to_string();
+        assert!(e.contains("indexes past 6 vertices"), "{e}");
+        let flat = Mesh {
+            vertices: vec![Point3::origin(); 3],
+            triangles: vec![[0, 1, 2]],
+        };
+        assert!(
+            flat.sampler()
+                .unwrap_err()
+                .to_string()
+                .contains("no finite area")
+        );
+        let f32_mesh = Mesh::<f32> {
+            vertices: vec![nalgebra::Point3::new(0.0, 0.0, 0.0); 2],
+            triangles: vec![[0, 1, 1]],
+        };
+        assert!(f32_mesh.sampler().is_err());
     }
 }

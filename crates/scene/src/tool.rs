@@ -7,13 +7,13 @@
 use std::path::Path;
 
 use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3};
-use parry3d_f64::shape::{SharedShape, TriMesh, TriMeshFlags};
+use parry3d_f64::shape::{SharedShape, TriMeshFlags};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::builder::Primitive;
-use crate::mesh::Mesh;
+use crate::mesh::{Mesh, SurfaceSampler};
 use crate::urdf::{Source, pose_from_urdf, read_text, resolve_uri};
 use crate::{Error, Result};
 
@@ -403,7 +403,7 @@ enum Sampler<'a> {
     Cuboid(Vector3),
     Cylinder { half_height: f64, radius: f64 },
     Capsule { a: Point3, b: Point3, radius: f64 },
-    Mesh { mesh: &'a TriMesh, cdf: Vec<f64> },
+    Mesh(SurfaceSampler<'a, f64>),
 }
 
 impl<'a> Sampler<'a> {
@@ -424,14 +424,10 @@ impl<'a> Sampler<'a> {
                 radius: c.radius,
             })
         } else if let Some(mesh) = shape.as_trimesh() {
-            let cdf = mesh
-                .triangles()
-                .scan(0.0, |acc, t| {
-                    *acc += t.area();
-                    Some(*acc)
-                })
-                .collect();
-            Ok(Self::Mesh { mesh, cdf })
+            Ok(Self::Mesh(SurfaceSampler::new(
+                mesh.vertices(),
+                mesh.indices(),
+            )?))
         } else {
             Err(Error::InvalidParameter {
                 field: "shape".into(),
@@ -455,7 +451,7 @@ impl<'a> Sampler<'a> {
             Self::Capsule { a, b, radius } => {
                 4.0 * PI * radius * radius + 2.0 * PI * radius * (b - a).norm()
             }
-            Self::Mesh { cdf, .. } => cdf.last().copied().unwrap_or(0.0),
+            Self::Mesh(sampler) => sampler.area(),
         }
     }
 
@@ -514,18 +510,7 @@ impl<'a> Sampler<'a> {
                     c + d * *radius
                 }
             }
-            Self::Mesh { mesh, cdf } => {
-                let total = cdf.last().copied().unwrap_or(0.0);
-                let u = rng.random::<f64>() * total;
-                let i = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
-                let t = mesh.triangle(i as u32);
-                let (mut s, mut r) = (rng.random::<f64>(), rng.random::<f64>());
-                if s + r > 1.0 {
-                    s = 1.0 - s;
-                    r = 1.0 - r;
-                }
-                t.a + (t.b - t.a) * s + (t.c - t.a) * r
-            }
+            Self::Mesh(sampler) => sampler.sample_one(rng),
         }
     }
 }

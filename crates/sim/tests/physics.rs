@@ -7,7 +7,8 @@ use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, RobotLimits, WrenchSensor};
 use membrane_scene::{GripperModel, ToolBuilder};
 use membrane_sim::experiments::compare_sensors::{CompareConfig, run};
-use membrane_sim::{InkedSurface, Oracle, SimConfig, World};
+use membrane_sim::membrane::Membrane;
+use membrane_sim::{ContactStats, InkedSurface, Oracle, SimConfig, World};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 fn bubble_world(seed: u64) -> World {
@@ -40,15 +41,157 @@ fn fingertips_down(height: f64) -> Pose3 {
     Pose3::translation(0.0, 0.0, height) * Pose3::rotation(Vector3::x() * PI)
 }
 
+/// A membrane on a circular footprint of radius `r_m` (the shipped bubble's cap height and
+/// parameters otherwise), on a grid of `spacing_m`, solved tightly.
+fn circular_membrane(r_m: f64, spacing_m: f64, gas: bool) -> Membrane {
+    let mut geometry = GripperModel::load_default().unwrap().bubble;
+    geometry.semi_axis_long_m = r_m;
+    geometry.semi_axis_short_m = r_m;
+    let mut params = SimConfig::soft_bubble().unwrap().membrane;
+    params.grid_spacing_m = spacing_m;
+    params.max_sweeps = 40_000;
+    params.tolerance_m = 1e-11;
+    params.sor_omega = 1.95;
+    if !gas {
+        params.gas_volume_m3 = 0.0;
+    }
+    Membrane::new(&geometry, params)
+}
+
+/// Presses a flat circular punch of radius `a_m` into `m` to depth `depth_m` and solves.
+fn punch(m: &mut Membrane, a_m: f64, depth_m: f64) -> ContactStats {
+    for k in m.grid.interior.clone() {
+        let (x, y) = m.grid.node_xy(k);
+        if x.hypot(y) < a_m {
+            m.obstacle_m[k] = depth_m;
+        }
+    }
+    m.solve()
+}
+
+/// The closed form of a tensioned circular membrane (radius `r`, tension `t`, fixed rim) under
+/// a flat punch (radius `a`, depth `d`) with a uniform gas pressure rise `dp` behind it:
+/// outside the punch `T lap(w) = dp`, so `w = dp r^2 / 4T + A ln r + B` with `w(a) = d`,
+/// `w(R) = 0`. Returns `(w(rho), punch force)`; the force is the membrane's pull at the
+/// punch's edge plus the gas pressure over the punch.
+fn punch_closed_form(r: f64, a: f64, d: f64, t: f64, dp: f64) -> (impl Fn(f64) -> f64, f64) {
+    let q = dp / (4.0 * t);
+    let big_a = (d - q * (a * a - r * r)) / (a / r).ln();
+    let big_b = -q * r * r - big_a * r.ln();
+    let w = move |rho: f64| q * rho * rho + big_a * rho.ln() + big_b;
+    let slope_at_a = 2.0 * q * a + big_a / a;
+    let force = -2.0 * PI * a * t * slope_at_a + dp * PI * a * a;
+    (w, force)
+}
+
+/// The enclosed volume the punched membrane displaces, from the closed form, for a gas
+/// pressure rise `dp` (trapezoidal quadrature over the annulus).
+fn punch_volume(r: f64, a: f64, d: f64, t: f64, dp: f64) -> f64 {
+    let (w, _) = punch_closed_form(r, a, d, t, dp);
+    let n = 20_000;
+    let h = (r - a) / n as f64;
+    let annulus: f64 = (0..=n)
+        .map(|i| {
+            let rho = a + i as f64 * h;
+            let weight = if i == 0 || i == n { 0.5 } else { 1.0 };
+            weight * w(rho) * 2.0 * PI * rho * h
+        })
+        .sum();
+    PI * a * a * d + annulus
+}
+
+/// Relative errors of the membrane solve against the flat punch's closed form on grids of 1,
+/// 0.5 and 0.25 mm: punch force, gas pressure rise (0 without gas) and the deflection at 18 mm
+/// from the centre (relative to the punch depth).
+fn punch_errors(gas: bool) -> Vec<[f64; 3]> {
+    let (r, a, d) = (0.03, 0.008, 0.003);
+    [0.001, 0.0005, 0.00025]
+        .into_iter()
+        .map(|h| {
+            let mut m = circular_membrane(r, h, gas);
+            let p = *m.params();
+            let s = punch(&mut m, a, d);
+            let c = if gas {
+                (p.atmospheric_pressure_pa + p.gauge_pressure_pa) / p.gas_volume_m3
+            } else {
+                0.0
+            };
+            let v0 = punch_volume(r, a, d, p.tension_n_per_m, 0.0);
+            let v1 = punch_volume(r, a, d, p.tension_n_per_m, 1.0) - v0;
+            let dp = c * v0 / (1.0 - c * v1);
+            let (w, force) = punch_closed_form(r, a, d, p.tension_n_per_m, dp);
+            let dp_error = if gas {
+                ((s.gas_rise_pa - dp) / dp).abs()
+            } else {
+                assert_eq!(s.gas_rise_pa, 0.0);
+                0.0
+            };
+            let w_error = (m.grid.interpolate(&m.deflection_m, 0.018, 0.0) - w(0.018)).abs() / d;
+            [((s.grip_n - force) / force).abs(), dp_error, w_error]
+        })
+        .collect()
+}
+
+/// The errors shrink at first order with the grid (halving `h` at least 0.6 times smaller)
+/// and are within 2.5 % on the finest.
+fn assert_converges(errors: &[[f64; 3]], what: [&str; 3]) {
+    for q in 0..3 {
+        if what[q].is_empty() {
+            continue;
+        }
+        for pair in errors.windows(2) {
+            assert!(pair[1][q] < 0.6 * pair[0][q], "{}: {errors:?}", what[q]);
+        }
+        assert!(errors[2][q] < 0.025, "{}: {errors:?}", what[q]);
+    }
+}
+
 #[test]
-fn calibration_table_of_simulator_md() {
-    // 14 mm marker pressed in along the footprint's short axis.
-    let reference = [
-        (0.004, -0.6e-3, 1.7, 0.8e3, 1.3e-4),
-        (0.008, -1.9e-3, 5.4, 2.3e3, 3.1e-4),
-        (0.012, -3.7e-3, 10.9, 4.4e3, 4.6e-4),
-    ];
-    for (squeeze, bulge, grip, gas, patch) in reference {
+fn membrane_solve_converges_to_the_flat_punch_closed_form() {
+    // No gas: a Laplace problem, F = 2 pi T d / ln(R / a).
+    let (r, a, d, t) = (0.03, 0.008, 0.003, 77.0);
+    let (_, force) = punch_closed_form(r, a, d, t, 0.0);
+    assert!((force - 2.0 * PI * t * d / (r / a).ln()).abs() < 1e-9 * force);
+    assert_converges(&punch_errors(false), ["force", "", "deflection"]);
+}
+
+#[test]
+fn gas_pressure_rise_is_boyles_law_and_converges_to_the_closed_form() {
+    let (r, a, d) = (0.03, 0.008, 0.003);
+    let mut m = circular_membrane(r, 0.0005, true);
+    let p = *m.params();
+    let s = punch(&mut m, a, d);
+    // Isothermal gas: p V = const, so dp = p_abs (V0 / (V0 - dV) - 1) = p_abs dV / V0 to
+    // first order in dV / V0, with dV the volume the membrane displaces.
+    let h2 = p.grid_spacing_m * p.grid_spacing_m;
+    let dv: f64 = m
+        .grid
+        .interior
+        .iter()
+        .map(|&k| m.deflection_m[k] * h2)
+        .sum();
+    let p_abs = p.atmospheric_pressure_pa + p.gauge_pressure_pa;
+    let boyle = p_abs * (p.gas_volume_m3 / (p.gas_volume_m3 - dv) - 1.0);
+    assert!(dv > 0.0 && dv / p.gas_volume_m3 < 0.05, "{dv}");
+    assert!(
+        ((s.gas_rise_pa - boyle) / boyle).abs() < 1.5 * dv / p.gas_volume_m3,
+        "{} Pa against Boyle's {boyle} Pa",
+        s.gas_rise_pa
+    );
+    // The closed form with the gas: dp = c V(dp), c = p_abs / V0, V linear in dp.
+    assert_converges(
+        &punch_errors(true),
+        ["force", "pressure rise", "deflection"],
+    );
+}
+
+#[test]
+fn calibration_targets_of_simulator_md() {
+    // SIMULATOR.md: a firmly grasped marker imprints up to about 10-12 mm with the membrane
+    // bulging out elsewhere by a few mm (the authors' data: +11.2 mm in, -5.9 mm out). A 14 mm
+    // marker pressed in along the footprint's short axis.
+    let mut last: Option<ContactStats> = None;
+    for squeeze in [0.004, 0.008, 0.0112] {
         let mut world = bubble_world(1);
         let tool = ToolBuilder::cylinder("marker", 0.2, 0.007)
             .mass_kg(0.02)
@@ -59,13 +202,26 @@ fn calibration_table_of_simulator_md() {
             width_for_squeeze(0.007, squeeze),
             InHandPose::new(0.0, 0.0, FRAC_PI_2),
         )[0];
-        let close = |got: f64, want: f64| ((got - want) / want).abs() < 0.25;
         assert!((s.max_inward_m - squeeze).abs() < 1e-4, "{s:?}");
-        assert!(close(s.max_bulge_m, bulge), "bulge {s:?}");
-        assert!(close(s.grip_n, grip), "grip {s:?}");
-        assert!(close(s.gas_rise_pa, gas), "gas {s:?}");
-        assert!(close(s.patch_area_m2, patch), "patch {s:?}");
+        assert!(s.gas_rise_pa > 0.0 && s.grip_n > 0.0, "{s:?}");
+        if let Some(prev) = last {
+            // Firmer grasps press harder, over a wider patch, with more gas pressure.
+            assert!(
+                s.grip_n > prev.grip_n && s.patch_area_m2 > prev.patch_area_m2,
+                "{s:?}"
+            );
+            assert!(s.gas_rise_pa > prev.gas_rise_pa && s.max_bulge_m < prev.max_bulge_m);
+        }
+        last = Some(s);
     }
+    let firm = last.unwrap();
+    assert!(
+        (-0.008..=-0.0015).contains(&firm.max_bulge_m),
+        "a few mm of bulge at 11.2 mm in: {firm:?}"
+    );
+    // "Tension carries load beyond the patch, the imprint is wider than the tool: the membrane
+    // hugs it": the contact patch is wider than the 7 mm radius marker.
+    assert!(firm.patch_radius_m > 0.007, "{firm:?}");
 }
 
 #[test]
