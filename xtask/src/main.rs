@@ -2,6 +2,7 @@
 //! arguments and calls them.
 
 mod bench;
+mod check_dynamics;
 mod collect;
 mod compare_sensors;
 mod demo;
@@ -28,6 +29,9 @@ enum Command {
     /// Time the control step of `membrane run` stage by stage, and its scaling in K and T
     /// (`--criterion`: run the criterion benches of the workspace or of one package).
     Bench(bench::BenchArgs),
+    /// How well each method's dynamics predicts the in-hand turn, against the simulator's
+    /// truth, on a dataset's transitions (one step per method and tool; multi-step rollouts).
+    CheckDynamics(check_dynamics::CheckArgs),
     /// Collect a training dataset (MCAP) for a task in the simulator.
     Collect(collect::CollectArgs),
     /// Merge shards into what an unsharded run with the same seed writes: collect shards
@@ -87,6 +91,7 @@ fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Bench(args) => bench::run(&args),
         Command::Collect(args) => collect::run(args),
+        Command::CheckDynamics(args) => check_dynamics::run(&args),
         Command::Merge { out, inputs } => {
             let is_json = |p: &PathBuf| p.extension().is_some_and(|e| e == "json");
             if inputs.iter().all(is_json) {

@@ -100,7 +100,7 @@ pub fn to_transitions(
 }
 
 /// The task a tool kind belongs to (`marker` tools draw, `pivot` tools pivot).
-fn task_of(kind: &str) -> String {
+pub(crate) fn task_of(kind: &str) -> String {
     match kind {
         "marker" => "drawing".into(),
         "pivot" => "pivoting".into(),
