@@ -8,8 +8,10 @@
 //! predicted turn is that angle minus the measured estimate at `t`; the true turn is the
 //! simulator's angle at `t+1` minus its angle at `t`. Per method and tool: R² of the predicted
 //! on the true turn (1 - SS_res / SS_tot), the least-squares slope of predicted on true, the
-//! median |error| and the median |true turn|. The row `perception` reads the recorded `s_t+1`
-//! instead of a prediction: the best a model read through the observation model can do.
+//! median |error| and the median |true turn|. Two rows need no model: `pooled-readout` reads
+//! the recorded `s_t+1`'s pooled maps as a latent model's prediction is read (what the readout
+//! loses without any model or codec), and `perception` takes the recorded `s_t+1`'s estimate
+//! (full-resolution maps): the best a model read through the observation model can do.
 //!
 //! Multi-step: on every chain of `--horizon` consecutive transitions of one sequence, the model
 //! is rolled out from the first recorded state with the recorded actions, feeding it its own
@@ -131,6 +133,9 @@ pub struct MethodReport {
     pub multi_step_median_error_deg: Vec<f64>,
     /// Chains of the multi-step rollouts.
     pub chains: usize,
+    /// Why the observation model gave no estimate on predicted states (one step and
+    /// rollouts), by the error's leading text.
+    pub readout_failures: BTreeMap<String, usize>,
 }
 
 /// The report of one task.
@@ -261,6 +266,8 @@ struct Readout<'a> {
     plane_world: Plane,
     seed: u64,
     ws: membrane_latent::Workspace,
+    /// Why readouts failed: the error's text up to its first number or colon, with a count.
+    failures: BTreeMap<String, usize>,
 }
 
 impl Readout<'_> {
@@ -303,7 +310,7 @@ impl Readout<'_> {
     /// Estimates on pooled `maps` (rows of `2 x 20 x 25`) with each state row's wrench and
     /// grasp pose.
     fn estimate(
-        &self,
+        &mut self,
         maps: &[f32],
         states: &[f32],
         sd: usize,
@@ -338,7 +345,20 @@ impl Readout<'_> {
         let mut out = Vec::new();
         self.observer.estimate_batch(&inputs, self.seed, &mut out);
         out.into_iter()
-            .map(|e| e.ok().map(|e| e.x_grasp_tool))
+            .map(|e| match e {
+                Ok(e) => Some(e.x_grasp_tool),
+                Err(e) => {
+                    let text = e.to_string();
+                    let cut = text
+                        .find(|c: char| c == ':' || c.is_ascii_digit())
+                        .unwrap_or(text.len());
+                    *self
+                        .failures
+                        .entry(text[..cut].trim().to_owned())
+                        .or_default() += 1;
+                    None
+                }
+            })
             .collect()
     }
 }
@@ -407,6 +427,9 @@ fn check_method(
     let mut tools = BTreeMap::new();
     let mut errors_by_step = vec![Vec::new(); horizon];
     let mut chains_total = 0;
+    for readout in readouts.iter_mut() {
+        readout.failures.clear();
+    }
     for (tool, readout) in readouts.iter_mut().enumerate() {
         let tool_rows: Vec<usize> = (0..d.len())
             .filter(|&r| d.tool[r] as usize == tool)
@@ -469,7 +492,14 @@ fn check_method(
             debug_assert_eq!(state.len(), chains.len() * sd);
         }
     }
+    let mut readout_failures = BTreeMap::new();
+    for readout in readouts.iter() {
+        for (k, v) in &readout.failures {
+            *readout_failures.entry(k.clone()).or_default() += v;
+        }
+    }
     Ok(MethodReport {
+        readout_failures,
         method: name.to_owned(),
         all: TurnFit::of(&pred_all, &true_all),
         tools,
@@ -479,6 +509,62 @@ fn check_method(
             .collect(),
         chains: chains_total,
     })
+}
+
+/// The pooled-readout row: the recorded next state's pooled maps read as the planner reads a
+/// predicted state (no model, no codec): what the readout itself loses.
+fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
+    let d = &rows.data;
+    let mut tools = BTreeMap::new();
+    let (mut pred_all, mut true_all) = (Vec::new(), Vec::new());
+    let mut readout_failures = BTreeMap::new();
+    for (tool, readout) in readouts.iter_mut().enumerate() {
+        readout.failures.clear();
+        let tool_rows: Vec<usize> = (0..d.len())
+            .filter(|&r| d.tool[r] as usize == tool)
+            .collect();
+        if tool_rows.is_empty() {
+            continue;
+        }
+        let mut states = Vec::new();
+        let mut maps = Vec::new();
+        for &r in &tool_rows {
+            states.extend_from_slice(&d.tool_pose_next[r * 3..r * 3 + 3]);
+            states.extend_from_slice(&d.wrench_next[r * 6..r * 6 + 6]);
+            states.extend_from_slice(&d.pose_next[r * 6..r * 6 + 6]);
+            maps.extend_from_slice(&d.maps_next[r * MAP_LEN..(r + 1) * MAP_LEN]);
+        }
+        let widths: Vec<f32> = tool_rows.iter().map(|&r| d.action[r * 4]).collect();
+        let warm: Vec<Pose3> = tool_rows
+            .iter()
+            .map(|&r| estimate_pose(d, r, false))
+            .collect();
+        let sd = StateKind::ToolPose.state_dim();
+        let poses = readout.estimate(&maps, &states, sd, &widths, &warm);
+        let pred: Vec<f64> = poses
+            .iter()
+            .zip(&tool_rows)
+            .map(|(p, &r)| wrap_angle(theta_of(p) - f64::from(d.tool_pose_t[r * 3 + 2])))
+            .collect();
+        let truth: Vec<f64> = tool_rows
+            .iter()
+            .map(|&r| wrap_angle(rows.truth_t1[r] - rows.truth_t[r]))
+            .collect();
+        tools.insert(d.tools[tool].name.clone(), TurnFit::of(&pred, &truth));
+        pred_all.extend(pred);
+        true_all.extend(truth);
+        for (k, v) in &readout.failures {
+            *readout_failures.entry(k.clone()).or_default() += v;
+        }
+    }
+    MethodReport {
+        method: "pooled-readout".into(),
+        all: TurnFit::of(&pred_all, &true_all),
+        tools,
+        multi_step_median_error_deg: Vec::new(),
+        chains: 0,
+        readout_failures,
+    }
 }
 
 /// The perception row: the recorded next state's estimate in place of a prediction.
@@ -509,6 +595,7 @@ fn check_perception(rows: &TaskRows) -> MethodReport {
         tools,
         multi_step_median_error_deg: Vec::new(),
         chains: 0,
+        readout_failures: BTreeMap::new(),
     }
 }
 
@@ -579,6 +666,7 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
                 plane_world,
                 seed: args.seed,
                 ws: membrane_latent::Workspace::new(),
+                failures: BTreeMap::new(),
             })
             .collect();
         let latents = match models.codec() {
@@ -608,6 +696,9 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
                 &mut readouts,
                 args.horizon,
             )?);
+        }
+        if models.codec().is_some() {
+            reports_task.push(check_pooled(&rows, &mut readouts));
         }
         reports_task.push(check_perception(&rows));
         reports.push(TaskReport {
@@ -673,6 +764,18 @@ fn print(reports: &[TaskReport]) {
                 m.method,
                 m.chains,
                 steps.join(" / ")
+            );
+        }
+        for m in r.methods.iter().filter(|m| !m.readout_failures.is_empty()) {
+            let why: Vec<String> = m
+                .readout_failures
+                .iter()
+                .map(|(k, v)| format!("{v} x {k:?}"))
+                .collect();
+            outln!(
+                "{:<16} no estimate on predicted states: {}",
+                m.method,
+                why.join(", ")
             );
         }
     }
