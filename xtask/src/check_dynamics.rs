@@ -409,6 +409,26 @@ fn estimate_pose(d: &Transitions, r: usize, next: bool) -> Pose3 {
     )
 }
 
+/// The predicted turns (`poses`' angle minus the measured estimate at `t`) and the true turns
+/// of `tool_rows`.
+fn one_step_turns(
+    rows: &TaskRows,
+    tool_rows: &[usize],
+    poses: &[Option<Pose3>],
+) -> (Vec<f64>, Vec<f64>) {
+    let d = &rows.data;
+    let pred = poses
+        .iter()
+        .zip(tool_rows)
+        .map(|(p, &r)| wrap_angle(theta_of(p) - f64::from(d.tool_pose_t[r * 3 + 2])))
+        .collect();
+    let truth = tool_rows
+        .iter()
+        .map(|&r| wrap_angle(rows.truth_t1[r] - rows.truth_t[r]))
+        .collect();
+    (pred, truth)
+}
+
 /// One method's figures: one step over every row of every tool, and the rollouts.
 #[allow(clippy::too_many_arguments)]
 fn check_method(
@@ -449,15 +469,7 @@ fn check_method(
             .map(|&r| estimate_pose(d, r, false))
             .collect();
         let poses = readout.poses(kind, &next, &widths, &warm)?;
-        let pred: Vec<f64> = poses
-            .iter()
-            .zip(&tool_rows)
-            .map(|(p, &r)| wrap_angle(theta_of(p) - f64::from(d.tool_pose_t[r * 3 + 2])))
-            .collect();
-        let truth: Vec<f64> = tool_rows
-            .iter()
-            .map(|&r| wrap_angle(rows.truth_t1[r] - rows.truth_t[r]))
-            .collect();
+        let (pred, truth) = one_step_turns(rows, &tool_rows, &poses);
         tools.insert(d.tools[tool].name.clone(), TurnFit::of(&pred, &truth));
         pred_all.extend(pred);
         true_all.extend(truth);
@@ -541,15 +553,7 @@ fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
             .collect();
         let sd = StateKind::ToolPose.state_dim();
         let poses = readout.estimate(&maps, &states, sd, &widths, &warm);
-        let pred: Vec<f64> = poses
-            .iter()
-            .zip(&tool_rows)
-            .map(|(p, &r)| wrap_angle(theta_of(p) - f64::from(d.tool_pose_t[r * 3 + 2])))
-            .collect();
-        let truth: Vec<f64> = tool_rows
-            .iter()
-            .map(|&r| wrap_angle(rows.truth_t1[r] - rows.truth_t[r]))
-            .collect();
+        let (pred, truth) = one_step_turns(rows, &tool_rows, &poses);
         tools.insert(d.tools[tool].name.clone(), TurnFit::of(&pred, &truth));
         pred_all.extend(pred);
         true_all.extend(truth);
