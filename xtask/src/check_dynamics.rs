@@ -136,6 +136,63 @@ pub struct MethodReport {
     /// Why the observation model gave no estimate on predicted states (one step and
     /// rollouts), by the error's leading text.
     pub readout_failures: BTreeMap<String, usize>,
+    /// How far the read in-hand angle jumps between neighbouring actions (absent for the rows
+    /// without a model).
+    pub smoothness: Option<Smoothness>,
+}
+
+/// Jumps of the read in-hand angle of the predicted state between an action and its
+/// neighbours 1 mm (along y, along z) and 1 deg (about x) away, from the same state.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Smoothness {
+    /// Pairs of neighbouring actions where both predicted states gave an estimate.
+    pub pairs: usize,
+    /// Pairs where exactly one of the two gave an estimate.
+    pub one_failed: usize,
+    /// Median |jump|, degrees.
+    pub median_jump_deg: f64,
+    /// 95th percentile of |jump|, degrees.
+    pub p95_jump_deg: f64,
+    /// Largest |jump|, degrees.
+    pub max_jump_deg: f64,
+    /// Share of the pairs whose jump exceeds 5 deg.
+    pub share_above_5_deg: f64,
+}
+
+/// The neighbours of an action `[width, dy, dz, dphi]`: 1 mm along y and z, 1 deg about x.
+const NEIGHBOURS: [[f32; 4]; 3] = [
+    [0.0, 0.001, 0.0, 0.0],
+    [0.0, 0.0, 0.001, 0.0],
+    [0.0, 0.0, 0.0, std::f32::consts::PI / 180.0],
+];
+
+/// Rows per tool the smoothness check takes (evenly spaced).
+const SMOOTHNESS_ROWS: usize = 40;
+
+/// Up to `n` of `rows`, drawn without replacement (seeded by `seed`), in their order: every
+/// step of the sequences has its share, which an even stride through 5-action sequences would
+/// not give.
+fn pick_rows(rows: &[usize], n: usize, seed: u64) -> Vec<usize> {
+    use rand_xoshiro::rand_core::{RngCore, SeedableRng};
+    let mut rng = rand_xoshiro::SplitMix64::seed_from_u64(seed);
+    let mut pool = rows.to_vec();
+    let n = n.min(pool.len());
+    for i in 0..n {
+        let j = i + (rng.next_u64() % (pool.len() - i) as u64) as usize;
+        pool.swap(i, j);
+    }
+    pool.truncate(n);
+    pool.sort_unstable();
+    pool
+}
+
+fn percentile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)]
 }
 
 /// The report of one task.
@@ -447,6 +504,8 @@ fn check_method(
     let mut tools = BTreeMap::new();
     let mut errors_by_step = vec![Vec::new(); horizon];
     let mut chains_total = 0;
+    let mut jumps: Vec<f64> = Vec::new();
+    let mut one_failed = 0usize;
     for readout in readouts.iter_mut() {
         readout.failures.clear();
     }
@@ -473,6 +532,34 @@ fn check_method(
         tools.insert(d.tools[tool].name.clone(), TurnFit::of(&pred, &truth));
         pred_all.extend(pred);
         true_all.extend(truth);
+        // Smoothness: a few rows, each action against its neighbours.
+        let picked = pick_rows(&tool_rows, SMOOTHNESS_ROWS, tool as u64);
+        if !picked.is_empty() {
+            let state = initial_states(kind, d, latents, &picked);
+            let base = actions_of(d, &picked);
+            let widths: Vec<f32> = picked.iter().map(|&r| d.action[r * 4]).collect();
+            let warm: Vec<Pose3> = picked.iter().map(|&r| estimate_pose(d, r, false)).collect();
+            let mut next = vec![0.0f32; state.len()];
+            model.predict(&state, &base, &mut next)?;
+            let at_base = readout.poses(kind, &next, &widths, &warm)?;
+            for delta in NEIGHBOURS {
+                let moved: Vec<f32> = base
+                    .chunks_exact(4)
+                    .flat_map(|a| (0..4).map(move |i| a[i] + delta[i]))
+                    .collect();
+                model.predict(&state, &moved, &mut next)?;
+                let at_moved = readout.poses(kind, &next, &widths, &warm)?;
+                for (a, b) in at_base.iter().zip(&at_moved) {
+                    match (a, b) {
+                        (Some(_), Some(_)) => {
+                            jumps.push(wrap_angle(theta_of(b) - theta_of(a)).abs().to_degrees())
+                        }
+                        (None, None) => {}
+                        _ => one_failed += 1,
+                    }
+                }
+            }
+        }
         // Rollouts.
         let chains = d.sequences(&tool_rows, horizon);
         if chains.is_empty() {
@@ -510,7 +597,17 @@ fn check_method(
             *readout_failures.entry(k.clone()).or_default() += v;
         }
     }
+    let smoothness = Some(Smoothness {
+        pairs: jumps.len(),
+        one_failed,
+        median_jump_deg: median(jumps.iter().copied()),
+        p95_jump_deg: percentile(&jumps, 0.95),
+        max_jump_deg: jumps.iter().copied().fold(f64::NAN, f64::max),
+        share_above_5_deg: jumps.iter().filter(|&&j| j > 5.0).count() as f64
+            / jumps.len().max(1) as f64,
+    });
     Ok(MethodReport {
+        smoothness,
         readout_failures,
         method: name.to_owned(),
         all: TurnFit::of(&pred_all, &true_all),
@@ -568,6 +665,7 @@ fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
         multi_step_median_error_deg: Vec::new(),
         chains: 0,
         readout_failures,
+        smoothness: None,
     }
 }
 
@@ -600,6 +698,7 @@ fn check_perception(rows: &TaskRows) -> MethodReport {
         multi_step_median_error_deg: Vec::new(),
         chains: 0,
         readout_failures: BTreeMap::new(),
+        smoothness: None,
     }
 }
 
@@ -770,6 +869,21 @@ fn print(reports: &[TaskReport]) {
                 steps.join(" / ")
             );
         }
+        outln!("smoothness, |jump| of the read angle between actions 1 mm / 1 deg apart:");
+        for m in &r.methods {
+            if let Some(sm) = &m.smoothness {
+                outln!(
+                    "{:<16} {} pairs: median {:.2}, p95 {:.2}, max {:.1} deg; {:.1} % above 5 deg; {} pairs with one estimate failed",
+                    m.method,
+                    sm.pairs,
+                    sm.median_jump_deg,
+                    sm.p95_jump_deg,
+                    sm.max_jump_deg,
+                    100.0 * sm.share_above_5_deg,
+                    sm.one_failed
+                );
+            }
+        }
         for m in r.methods.iter().filter(|m| !m.readout_failures.is_empty()) {
             let why: Vec<String> = m
                 .readout_failures
@@ -935,6 +1049,14 @@ mod tests {
                 "{m:?}"
             );
         }
+        // The Jacobian model keeps the tool still in the world while it touches: 1 mm of
+        // motion does not turn it in the hand, 1 deg of wrist turn turns it by 1 deg (or by
+        // nothing when it does not touch).
+        let sm = r.methods[1].smoothness.as_ref().unwrap();
+        assert_eq!(sm.pairs, 3 * rows.len().min(SMOOTHNESS_ROWS));
+        assert!(sm.max_jump_deg <= 1.0 + 1e-4, "{sm:?}");
+        assert_eq!(sm.share_above_5_deg, 0.0);
+        assert!(perception.smoothness.is_none());
         // JSON round trip of the report.
         let json = serde_json::to_value(&reports).unwrap();
         assert_eq!(json[0]["methods"][0]["method"], "object-pose");
