@@ -8,6 +8,7 @@
 //! and broken pipes go through `membrane-output`, like every binary and example of the workspace.
 #![warn(missing_docs)]
 
+pub mod connect;
 pub mod ros2_rig;
 pub mod ros2_sim;
 

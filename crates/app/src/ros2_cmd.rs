@@ -10,8 +10,6 @@ use membrane_ros2::backend::Ros2Backend;
 use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::keyexpr::{self, KeyMode};
 use membrane_ros2::liveliness::{ADMIN_SPACE, Entity, EntityKind};
-use membrane_ros2::session::{self, SessionOptions};
-use membrane_ros2::{Node, Ros2Config};
 use membrane_sensors::record::{Recorder, RecorderOptions, topics};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -40,28 +38,7 @@ enum Ros2Command {
     SimBridge(SimBridgeArgs),
 }
 
-/// Session options shared by every `membrane ros2` command and `membrane run --backend ros2`.
-#[derive(Debug, Clone, Args)]
-pub struct ConnectArgs {
-    /// The backend's TOML configuration (topics, deadlines, limits).
-    #[arg(long)]
-    pub ros2_config: Option<PathBuf>,
-    /// Zenoh endpoint to connect to (repeatable; default tcp/localhost:7447).
-    #[arg(long)]
-    pub connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable).
-    #[arg(long)]
-    pub listen: Vec<String>,
-    /// A Zenoh JSON5 config file, applied first.
-    #[arg(long)]
-    pub zenoh_config: Option<PathBuf>,
-    /// ROS domain id (default: ROS_DOMAIN_ID, else the config's, else 0).
-    #[arg(long)]
-    pub domain: Option<u32>,
-    /// Key-expression layout: rmw_zenoh or ros2dds (zenoh-bridge-ros2dds).
-    #[arg(long)]
-    pub key_mode: Option<KeyMode>,
-}
+pub use membrane_app::connect::ConnectArgs;
 
 #[derive(Debug, Args)]
 struct TopicsArgs {
@@ -105,8 +82,9 @@ struct SimBridgeArgs {
     /// simulated backend's, soft-bubble).
     #[arg(long, default_value = "soft-bubble")]
     preset: String,
-    /// The tool: with --task as `membrane run --tool` spells it (default: the task's first
-    /// train tool), else a catalogue name (default bullet_marker).
+    /// The tool: with --task as `cargo xtask collect --tools` spells it (default `train`; the
+    /// feeder feeds any of them, the episode of `membrane run` is the first one's), else a
+    /// catalogue name (default bullet_marker).
     #[arg(long)]
     tool: Option<String>,
     /// Seed of the simulator (with --task: the episode's seed, as `membrane run --seed`).
@@ -118,67 +96,6 @@ struct SimBridgeArgs {
     /// Wrench and robot-state samples per second.
     #[arg(long, default_value_t = 500.0)]
     state_hz: f64,
-}
-
-/// A node opened from the options, with the resolved config.
-pub struct Connected {
-    /// The configuration.
-    pub config: Ros2Config,
-    /// The node.
-    pub node: Arc<Node>,
-}
-
-impl ConnectArgs {
-    /// The TOML configuration with the command line applied.
-    pub fn config(&self) -> Result<Ros2Config> {
-        let mut config = match &self.ros2_config {
-            Some(path) => Ros2Config::from_file(path)?,
-            None => Ros2Config::default(),
-        };
-        let env = std::env::var(session::ROS_DOMAIN_ID).ok();
-        config.domain = Some(session::domain_id(
-            self.domain,
-            env.as_deref(),
-            config.domain,
-        )?);
-        if let Some(mode) = self.key_mode {
-            config.key_mode = mode;
-        }
-        Ok(config)
-    }
-
-    /// Opens the session and creates our node named `name`.
-    pub fn open(&self, name: &str) -> Result<Connected> {
-        let mut config = self.config()?;
-        config.node_name = name.to_owned();
-        let options = SessionOptions {
-            mode: None,
-            connect: self.connect.clone(),
-            listen: self.listen.clone(),
-            zenoh_config: self.zenoh_config.clone(),
-        };
-        let base = self.ros2_config.as_ref().and_then(|p| p.parent());
-        let resolved = session::resolve(&config.zenoh, base, &options);
-        let zenoh = resolved.open()?;
-        // Printed once the session is open (listening, or connected to its endpoint): a
-        // process that waits for this line can connect to it.
-        eprintln!(
-            "zenoh: {} session, connect {:?}, listen {:?}, domain {}, {:?} keys",
-            resolved.mode,
-            resolved.connect,
-            resolved.listen,
-            config.domain.unwrap_or(0),
-            config.key_mode
-        );
-        let node = Node::new(
-            zenoh,
-            config.domain.unwrap_or(0),
-            config.key_mode,
-            &config.namespace,
-            &config.node_name,
-        )?;
-        Ok(Connected { config, node })
-    }
 }
 
 /// The end of a `--duration`.
@@ -458,17 +375,16 @@ fn sim_bridge_cmd(args: &SimBridgeArgs) -> Result<()> {
     let devices = match args.task {
         Some(task) => {
             let spec = args.tool.as_deref().unwrap_or("train");
-            let tool = membrane_control::tools::resolve_tools(spec, task.tool_kind())?
-                .into_iter()
-                .next()
-                .context("no tool selected")?;
+            let tools = membrane_control::tools::resolve_tools(spec, task.tool_kind())?;
+            let names: Vec<&str> = tools.iter().map(|t| t.name.as_str()).collect();
             eprintln!(
                 "sim-bridge: the {task} world of seed {}, {} to be fed",
-                args.seed, tool.name
+                args.seed,
+                names.join(", ")
             );
             membrane_app::ros2_sim::TaskBridge {
                 task,
-                tool,
+                tools,
                 seed: args.seed,
             }
             .build()?

@@ -39,9 +39,9 @@ use membrane_ros2::sim::{
 use membrane_ros2::{Node, Ros2Config};
 use membrane_scene::ToolModel;
 use membrane_tasks::TaskName;
-use membrane_tasks::rig::{Feeder, SensorRig};
+use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
 use membrane_tasks::score::BoardMask;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -53,7 +53,7 @@ pub const RIDE_POLL: Duration = Duration::from_millis(10);
 pub const MAX_DISCARDED: usize = 10_000;
 
 /// How the rig is set up.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct RigOptions {
     /// How long to wait for every input to deliver a first fresh value.
     pub ready_timeout: Duration,
@@ -65,6 +65,19 @@ pub struct RigOptions {
     /// Longest wait for a bridge's acknowledgement of a command or feeder request (its
     /// simulator computes the action meanwhile).
     pub ack_timeout: Duration,
+    /// A data collection (`cargo xtask collect --backend ros2`): a hold of the robot (a stale
+    /// input) or a command that the robot's limits changed fails the sequence's next robot
+    /// call instead of being ridden through, and a wrist force above `max_force_n` holds the
+    /// robot and fails the read, so that the sequence ends without being recorded. Each
+    /// feeder request starts a new sequence.
+    pub collect: bool,
+    /// With `collect`: the largest force the wrist may measure (after its bias), N.
+    pub max_force_n: Option<f64>,
+    /// Live robot: prompt the operator on the terminal and wait for Enter (instead of giving
+    /// `feed_wait`).
+    pub prompt: bool,
+    /// Set by Ctrl-C: every later call fails (the robot told to hold) and no prompt waits.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 impl Default for RigOptions {
@@ -74,6 +87,10 @@ impl Default for RigOptions {
             truth_wait: Duration::from_secs(1),
             feed_wait: Duration::from_secs(10),
             ack_timeout: Duration::from_secs(120),
+            collect: false,
+            max_force_n: None,
+            prompt: false,
+            stop: None,
         }
     }
 }
@@ -93,6 +110,14 @@ pub struct RigSync {
     pose_after: Mutex<Option<u64>>,
     width_after: Mutex<Option<u64>>,
     ack_timeout: Duration,
+    /// [`RigOptions::collect`].
+    collect: bool,
+    /// [`RigOptions::max_force_n`].
+    max_force_n: Option<f64>,
+    /// The backend's hold count when the current sequence began.
+    holds_base: AtomicU64,
+    /// [`RigOptions::stop`].
+    stop: Option<Arc<AtomicBool>>,
 }
 
 fn device(device: &str, reason: impl Into<String>) -> membrane_core::Error {
@@ -103,8 +128,34 @@ fn device(device: &str, reason: impl Into<String>) -> membrane_core::Error {
 }
 
 impl RigSync {
-    /// The error of the streams that are down, if any.
+    /// Whether Ctrl-C was pressed.
+    pub fn interrupted(&self) -> bool {
+        self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
+    }
+
+    /// A new sequence begins (a feeder request): holds before now no longer end it.
+    fn new_sequence(&self) {
+        self.holds_base
+            .store(self.backend.health().holds, Ordering::SeqCst);
+    }
+
+    /// With [`RigOptions::collect`]: the error of a sequence during which the robot held.
+    fn held(&self) -> membrane_core::Result<()> {
+        if self.collect && self.backend.health().holds > self.holds_base.load(Ordering::SeqCst) {
+            return Err(device(
+                "ros2 robot",
+                "the robot held during the sequence (a stale input): the sequence ends unrecorded",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The error of the streams that are down, or of Ctrl-C, if any.
     fn down(&self) -> Option<membrane_core::Error> {
+        if self.interrupted() {
+            let _ = self.backend.robot().hold();
+            return Some(device("operator", "interrupted (Ctrl-C): the robot holds"));
+        }
         let h = self.backend.health();
         if h.down.is_empty() {
             return None;
@@ -260,7 +311,20 @@ impl WrenchSensor for SyncWrench {
 
     fn read(&mut self) -> membrane_core::Result<WrenchSample> {
         let sync = Arc::clone(&self.sync);
-        sync.ride(|| self.inner.read_after(sync.min_stamp()))
+        let sample = sync.ride(|| self.inner.read_after(sync.min_stamp()))?;
+        if let Some(limit) = sync.max_force_n.filter(|_| sync.collect) {
+            let force = sample.wrench.force_n.norm();
+            if force > limit {
+                let _ = sync.backend.robot().hold();
+                return Err(device(
+                    self.inner.frame_id(),
+                    format!(
+                        "force {force:.1} N above the limit {limit:.1} N: the robot holds, the sequence ends unrecorded"
+                    ),
+                ));
+            }
+        }
+        Ok(sample)
     }
 
     /// Biases on samples after the last acknowledged command.
@@ -283,7 +347,9 @@ impl Robot for SyncRobot {
         s.wait_after(&s.pose_after, &s.backend.config().pose.topic, |after, t| {
             s.backend.wait_pose(after, t).map(|(_, n)| n)
         })?;
-        s.ride(|| self.inner.grasp_pose())
+        let pose = s.ride(|| self.inner.grasp_pose())?;
+        s.held()?;
+        Ok(pose)
     }
 
     fn gripper_width_m(&mut self) -> membrane_core::Result<f64> {
@@ -293,17 +359,31 @@ impl Robot for SyncRobot {
             &s.backend.config().gripper.joint_states,
             |after, t| s.backend.wait_width(after, t).map(|(_, n)| n),
         )?;
-        s.ride(|| self.inner.gripper_width_m())
+        let width = s.ride(|| self.inner.gripper_width_m())?;
+        s.held()?;
+        Ok(width)
     }
 
     fn limits(&self) -> RobotLimits {
         self.inner.limits()
     }
 
+    /// With [`RigOptions::collect`], a command the robot's limits changed, or a hold during
+    /// the sequence, is an error once the command is done.
     fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
         let s = Arc::clone(&self.sync);
+        s.held()?;
+        let clamped = s.backend.health().clamped_commands;
         s.ride(|| self.inner.execute(action))?;
-        s.after_command()
+        s.after_command()?;
+        s.held()?;
+        if s.collect && s.backend.health().clamped_commands > clamped {
+            return Err(device(
+                "ros2 robot",
+                "the robot's limits changed the command ([limits]): the sequence ends unrecorded",
+            ));
+        }
+        Ok(())
     }
 
     fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
@@ -335,14 +415,46 @@ pub enum Ros2Feeder {
         /// The wrappers' shared state (reset after each request).
         sync: Arc<RigSync>,
     },
-    /// A person at a live robot, given `wait` for each step; the robot opens and closes the
-    /// gripper and walks to poses.
+    /// A person at a live robot, given `wait` for each step (or prompted to press Enter);
+    /// the robot opens and closes the gripper and walks to poses.
     Operator {
         /// The arm and gripper.
         robot: SyncRobot,
         /// The operator's time per step.
         wait: Duration,
+        /// Prompt and wait for Enter instead of `wait`.
+        prompt: bool,
     },
+}
+
+/// Waits for the operator: Enter on the terminal when `prompt`, else `wait`; fails on Ctrl-C
+/// or when the terminal is closed.
+fn operator_wait(sync: &RigSync, prompt: bool, wait: Duration) -> membrane_tasks::Result<()> {
+    if sync.interrupted() {
+        return Err(membrane_tasks::Error::Hardware(device(
+            "operator",
+            "interrupted (Ctrl-C)",
+        )));
+    }
+    if !prompt {
+        std::thread::sleep(wait);
+        return Ok(());
+    }
+    eprint!("operator: press Enter when done ");
+    let mut line = String::new();
+    let n = std::io::stdin()
+        .read_line(&mut line)
+        .map_err(|e| feeder_err(format!("reading the terminal: {e}")))?;
+    if n == 0 {
+        return Err(feeder_err("the terminal is closed: no operator to feed the tool"));
+    }
+    if sync.interrupted() {
+        return Err(membrane_tasks::Error::Hardware(device(
+            "operator",
+            "interrupted (Ctrl-C)",
+        )));
+    }
+    Ok(())
 }
 
 fn feeder_err(e: impl std::fmt::Display) -> membrane_tasks::Error {
@@ -350,6 +462,13 @@ fn feeder_err(e: impl std::fmt::Display) -> membrane_tasks::Error {
 }
 
 impl Ros2Feeder {
+    /// A new block of a data collection with seed `seed`: against a sim bridge its world is
+    /// replaced with a fresh one of that seed (the simulated backend's world of the block); a
+    /// live robot has nothing to do.
+    pub fn new_world(&mut self, seed: u64) -> membrane_tasks::Result<()> {
+        self.request(FeederOp::NewWorld { seed })
+    }
+
     fn request(&mut self, op: FeederOp) -> membrane_tasks::Result<()> {
         let Self::Bridge {
             client,
@@ -359,6 +478,10 @@ impl Ros2Feeder {
         else {
             return Ok(());
         };
+        if let Some(e) = sync.down() {
+            return Err(e.into());
+        }
+        sync.new_sequence();
         let ack = client
             .request(op, truth, sync.ack_timeout)
             .map_err(feeder_err)?;
@@ -373,16 +496,20 @@ impl Feeder for Ros2Feeder {
     fn release(&mut self) -> membrane_tasks::Result<()> {
         match self {
             Self::Bridge { .. } => self.request(FeederOp::Release),
-            Self::Operator { robot, wait } => {
+            Self::Operator { robot, wait, prompt } => {
                 let open = robot.limits().width_range_m()[1];
+                robot.sync.new_sequence();
                 eprintln!(
-                    "operator: take the tool out of the hand (the gripper opens to {:.1} mm; {:.0} s)",
+                    "operator: take the tool out of the hand (the gripper opens to {:.1} mm{})",
                     open * 1e3,
-                    wait.as_secs_f64()
+                    if *prompt {
+                        String::new()
+                    } else {
+                        format!("; {:.0} s", wait.as_secs_f64())
+                    }
                 );
                 robot.set_width(open)?;
-                std::thread::sleep(*wait);
-                Ok(())
+                operator_wait(&robot.sync, *prompt, *wait)
             }
         }
     }
@@ -399,17 +526,22 @@ impl Feeder for Ros2Feeder {
                 width_m,
                 in_hand,
             }),
-            Self::Operator { robot, wait } => {
+            Self::Operator { robot, wait, prompt } => {
+                robot.sync.new_sequence();
                 eprintln!(
-                    "operator: hold {} in the hand at y {:.1} mm, z {:.1} mm, theta {:.1} deg; the gripper closes to {:.1} mm in {:.0} s",
+                    "operator: hold {} in the hand at y {:.1} mm, z {:.1} mm, theta {:.1} deg; the gripper closes to {:.1} mm {}",
                     tool.name,
                     in_hand[0] * 1e3,
                     in_hand[1] * 1e3,
                     in_hand[2].to_degrees(),
                     width_m * 1e3,
-                    wait.as_secs_f64()
+                    if *prompt {
+                        "when you press Enter".to_owned()
+                    } else {
+                        format!("in {:.0} s", wait.as_secs_f64())
+                    }
                 );
-                std::thread::sleep(*wait);
+                operator_wait(&robot.sync, *prompt, *wait)?;
                 robot.set_width(width_m)?;
                 Ok(())
             }
@@ -421,7 +553,10 @@ impl Feeder for Ros2Feeder {
             Self::Bridge { .. } => self.request(FeederOp::MoveTo {
                 x_world_grasp: pose_to_array(x_world_grasp),
             }),
-            Self::Operator { robot, .. } => Ok(robot.move_to(*x_world_grasp)?),
+            Self::Operator { robot, .. } => {
+                robot.sync.new_sequence();
+                Ok(robot.move_to(*x_world_grasp)?)
+            }
         }
     }
 }
@@ -435,6 +570,28 @@ impl BridgeTruth {
     /// The latest message.
     pub fn latest(&self) -> Option<GroundTruthMsg> {
         self.listener.latest()
+    }
+}
+
+/// The bridge's truth as a data collection's labels (the simulated backend's
+/// [`membrane_control::sim_rig::SimLabeller`] over the wire): `None` from a bridge that sends
+/// no contact labels.
+impl Labeller for BridgeTruth {
+    fn label(&mut self) -> Option<Label> {
+        let w = self.listener.latest()?.world;
+        let c = w.contact?;
+        Some(Label {
+            in_hand: w.in_hand,
+            grip_n: c.grip_n,
+            patch_area_m2: c.patch_area_m2,
+            env_force_world_n: w.env_force_world_n,
+            env_contact: c.env_contact,
+            slip_translation: c.slip_translation,
+            slip_rotation: c.slip_rotation,
+            env_sliding: c.env_sliding,
+            dropped: w.dropped,
+            converged: c.converged,
+        })
     }
 }
 
@@ -475,6 +632,8 @@ pub type Ros2EpisodeRig =
 pub struct Ros2Rig {
     /// The sensors, the robot and the feeder.
     pub rig: Ros2EpisodeRig,
+    /// What the wrappers share (Ctrl-C, the sequence's holds).
+    pub sync: Arc<RigSync>,
     /// The ground truth, against a sim bridge.
     pub truth: Option<BridgeTruth>,
     /// The backend.
@@ -507,6 +666,10 @@ pub fn connect_rig(
         pose_after: Mutex::new(None),
         width_after: Mutex::new(None),
         ack_timeout: options.ack_timeout,
+        collect: options.collect,
+        max_force_n: options.max_force_n,
+        holds_base: AtomicU64::new(backend.health().holds),
+        stop: options.stop.clone(),
     });
     let robot = |sync: &Arc<RigSync>| SyncRobot {
         inner: backend.robot(),
@@ -521,6 +684,7 @@ pub fn connect_rig(
         None => Ros2Feeder::Operator {
             robot: robot(&sync),
             wait: options.feed_wait,
+            prompt: options.prompt,
         },
     };
     // A sim bridge serves each state's frames and samples in sequence, the simulated
@@ -553,6 +717,7 @@ pub fn connect_rig(
     let rig = SensorRig::new(cameras, wrench, robot(&sync), feeder, task.action_bounds()?);
     Ok(Ros2Rig {
         rig,
+        sync,
         truth: truth.map(|listener| BridgeTruth { listener }),
         backend,
     })

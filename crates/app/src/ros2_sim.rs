@@ -11,7 +11,7 @@ use membrane_core::math::{Pose3, Vector3};
 use membrane_core::{InHandPose, RobotLimits, Side};
 use membrane_ros2::bridge::BridgeDevices;
 use membrane_ros2::pose::{pose_from_array, pose_to_array};
-use membrane_ros2::sim::{FeederOp, InkRle, SimControl, WorldTruth};
+use membrane_ros2::sim::{ContactTruth, FeederOp, InkRle, SimControl, WorldTruth};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{InkedSurface, Oracle, SimConfig, World};
 use membrane_tasks::TaskName;
@@ -97,13 +97,15 @@ pub fn bridge_devices(oracle: &Oracle) -> anyhow::Result<BridgeDevices> {
 
 /// The world of one task's episode, as `--backend sim` builds it: the task's surface, the
 /// simulator's default preset, the hand empty, seeded with the episode's seed; the tool is
-/// fed by the episode's start protocol through the bridge's feeder.
+/// fed by the episode's start protocol through the bridge's feeder. A data collection
+/// (`cargo xtask collect --backend ros2`) replaces the world with a fresh one per block
+/// ([`FeederOp::NewWorld`], the block's seed) and feeds any of the tools.
 #[derive(Debug, Clone)]
 pub struct TaskBridge {
     /// The task (its surface).
     pub task: TaskName,
-    /// The tool the feeder may feed.
-    pub tool: ToolModel,
+    /// The tools the feeder may feed (at least one); the first is the episode's (its label).
+    pub tools: Vec<ToolModel>,
     /// The episode's seed.
     pub seed: u64,
 }
@@ -114,6 +116,7 @@ impl TaskBridge {
     pub fn build(&self) -> anyhow::Result<(BridgeDevices, Oracle)> {
         let surface = self.task.load()?.surface().clone();
         let gripper = GripperModel::load_default()?;
+        let first = self.tools.first().context("a task bridge needs a tool")?;
         let (parts, oracle) =
             membrane_control::sim_rig::build_parts(&surface, &gripper, self.seed)?;
         let [left, right] = parts.cameras;
@@ -124,8 +127,13 @@ impl TaskBridge {
             robot: Box::new(parts.robot),
             sim: Some(Box::new(OracleControl {
                 oracle: oracle.clone(),
-                feeder: Some((parts.feeder, self.tool.clone())),
-                label: Some(task_label(self.task, &self.tool.name, self.seed)),
+                feeder: Some(BridgeFeeder {
+                    feeder: parts.feeder,
+                    tools: self.tools.clone(),
+                    surface,
+                    gripper,
+                }),
+                label: Some(task_label(self.task, &first.name, self.seed)),
             })),
         };
         Ok((devices, oracle))
@@ -138,12 +146,20 @@ pub fn task_label(task: TaskName, tool: &str, seed: u64) -> String {
     format!("{task} episode of {tool}, seed {seed}")
 }
 
-/// A simulated world's side channel: its ground truth, and its feeder with the one tool it
-/// may feed (`None`: feeding refused).
+/// A simulated world's side channel: its ground truth, and its feeder (`None`: feeding
+/// refused).
 struct OracleControl {
     oracle: Oracle,
-    feeder: Option<(membrane_control::sim_rig::SimFeeder, ToolModel)>,
+    feeder: Option<BridgeFeeder>,
     label: Option<String>,
+}
+
+/// The feeder of a task's world: the tools it may feed, and what a fresh world is made of.
+struct BridgeFeeder {
+    feeder: membrane_control::sim_rig::SimFeeder,
+    tools: Vec<ToolModel>,
+    surface: membrane_scene::Surface,
+    gripper: GripperModel,
 }
 
 impl SimControl for OracleControl {
@@ -171,35 +187,52 @@ impl SimControl for OracleControl {
             last_action_failed: g.last_action.failed,
             dropped: g.dropped,
             ink,
+            contact: Some(ContactTruth {
+                grip_n: g.grip_n,
+                patch_area_m2: [g.contact[0].patch_area_m2, g.contact[1].patch_area_m2],
+                env_contact: g.env_contact_world.is_some(),
+                slip_translation: g.slip_translation,
+                slip_rotation: g.slip_rotation,
+                env_sliding: g.env_sliding,
+                converged: g.converged,
+            }),
         })
     }
 
     fn feed(&mut self, op: &FeederOp) -> Result<(), String> {
-        let Some((feeder, tool)) = &mut self.feeder else {
+        let Some(b) = &mut self.feeder else {
             return Err(
                 "this bridge serves a tool grasped already; start it with --task to feed tools"
                     .to_owned(),
             );
         };
         let r = match op {
-            FeederOp::Release => feeder.release(),
+            FeederOp::Release => b.feeder.release(),
             FeederOp::Feed {
                 tool: name,
                 width_m,
                 in_hand,
             } => {
-                if *name != tool.name {
+                let Some(tool) = b.tools.iter().find(|t| t.name == *name) else {
+                    let names: Vec<&str> = b.tools.iter().map(|t| t.name.as_str()).collect();
                     return Err(format!(
                         "asked to feed {name}, but this bridge holds {} (its --tool)",
-                        tool.name
+                        names.join(", ")
                     ));
-                }
-                feeder.feed(tool, *width_m, *in_hand)
+                };
+                b.feeder.feed(tool, *width_m, *in_hand)
             }
             FeederOp::MoveTo { x_world_grasp } => match pose_from_array(x_world_grasp) {
-                Some(p) => feeder.move_to(&p),
+                Some(p) => b.feeder.move_to(&p),
                 None => return Err("move_to: not a finite pose with a unit quaternion".into()),
             },
+            FeederOp::NewWorld { seed } => {
+                let world = membrane_control::sim_rig::new_world(&b.surface, &b.gripper, *seed)
+                    .map_err(|e| e.to_string())?;
+                let mut w = self.oracle.world().map_err(|e| e.to_string())?;
+                *w = world;
+                Ok(())
+            }
         };
         r.map_err(|e| e.to_string())
     }

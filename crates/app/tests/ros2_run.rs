@@ -335,7 +335,7 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     let tool = resolve_tools("train", task.tool_kind()).unwrap().remove(0);
     let (devices, _oracle) = TaskBridge {
         task,
-        tool: tool.clone(),
+        tools: vec![tool.clone()],
         seed: SEED,
     }
     .build()

@@ -96,6 +96,21 @@ pub struct SimParts {
     pub labeller: SimLabeller,
 }
 
+/// The world of a simulated rig: the default preset, `surface`, the hand empty, seeded with
+/// `seed` ([`build_parts`] builds one; a sim bridge replaces its world with one per
+/// collection block).
+pub fn new_world(
+    surface: &membrane_scene::Surface,
+    gripper: &GripperModel,
+    seed: u64,
+) -> crate::Result<World> {
+    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
+    world.set_surface(Some(membrane_sim::InkedSurface::from_scene(
+        surface.clone(),
+    )));
+    Ok(world)
+}
+
 /// A simulated world with `surface`, seeded with `seed`: its sensors, arm, feeder and
 /// labeller, and the oracle (the world's ground truth and ink).
 pub fn build_parts(
@@ -103,11 +118,7 @@ pub fn build_parts(
     gripper: &GripperModel,
     seed: u64,
 ) -> crate::Result<(SimParts, Oracle)> {
-    let mut world = World::new(SimConfig::soft_bubble()?, gripper.clone(), seed)?;
-    world.set_surface(Some(membrane_sim::InkedSurface::from_scene(
-        surface.clone(),
-    )));
-    let oracle = Oracle::new(world);
+    let oracle = Oracle::new(new_world(surface, gripper, seed)?);
     let backend = oracle.backend();
     let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];
     // The simulated arm's own safety limits: a 1 m workspace round the world origin (where the

@@ -55,6 +55,13 @@ impl<C: DepthCamera, W: WrenchSensor> StateAssembler<C, W> {
         &mut self.wrench
     }
 
+    /// Forgets the references and the wrist sensor's load compensation, as a new assembler
+    /// over the same sensors starts (the next grasp captures and biases again).
+    pub fn clear(&mut self) {
+        self.references = None;
+        self.gravity = None;
+    }
+
     /// The reference of each membrane (left, right), if captured.
     pub fn references(&self) -> Option<&[Reference; 2]> {
         self.references.as_ref()

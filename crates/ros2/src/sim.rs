@@ -167,6 +167,30 @@ pub struct WorldTruth {
     /// The board's ink, when this message carries it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ink: Option<InkRle>,
+    /// The contact labels a data collection records beside its samples, when the bridge
+    /// sends them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact: Option<ContactTruth>,
+}
+
+/// The simulator's contact labels of the current state (what `cargo xtask collect` records
+/// as ground truth besides the in-hand pose, the environment force and the drop).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContactTruth {
+    /// Grip force per bubble (left, right), N.
+    pub grip_n: [f64; 2],
+    /// Contact patch area per bubble, m^2.
+    pub patch_area_m2: [f64; 2],
+    /// The tool touches the environment.
+    pub env_contact: bool,
+    /// Translational slip of the grasp in the last step.
+    pub slip_translation: bool,
+    /// Torsional slip of the grasp in the last step.
+    pub slip_rotation: bool,
+    /// The environment contact slid.
+    pub env_sliding: bool,
+    /// The simulator's last equilibrium solve converged.
+    pub converged: bool,
 }
 
 /// One message of [`GROUND_TRUTH_TOPIC`].
@@ -219,6 +243,7 @@ impl GroundTruthMsg {
             .chain(&w.x_world_grasp_command)
             .chain(&w.env_force_world_n)
             .chain(w.in_hand.iter().flatten())
+            .chain(w.contact.iter().flat_map(|c| c.grip_n.iter().chain(&c.patch_area_m2)))
             .all(|v| v.is_finite());
         if !finite {
             return Err(bad("non-finite value".to_owned()));
@@ -251,6 +276,13 @@ pub enum FeederOp {
         /// `[x, y, z, qx, qy, qz, qw]`.
         x_world_grasp: [f64; 7],
     },
+    /// Replace the world with a fresh one seeded with `seed`, the hand empty, as the simulated
+    /// backend builds one for each block of a data collection (`cargo xtask collect --backend
+    /// ros2` against the bridge; a real robot has no such thing).
+    NewWorld {
+        /// The world's seed (the block's seed).
+        seed: u64,
+    },
 }
 
 /// A feeder request with its id (ids increase; the bridge executes each id once).
@@ -277,6 +309,7 @@ impl FeederRequest {
                 width_m, in_hand, ..
             } => width_m.is_finite() && in_hand.iter().all(|v| v.is_finite()),
             FeederOp::MoveTo { x_world_grasp } => pose_from_array(x_world_grasp).is_some(),
+            FeederOp::NewWorld { .. } => true,
         };
         if r.id == 0 || !finite {
             return Err(bad(format!(
@@ -438,6 +471,7 @@ impl FeederClient {
             FeederOp::Release => "release",
             FeederOp::Feed { .. } => "feed",
             FeederOp::MoveTo { .. } => "move_to",
+            FeederOp::NewWorld { .. } => "new_world",
         };
         let text = serde_json::to_string(&FeederRequest { id, op }).map_err(|e| Error::Sample {
             topic: FEEDER_TOPIC.to_owned(),
@@ -520,6 +554,15 @@ mod tests {
                 last_action_failed: false,
                 dropped: false,
                 ink: Some(InkRle::from_mask(2, 2, 0.001, &[true, false, false, true])),
+                contact: Some(ContactTruth {
+                    grip_n: [1.5, 1.25],
+                    patch_area_m2: [1e-4, 2e-4],
+                    env_contact: true,
+                    slip_translation: false,
+                    slip_rotation: true,
+                    env_sliding: false,
+                    converged: true,
+                }),
             },
         };
         let text = serde_json::to_string(&m).unwrap();

@@ -199,6 +199,7 @@ fn side_channel_parsers_survive_corrupted_json() {
                 resolution_m: 0.001,
                 runs: vec![[3, 4], [100, 20], [1199, 1]],
             }),
+            contact: None,
         },
     };
     let mut parsed = 0;

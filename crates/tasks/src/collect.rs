@@ -245,7 +245,15 @@ where
                     break;
                 }
             };
-            let obs1 = rig.observe()?;
+            let obs1 = match rig.observe() {
+                Ok(o) => o,
+                Err(_) => {
+                    // The step's state cannot be read (on a live robot: a hold, a force limit,
+                    // a stream down): the step is not recorded and the episode ends.
+                    out.discard("execution_failed");
+                    break;
+                }
+            };
             let est1 = estimate(
                 observer,
                 &obs1,

@@ -181,6 +181,12 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         &mut self.robot
     }
 
+    /// Forgets the references and the bias compensation: the rig starts afresh, as a new rig
+    /// over the same devices would (a data collection's next block).
+    pub fn clear(&mut self) {
+        self.assembler.clear();
+    }
+
     /// Captures each bubble's undeformed reference from `frames` frames (at least one; the hand
     /// must be empty).
     pub fn capture_references(&mut self, frames: usize) -> Result<()> {
