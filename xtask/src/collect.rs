@@ -1,4 +1,5 @@
-//! `cargo xtask collect`: training data for the membrane dynamics, in the simulator.
+//! `cargo xtask collect`: training data for the membrane dynamics, in the simulator or on a
+//! robot over ROS 2.
 //!
 //! The work is a list of blocks (a fixed number of samples of one tool, see
 //! `membrane_tasks::collect`); a shard takes every N-th block, worker threads run blocks in
@@ -6,6 +7,19 @@
 //! their canonical order. `--resume` keeps every complete sample of an interrupted file and
 //! regenerates the rest, skipping what is already there. `FILE.summary.json` is computed from
 //! the finished file.
+//!
+//! `--backend ros2` runs the same policies through the same `SensorRig` over the live ROS 2
+//! backend ([`membrane_app::ros2_rig`] in its collect mode), one block after the other, each
+//! written when it is complete. Against `membrane ros2 sim-bridge --task T` each block starts
+//! on a fresh world of the block's seed (the bridge's `new_world` feeder request) and the
+//! bridge's feeder feeds the tools, so the file is the one of `--backend sim` but for
+//! the states' host stamps; on a live robot the operator feeds each tool at the terminal's
+//! prompts, a block starts once the sensors see the tool held, and the file has no ground
+//! truth. A robot hold (stale input), a command the robot's limits changed or the force limit
+//! ends the sequence unrecorded; Ctrl-C or a stream down ends the run with the robot holding,
+//! the unfinished block unrecorded, and `--resume` starts again at that block.
+
+mod ros2;
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -19,6 +33,7 @@ use membrane_sensors::record::dataset::{
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
 use membrane_tasks::collect::{BlockOutcome, Sample, StateRecord, block_seed, collect_block};
+use membrane_app::connect::{Backend, ConnectArgs};
 use membrane_tasks::rig::Label;
 use membrane_tasks::{AnyTask, TaskName};
 use std::collections::{BTreeMap, HashMap};
@@ -60,6 +75,17 @@ pub struct CollectArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// The backend: `sim` (the simulated world) or `ros2` (a robot over ROS 2, or `membrane
+    /// ros2 sim-bridge --task T --tool TOOLS`; docs/ros2.md).
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    /// `--backend ros2`: the largest force the wrist may measure after its bias, N; above it
+    /// the robot holds and the sequence ends unrecorded.
+    #[arg(long, default_value_t = 40.0)]
+    pub max_force_n: f64,
+    /// `--backend ros2`: the Zenoh session and the backend's TOML (as `membrane run`).
+    #[command(flatten)]
+    pub ros2: ConnectArgs,
 }
 
 /// One block of the plan.
@@ -190,7 +216,13 @@ pub struct BlockData {
     end: BlockEndMsg,
 }
 
-fn block_data(task: &str, tool: &ToolModel, plan: &BlockPlan, outcome: BlockOutcome) -> BlockData {
+fn block_data(
+    task: &str,
+    tool: &ToolModel,
+    plan: &BlockPlan,
+    outcome: BlockOutcome,
+    truth: bool,
+) -> BlockData {
     let points: Vec<f32> = tool
         .points_tool
         .iter()
@@ -214,6 +246,7 @@ fn block_data(task: &str, tool: &ToolModel, plan: &BlockPlan, outcome: BlockOutc
         seed: plan.seed,
         point_count: tool.points_tool.len() as u64,
         points_tool: dataset::encode_f32(&points),
+        ground_truth: truth,
     };
     let samples = outcome
         .samples
@@ -295,7 +328,31 @@ fn run_block(
         progress,
     )
     .with_context(|| format!("tool {}, block {}", tool.name, plan.block))?;
-    Ok(block_data(task, tool, plan, outcome))
+    Ok(block_data(task, tool, plan, outcome, true))
+}
+
+/// Writes a finished block, without its first `skip` samples (kept from an interrupted file)
+/// and without its header when `header_kept`.
+fn write_block(
+    writer: &mut DatasetWriter,
+    data: &BlockData,
+    skip: usize,
+    header_kept: bool,
+) -> Result<()> {
+    if !header_kept {
+        writer.block(&data.header)?;
+    }
+    for (tr, gt) in data.samples.iter().skip(skip) {
+        if data.header.ground_truth {
+            writer.sample(tr, gt)?;
+        } else {
+            writer.transition(tr)?;
+        }
+    }
+    let last = data.header.first_index + data.header.samples.saturating_sub(1);
+    writer.block_end(last, &data.end)?;
+    writer.flush()?;
+    Ok(())
 }
 
 /// Where an interrupted file stands.
@@ -316,10 +373,14 @@ pub struct ResumePoint {
 
 /// Reads the valid prefix of `path` and finds where to continue, checking its blocks against
 /// the shard's plan.
+///
+/// With `whole_blocks` (a robot's run, which cannot regenerate a block's first samples) an
+/// unfinished block is dropped and collected again from its start.
 pub fn resume_point(
     path: &Path,
     shard_blocks: &[BlockPlan],
     tool_names: &[&str],
+    whole_blocks: bool,
 ) -> Result<ResumePoint> {
     let mut messages = Vec::new();
     for m in McapReader::open(path)? {
@@ -329,13 +390,23 @@ pub fn resume_point(
             Err(_) => break,
         }
     }
-    // Cut after the last ground-truth or block-end message.
-    let keep = messages
-        .iter()
-        .rposition(|m| {
-            m.channel.topic == dataset::GROUND_TRUTH || m.channel.topic == dataset::BLOCK_END
-        })
-        .map_or(0, |i| i + 1);
+    // Cut after the last complete sample (its ground truth, or its transition in a block
+    // without ground truth) or block trailer.
+    let mut keep = 0;
+    let mut truth = true;
+    for (i, m) in messages.iter().enumerate() {
+        match m.channel.topic.as_str() {
+            dataset::BLOCK => {
+                truth = serde_json::from_slice::<BlockMsg>(&m.data)
+                    .map(|b| b.ground_truth)
+                    .unwrap_or(true);
+            }
+            dataset::BLOCK_END => keep = i + 1,
+            dataset::GROUND_TRUTH if !whole_blocks => keep = i + 1,
+            dataset::TRANSITION if !whole_blocks && !truth => keep = i + 1,
+            _ => {}
+        }
+    }
     messages.truncate(keep);
     let mut point = ResumePoint::default();
     let mut in_block = false;
@@ -365,10 +436,15 @@ pub fn resume_point(
                     );
                 }
                 in_block = true;
+                truth = b.ground_truth;
                 point.header_kept = true;
                 point.partial_samples = 0;
             }
-            dataset::GROUND_TRUTH => {
+            dataset::GROUND_TRUTH if truth => {
+                point.partial_samples += 1;
+                point.samples += 1;
+            }
+            dataset::TRANSITION if !truth => {
                 point.partial_samples += 1;
                 point.samples += 1;
             }
@@ -437,8 +513,12 @@ pub fn run(args: CollectArgs) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    let ros2 = args.backend == Backend::Ros2;
+    if ros2 && shards > 1 {
+        bail!("--shard: a robot collects one block after the other; shard only --backend sim");
+    }
     let point = if args.resume && out.exists() {
-        resume_point(&out, &mine, &names)?
+        resume_point(&out, &mine, &names, ros2)?
     } else {
         if args.resume {
             eprintln!("{}: nothing to resume, starting a new file", out.display());
@@ -478,6 +558,32 @@ pub fn run(args: CollectArgs) -> Result<()> {
 
     let gripper = GripperModel::load_default()?;
     let settings = ObservationSettings::load_default()?;
+    if ros2 {
+        let result = ros2::collect(
+            &args,
+            &tasks,
+            &tools,
+            &todo,
+            &gripper,
+            &settings,
+            &mut writer,
+            &bar,
+        );
+        bar.finish_and_clear();
+        writer.finish()?;
+        if args.resume {
+            std::fs::rename(&tmp, &out)
+                .with_context(|| format!("replacing {}", out.display()))?;
+        }
+        let written = result.map_err(|e| {
+            e.context(format!(
+                "collect stopped; {} holds the blocks before (resume with --resume: it starts \
+                 again at the unfinished block)",
+                out.display()
+            ))
+        })?;
+        return finish(&args, &out, started, cpu0, written as u64, resumed_samples, 1);
+    }
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -552,15 +658,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
             }
             while let Some(data) = pending.remove(&next_write) {
                 let skip = if next_write == 0 { skip_first } else { 0 };
-                if !(next_write == 0 && header_kept) {
-                    writer.block(&data.header)?;
-                }
-                for (tr, gt) in data.samples.iter().skip(skip) {
-                    writer.sample(tr, gt)?;
-                }
-                let last = data.header.first_index + data.header.samples.saturating_sub(1);
-                writer.block_end(last, &data.end)?;
-                writer.flush()?;
+                write_block(&mut writer, &data, skip, next_write == 0 && header_kept)?;
                 next_write += 1;
             }
         }
@@ -581,14 +679,35 @@ pub fn run(args: CollectArgs) -> Result<()> {
     if args.resume {
         std::fs::rename(&tmp, &out).with_context(|| format!("replacing {}", out.display()))?;
     }
+    finish(
+        &args,
+        &out,
+        started,
+        cpu0,
+        total_todo as u64,
+        resumed_samples,
+        threads,
+    )
+}
+
+/// Writes the summary of a finished file and prints its figures.
+fn finish(
+    args: &CollectArgs,
+    out: &Path,
+    started: Instant,
+    cpu0: Option<f64>,
+    new_samples: u64,
+    resumed_samples: u64,
+    threads: usize,
+) -> Result<()> {
+    let task_name = args.task.as_str();
     let wall_s = started.elapsed().as_secs_f64();
     let cpu_s = match (cpu0, cpu_time_s()) {
         (Some(a), Some(b)) => Some(b - a),
         _ => None,
     };
-    let new_samples = total_todo as u64;
     let summary = crate::merge::summarize(
-        &out,
+        out,
         &RunInfo {
             task: task_name.to_owned(),
             seed: args.seed,
@@ -600,7 +719,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
             threads,
         },
     )?;
-    let path = crate::merge::summary_path(&out);
+    let path = crate::merge::summary_path(out);
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
     eprintln!(
@@ -626,6 +745,8 @@ pub fn run(args: CollectArgs) -> Result<()> {
             f(&p["p90"]),
             f(&s["contact_agreement"])
         );
+    } else if summary["ground_truth"] == false {
+        eprintln!("perception: no ground truth in this file (a live robot): no figures");
     }
     Ok(())
 }
@@ -667,6 +788,9 @@ mod tests {
             block_samples: Some(2),
             threads: Some(2),
             quiet: true,
+            backend: Backend::Sim,
+            max_force_n: 40.0,
+            ros2: ConnectArgs::default(),
         }
     }
 

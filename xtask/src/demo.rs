@@ -103,6 +103,9 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
             block_samples: p.block_samples,
             threads: p.threads,
             quiet: p.quiet,
+            backend: membrane_app::connect::Backend::Sim,
+            max_force_n: 40.0,
+            ros2: Default::default(),
         })
         .with_context(|| format!("collecting {name}"))?;
         eprintln!("collect {name}: {:.0} s", t0.elapsed().as_secs_f64());

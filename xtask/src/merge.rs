@@ -103,7 +103,7 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<u64> {
     let mut samples = 0u64;
     for b in &blocks {
         for m in &b.messages {
-            samples += u64::from(m.channel.topic == dataset::GROUND_TRUTH);
+            samples += u64::from(m.channel.topic == dataset::TRANSITION);
             writer.copy(m)?;
         }
     }
@@ -171,6 +171,8 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
     let mut discarded: BTreeMap<String, u64> = BTreeMap::new();
     let mut ends: BTreeMap<String, u64> = BTreeMap::new();
     let mut tools: BTreeMap<String, (String, u64)> = BTreeMap::new();
+    // Blocks with and without ground truth (a live robot's have none).
+    let (mut truth_blocks, mut live_blocks) = (0u64, 0u64);
     let mut policies: BTreeMap<String, u64> = BTreeMap::new();
     let (mut contact, mut labelled, mut drops, mut est_fail, mut est_contact) =
         (0u64, 0u64, 0u64, 0u64, 0u64);
@@ -186,6 +188,11 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
         match m.channel.topic.as_str() {
             dataset::BLOCK => {
                 let b: BlockMsg = serde_json::from_slice(&m.data)?;
+                if b.ground_truth {
+                    truth_blocks += 1;
+                } else {
+                    live_blocks += 1;
+                }
                 tools.entry(b.tool).or_insert((b.split, 0));
             }
             dataset::BLOCK_END => {
@@ -262,6 +269,11 @@ pub fn summarize(path: &Path, info: &RunInfo) -> Result<Value> {
         "shard": info.shard,
         "samples": samples,
         "blocks": blocks,
+        "ground_truth": match (truth_blocks, live_blocks) {
+            (_, 0) => json!(true),
+            (0, _) => json!(false),
+            _ => json!("partial"),
+        },
         "episodes": episodes,
         "tools": tools.iter().map(|(k, (split, n))| json!({"name": k, "split": split, "samples": n})).collect::<Vec<_>>(),
         "policies": policies,

@@ -645,8 +645,14 @@ mod tests {
     /// Writes two blocks (a marker and a pivot tool) of two 3-step episodes each; the pivot
     /// tool's last transition has no pose estimate.
     fn write_dataset(path: &Path) -> Result<()> {
+        write_dataset_with(path, true)
+    }
+
+    /// [`write_dataset`], with or without ground truth (a live robot's file has none).
+    fn write_dataset_with(path: &Path, truth: bool) -> Result<()> {
         let mut w = DatasetWriter::create(path, RecorderOptions::default())?;
         let mut index = 0u64;
+        let truth_msg = truth;
         for (b, (tool, kind)) in [("marker-a", "marker"), ("pivot-a", "pivot")]
             .into_iter()
             .enumerate()
@@ -669,6 +675,7 @@ mod tests {
                 seed: b as u64,
                 point_count: 3,
                 points_tool: points,
+                ground_truth: truth,
             })?;
             for episode in 0..2u32 {
                 for step in 0..3u32 {
@@ -691,13 +698,17 @@ mod tests {
                         t: state(step, est),
                         t1: state(step + 1, if last { None } else { est }),
                     };
-                    let truth = GroundTruthMsg {
+                    let gt = GroundTruthMsg {
                         timestamp: Time::from_ns(0),
                         index,
                         t: None,
                         t1: None,
                     };
-                    w.sample(&t, &truth)?;
+                    if truth_msg {
+                        w.sample(&t, &gt)?;
+                    } else {
+                        w.transition(&t)?;
+                    }
                     index += 1;
                 }
             }
@@ -741,6 +752,35 @@ mod tests {
         assert!((drawing.maps_t[501] - 1e-4).abs() < 1e-9);
         assert!((drawing.maps_next[0] - 1e-4).abs() < 1e-9);
         assert!((drawing.wrench_next[0] - 0.1).abs() < 1e-6);
+        Ok(())
+    }
+
+    #[test]
+    fn a_dataset_without_ground_truth_trains_as_one_with_it() -> Result<()> {
+        let dir = tempfile::tempdir()?;
+        let (with, without) = (dir.path().join("sim.mcap"), dir.path().join("live.mcap"));
+        write_dataset_with(&with, true)?;
+        write_dataset_with(&without, false)?;
+        let n_truth = |p: &Path| -> usize {
+            membrane_sensors::record::McapReader::open(p)
+                .unwrap()
+                .filter(|m| {
+                    m.as_ref().unwrap().channel.topic
+                        == membrane_sensors::record::dataset::GROUND_TRUTH
+                })
+                .count()
+        };
+        assert_eq!((n_truth(&with), n_truth(&without)), (12, 0));
+        let (a, da) = load_datasets(&[with])?;
+        let (b, db) = load_datasets(&[without])?;
+        assert_eq!(da, db);
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.task, y.task);
+            assert_eq!(x.transitions.len(), y.transitions.len());
+            assert_eq!(x.transitions.maps_t, y.transitions.maps_t);
+            assert_eq!(x.transitions.action, y.transitions.action);
+        }
         Ok(())
     }
 

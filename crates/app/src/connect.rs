@@ -10,9 +10,19 @@ use membrane_ros2::{Node, Ros2Config};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+/// The backend an episode (`membrane run`) or a data collection (`cargo xtask collect`) runs
+/// on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated Soft Bubble world.
+    Sim,
+    /// A live robot over ROS 2 (`membrane ros2 ...`), or `membrane ros2 sim-bridge`.
+    Ros2,
+}
+
 /// Session options shared by every `membrane ros2` command and `membrane run --backend ros2` and
 /// `cargo xtask collect --backend ros2`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct ConnectArgs {
     /// The backend's TOML configuration (topics, deadlines, limits).
     #[arg(long)]

@@ -21,14 +21,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-/// The backend an episode runs on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Backend {
-    /// The simulated Soft Bubble world.
-    Sim,
-    /// A live robot over ROS 2 (`membrane ros2 ...`).
-    Ros2,
-}
+pub use membrane_app::connect::Backend;
 
 /// Arguments of `membrane run`.
 #[derive(Debug, clap::Args)]

@@ -9,7 +9,8 @@
 //!    [`GroundTruthMsg`] on [`GROUND_TRUTH`] (simulator labels, never read by models),
 //! 3. one [`BlockEndMsg`] on [`BLOCK_END`] (episodes, discarded sequences and why).
 //!
-//! A sample is complete once its ground-truth message is in the file. Every message is JSON
+//! A sample is complete once its ground-truth message is in the file; in a block without ground
+//! truth ([`BlockMsg::ground_truth`] false, a live robot's) once its transition is. Every message is JSON
 //! with a JSON schema (Foxglove's Raw Message and Plot panels read them; Python's `mcap` reads
 //! them with `json`). Log times are synthetic and deterministic, so equal work gives equal
 //! files: [`log_time_ns`]`(index, slot)`. The layout is documented in `docs/formats.md`.
@@ -45,7 +46,7 @@ pub const POOLED_LEN: usize = POOLED_WIDTH * POOLED_HEIGHT;
 /// `membrane.DatasetBlock`.
 pub const BLOCK_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.DatasetBlock",
-    text: r##"{"title": "membrane.DatasetBlock", "description": "Start of a block of transitions of one tool", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "task": {"type": "string"}, "tool": {"type": "string"}, "tool_kind": {"type": "string"}, "split": {"type": "string"}, "block": {"type": "integer"}, "first_index": {"type": "integer"}, "samples": {"type": "integer"}, "seed": {"type": "integer"}, "point_count": {"type": "integer"}, "points_tool": {"type": "string", "contentEncoding": "base64", "description": "little-endian float32 x, y, z per point, tool frame, metres"}}}"##,
+    text: r##"{"title": "membrane.DatasetBlock", "description": "Start of a block of transitions of one tool", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "task": {"type": "string"}, "tool": {"type": "string"}, "tool_kind": {"type": "string"}, "split": {"type": "string"}, "block": {"type": "integer"}, "first_index": {"type": "integer"}, "samples": {"type": "integer"}, "seed": {"type": "integer"}, "point_count": {"type": "integer"}, "points_tool": {"type": "string", "contentEncoding": "base64", "description": "little-endian float32 x, y, z per point, tool frame, metres"}, "ground_truth": {"type": "boolean", "description": "false: the block's samples have no ground truth (a live robot); absent: they have"}}}"##,
 };
 
 /// `membrane.Transition`.
@@ -120,6 +121,18 @@ pub struct BlockMsg {
     pub point_count: u64,
     /// base64 of little-endian `f32` x, y, z per point (tool frame, metres).
     pub points_tool: String,
+    /// Whether each sample of the block has its [`GroundTruthMsg`] on [`GROUND_TRUTH`]: false
+    /// on a live robot (written only then; absent means true).
+    #[serde(default = "truth_default", skip_serializing_if = "is_true")]
+    pub ground_truth: bool,
+}
+
+fn truth_default() -> bool {
+    true
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// An action.
@@ -312,6 +325,19 @@ impl<W: Write + Seek> DatasetWriter<W> {
     /// Writes one sample: the transition, then its ground truth (timestamps from `index`).
     /// Non-finite wrenches, poses or actions are refused (JSON has no `NaN`).
     pub fn sample(&mut self, transition: &TransitionMsg, truth: &GroundTruthMsg) -> Result<()> {
+        self.transition(transition)?;
+        let g = log_time_ns(transition.index, Slot::GroundTruth);
+        let gt = GroundTruthMsg {
+            timestamp: Time::from_ns(g),
+            index: transition.index,
+            ..truth.clone()
+        };
+        self.json(GROUND_TRUTH, g, &gt)
+    }
+
+    /// Writes the transition of a sample without ground truth (a block with
+    /// [`BlockMsg::ground_truth`] false; the sample is complete once it is written).
+    pub fn transition(&mut self, transition: &TransitionMsg) -> Result<()> {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         let a = &transition.action;
         let ok = finite(&[a.grasp_width_m, a.dy_m, a.dz_m, a.dphi_rad])
@@ -333,14 +359,7 @@ impl<W: Write + Seek> DatasetWriter<W> {
             timestamp: Time::from_ns(t),
             ..transition.clone()
         };
-        self.json(TRANSITION, t, &tr)?;
-        let g = log_time_ns(transition.index, Slot::GroundTruth);
-        let gt = GroundTruthMsg {
-            timestamp: Time::from_ns(g),
-            index: transition.index,
-            ..truth.clone()
-        };
-        self.json(GROUND_TRUTH, g, &gt)
+        self.json(TRANSITION, t, &tr)
     }
 
     /// Writes a block trailer; `last_index` is the block's last sample index.
