@@ -15,11 +15,17 @@ use membrane_tasks::rig::{Feeder, Labeller, NoLabels};
 use membrane_core::Robot;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Set by the first Ctrl-C (the run ends at the next robot call, the robot holding); a second
-/// Ctrl-C quits at once (at a prompt, for example). The file keeps every block written.
+/// Ctrl-C quits at once (at a prompt, for example). The file keeps every block written. The
+/// handler is installed once per process; each run clears the flag.
 fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    if let Some(f) = FLAG.get() {
+        f.store(false, Ordering::SeqCst);
+        return Ok(Arc::clone(f));
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let s = Arc::clone(&stop);
     ctrlc::set_handler(move || {
@@ -30,7 +36,7 @@ fn interrupt_flag() -> Result<Arc<AtomicBool>> {
         eprintln!("\ncollect: interrupted: the robot holds, the unfinished block is not recorded");
     })
     .context("installing the Ctrl-C handler")?;
-    Ok(stop)
+    Ok(Arc::clone(FLAG.get_or_init(|| stop)))
 }
 
 /// Runs the blocks `todo` in order, writing each when it is complete; returns the samples

@@ -1,0 +1,328 @@
+//! `cargo xtask collect --backend ros2` against the simulated world of `membrane ros2
+//! sim-bridge --task T` on loopback writes the file of `cargo xtask collect --backend sim` with
+//! the same seed, message for message, but for the states' stamps (host time over ROS 2, the
+//! world's clock in the simulator); and a ROS 2 collect killed with SIGKILL mid-block and
+//! resumed writes that file too. Every wait is bounded.
+
+use membrane_app::ros2_sim::TaskBridge;
+use membrane_control::tools::resolve_tools;
+use membrane_ros2::bridge::{self, BridgeRates};
+use membrane_ros2::node::unix_time_ns;
+use membrane_ros2::session::{SessionOptions, resolve};
+use membrane_ros2::{KeyMode, Node, Ros2Config};
+use membrane_sensors::record::McapReader;
+use membrane_sensors::record::dataset::{self, TransitionMsg};
+use membrane_tasks::TaskName;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Upper bound of each process and of each wait.
+const PATIENCE: Duration = Duration::from_secs(400);
+const SEED: u64 = 3;
+const SAMPLES: &str = "20";
+const BLOCK: &str = "10";
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Deadlines no debug build's simulator misses (the bridge publishes nothing while it
+/// computes an action), the simulated backend's own limits, a short settle time.
+fn ros2_toml(domain: u32) -> String {
+    format!(
+        "domain = {domain}\n\
+         [deadlines]\n\
+         depth_ms = 30000\ncamera_info_ms = 30000\nwrench_ms = 30000\n\
+         pose_ms = 30000\ngripper_ms = 30000\ndown_after_s = 60.0\n\
+         [command]\nsettle_timeout_s = 0.05\n\
+         [limits]\n\
+         workspace_min_m = [-1.0, -1.0, -1.0]\nworkspace_max_m = [1.0, 1.0, 1.0]\n\
+         max_step_m = 1.0\nmax_step_rad = 3.141592653589793\n\
+         width_min_m = 0.0\nwidth_max_m = 1.0\n"
+    )
+}
+
+/// The task's world served in this process on a listening session at `endpoint`.
+struct Bridge {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Bridge {
+    fn start(task: TaskName, tools: &str, endpoint: &str, config: &Ros2Config) -> Self {
+        let tools = resolve_tools(tools, task.tool_kind()).unwrap();
+        // The bridge's own seed does not matter: the collection asks for each block's world.
+        let (devices, _oracle) = TaskBridge {
+            task,
+            tools,
+            seed: 99,
+        }
+        .build()
+        .unwrap();
+        let session = resolve(
+            &Default::default(),
+            None,
+            &SessionOptions::peer(&[endpoint.to_owned()], &[]),
+        )
+        .open()
+        .unwrap();
+        let node = Node::new(
+            session,
+            config.domain.unwrap(),
+            KeyMode::RmwZenoh,
+            "/",
+            "sim_bridge",
+        )
+        .unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (s, config) = (Arc::clone(&stop), config.clone());
+        let thread = std::thread::spawn(move || {
+            let rates = BridgeRates {
+                camera_hz: 30.0,
+                state_hz: 100.0,
+            };
+            bridge::run(&node, &config, devices, rates, Some(PATIENCE), &s).unwrap();
+        });
+        Self {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn xtask() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_xtask"))
+}
+
+fn report(what: &str, out: &Output) -> String {
+    format!(
+        "{what}: {}\n--- stderr\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// Runs `cmd` to its end, killed after [`PATIENCE`].
+fn run_bounded(mut cmd: Command) -> Output {
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let e = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut err, &mut v).map(|_| v)
+    });
+    let end = Instant::now() + PATIENCE;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() >= end {
+            let _ = child.kill();
+            break child.wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    Output {
+        status,
+        stdout: Vec::new(),
+        stderr: e.join().unwrap().unwrap(),
+    }
+}
+
+/// `cargo xtask collect` of `task` with `tools`, 20 samples in blocks of 10.
+fn collect(task: &str, tools: &str, out: &Path) -> Command {
+    let mut cmd = xtask();
+    cmd.args(["collect", "--task", task, "--tools", tools, "--quiet"]);
+    cmd.args(["--samples", SAMPLES, "--block-samples", BLOCK, "--threads", "1"]);
+    cmd.args(["--seed", &SEED.to_string(), "--out", out.to_str().unwrap()]);
+    cmd
+}
+
+fn over_ros2(cmd: &mut Command, endpoint: &str, config: &Path) {
+    cmd.args(["--backend", "ros2", "--connect", endpoint]);
+    cmd.args(["--ros2-config", config.to_str().unwrap()]);
+}
+
+/// Every message of a dataset file: topic, log time, publish time, data; a transition's data
+/// with the two states' stamps (`stamp_ns`, the only host-clock fields) taken out and
+/// returned beside it.
+type Messages = Vec<(String, u64, u64, Vec<u8>, Option<[u64; 2]>)>;
+
+fn messages(path: &Path) -> Messages {
+    // A killed run's file ends in a partial chunk: what comes before it.
+    McapReader::open(path)
+        .unwrap()
+        .map_while(|m| m.ok())
+        .map(|m| {
+            let (data, stamps) = if m.channel.topic == dataset::TRANSITION {
+                let mut t: TransitionMsg = serde_json::from_slice(&m.data).unwrap();
+                let stamps = [t.t.stamp_ns, t.t1.stamp_ns];
+                t.t.stamp_ns = 0;
+                t.t1.stamp_ns = 0;
+                (serde_json::to_vec(&t).unwrap(), Some(stamps))
+            } else {
+                (m.data.clone(), None)
+            };
+            (
+                m.channel.topic.clone(),
+                m.log_time_ns,
+                m.publish_time_ns,
+                data,
+                stamps,
+            )
+        })
+        .collect()
+}
+
+/// The messages with the stamps left out.
+fn unstamped(m: &Messages) -> Vec<(String, u64, u64, Vec<u8>)> {
+    m.iter()
+        .map(|(t, l, p, d, _)| (t.clone(), *l, *p, d.clone()))
+        .collect()
+}
+
+fn count(m: &Messages, topic: &str) -> usize {
+    m.iter().filter(|x| x.0 == topic).count()
+}
+
+/// The ROS 2 file equals the simulated one but for the states' stamps, which are host times
+/// within `[from_ns, to_ns]`.
+fn assert_same_but_stamps(ros2: &Messages, sim: &Messages, from_ns: u64, to_ns: u64) {
+    assert_eq!(count(sim, dataset::TRANSITION), 20);
+    assert_eq!(count(sim, dataset::GROUND_TRUTH), 20);
+    assert_eq!(count(sim, dataset::BLOCK_END), 2);
+    assert_eq!(ros2.len(), sim.len());
+    for (i, (a, b)) in unstamped(ros2).iter().zip(unstamped(sim)).enumerate() {
+        assert!(
+            *a == b,
+            "message {i} ({}) differs:\n ros2 {}\n sim  {}",
+            a.0,
+            String::from_utf8_lossy(&a.3),
+            String::from_utf8_lossy(&b.3)
+        );
+    }
+    for (_, _, _, _, stamps) in ros2 {
+        for s in stamps.iter().flatten() {
+            assert!(
+                (from_ns..=to_ns).contains(s),
+                "stamp {s} outside the run {from_ns}..{to_ns}"
+            );
+        }
+    }
+}
+
+fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u32) {
+    let dir = tempfile::tempdir().unwrap();
+    let config_path = dir.path().join("ros2.toml");
+    std::fs::write(&config_path, ros2_toml(domain)).unwrap();
+    let config: Ros2Config = toml::from_str(&ros2_toml(domain)).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _bridge = Bridge::start(task, tools, &endpoint, &config);
+    let (sim_file, ros2_file) = (dir.path().join("sim.mcap"), dir.path().join("ros2.mcap"));
+    let name = task.as_str();
+    let sim = run_bounded(collect(name, tools, &sim_file));
+    assert!(sim.status.success(), "{}", report("collect --backend sim", &sim));
+    let from_ns = unix_time_ns();
+    let mut cmd = collect(name, tools, &ros2_file);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    let live = run_bounded(cmd);
+    let to_ns = unix_time_ns();
+    assert!(live.status.success(), "{}", report("collect --backend ros2", &live));
+    let stderr = String::from_utf8_lossy(&live.stderr);
+    assert!(stderr.contains("a sim bridge answers"), "{stderr}");
+    let sim = messages(&sim_file);
+    assert_same_but_stamps(&messages(&ros2_file), &sim, from_ns, to_ns);
+    // The summary of either file is the same but for the timing fields.
+    let summary = |p: &Path| -> serde_json::Value {
+        let mut name = p.file_name().unwrap().to_os_string();
+        name.push(".summary.json");
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.with_file_name(name)).unwrap())
+                .unwrap();
+        for k in ["file", "wall_time_s", "cpu_time_s", "rate_samples_per_s", "threads"] {
+            v[k] = serde_json::Value::Null;
+        }
+        v
+    };
+    assert_eq!(summary(&ros2_file), summary(&sim_file));
+    assert_eq!(summary(&sim_file)["ground_truth"], true);
+
+    if task != TaskName::Pivoting {
+        return;
+    }
+    // Killed (SIGKILL) while its second block runs, then resumed: the same file.
+    let killed = dir.path().join("killed.mcap");
+    let mut cmd = collect(name, tools, &killed);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    let from_ns = unix_time_ns();
+    let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let end = Instant::now() + PATIENCE;
+    let blocks = |p: &Path| -> usize {
+        let Ok(reader) = McapReader::open(p) else {
+            return 0;
+        };
+        reader
+            .map_while(|m| m.ok())
+            .filter(|m| m.channel.topic == dataset::BLOCK_END)
+            .count()
+    };
+    while blocks(&killed) < 1 {
+        assert!(child.try_wait().unwrap().is_none(), "the collect ended before its kill");
+        assert!(Instant::now() < end, "no block written");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // Into the second block (its first sequences), then SIGKILL.
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(child.try_wait().unwrap().is_none(), "the collect ended before its kill");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = messages(&killed);
+    assert_eq!(count(&before, dataset::BLOCK_END), 1, "killed after one block");
+    let mut cmd = collect(name, tools, &killed);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    cmd.arg("--resume");
+    let resumed = run_bounded(cmd);
+    let to_ns = unix_time_ns();
+    assert!(resumed.status.success(), "{}", report("collect --resume", &resumed));
+    assert_same_but_stamps(&messages(&killed), &sim, from_ns, to_ns);
+    // The first block is kept as it was written before the kill, stamps included.
+    let after = messages(&killed);
+    let first = before.len().min(
+        after
+            .iter()
+            .position(|m| m.0 == dataset::BLOCK_END)
+            .unwrap()
+            + 1,
+    );
+    assert_eq!(after[..first], before[..first]);
+}
+
+#[test]
+fn a_drawing_collect_over_the_sim_bridge_is_the_simulated_one() {
+    the_ros2_collect_is_the_simulated_one(TaskName::Drawing, "hex_marker,sharpie_fine", 31);
+}
+
+#[test]
+fn a_pivoting_collect_over_the_sim_bridge_is_the_simulated_one_and_resumes_after_sigkill() {
+    the_ros2_collect_is_the_simulated_one(TaskName::Pivoting, "brush,spatula_wood", 32);
+}
