@@ -23,6 +23,7 @@ mod ros2;
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use membrane_app::connect::{Backend, ConnectArgs};
 use membrane_core::math::pose_to_vector6;
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, Split, ToolKind, ToolModel};
@@ -33,7 +34,6 @@ use membrane_sensors::record::dataset::{
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};
 use membrane_tasks::collect::{BlockOutcome, Sample, StateRecord, block_seed, collect_block};
-use membrane_app::connect::{Backend, ConnectArgs};
 use membrane_tasks::rig::Label;
 use membrane_tasks::{AnyTask, TaskName};
 use std::collections::{BTreeMap, HashMap};
@@ -572,8 +572,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
         bar.finish_and_clear();
         writer.finish()?;
         if args.resume {
-            std::fs::rename(&tmp, &out)
-                .with_context(|| format!("replacing {}", out.display()))?;
+            std::fs::rename(&tmp, &out).with_context(|| format!("replacing {}", out.display()))?;
         }
         let written = result.map_err(|e| {
             e.context(format!(
@@ -582,7 +581,15 @@ pub fn run(args: CollectArgs) -> Result<()> {
                 out.display()
             ))
         })?;
-        return finish(&args, &out, started, cpu0, written as u64, resumed_samples, 1);
+        return finish(
+            &args,
+            &out,
+            started,
+            cpu0,
+            written as u64,
+            resumed_samples,
+            1,
+        );
     }
     let threads = args
         .threads

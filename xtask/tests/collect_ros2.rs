@@ -153,7 +153,14 @@ fn run_bounded(mut cmd: Command) -> Output {
 fn collect(task: &str, tools: &str, out: &Path) -> Command {
     let mut cmd = xtask();
     cmd.args(["collect", "--task", task, "--tools", tools, "--quiet"]);
-    cmd.args(["--samples", SAMPLES, "--block-samples", BLOCK, "--threads", "1"]);
+    cmd.args([
+        "--samples",
+        SAMPLES,
+        "--block-samples",
+        BLOCK,
+        "--threads",
+        "1",
+    ]);
     cmd.args(["--seed", &SEED.to_string(), "--out", out.to_str().unwrap()]);
     cmd
 }
@@ -241,13 +248,21 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
     let (sim_file, ros2_file) = (dir.path().join("sim.mcap"), dir.path().join("ros2.mcap"));
     let name = task.as_str();
     let sim = run_bounded(collect(name, tools, &sim_file));
-    assert!(sim.status.success(), "{}", report("collect --backend sim", &sim));
+    assert!(
+        sim.status.success(),
+        "{}",
+        report("collect --backend sim", &sim)
+    );
     let from_ns = unix_time_ns();
     let mut cmd = collect(name, tools, &ros2_file);
     over_ros2(&mut cmd, &endpoint, &config_path);
     let live = run_bounded(cmd);
     let to_ns = unix_time_ns();
-    assert!(live.status.success(), "{}", report("collect --backend ros2", &live));
+    assert!(
+        live.status.success(),
+        "{}",
+        report("collect --backend ros2", &live)
+    );
     let stderr = String::from_utf8_lossy(&live.stderr);
     assert!(stderr.contains("a sim bridge answers"), "{stderr}");
     let sim = messages(&sim_file);
@@ -259,7 +274,13 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
         let mut v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(p.with_file_name(name)).unwrap())
                 .unwrap();
-        for k in ["file", "wall_time_s", "cpu_time_s", "rate_samples_per_s", "threads"] {
+        for k in [
+            "file",
+            "wall_time_s",
+            "cpu_time_s",
+            "rate_samples_per_s",
+            "threads",
+        ] {
             v[k] = serde_json::Value::Null;
         }
         v
@@ -275,7 +296,11 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
     let mut cmd = collect(name, tools, &killed);
     over_ros2(&mut cmd, &endpoint, &config_path);
     let from_ns = unix_time_ns();
-    let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let end = Instant::now() + PATIENCE;
     let blocks = |p: &Path| -> usize {
         let Ok(reader) = McapReader::open(p) else {
@@ -287,23 +312,37 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
             .count()
     };
     while blocks(&killed) < 1 {
-        assert!(child.try_wait().unwrap().is_none(), "the collect ended before its kill");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the collect ended before its kill"
+        );
         assert!(Instant::now() < end, "no block written");
         std::thread::sleep(Duration::from_millis(100));
     }
     // Into the second block (its first sequences), then SIGKILL.
     std::thread::sleep(Duration::from_secs(2));
-    assert!(child.try_wait().unwrap().is_none(), "the collect ended before its kill");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the collect ended before its kill"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     let before = messages(&killed);
-    assert_eq!(count(&before, dataset::BLOCK_END), 1, "killed after one block");
+    assert_eq!(
+        count(&before, dataset::BLOCK_END),
+        1,
+        "killed after one block"
+    );
     let mut cmd = collect(name, tools, &killed);
     over_ros2(&mut cmd, &endpoint, &config_path);
     cmd.arg("--resume");
     let resumed = run_bounded(cmd);
     let to_ns = unix_time_ns();
-    assert!(resumed.status.success(), "{}", report("collect --resume", &resumed));
+    assert!(
+        resumed.status.success(),
+        "{}",
+        report("collect --resume", &resumed)
+    );
     assert_same_but_stamps(&messages(&killed), &sim, from_ns, to_ns);
     // The first block is kept as it was written before the kill, stamps included.
     let after = messages(&killed);

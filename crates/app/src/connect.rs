@@ -104,4 +104,3 @@ impl ConnectArgs {
         Ok(Connected { config, node })
     }
 }
-

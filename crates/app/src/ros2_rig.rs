@@ -130,7 +130,9 @@ fn device(device: &str, reason: impl Into<String>) -> membrane_core::Error {
 impl RigSync {
     /// Whether Ctrl-C was pressed.
     pub fn interrupted(&self) -> bool {
-        self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
+        self.stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
     }
 
     /// A new sequence begins (a feeder request): holds before now no longer end it.
@@ -446,7 +448,9 @@ fn operator_wait(sync: &RigSync, prompt: bool, wait: Duration) -> membrane_tasks
         .read_line(&mut line)
         .map_err(|e| feeder_err(format!("reading the terminal: {e}")))?;
     if n == 0 {
-        return Err(feeder_err("the terminal is closed: no operator to feed the tool"));
+        return Err(feeder_err(
+            "the terminal is closed: no operator to feed the tool",
+        ));
     }
     if sync.interrupted() {
         return Err(membrane_tasks::Error::Hardware(device(
@@ -496,7 +500,11 @@ impl Feeder for Ros2Feeder {
     fn release(&mut self) -> membrane_tasks::Result<()> {
         match self {
             Self::Bridge { .. } => self.request(FeederOp::Release),
-            Self::Operator { robot, wait, prompt } => {
+            Self::Operator {
+                robot,
+                wait,
+                prompt,
+            } => {
                 let open = robot.limits().width_range_m()[1];
                 robot.sync.new_sequence();
                 eprintln!(
@@ -526,7 +534,11 @@ impl Feeder for Ros2Feeder {
                 width_m,
                 in_hand,
             }),
-            Self::Operator { robot, wait, prompt } => {
+            Self::Operator {
+                robot,
+                wait,
+                prompt,
+            } => {
                 robot.sync.new_sequence();
                 eprintln!(
                     "operator: hold {} in the hand at y {:.1} mm, z {:.1} mm, theta {:.1} deg; the gripper closes to {:.1} mm {}",

@@ -243,7 +243,11 @@ impl GroundTruthMsg {
             .chain(&w.x_world_grasp_command)
             .chain(&w.env_force_world_n)
             .chain(w.in_hand.iter().flatten())
-            .chain(w.contact.iter().flat_map(|c| c.grip_n.iter().chain(&c.patch_area_m2)))
+            .chain(
+                w.contact
+                    .iter()
+                    .flat_map(|c| c.grip_n.iter().chain(&c.patch_area_m2)),
+            )
             .all(|v| v.is_finite());
         if !finite {
             return Err(bad("non-finite value".to_owned()));

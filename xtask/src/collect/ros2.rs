@@ -4,15 +4,15 @@
 use super::{BlockData, BlockPlan, CollectArgs, block_data, write_block};
 use anyhow::{Context, Result, bail};
 use indicatif::ProgressBar;
-use membrane_app::ros2_rig::{Ros2EpisodeRig, RigOptions, connect_rig};
+use membrane_app::ros2_rig::{RigOptions, Ros2EpisodeRig, connect_rig};
 use membrane_control::run_loop::Tap;
+use membrane_core::Robot;
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, ToolModel};
 use membrane_sensors::record::dataset::DatasetWriter;
 use membrane_tasks::AnyTask;
 use membrane_tasks::collect::collect_block;
 use membrane_tasks::rig::{Feeder, Labeller, NoLabels};
-use membrane_core::Robot;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -54,7 +54,10 @@ pub fn collect(
     bar: &ProgressBar,
 ) -> Result<usize> {
     if !(args.max_force_n.is_finite() && args.max_force_n > 0.0) {
-        bail!("--max-force-n {} must be a positive number of newtons", args.max_force_n);
+        bail!(
+            "--max-force-n {} must be a positive number of newtons",
+            args.max_force_n
+        );
     }
     let stop = interrupt_flag()?;
     let c = args.ros2.open("membrane_collect")?;
@@ -84,15 +87,25 @@ pub fn collect(
         let tool = &tools[plan.tool];
         let observer = match observers.entry(plan.tool) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => e.insert(
-                ObservationModel::with_nominal_rest(
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(ObservationModel::with_nominal_rest(
                     tool,
                     gripper.clone(),
                     settings.config_for(&tool.name),
-                )?,
-            ),
+                )?)
+            }
         };
-        let result = run_block(&mut r, tasks, task_name, tool, observer, plan, j, todo.len(), bar);
+        let result = run_block(
+            &mut r,
+            tasks,
+            task_name,
+            tool,
+            observer,
+            plan,
+            j,
+            todo.len(),
+            bar,
+        );
         match result {
             Ok(data) => {
                 write_block(writer, &data, 0, false)?;
