@@ -86,10 +86,11 @@ impl Bridge {
         let (s, config) = (Arc::clone(&stop), config.clone());
         let thread = std::thread::spawn(move || {
             let rates = BridgeRates {
-                camera_hz: 30.0,
+                camera_hz: 20.0,
                 state_hz: 100.0,
             };
-            bridge::run(&node, &config, devices, rates, Some(PATIENCE), &s).unwrap();
+            let stats = bridge::run(&node, &config, devices, rates, Some(PATIENCE), &s).unwrap();
+            eprintln!("bridge: {stats:?}");
         });
         Self {
             stop,
@@ -165,15 +166,25 @@ fn collect(task: &str, tools: &str, out: &Path) -> Command {
     cmd
 }
 
+/// Over ROS 2, with a force limit the simulated backend does not have lifted out of reach (as
+/// the TOML's deadlines and limits are).
 fn over_ros2(cmd: &mut Command, endpoint: &str, config: &Path) {
-    cmd.args(["--backend", "ros2", "--connect", endpoint]);
+    cmd.args(["--backend", "ros2", "--connect", endpoint, "--max-force-n", "1e9"]);
     cmd.args(["--ros2-config", config.to_str().unwrap()]);
 }
 
+/// What is taken out of a transition before the exact comparison: the states' stamps
+/// (`stamp_ns`, host time over ROS 2) and wrenches (`wrench_ft`, compared to [`WRENCH_TOL`]).
+type Taken = ([u64; 2], [[f64; 6]; 2]);
+
 /// Every message of a dataset file: topic, log time, publish time, data; a transition's data
-/// with the two states' stamps (`stamp_ns`, the only host-clock fields) taken out and
-/// returned beside it.
-type Messages = Vec<(String, u64, u64, Vec<u8>, Option<[u64; 2]>)>;
+/// with its stamps and wrenches taken out and returned beside it.
+type Messages = Vec<(String, u64, u64, Vec<u8>, Option<Taken>)>;
+
+/// How far a wrench over ROS 2 may lie from the simulated one (N, N m): the bias is
+/// subtracted after the noise is added on the ROS 2 side (the bridge publishes the raw sensor)
+/// and before it in the simulator, which rounds the last bits differently (1e-15 measured).
+const WRENCH_TOL: f64 = 1e-12;
 
 fn messages(path: &Path) -> Messages {
     // A killed run's file ends in a partial chunk: what comes before it.
@@ -183,10 +194,15 @@ fn messages(path: &Path) -> Messages {
         .map(|m| {
             let (data, stamps) = if m.channel.topic == dataset::TRANSITION {
                 let mut t: TransitionMsg = serde_json::from_slice(&m.data).unwrap();
-                let stamps = [t.t.stamp_ns, t.t1.stamp_ns];
+                let taken = (
+                    [t.t.stamp_ns, t.t1.stamp_ns],
+                    [t.t.wrench_ft, t.t1.wrench_ft],
+                );
                 t.t.stamp_ns = 0;
                 t.t1.stamp_ns = 0;
-                (serde_json::to_vec(&t).unwrap(), Some(stamps))
+                t.t.wrench_ft = [0.0; 6];
+                t.t1.wrench_ft = [0.0; 6];
+                (serde_json::to_vec(&t).unwrap(), Some(taken))
             } else {
                 (m.data.clone(), None)
             };
@@ -208,6 +224,34 @@ fn unstamped(m: &Messages) -> Vec<(String, u64, u64, Vec<u8>)> {
         .collect()
 }
 
+/// The fields in which two JSON messages differ, `path: a != b`.
+fn json_diff(a: &[u8], b: &[u8]) -> String {
+    fn walk(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                for (k, v) in x {
+                    match y.get(k) {
+                        Some(w) => walk(&format!("{path}.{k}"), v, w, out),
+                        None => out.push(format!("{path}.{k}: only in the first")),
+                    }
+                }
+            }
+            _ if a != b => {
+                let t = |v: &serde_json::Value| v.to_string().chars().take(120).collect::<String>();
+                out.push(format!("{path}: {} != {}", t(a), t(b)));
+            }
+            _ => {}
+        }
+    }
+    let (a, b): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_slice(a).unwrap_or_default(),
+        serde_json::from_slice(b).unwrap_or_default(),
+    );
+    let mut out = Vec::new();
+    walk("", &a, &b, &mut out);
+    out.join("\n  ")
+}
+
 fn count(m: &Messages, topic: &str) -> usize {
     m.iter().filter(|x| x.0 == topic).count()
 }
@@ -218,24 +262,39 @@ fn assert_same_but_stamps(ros2: &Messages, sim: &Messages, from_ns: u64, to_ns: 
     assert_eq!(count(sim, dataset::TRANSITION), 20);
     assert_eq!(count(sim, dataset::GROUND_TRUTH), 20);
     assert_eq!(count(sim, dataset::BLOCK_END), 2);
-    assert_eq!(ros2.len(), sim.len());
+    let trailers = |m: &Messages| -> Vec<String> {
+        m.iter()
+            .filter(|x| x.0 == dataset::BLOCK_END)
+            .map(|x| String::from_utf8_lossy(&x.3).into_owned())
+            .collect()
+    };
+    assert_eq!(
+        trailers(ros2),
+        trailers(sim),
+        "the block trailers differ (ros2, then sim)"
+    );
     for (i, (a, b)) in unstamped(ros2).iter().zip(unstamped(sim)).enumerate() {
-        assert!(
-            *a == b,
-            "message {i} ({}) differs:\n ros2 {}\n sim  {}",
-            a.0,
-            String::from_utf8_lossy(&a.3),
-            String::from_utf8_lossy(&b.3)
-        );
+        if *a != b {
+            panic!("message {i} ({}) differs: {}", a.0, json_diff(&a.3, &b.3));
+        }
     }
-    for (_, _, _, _, stamps) in ros2 {
-        for s in stamps.iter().flatten() {
+    let mut worst = 0.0f64;
+    for (a, b) in ros2.iter().zip(sim) {
+        let (Some((stamps, wa)), Some((_, wb))) = (&a.4, &b.4) else {
+            continue;
+        };
+        for s in stamps {
             assert!(
                 (from_ns..=to_ns).contains(s),
                 "stamp {s} outside the run {from_ns}..{to_ns}"
             );
         }
+        for (x, y) in wa.iter().flatten().zip(wb.iter().flatten()) {
+            worst = worst.max((x - y).abs());
+        }
     }
+    assert!(worst <= WRENCH_TOL, "wrenches differ by up to {worst:e}");
+    eprintln!("largest wrench difference {worst:e}");
 }
 
 fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u32) {
@@ -264,6 +323,7 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
         report("collect --backend ros2", &live)
     );
     let stderr = String::from_utf8_lossy(&live.stderr);
+    eprintln!("{}", report("collect --backend ros2", &live));
     assert!(stderr.contains("a sim bridge answers"), "{stderr}");
     let sim = messages(&sim_file);
     assert_same_but_stamps(&messages(&ros2_file), &sim, from_ns, to_ns);

@@ -4,6 +4,10 @@
 
 use membrane_core::math::{Pose3, UnitQuat, Vector3};
 
+/// How far from unit length a received quaternion may be and still be taken as sent (a
+/// rotation scaled by at most 1 + 1e-9).
+pub const UNIT_TOLERANCE: f64 = 1e-9;
+
 /// The unit quaternion of `(x, y, z, w)`, `None` when not finite or far from unit length.
 fn quaternion(q: [f64; 4]) -> Option<UnitQuat> {
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -13,8 +17,10 @@ fn quaternion(q: [f64; 4]) -> Option<UnitQuat> {
     let q = nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]);
     // A quaternion that is unit to rounding is taken as sent, bit for bit (renormalising it
     // would move its last bits, and the sim bridge's poses would no longer be the
-    // simulator's); any other is normalised.
-    Some(if (n - 1.0).abs() <= 4.0 * f64::EPSILON {
+    // simulator's); any other is normalised. "To rounding" is the rounding a chain of
+    // rotations accumulates (a simulated grasp pose after a few hundred motions is off unit
+    // length by more than a few ulps: `UNIT_TOLERANCE`).
+    Some(if (n - 1.0).abs() <= UNIT_TOLERANCE {
         UnitQuat::new_unchecked(q)
     } else {
         UnitQuat::from_quaternion(q)
