@@ -771,8 +771,9 @@ mod tests {
                 .count()
         };
         assert_eq!((n_truth(&with), n_truth(&without)), (12, 0));
-        let (a, da) = load_datasets(&[with])?;
-        let (b, db) = load_datasets(&[without])?;
+        // Each file twice (a task needs at least 10 usable transitions).
+        let (a, da) = load_datasets(&[with.clone(), with])?;
+        let (b, db) = load_datasets(&[without.clone(), without])?;
         assert_eq!(da, db);
         assert_eq!(a.len(), b.len());
         for (x, y) in a.iter().zip(&b) {

@@ -9,6 +9,7 @@ use membrane_control::tools::resolve_tools;
 use membrane_ros2::bridge::{self, BridgeRates};
 use membrane_ros2::node::unix_time_ns;
 use membrane_ros2::session::{SessionOptions, resolve};
+use membrane_ros2::sim::TruthListener;
 use membrane_ros2::{KeyMode, Node, Ros2Config};
 use membrane_sensors::record::McapReader;
 use membrane_sensors::record::dataset::{self, TransitionMsg};
@@ -19,6 +20,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+/// The tests of this file one at a time: a bridge's frames are read in order from a history
+/// of 16 (`membrane_ros2::backend::DEPTH_HISTORY`), and a collection starved of CPU by
+/// another test's bridge and simulator could fall that far behind (1.6 s at the bridge's
+/// 10 Hz) and read other frames than the simulated backend.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// Upper bound of each process and of each wait.
 const PATIENCE: Duration = Duration::from_secs(400);
@@ -37,11 +48,15 @@ fn free_port() -> u16 {
 /// Deadlines no debug build's simulator misses (the bridge publishes nothing while it
 /// computes an action), the simulated backend's own limits, a short settle time.
 fn ros2_toml(domain: u32) -> String {
+    ros2_toml_with(domain, 30_000, 60.0)
+}
+
+fn ros2_toml_with(domain: u32, deadline_ms: u64, down_after_s: f64) -> String {
     format!(
         "domain = {domain}\n\
          [deadlines]\n\
-         depth_ms = 30000\ncamera_info_ms = 30000\nwrench_ms = 30000\n\
-         pose_ms = 30000\ngripper_ms = 30000\ndown_after_s = 60.0\n\
+         depth_ms = {deadline_ms}\ncamera_info_ms = {deadline_ms}\nwrench_ms = {deadline_ms}\n\
+         pose_ms = {deadline_ms}\ngripper_ms = {deadline_ms}\ndown_after_s = {down_after_s}\n\
          [command]\nsettle_timeout_s = 0.05\n\
          [limits]\n\
          workspace_min_m = [-1.0, -1.0, -1.0]\nworkspace_max_m = [1.0, 1.0, 1.0]\n\
@@ -86,7 +101,7 @@ impl Bridge {
         let (s, config) = (Arc::clone(&stop), config.clone());
         let thread = std::thread::spawn(move || {
             let rates = BridgeRates {
-                camera_hz: 20.0,
+                camera_hz: 10.0,
                 state_hz: 100.0,
             };
             let stats = bridge::run(&node, &config, devices, rates, Some(PATIENCE), &s).unwrap();
@@ -97,6 +112,54 @@ impl Bridge {
             thread: Some(thread),
         }
     }
+
+    /// Stops the bridge: every stream goes silent.
+    fn stop(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The bridge's ground truth, read by a third session connected to it.
+fn truth_listener(endpoint: &str, domain: u32) -> (Arc<Node>, TruthListener) {
+    let session = resolve(
+        &Default::default(),
+        None,
+        &SessionOptions::peer(&[], &[endpoint.to_owned()]),
+    )
+    .open()
+    .unwrap();
+    let node = Node::new(session, domain, KeyMode::RmwZenoh, "/", "watcher").unwrap();
+    let truth = TruthListener::new(&node).unwrap();
+    (node, truth)
+}
+
+/// Waits until the bridge has executed `n` more feeder requests than now (the collection is
+/// inside a new block once it has asked for its world, released and fed).
+fn wait_feeder_requests(truth: &TruthListener, n: u64) {
+    let end = Instant::now() + PATIENCE;
+    let base = loop {
+        if let Some(t) = truth.latest() {
+            break t.feeder_done;
+        }
+        assert!(Instant::now() < end, "no ground truth from the bridge");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    while truth.latest().map_or(0, |t| t.feeder_done) < base + n {
+        assert!(Instant::now() < end, "the collection made no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The topics of a file read to its end; panics when the file is cut (not finished).
+fn finished_blocks(path: &Path) -> usize {
+    McapReader::open(path)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == dataset::BLOCK_END)
+        .count()
 }
 
 impl Drop for Bridge {
@@ -169,7 +232,14 @@ fn collect(task: &str, tools: &str, out: &Path) -> Command {
 /// Over ROS 2, with a force limit the simulated backend does not have lifted out of reach (as
 /// the TOML's deadlines and limits are).
 fn over_ros2(cmd: &mut Command, endpoint: &str, config: &Path) {
-    cmd.args(["--backend", "ros2", "--connect", endpoint, "--max-force-n", "1e9"]);
+    cmd.args([
+        "--backend",
+        "ros2",
+        "--connect",
+        endpoint,
+        "--max-force-n",
+        "1e9",
+    ]);
     cmd.args(["--ros2-config", config.to_str().unwrap()]);
 }
 
@@ -298,6 +368,7 @@ fn assert_same_but_stamps(ros2: &Messages, sim: &Messages, from_ns: u64, to_ns: 
 }
 
 fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u32) {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let config_path = dir.path().join("ros2.toml");
     std::fs::write(&config_path, ros2_toml(domain)).unwrap();
@@ -353,6 +424,7 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
     }
     // Killed (SIGKILL) while its second block runs, then resumed: the same file.
     let killed = dir.path().join("killed.mcap");
+    let (_node, truth) = truth_listener(&endpoint, domain);
     let mut cmd = collect(name, tools, &killed);
     over_ros2(&mut cmd, &endpoint, &config_path);
     let from_ns = unix_time_ns();
@@ -379,8 +451,8 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
         assert!(Instant::now() < end, "no block written");
         std::thread::sleep(Duration::from_millis(100));
     }
-    // Into the second block (its first sequences), then SIGKILL.
-    std::thread::sleep(Duration::from_secs(2));
+    // Into the second block (its world asked for, the hand released and fed), then SIGKILL.
+    wait_feeder_requests(&truth, 3);
     assert!(
         child.try_wait().unwrap().is_none(),
         "the collect ended before its kill"
@@ -414,6 +486,138 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
             + 1,
     );
     assert_eq!(after[..first], before[..first]);
+}
+
+/// Ctrl-C (SIGINT) and a stream down in the middle of the second block: each ends the run
+/// non-zero with the robot told to hold, the file finished with the first block only; a
+/// resume against a fresh bridge then writes the simulated file.
+#[test]
+fn ctrl_c_and_a_stream_down_end_the_run_keeping_what_was_written() {
+    let _serial = serial();
+    let (task, tools, domain) = (TaskName::Pivoting, "brush,spatula_wood", 33);
+    let dir = tempfile::tempdir().unwrap();
+    let config_path = dir.path().join("ros2.toml");
+    // Streams down 1 s after a 5 s deadline (a debug build's simulator computes an action
+    // well within it).
+    std::fs::write(&config_path, ros2_toml_with(domain, 5_000, 1.0)).unwrap();
+    let config: Ros2Config = toml::from_str(&ros2_toml_with(domain, 5_000, 1.0)).unwrap();
+    let name = task.as_str();
+    let (sim_file, file) = (dir.path().join("sim.mcap"), dir.path().join("live.mcap"));
+    let sim = run_bounded(collect(name, tools, &sim_file));
+    assert!(
+        sim.status.success(),
+        "{}",
+        report("collect --backend sim", &sim)
+    );
+    let sim = messages(&sim_file);
+
+    // Ctrl-C once the second block has begun.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let bridge = Bridge::start(task, tools, &endpoint, &config);
+    let (_node, truth) = truth_listener(&endpoint, domain);
+    let mut cmd = collect(name, tools, &file);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let end = Instant::now() + PATIENCE;
+    while finished_blocks_so_far(&file) < 1 {
+        assert!(Instant::now() < end, "no block written");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    wait_feeder_requests(&truth, 3);
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = wait_bounded(child);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("interrupted (Ctrl-C)") && stderr.contains("the robot holds"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("resume with --resume"), "{stderr}");
+    assert_eq!(finished_blocks(&file), 1, "{stderr}");
+
+    // Resumed, and the bridge (every stream) stops inside the second block.
+    let mut cmd = collect(name, tools, &file);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    cmd.arg("--resume");
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_feeder_requests(&truth, 3);
+    bridge.stop();
+    let out = wait_bounded(child);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("stream down") && stderr.contains("the robot holds"),
+        "{stderr}"
+    );
+    assert_eq!(finished_blocks(&file), 1, "{stderr}");
+    let kept = unstamped(&messages(&file));
+    assert!(
+        kept == unstamped(&sim)[..kept.len()],
+        "the first block is not the simulated one"
+    );
+
+    // A fresh bridge: the resumed file is the simulated one.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _bridge = Bridge::start(task, tools, &endpoint, &config);
+    let from_ns = 0;
+    let mut cmd = collect(name, tools, &file);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    cmd.arg("--resume");
+    let resumed = run_bounded(cmd);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        report("collect --resume", &resumed)
+    );
+    assert_same_but_stamps(&messages(&file), &sim, from_ns, unix_time_ns());
+}
+
+/// Blocks in a file being written (what is readable of it so far).
+fn finished_blocks_so_far(path: &Path) -> usize {
+    let Ok(reader) = McapReader::open(path) else {
+        return 0;
+    };
+    reader
+        .map_while(|m| m.ok())
+        .filter(|m| m.channel.topic == dataset::BLOCK_END)
+        .count()
+}
+
+/// Waits for a child to end, killed after [`PATIENCE`]; its stderr.
+fn wait_bounded(mut child: std::process::Child) -> Output {
+    let mut err = child.stderr.take().unwrap();
+    let e = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut err, &mut v).map(|_| v)
+    });
+    let end = Instant::now() + PATIENCE;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() >= end {
+            let _ = child.kill();
+            break child.wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    Output {
+        status,
+        stdout: Vec::new(),
+        stderr: e.join().unwrap().unwrap(),
+    }
 }
 
 #[test]

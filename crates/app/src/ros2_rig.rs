@@ -486,8 +486,9 @@ impl Ros2Feeder {
             return Err(e.into());
         }
         sync.new_sequence();
+        let give_up = || sync.down().map(|e| e.to_string());
         let ack = client
-            .request(op, truth, sync.ack_timeout)
+            .request_unless(op, truth, sync.ack_timeout, &give_up)
             .map_err(feeder_err)?;
         // The feeder moved the hand: the next command starts from the measured pose.
         sync.backend.reset_target();

@@ -22,7 +22,7 @@
 
 use crate::config::{PoseKind, Ros2Config};
 use crate::error::Result;
-use crate::liveliness::Qos;
+use crate::liveliness::{Qos, Reliability};
 use crate::node::{Node, Publisher, Received, Subscription, unix_time_ns};
 use crate::sim::{
     FEEDER_TOPIC, FeederRequest, GROUND_TRUTH_TOPIC, GroundTruthMsg, INK_PERIOD, SimControl,
@@ -126,7 +126,14 @@ pub fn run(
     duration: Option<Duration>,
     stop: &AtomicBool,
 ) -> Result<BridgeStats> {
-    let sensor = Qos::sensor_data();
+    // The sensor profile's depth, but reliable: a simulator loses no sample to a reader that
+    // lags (under CPU load, best effort dropped frames and wrenches, and an in-order reader
+    // then took other reads than the simulated backend); the sender waits instead. A
+    // best-effort subscription (the backend's) takes a reliable publisher's samples.
+    let sensor = Qos {
+        reliability: Reliability::Reliable,
+        ..Qos::sensor_data()
+    };
     let out = Outputs {
         depth: [
             node.publisher(&config.left.depth, sensor)?,

@@ -470,6 +470,18 @@ impl FeederClient {
         truth: &TruthListener,
         timeout: Duration,
     ) -> Result<GroundTruthMsg> {
+        self.request_unless(op, truth, timeout, &|| None)
+    }
+
+    /// [`FeederClient::request`], giving up early with the reason `give_up` returns (checked
+    /// before each resend, every [`FEEDER_RESEND`]; for example the robot's streams down).
+    pub fn request_unless(
+        &self,
+        op: FeederOp,
+        truth: &TruthListener,
+        timeout: Duration,
+        give_up: &dyn Fn() -> Option<String>,
+    ) -> Result<GroundTruthMsg> {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let name = match &op {
             FeederOp::Release => "release",
@@ -493,6 +505,12 @@ impl FeederClient {
                     }),
                     _ => Ok(t),
                 };
+            }
+            if let Some(reason) = give_up() {
+                return Err(Error::Sample {
+                    topic: FEEDER_TOPIC.to_owned(),
+                    reason: format!("{name} abandoned: {reason}"),
+                });
             }
             if Instant::now() >= end {
                 return Err(Error::Sample {

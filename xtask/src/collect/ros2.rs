@@ -114,6 +114,7 @@ pub fn collect(
             Err(e) => {
                 let _ = r.rig.robot().hold();
                 let h = r.backend.health();
+                eprintln!("{}", health_line(&h));
                 let why = if r.sync.interrupted() {
                     "interrupted (Ctrl-C)".to_owned()
                 } else if !h.down.is_empty() {
@@ -128,12 +129,19 @@ pub fn collect(
             }
         }
     }
-    let h = r.backend.health();
-    eprintln!(
-        "ros2: {} commands ({} clamped), {} holds",
-        h.commands, h.clamped_commands, h.holds
-    );
+    eprintln!("{}", health_line(&r.backend.health()));
     Ok(written)
+}
+
+/// The backend's counts of a run: commands, clamps, holds, refused and lost samples.
+fn health_line(h: &membrane_ros2::backend::Health) -> String {
+    let refused: u64 = h.streams.iter().map(|s| s.refused()).sum();
+    let lost: u64 = h.streams.iter().map(|s| s.lost).sum();
+    let stale: u64 = h.streams.iter().map(|s| s.stale_events).sum();
+    format!(
+        "ros2: {} commands ({} clamped), {} holds; {refused} samples refused, {lost} lost, {stale} stale events",
+        h.commands, h.clamped_commands, h.holds
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
