@@ -304,6 +304,9 @@ impl DepthCamera for SyncCamera {
 pub struct SyncWrench {
     inner: Ros2Wrench,
     sync: Arc<RigSync>,
+    /// Whether a bias has been taken: the force limit applies to the biased force (what the
+    /// environment and the tool add to the unloaded hand), not to the hand's own weight.
+    biased: bool,
 }
 
 impl WrenchSensor for SyncWrench {
@@ -314,7 +317,7 @@ impl WrenchSensor for SyncWrench {
     fn read(&mut self) -> membrane_core::Result<WrenchSample> {
         let sync = Arc::clone(&self.sync);
         let sample = sync.ride(|| self.inner.read_after(sync.min_stamp()))?;
-        if let Some(limit) = sync.max_force_n.filter(|_| sync.collect) {
+        if let Some(limit) = sync.max_force_n.filter(|_| sync.collect && self.biased) {
             let force = sample.wrench.force_n.norm();
             if force > limit {
                 let _ = sync.backend.robot().hold();
@@ -332,7 +335,9 @@ impl WrenchSensor for SyncWrench {
     /// Biases on samples after the last acknowledged command.
     fn bias(&mut self) -> membrane_core::Result<()> {
         let sync = Arc::clone(&self.sync);
-        sync.ride(|| self.inner.bias_after(sync.min_stamp()))
+        sync.ride(|| self.inner.bias_after(sync.min_stamp()))?;
+        self.biased = true;
+        Ok(())
     }
 }
 
@@ -724,6 +729,7 @@ pub fn connect_rig(
         SyncWrench {
             inner: wrench_inner,
             sync: Arc::clone(&sync),
+            biased: false,
         },
         Arc::clone(&tap),
     );
