@@ -119,6 +119,7 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
         quick: p.quick,
         synthetic: false,
         modelnet: None,
+        init: None,
     })
     .context("training")?;
     eprintln!("train: {:.0} s", t0.elapsed().as_secs_f64());

@@ -78,6 +78,11 @@ enum Command {
         /// Pre-train the PointNet on ModelNet40 from this OFF directory (default: procedural shapes).
         #[arg(long)]
         modelnet: Option<PathBuf>,
+        /// Fine-tune the models of this directory (e.g. `assets/models`) on the data instead of
+        /// training from scratch: the latent and each task's learned dynamics start from their
+        /// weights and keep their normalisation; the PointNet embedding is kept as it is.
+        #[arg(long)]
+        init: Option<PathBuf>,
     },
 }
 
@@ -118,6 +123,7 @@ fn run() -> anyhow::Result<()> {
             quick,
             synthetic,
             modelnet,
+            init,
         } => train::run(train::Args {
             data,
             out,
@@ -125,6 +131,7 @@ fn run() -> anyhow::Result<()> {
             quick,
             synthetic,
             modelnet,
+            init,
         }),
     }
 }

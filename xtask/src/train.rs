@@ -19,7 +19,7 @@ use membrane_dynamics::data::synthetic_linear;
 use membrane_dynamics::eval::{EvalInput, StepErrors, horizon_errors};
 use membrane_dynamics::shapes::procedural_set;
 use membrane_dynamics::train::{
-    EpochStats, Latents, TrainInput, TrainReport, encode_latents, train_model,
+    EpochStats, Latents, TrainInput, TrainReport, encode_latents, fine_tune_model, train_model,
 };
 use membrane_dynamics::{
     AutoencoderCodec, DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind,
@@ -39,6 +39,9 @@ pub struct Args {
     pub quick: bool,
     pub synthetic: bool,
     pub modelnet: Option<PathBuf>,
+    /// Models to fine-tune (`latent.safetensors`, `pointnet.safetensors`,
+    /// `TASK/MODEL.safetensors`) instead of training from scratch.
+    pub init: Option<PathBuf>,
 }
 
 /// One task's transitions as the reader delivers them, converted by [`to_transitions`].
@@ -192,6 +195,7 @@ fn train_latent(
     quick: bool,
     out: &Path,
     device: &Device,
+    init: Option<&Path>,
 ) -> Result<(AutoencoderCodec, Value)> {
     let mut maps = Vec::new();
     for t in tasks {
@@ -210,7 +214,16 @@ fn train_latent(
         pb.set_style(style);
     }
     pb.set_prefix("latent");
-    let report = membrane_latent::train_with_progress(&maps, &cfg, device, &mut |p| {
+    let init = match init {
+        Some(dir) => {
+            let weights = dir.join("latent.safetensors");
+            let (ae, ckpt) = membrane_latent::checkpoint::load(&weights, device)
+                .with_context(|| format!("loading {} to fine-tune", weights.display()))?;
+            Some((ae, ckpt.normalisation))
+        }
+        None => None,
+    };
+    let mut show = |p: &membrane_latent::TrainProgress| {
         pb.set_length(p.total_steps as u64);
         pb.set_position(p.step as u64);
         let best = p
@@ -221,12 +234,18 @@ fn train_latent(
                 "epoch {} train {:.4e} val {val:.4e}{best}",
                 p.epoch, p.train_mse
             )),
-            None if p.step % 8 == 0 => {
+            None if p.step.is_multiple_of(8) => {
                 pb.set_message(format!("epoch {} train {:.4e}{best}", p.epoch, p.train_mse))
             }
             None => {}
         }
-    })?;
+    };
+    let report = match &init {
+        Some((ae, norm)) => {
+            membrane_latent::fine_tune_with_progress(&maps, ae, *norm, &cfg, device, &mut show)?
+        }
+        None => membrane_latent::train_with_progress(&maps, &cfg, device, &mut show)?,
+    };
     pb.finish_and_clear();
     let weights = out.join("latent.safetensors");
     report.save_checkpoint(&weights)?;
@@ -451,7 +470,8 @@ pub fn run(args: Args) -> Result<()> {
         (tasks, BTreeMap::new(), Box::new(linear), figures)
     } else {
         let (tasks, dropped) = load_datasets(&args.data)?;
-        let (codec, figures) = train_latent(&tasks, args.quick, out, &device)?;
+        let (codec, figures) =
+            train_latent(&tasks, args.quick, out, &device, args.init.as_deref())?;
         (tasks, dropped, Box::new(codec), figures)
     };
     let codec: &dyn LatentCodec = codec.as_ref();
@@ -471,12 +491,23 @@ pub fn run(args: Args) -> Result<()> {
             cfg.pointnet.seed,
         )?,
     };
-    let pb = bar(cfg.pointnet.epochs as u64, "pointnet");
-    let (pointnet, pre) = PointNet::pretrain(&set, &cfg.pointnet, &device, |e, loss| {
-        pb.set_position(e as u64 + 1);
-        pb.set_message(format!("cross-entropy {loss:.3}"));
-    })?;
-    pb.finish_with_message(format!("val accuracy {:.2}", pre.val_accuracy));
+    let (pointnet, pre) = match &args.init {
+        // Fine-tuning keeps the embedding the init's dynamics were trained on.
+        Some(dir) => {
+            let weights = dir.join("pointnet.safetensors");
+            checkpoint::load_pointnet(&weights)
+                .with_context(|| format!("loading {} to fine-tune", weights.display()))?
+        }
+        None => {
+            let pb = bar(cfg.pointnet.epochs as u64, "pointnet");
+            let trained = PointNet::pretrain(&set, &cfg.pointnet, &device, |e, loss| {
+                pb.set_position(e as u64 + 1);
+                pb.set_message(format!("cross-entropy {loss:.3}"));
+            })?;
+            pb.finish_with_message(format!("val accuracy {:.2}", trained.1.val_accuracy));
+            trained
+        }
+    };
     checkpoint::save_pointnet(&pointnet, &pre, &out.join("pointnet.safetensors"))?;
 
     let mut per_task = BTreeMap::new();
@@ -524,10 +555,22 @@ pub fn run(args: Args) -> Result<()> {
                 latents: Some(&latents),
                 pointnet: &pointnet,
             };
-            let (mut model, report) = train_model(kind, input, &cfg.dynamics, &device, &mut |e| {
+            let mut show = |e: &EpochStats| {
                 pb.set_position(e.epoch as u64 + 1);
                 pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
-            })?;
+            };
+            let init_weights = args
+                .init
+                .as_ref()
+                .map(|dir| dir.join(&task.task).join(format!("{name}.safetensors")));
+            let (mut model, report) = match init_weights {
+                Some(w) => {
+                    let init = checkpoint::load(&w, Some(kind))
+                        .with_context(|| format!("loading {} to fine-tune", w.display()))?;
+                    fine_tune_model(&init, input, &cfg.dynamics, &device, &mut show)?
+                }
+                None => train_model(kind, input, &cfg.dynamics, &device, &mut show)?,
+            };
             pb.finish_with_message(format!(
                 "best val {:.3e} at epoch {}",
                 report.best.loss, report.best_epoch

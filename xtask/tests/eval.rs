@@ -256,4 +256,52 @@ fn collect_train_and_one_episode_of_each_task_end_to_end() {
             .join("eval/drawing-overlay-bubble-dynamics.png")
             .is_file()
     );
+
+    // Fine-tuning the shipped models on the same data starts where they are: after the first
+    // epoch the latent and bubble dynamics fit the validation maps better than the models
+    // trained from scratch above, and every model is written.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models");
+    ok(&xtask(&[
+        "train",
+        "--quick",
+        "--data",
+        &d("drawing.mcap"),
+        &d("pivoting.mcap"),
+        "--out",
+        &d("tuned"),
+        "--init",
+        shipped.to_str().unwrap(),
+    ]));
+    // The first epoch's value of `column` in a training CSV.
+    let first = |file: &str, column: &str| -> f64 {
+        let text = std::fs::read_to_string(dir.path().join(file)).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let i = header.iter().position(|h| *h == column).unwrap();
+        row[i].parse().unwrap()
+    };
+    for (file, column) in [
+        ("latent.csv", "val_map_mse_m2"),
+        ("pivoting/bubble-dynamics.csv", "val_map_mse_m2"),
+        ("drawing/bubble-dynamics.csv", "val_map_mse_m2"),
+    ] {
+        let (scratch, tuned) = (
+            first(&format!("models/{file}"), column),
+            first(&format!("tuned/{file}"), column),
+        );
+        assert!(
+            tuned < scratch,
+            "{file}: fine-tuned {tuned} against {scratch} from scratch"
+        );
+    }
+    for task in ["drawing", "pivoting"] {
+        for m in ["bubble-dynamics", "linear", "object-pose"] {
+            assert!(
+                dir.path()
+                    .join(format!("tuned/{task}/{m}.safetensors"))
+                    .is_file()
+            );
+        }
+    }
 }

@@ -62,6 +62,27 @@ impl LinearT {
         ))
     }
 
+    /// Trainable copies of the parameters (a fine-tune's start), and their variables.
+    pub(crate) fn trainable(&self) -> Result<(Self, Vec<Var>)> {
+        let wv = Var::from_tensor(&self.w.copy().ctx("fine-tune")?).ctx("fine-tune")?;
+        let mut vars = vec![wv.clone()];
+        let b = match &self.b {
+            Some(b) => {
+                let bv = Var::from_tensor(&b.copy().ctx("fine-tune")?).ctx("fine-tune")?;
+                vars.push(bv.clone());
+                Some(bv.as_tensor().clone())
+            }
+            None => None,
+        };
+        Ok((
+            Self {
+                w: wv.as_tensor().clone(),
+                b,
+            },
+            vars,
+        ))
+    }
+
     /// Deep copies of the parameters (detached from any optimiser).
     pub(crate) fn snapshot(&self) -> Result<Self> {
         Ok(Self {
@@ -120,6 +141,18 @@ impl Mlp {
         let mut vars = Vec::new();
         for w in dims.windows(2) {
             let (l, v) = LinearT::init(&mut rng, w[0], w[1], bias, device)?;
+            layers.push(l);
+            vars.extend(v);
+        }
+        Ok((Self { layers }, vars))
+    }
+
+    /// Trainable copies of every layer, and their variables.
+    pub(crate) fn trainable(&self) -> Result<(Self, Vec<Var>)> {
+        let mut layers = Vec::new();
+        let mut vars = Vec::new();
+        for l in &self.layers {
+            let (l, v) = l.trainable()?;
             layers.push(l);
             vars.extend(v);
         }

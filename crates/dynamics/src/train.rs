@@ -434,7 +434,33 @@ pub fn train_model(
     device: &Device,
     progress: &mut dyn FnMut(&EpochStats),
 ) -> Result<(LearnedDynamics, TrainReport)> {
+    train_from(kind, input, cfg, device, progress, None)
+}
+
+/// Fine-tunes `init` on `input`: training starts from its weights and keeps its normalisers
+/// and grasp frame (so that what it learnt still applies), its hidden layers and its kind; the
+/// schedule, the loss and the early stopping are `cfg`'s. `input.pointnet` should be the one
+/// `init` was trained with.
+pub fn fine_tune_model(
+    init: &LearnedDynamics,
+    input: TrainInput<'_>,
+    cfg: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&EpochStats),
+) -> Result<(LearnedDynamics, TrainReport)> {
+    train_from(init.kind(), input, cfg, device, progress, Some(init))
+}
+
+fn train_from(
+    kind: LearnedKind,
+    input: TrainInput<'_>,
+    cfg: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&EpochStats),
+    init: Option<&LearnedDynamics>,
+) -> Result<(LearnedDynamics, TrainReport)> {
     let start = Instant::now();
+    let init = init.map(LearnedDynamics::parts);
     cfg.validate("<train config>")?;
     let data = input.data;
     data.validate()?;
@@ -485,12 +511,15 @@ pub fn train_model(
         .collect();
     // The grasp-pose inputs relative to the training rows' mean orientation
     // (`GraspFrame`); the targets and the robot action model stay in the world frame.
-    let grasp_frame = GraspFrame::fit(
-        input
-            .train
-            .iter()
-            .map(|&i| &data.pose_t[i * POSE_DIM..(i + 1) * POSE_DIM]),
-    );
+    let grasp_frame = match init {
+        Some(p) => p.grasp_frame,
+        None => GraspFrame::fit(
+            input
+                .train
+                .iter()
+                .map(|&i| &data.pose_t[i * POSE_DIM..(i + 1) * POSE_DIM]),
+        ),
+    };
     let pose_in: Vec<f32> = data
         .pose_t
         .chunks_exact(POSE_DIM)
@@ -505,12 +534,31 @@ pub fn train_model(
         n,
     );
     let centre = kind.has_bias();
-    let state_norm = Normaliser::fit(&rows(&state, sd, input.train), sd, centre);
-    let action_norm = Normaliser::fit(
-        &rows(&data.action, ACTION_DIM, input.train),
-        ACTION_DIM,
-        centre,
-    );
+    let (state_norm, action_norm) = match init {
+        // The init's input normaliser is `[state | embedding | action]`.
+        Some(p) => {
+            let n = &p.input_norm;
+            let at = sd + EMBEDDING_DIM;
+            (
+                Normaliser {
+                    mean: n.mean[..sd].to_vec(),
+                    std: n.std[..sd].to_vec(),
+                },
+                Normaliser {
+                    mean: n.mean[at..].to_vec(),
+                    std: n.std[at..].to_vec(),
+                },
+            )
+        }
+        None => (
+            Normaliser::fit(&rows(&state, sd, input.train), sd, centre),
+            Normaliser::fit(
+                &rows(&data.action, ACTION_DIM, input.train),
+                ACTION_DIM,
+                centre,
+            ),
+        ),
+    };
     let mut input_norm = state_norm.clone();
     input_norm
         .mean
@@ -539,7 +587,10 @@ pub fn train_model(
     } else {
         hcat(&[(block_next, bd), (&data.wrench_next, WRENCH_DIM)], n)
     };
-    let output_norm = Normaliser::fit(&rows(&targets, out_dim, input.train), out_dim, centre);
+    let output_norm = match init {
+        Some(p) => p.output_norm.clone(),
+        None => Normaliser::fit(&rows(&targets, out_dim, input.train), out_dim, centre),
+    };
 
     let normalise = |a: &[f32], norm: &Normaliser| -> Vec<f32> {
         let d = norm.dim();
@@ -599,14 +650,23 @@ pub fn train_model(
     };
 
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let (head, mut vars) = LinearT::init(&mut rng, fd, EMBEDDING_DIM, true, device)?;
-    let mut dims = vec![kind.input_dim()];
-    if kind.has_bias() {
-        dims.extend(&cfg.hidden);
-    }
-    dims.push(out_dim);
-    let (mlp, v) = Mlp::init(cfg.seed.wrapping_add(1), &dims, kind.has_bias(), device)?;
-    if !kind.has_bias() && cfg.least_squares_init {
+    let hidden = match init {
+        Some(p) => p.hidden.clone(),
+        None if kind.has_bias() => cfg.hidden.clone(),
+        None => Vec::new(),
+    };
+    let ((head, mut vars), (mlp, v)) = match init {
+        Some(p) => (p.head.trainable()?, p.mlp.trainable()?),
+        None => {
+            let head = LinearT::init(&mut rng, fd, EMBEDDING_DIM, true, device)?;
+            let mut dims = vec![kind.input_dim()];
+            dims.extend(&hidden);
+            dims.push(out_dim);
+            let mlp = Mlp::init(cfg.seed.wrapping_add(1), &dims, kind.has_bias(), device)?;
+            (head, mlp)
+        }
+    };
+    if init.is_none() && !kind.has_bias() && cfg.least_squares_init {
         // The bias-free linear model starts at the least-squares fit of its normalised
         // targets (next latent and wrench) from its state and action inputs; gradient steps
         // on the decoded-map loss refine it from there. The tool embedding's columns start at
@@ -709,11 +769,7 @@ pub fn train_model(
     })?;
     let parts = LearnedParts {
         kind,
-        hidden: if kind.has_bias() {
-            cfg.hidden.clone()
-        } else {
-            Vec::new()
-        },
+        hidden,
         pointnet: input.pointnet.clone(),
         head: best_head,
         mlp: best_mlp,

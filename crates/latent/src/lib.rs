@@ -30,7 +30,8 @@ pub use checkpoint::{CheckpointConfig, Normalisation, TrainingProvenance};
 pub use codec::{Codec, Workspace};
 pub use model::{Architecture, Autoencoder, Decoder, Encoder};
 pub use train::{
-    EpochMetrics, TrainConfig, TrainProgress, TrainReport, train, train_with_progress,
+    EpochMetrics, TrainConfig, TrainProgress, TrainReport, fine_tune_with_progress, train,
+    train_with_progress,
 };
 
 /// Both bubbles.

@@ -297,6 +297,32 @@ pub fn train_with_progress(
     device: &Device,
     progress: &mut dyn FnMut(&TrainProgress),
 ) -> Result<TrainReport, LatentError> {
+    train_from(maps, config, device, progress, None)
+}
+
+/// Fine-tunes `init` on `maps`: training starts from its weights and keeps its architecture
+/// and its normalisation `init_norm` (so that the latents of models built on it keep their
+/// meaning); the schedule and the early stopping are `config`'s.
+pub fn fine_tune_with_progress(
+    maps: &[f32],
+    init: &Autoencoder,
+    init_norm: Normalisation,
+    config: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&TrainProgress),
+) -> Result<TrainReport, LatentError> {
+    let mut config = config.clone();
+    config.architecture = init.architecture().clone();
+    train_from(maps, &config, device, progress, Some((init, init_norm)))
+}
+
+fn train_from(
+    maps: &[f32],
+    config: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&TrainProgress),
+    init: Option<(&Autoencoder, Normalisation)>,
+) -> Result<TrainReport, LatentError> {
     let start = Instant::now();
     config.validate()?;
     if !maps.len().is_multiple_of(MAP_LEN) || maps.len() < 4 * MAP_LEN {
@@ -320,7 +346,10 @@ pub fn train_with_progress(
     };
     let mut train_maps = gather(train_idx);
     let mut val_maps = gather(val_idx);
-    let norm = Normalisation::from_maps(&train_maps);
+    let norm = match init {
+        Some((_, n)) => n,
+        None => Normalisation::from_maps(&train_maps),
+    };
     let inv = 1.0 / norm.std_m;
     for v in train_maps.iter_mut().chain(val_maps.iter_mut()) {
         *v = (*v - norm.mean_m) * inv;
@@ -329,6 +358,9 @@ pub fn train_with_progress(
     let val_indices = val_idx.to_vec();
 
     let model = Autoencoder::new(&config.architecture, config.seed, device)?;
+    if let Some((init, _)) = init {
+        model.set_tensors(&init.tensors()?)?;
+    }
     let params = ParamsAdamW {
         lr: config.lr,
         beta1: config.beta1,
