@@ -629,3 +629,89 @@ fn a_drawing_collect_over_the_sim_bridge_is_the_simulated_one() {
 fn a_pivoting_collect_over_the_sim_bridge_is_the_simulated_one_and_resumes_after_sigkill() {
     the_ros2_collect_is_the_simulated_one(TaskName::Pivoting, "brush,spatula_wood", 32);
 }
+
+/// The summary beside a dataset file.
+fn summary_of(path: &Path) -> serde_json::Value {
+    let mut name = path.file_name().unwrap().to_os_string();
+    name.push(".summary.json");
+    serde_json::from_str(&std::fs::read_to_string(path.with_file_name(name)).unwrap()).unwrap()
+}
+
+#[test]
+fn the_force_limit_ends_a_sequence_unrecorded_and_the_collect_goes_on() {
+    let _serial = serial();
+    let (task, tools, domain) = (TaskName::Pivoting, "brush,spatula_wood", 34);
+    let dir = tempfile::tempdir().unwrap();
+    let config_path = dir.path().join("ros2.toml");
+    std::fs::write(&config_path, ros2_toml(domain)).unwrap();
+    let config: Ros2Config = toml::from_str(&ros2_toml(domain)).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _bridge = Bridge::start(task, tools, &endpoint, &config);
+    // Pivoting presses the tool into the table: 30 N on the biased wrist stops a few of the
+    // run's sequences (the simulated backend, without a limit, records them all).
+    let limit = 30.0;
+    let ros2_file = dir.path().join("ros2.mcap");
+    let mut cmd = collect(task.as_str(), tools, &ros2_file);
+    cmd.args([
+        "--backend",
+        "ros2",
+        "--connect",
+        &endpoint,
+        "--max-force-n",
+        &format!("{limit}"),
+        "--ros2-config",
+        config_path.to_str().unwrap(),
+    ]);
+    let live = run_bounded(cmd);
+    assert!(
+        live.status.success(),
+        "{}",
+        report("collect --backend ros2", &live)
+    );
+    // Each sequence that pressed harder was discarded (an execution failure: the robot held),
+    // and the run filled its blocks with others.
+    let summary = summary_of(&ros2_file);
+    assert_eq!(
+        count(&messages(&ros2_file), dataset::TRANSITION),
+        SAMPLES.parse::<usize>().unwrap()
+    );
+    assert!(
+        summary["discarded"]["execution_failed"]
+            .as_u64()
+            .unwrap_or(0)
+            >= 1,
+        "{summary}"
+    );
+}
+
+#[test]
+fn a_command_the_robot_limits_change_ends_the_sequence_unrecorded() {
+    let _serial = serial();
+    let (task, tools, domain) = (TaskName::Pivoting, "brush,spatula_wood", 35);
+    let dir = tempfile::tempdir().unwrap();
+    // Steps of at most 0.1 mm: every pivoting action is clamped by the robot's limits.
+    let toml_text = ros2_toml(domain).replace("max_step_m = 1.0", "max_step_m = 0.0001");
+    assert_ne!(toml_text, ros2_toml(domain));
+    let config_path = dir.path().join("ros2.toml");
+    std::fs::write(&config_path, &toml_text).unwrap();
+    let config: Ros2Config = toml::from_str(&toml_text).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _bridge = Bridge::start(task, tools, &endpoint, &config);
+    let out = dir.path().join("ros2.mcap");
+    let mut cmd = collect(task.as_str(), tools, &out);
+    over_ros2(&mut cmd, &endpoint, &config_path);
+    let live = run_bounded(cmd);
+    let stderr = String::from_utf8_lossy(&live.stderr);
+    // No sequence completes: each ends unrecorded, and the block gives up naming why.
+    assert!(
+        !live.status.success(),
+        "{}",
+        report("collect --backend ros2", &live)
+    );
+    assert!(
+        stderr.contains("sequences in a row were discarded")
+            && stderr.contains("the robot's limits changed the command"),
+        "{stderr}"
+    );
+    assert_eq!(finished_blocks(&out), 0);
+}
