@@ -166,6 +166,26 @@ pub fn plan(
 
 use membrane_control::sim_rig::{SimLabeller, SimRig};
 
+/// The observation model of tool `index` from `cache`, built on first use.
+pub(crate) fn observer_for<'a>(
+    cache: &'a mut HashMap<usize, ObservationModel>,
+    index: usize,
+    tool: &ToolModel,
+    gripper: &GripperModel,
+    settings: &ObservationSettings,
+) -> Result<&'a ObservationModel> {
+    Ok(match cache.entry(index) {
+        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::hash_map::Entry::Vacant(e) => {
+            e.insert(ObservationModel::with_nominal_rest(
+                tool,
+                gripper.clone(),
+                settings.config_for(&tool.name),
+            )?)
+        }
+    })
+}
+
 fn build_rig(tasks: &AnyTask, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
     let (rig, labeller, _oracle) = membrane_control::sim_rig::build_rig(
         tasks.surface(),
@@ -611,17 +631,8 @@ pub fn run(args: CollectArgs) -> Result<()> {
                     let Some(plan) = todo.get(j) else { break };
                     let tool = &tools[plan.tool];
                     let result = (|| -> Result<BlockData> {
-                        let observer = match observers.entry(plan.tool) {
-                            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                            std::collections::hash_map::Entry::Vacant(e) => {
-                                e.insert(ObservationModel::with_nominal_rest(
-                                    tool,
-                                    gripper.clone(),
-                                    settings.config_for(&tool.name),
-                                )?)
-                            }
-                        };
-                        let observer = &*observer;
+                        let observer =
+                            observer_for(&mut observers, plan.tool, tool, gripper, settings)?;
                         let skip = if j == 0 { skip_first } else { 0 };
                         let mut last = 0usize;
                         let mut progress = |n: usize| {

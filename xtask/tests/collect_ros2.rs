@@ -153,7 +153,7 @@ fn wait_feeder_requests(truth: &TruthListener, n: u64) {
     }
 }
 
-/// The topics of a file read to its end; panics when the file is cut (not finished).
+/// Blocks of a file read to its end; panics when the file is cut (not finished).
 fn finished_blocks(path: &Path) -> usize {
     McapReader::open(path)
         .unwrap()
@@ -414,16 +414,7 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
         .spawn()
         .unwrap();
     let end = Instant::now() + PATIENCE;
-    let blocks = |p: &Path| -> usize {
-        let Ok(reader) = McapReader::open(p) else {
-            return 0;
-        };
-        reader
-            .map_while(|m| m.ok())
-            .filter(|m| m.channel.topic == dataset::BLOCK_END)
-            .count()
-    };
-    while blocks(&killed) < 1 {
+    while finished_blocks_so_far(&killed) < 1 {
         assert!(
             child.try_wait().unwrap().is_none(),
             "the collect ended before its kill"
@@ -576,28 +567,8 @@ fn finished_blocks_so_far(path: &Path) -> usize {
 }
 
 /// Waits for a child to end, killed after [`PATIENCE`]; its stderr.
-fn wait_bounded(mut child: std::process::Child) -> Output {
-    let mut err = child.stderr.take().unwrap();
-    let e = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        std::io::Read::read_to_end(&mut err, &mut v).map(|_| v)
-    });
-    let end = Instant::now() + PATIENCE;
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() >= end {
-            let _ = child.kill();
-            break child.wait().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    Output {
-        status,
-        stdout: Vec::new(),
-        stderr: e.join().unwrap().unwrap(),
-    }
+fn wait_bounded(child: std::process::Child) -> Output {
+    membrane_test_support::wait_bounded(child, PATIENCE)
 }
 
 #[test]

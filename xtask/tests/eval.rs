@@ -203,15 +203,16 @@ fn collect_train_and_one_episode_of_each_task_end_to_end() {
             &d(&format!("{task}.mcap")),
         ]));
     }
-    ok(&xtask(&[
-        "train",
-        "--quick",
-        "--data",
-        &d("drawing.mcap"),
-        &d("pivoting.mcap"),
-        "--out",
-        &d("models"),
-    ]));
+    // Trains on both files into `out`, with `extra` flags.
+    let train = |out: &str, extra: &[&str]| {
+        let (drawing, pivoting, out) = (d("drawing.mcap"), d("pivoting.mcap"), d(out));
+        let mut args = vec![
+            "train", "--quick", "--data", &drawing, &pivoting, "--out", &out,
+        ];
+        args.extend_from_slice(extra);
+        ok(&xtask(&args));
+    };
+    train("models", &[]);
     for (task, tool) in [("drawing", "hex_marker"), ("pivoting", "wrench")] {
         ok(&xtask(&[
             &format!("eval-{task}"),
@@ -261,17 +262,7 @@ fn collect_train_and_one_episode_of_each_task_end_to_end() {
     // epoch the latent and bubble dynamics fit the validation maps better than the models
     // trained from scratch above, and every model is written.
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models");
-    ok(&xtask(&[
-        "train",
-        "--quick",
-        "--data",
-        &d("drawing.mcap"),
-        &d("pivoting.mcap"),
-        "--out",
-        &d("tuned"),
-        "--init",
-        shipped.to_str().unwrap(),
-    ]));
+    train("tuned", &["--init", shipped.to_str().unwrap()]);
     // The first epoch's value of `column` in a training CSV.
     let first = |file: &str, column: &str| -> f64 {
         let text = std::fs::read_to_string(dir.path().join(file)).unwrap();

@@ -137,6 +137,49 @@ fn probe(tool: &Tool<'_>) -> Result<(), String> {
     }
 }
 
+/// Waits for `child` to end, killing it after `patience` (a test that hangs fails instead of
+/// stalling the run); its status and whatever it wrote to a piped stdout and stderr (empty
+/// for a stream that was not piped), read as it runs so a full pipe cannot block it.
+pub fn wait_bounded(
+    mut child: std::process::Child,
+    patience: std::time::Duration,
+) -> std::process::Output {
+    fn drain(
+        stream: Option<impl std::io::Read + Send + 'static>,
+    ) -> std::thread::JoinHandle<Vec<u8>> {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            if let Some(mut s) = stream {
+                let _ = s.read_to_end(&mut v);
+            }
+            v
+        })
+    }
+    let out = drain(child.stdout.take());
+    let err = drain(child.stderr.take());
+    let end = std::time::Instant::now() + patience;
+    let status = loop {
+        if let Some(s) = child
+            .try_wait()
+            .expect("waiting for a test's child process")
+        {
+            break s;
+        }
+        if std::time::Instant::now() >= end {
+            let _ = child.kill();
+            break child
+                .wait()
+                .expect("waiting for a killed test's child process");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    std::process::Output {
+        status,
+        stdout: out.join().unwrap_or_default(),
+        stderr: err.join().unwrap_or_default(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -85,16 +85,7 @@ pub fn collect(
     let mut written = 0usize;
     for (j, plan) in todo.iter().enumerate() {
         let tool = &tools[plan.tool];
-        let observer = match observers.entry(plan.tool) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => {
-                e.insert(ObservationModel::with_nominal_rest(
-                    tool,
-                    gripper.clone(),
-                    settings.config_for(&tool.name),
-                )?)
-            }
-        };
+        let observer = super::observer_for(&mut observers, plan.tool, tool, gripper, settings)?;
         let result = run_block(
             &mut r,
             tasks,
