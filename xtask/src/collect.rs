@@ -210,6 +210,8 @@ fn state_msg(s: &StateRecord) -> StateMsg {
         grasp_width_m: s.grasp_width_m,
         estimate: s.estimate,
         estimate_in_contact: s.estimate_in_contact,
+        estimate_fit_residual_m: s.estimate_fit_residual_m,
+        estimate_ambiguous: s.estimate_ambiguous,
         max_deformation_m: s.max_deformation_m,
     }
 }

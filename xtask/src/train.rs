@@ -681,6 +681,8 @@ mod tests {
             grasp_width_m: 0.02,
             estimate,
             estimate_in_contact: true,
+            estimate_fit_residual_m: estimate.map(|_| 0.0005),
+            estimate_ambiguous: false,
             max_deformation_m: 0.001,
         }
     }

@@ -50,6 +50,12 @@ pub struct StepLine {
     pub predicted_theta_rad: Option<f64>,
     /// The in-hand tool angle estimated from the state the action reached, radians.
     pub measured_theta_rad: f64,
+    /// The estimate's fit residual (`membrane_observation::Estimate::fit_residual_m`), m.
+    pub estimate_fit_residual_m: f64,
+    /// Whether the estimate was ambiguous (`membrane_observation::Estimate::ambiguous`).
+    pub estimate_ambiguous: bool,
+    /// Whether the estimate found the tool touching the environment.
+    pub estimate_in_contact: bool,
     /// The force the wrist measured along the surface normal after the action, N.
     pub force_n: f64,
     /// The true in-hand tool angle after the action, radians (a simulated world's ground

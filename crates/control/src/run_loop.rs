@@ -36,7 +36,7 @@ use std::time::Instant;
 /// The schema of `/controller/step`: the chosen action and the predicted state of each step.
 pub const CONTROLLER_STEP_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.ControllerStep",
-    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"force_n":{"type":"number"},"true_theta_rad":{"type":["number","null"]},"true_tip_board_m":{"type":["array","null"],"items":{"type":"number"}},"times":{"type":"object"}}}"#,
+    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"estimate_fit_residual_m":{"type":"number"},"estimate_ambiguous":{"type":"boolean"},"estimate_in_contact":{"type":"boolean"},"force_n":{"type":"number"},"true_theta_rad":{"type":["number","null"]},"true_tip_board_m":{"type":["array","null"],"items":{"type":"number"}},"times":{"type":"object"}}}"#,
 };
 
 /// The schema of `/episode/info`.
@@ -510,6 +510,9 @@ where
             cost: plan.cost,
             predicted_theta_rad: plan.predicted_theta_rad,
             measured_theta_rad: planar_from_pose(&est.x_grasp_tool).theta_rad,
+            estimate_fit_residual_m: est.fit_residual_m,
+            estimate_ambiguous: est.ambiguous,
+            estimate_in_contact: est.in_contact,
             force_n,
             true_theta_rad: in_hand.map(|q| q.theta_rad),
             true_tip_board_m: true_tip,

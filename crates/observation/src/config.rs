@@ -144,6 +144,16 @@ pub struct ContactConfig {
     pub along_tool_axis: bool,
     /// Smallest angle between the tool axis and the surface for sliding along the axis, rad.
     pub min_axis_incidence_rad: f64,
+    /// The tool touches the surface, whatever the wrench says, when the registered tool comes
+    /// within this of it (or into it), metres; 0: contact from the wrench only (the paper's
+    /// rule, [`ObservationConfig::paper`]).
+    /// A touch with less force than the wrench can tell from its noise and from the tool's
+    /// weight turning with the hand is seen only this way.
+    pub reach_margin_m: f64,
+    /// A force above `force_threshold_n` counts as the tool's contact only when the registered
+    /// tool is within this of the surface, metres (0: always, the paper's rule): a force with the
+    /// tool far above the surface is the hand or the membranes touching it.
+    pub max_gap_m: f64,
 }
 
 impl Default for ContactConfig {
@@ -153,6 +163,90 @@ impl Default for ContactConfig {
             enabled: true,
             along_tool_axis: true,
             min_axis_incidence_rad: 15f64.to_radians(),
+            reach_margin_m: 0.003,
+            max_gap_m: 0.01,
+        }
+    }
+}
+
+/// Several registrations of one state, kept by how well the whole membrane agrees with each.
+///
+/// The imprint's ICP fit alone cannot tell a tool from itself turned end for end where its
+/// section is the same both ways, nor see a flat face turn within its own plane. Each
+/// hypothesis is scored by the ICP fit plus how far the tool would stand through the measured
+/// membrane (a membrane cannot be inside the tool: where the tool at that pose would push the
+/// membrane further than it is pushed, the pose is wrong) and into the environment surface (a
+/// rigid surface cannot be passed through). Both follow from the tool's URDF geometry alone.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HypothesesConfig {
+    /// Register several hypotheses at all.
+    pub enabled: bool,
+    /// Also on warm-started pooled (predicted) maps; off keeps the controller's path (200
+    /// estimates a step) at one registration. Measured maps and states without a warm start
+    /// always get the hypotheses when `enabled`.
+    pub pooled: bool,
+    /// Register each hypothesis turned end for end too.
+    pub flips: bool,
+    /// The footprint (the fresh hypothesis' axis) is every pooled pixel deformed at least this
+    /// fraction of the deepest one ...
+    pub footprint_fraction: f64,
+    /// ... and at least this, metres (above the pooled maps' noise).
+    pub footprint_floor_m: f64,
+    /// An imprint whose deepest pooled cell is shallower than this (a loose grip) is read on
+    /// the pooled maps ...
+    pub shallow_depth_m: f64,
+    /// ... as the cells deformed at least this fraction of the deepest (and at least
+    /// `footprint_floor_m`).
+    pub shallow_fraction: f64,
+    /// How far the tool may stand through the measured membrane before it counts, metres
+    /// (the pooled maps' noise and the pooling's blur).
+    pub penetration_tolerance_m: f64,
+    /// Weight of the mean squared penetration against the mean squared ICP distance.
+    pub penetration_weight: f64,
+    /// How far the tool may stand in the environment surface before it counts, metres.
+    pub environment_tolerance_m: f64,
+    /// Weight of the squared depth the tool stands in the environment surface (0: off, the
+    /// shipped setting: in contact, a few degrees of angle error put the true hypothesis' far
+    /// end into the surface by its lever arm, and the term then kept the pose turned end for
+    /// end; docs/observation.md).
+    pub environment_weight: f64,
+    /// Two hypotheses whose tool axes differ by more than `gate_rad` and whose scores are
+    /// within this ratio are ambiguous.
+    pub ambiguity_ratio: f64,
+    /// Hypotheses closer than this (tool axes, rad) are the same one.
+    pub gate_rad: f64,
+    /// Scores below this (metres, RMS) are all the same fit: noise.
+    pub score_floor_m: f64,
+}
+
+impl Default for HypothesesConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            pooled: false,
+            flips: true,
+            footprint_fraction: 0.4,
+            footprint_floor_m: 0.0015,
+            shallow_depth_m: 0.008,
+            shallow_fraction: 0.6,
+            penetration_tolerance_m: 0.001,
+            penetration_weight: 1.0,
+            environment_tolerance_m: 0.002,
+            environment_weight: 0.0,
+            ambiguity_ratio: 1.25,
+            gate_rad: 20f64.to_radians(),
+            score_floor_m: 0.0005,
+        }
+    }
+}
+
+impl HypothesesConfig {
+    /// One registration per state, as the paper.
+    pub fn off() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
         }
     }
 }
@@ -188,6 +282,8 @@ pub struct ObservationConfig {
     pub contact: ContactConfig,
     /// Tool surface sampling.
     pub surface: SurfaceConfig,
+    /// Several registration hypotheses per state.
+    pub hypotheses: HypothesesConfig,
     /// Width of the pooled maps the controller predicts (paper: 25).
     pub pooled_width: usize,
     /// Height of the pooled maps the controller predicts (paper: 20).
@@ -201,6 +297,7 @@ impl Default for ObservationConfig {
             icp: IcpConfig::default(),
             contact: ContactConfig::default(),
             surface: SurfaceConfig::default(),
+            hypotheses: HypothesesConfig::default(),
             pooled_width: 25,
             pooled_height: 20,
         }
@@ -237,6 +334,9 @@ impl ObservationConfig {
         c.icp.anderson_depth = 0;
         c.imprint.max_points = 0;
         c.imprint.max_points_full = 0;
+        c.hypotheses = HypothesesConfig::off();
+        c.contact.reach_margin_m = 0.0;
+        c.contact.max_gap_m = 0.0;
         c
     }
 
@@ -307,6 +407,45 @@ impl ObservationConfig {
                 "contact.min_axis_incidence_rad",
                 format!("must be in [0, pi/2], got {incidence}"),
             ));
+        }
+        if !(self.contact.reach_margin_m.is_finite()
+            && self.contact.reach_margin_m >= 0.0
+            && self.contact.max_gap_m.is_finite()
+            && self.contact.max_gap_m >= 0.0)
+        {
+            return Err(invalid(
+                "contact.reach_margin_m/max_gap_m",
+                "must be finite and >= 0",
+            ));
+        }
+        let h = &self.hypotheses;
+        if !(h.footprint_fraction.is_finite() && (0.0..=1.0).contains(&h.footprint_fraction)) {
+            return Err(invalid(
+                "hypotheses.footprint_fraction",
+                "must be in [0, 1]",
+            ));
+        }
+        positive("hypotheses.footprint_floor_m", h.footprint_floor_m)?;
+        if !(h.shallow_fraction.is_finite() && (0.0..=1.0).contains(&h.shallow_fraction)) {
+            return Err(invalid("hypotheses.shallow_fraction", "must be in [0, 1]"));
+        }
+        if !(h.shallow_depth_m.is_finite() && h.shallow_depth_m >= 0.0) {
+            return Err(invalid("hypotheses.shallow_depth_m", "must be finite and >= 0"));
+        }
+        for (field, v) in [
+            ("hypotheses.penetration_tolerance_m", h.penetration_tolerance_m),
+            ("hypotheses.penetration_weight", h.penetration_weight),
+            ("hypotheses.environment_tolerance_m", h.environment_tolerance_m),
+            ("hypotheses.environment_weight", h.environment_weight),
+            ("hypotheses.gate_rad", h.gate_rad),
+            ("hypotheses.score_floor_m", h.score_floor_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(field, "must be finite and >= 0"));
+            }
+        }
+        if !(h.ambiguity_ratio.is_finite() && h.ambiguity_ratio >= 1.0) {
+            return Err(invalid("hypotheses.ambiguity_ratio", "must be >= 1"));
         }
         positive(
             "surface.mesh_sample_spacing_m",

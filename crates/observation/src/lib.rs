@@ -38,6 +38,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod consistency;
 pub mod contact;
 pub mod error;
 pub mod icp;
@@ -49,7 +50,7 @@ pub mod surface;
 pub mod synthetic;
 
 pub use config::{
-    ContactConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig, SurfaceConfig,
+    ContactConfig, HypothesesConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig, SurfaceConfig,
 };
 pub use contact::Plane;
 pub use error::{Error, Result};

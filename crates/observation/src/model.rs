@@ -1,7 +1,8 @@
 //! The observation model `g`: imprint, ICP, contact projection, one state or a batch.
 
 use crate::config::{IcpVariant, ObservationConfig};
-use crate::contact::{Plane, in_contact, project_to_contact, project_to_contact_along};
+use crate::consistency::MembraneRays;
+use crate::contact::{Plane, clearance, in_contact, project_to_contact, project_to_contact_along};
 use crate::error::{Error, Result};
 use crate::icp::register_with;
 use crate::imprint::{
@@ -9,13 +10,15 @@ use crate::imprint::{
     principal_axis_yz,
 };
 use crate::surface::ToolSurface;
+use membrane_core::DeformationMap;
 use membrane_core::Side;
 use membrane_core::math::{
     Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose, planar_pose,
 };
+use membrane_core::processing::avg_pool_into;
 use membrane_core::state::{CROP_HEIGHT, CROP_WIDTH};
 use membrane_core::{CameraInfo, Wrench};
-use membrane_scene::{GripperModel, ToolModel};
+use membrane_scene::{GripperModel, ToolModel, ToolShape};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_xoshiro::SplitMix64;
@@ -90,6 +93,21 @@ pub struct Estimate {
     /// Signed shift of the contact projection, metres: along the tool axis, or along the
     /// environment normal (see `ContactConfig::along_tool_axis`).
     pub contact_shift_m: f64,
+    /// How well the estimate (before the contact shift) agrees with the state, metres: the
+    /// root of the ICP fit's mean squared distance plus, where the hypotheses ran, the
+    /// weighted mean squared depth by which the tool stands through the measured membranes
+    /// and the squared depth it stands in the environment surface
+    /// (see [`crate::HypothesesConfig`]). The smaller, the surer.
+    pub fit_residual_m: f64,
+    /// The best score of a hypothesis that differs from the estimate (tool axes more than
+    /// `hypotheses.gate_rad` apart), metres; `None` when no such hypothesis was registered.
+    pub runner_up_residual_m: Option<f64>,
+    /// A differing hypothesis fits almost as well (within `hypotheses.ambiguity_ratio`): the
+    /// estimate is a choice between them (kept by continuity with the warm start), not a
+    /// measurement.
+    pub ambiguous: bool,
+    /// Registrations run for this estimate.
+    pub hypotheses: usize,
 }
 
 /// Time spent in each stage of the estimates made with one [`Scratch`], summed over calls
@@ -129,6 +147,12 @@ pub struct Scratch {
     pub times: EstimateTimes,
     /// ICP's per-point neighbour hints.
     pub hints: Vec<u32>,
+    /// Full-resolution maps pooled for the hypotheses' scores.
+    pub pooled: [DeformationMap; 2],
+    /// The footprint's points (the fresh hypothesis' axis).
+    pub footprint: Vec<Point3>,
+    /// A shallow imprint's points, read on the pooled maps.
+    pub shallow: Vec<Point3>,
 }
 
 /// The observation model for one tool.
@@ -138,6 +162,8 @@ pub struct ObservationModel {
     cameras: CameraRig,
     extractor: ImprintExtractor,
     surface: ToolSurface,
+    shapes: Vec<ToolShape>,
+    rays: MembraneRays,
     pool: Vec<Mutex<Scratch>>,
 }
 
@@ -155,6 +181,48 @@ impl std::fmt::Debug for ObservationModel {
 pub fn item_seed(base_seed: u64, index: usize) -> u64 {
     let first = |seed: u64| SplitMix64::seed_from_u64(seed).next_u64();
     first(base_seed ^ first(index as u64))
+}
+
+fn empty_maps() -> [DeformationMap; 2] {
+    [DeformationMap::zeros(0, 0), DeformationMap::zeros(0, 0)]
+}
+
+/// Most hypotheses one estimate registers (the first start, a fresh one, each end for end).
+const MAX_HYPOTHESES: usize = 4;
+
+/// The hypothesis kept and what the others say about it.
+struct Choice {
+    index: usize,
+    runner_up_m: Option<f64>,
+    ambiguous: bool,
+}
+
+/// One registered hypothesis.
+#[derive(Debug, Clone, Copy)]
+struct Hypothesis {
+    x_grasp_tool: Pose3,
+    rmse_m: f64,
+    score_m: f64,
+}
+
+/// The angle between two poses' tool axes (tool z), radians in `[0, pi]`.
+fn axis_angle(a: &Pose3, b: &Pose3) -> f64 {
+    let (za, zb) = (a.rotation * Vector3::z(), b.rotation * Vector3::z());
+    za.dot(&zb).clamp(-1.0, 1.0).acos()
+}
+
+/// `x_grasp_tool` turned half a turn about the grasp x axis through the point of its tool
+/// axis nearest `centre` (grasp frame): the same line through the imprint, the ends swapped.
+fn turned_end_for_end(x_grasp_tool: &Pose3, centre: &Vector3) -> Pose3 {
+    let origin = x_grasp_tool.translation.vector;
+    let axis = x_grasp_tool.rotation * Vector3::z();
+    let mut foot = origin + axis * axis.dot(&(centre - origin));
+    foot.x = origin.x;
+    let half = UnitQuat::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    Pose3::from_parts(
+        (foot + half * (origin - foot)).into(),
+        half * x_grasp_tool.rotation,
+    )
 }
 
 fn finite_pose(p: &Pose3) -> bool {
@@ -185,15 +253,21 @@ impl ObservationModel {
                     imprint: extractor.scratch(),
                     times: EstimateTimes::default(),
                     hints: Vec::new(),
+                    pooled: empty_maps(),
+                    footprint: Vec::new(),
+                    shallow: Vec::new(),
                 })
             })
             .collect();
+        let rays = MembraneRays::new(extractor.rest(), config.pooled_width, config.pooled_height);
         Ok(Self {
             config,
             cameras: CameraRig::new(&gripper),
             gripper,
             extractor,
             surface,
+            shapes: tool.shapes.clone(),
+            rays,
             pool,
         })
     }
@@ -244,6 +318,9 @@ impl ObservationModel {
             imprint: self.extractor.scratch(),
             times: EstimateTimes::default(),
             hints: Vec::new(),
+            pooled: empty_maps(),
+            footprint: Vec::new(),
+            shallow: Vec::new(),
         }
     }
 
@@ -271,21 +348,31 @@ impl ObservationModel {
         seed: u64,
     ) -> Pose3 {
         let icp = &self.config.icp;
-        let planar = icp.variant == IcpVariant::Planar;
         if icp.warm_start
             && let Some(w) = warm_start.filter(|w| finite_pose(w))
         {
-            if planar {
-                let q = planar_from_pose(w);
-                let (y, z, th) = (q.y_m, q.z_m, q.theta_rad);
-                return planar_pose(y, z, th);
-            }
-            return *w;
+            return self.planarised(w);
         }
         let prior = warm_start
             .filter(|w| finite_pose(w))
             .map(|w| w.rotation * Vector3::z())
             .unwrap_or_else(|| Vector3::from(icp.axis_prior_grasp));
+        self.fresh_pose(points, axis_points, &prior, seed)
+    }
+
+    /// The fresh ICP start: translation at the mean of `points`, the tool axis along the main
+    /// axis (PCA) of `axis_points` (of `points` when that is empty) with its sign towards
+    /// `prior` (grasp frame), turned by a seeded uniform angle within `init_jitter_rad`.
+    pub fn fresh_pose(
+        &self,
+        points: &[Point3],
+        axis_points: &[Point3],
+        prior: &Vector3,
+        seed: u64,
+    ) -> Pose3 {
+        let icp = &self.config.icp;
+        let planar = icp.variant == IcpVariant::Planar;
+        let prior = *prior;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let j = icp.init_jitter_rad;
         let jitter = if j > 0.0 {
@@ -354,50 +441,189 @@ impl ObservationModel {
         let t_imprint = Instant::now();
         scratch.times.count += 1;
         let cams = self.cameras.poses(input.grasp_width_m);
-        // A warm start replaces the imprint's axis (`initial_pose`): no axis points then.
-        let axis =
-            !(self.config.icp.warm_start && input.warm_start.is_some_and(|w| finite_pose(&w)));
+        let warm = input
+            .warm_start
+            .filter(|w| self.config.icp.warm_start && finite_pose(w));
+        let hyp = self.config.hypotheses;
+        let measured = matches!(input.deformation, Deformation::Full(_));
+        let multi = hyp.enabled && (measured || hyp.pooled || warm.is_none());
+        // A warm start replaces the imprint's axis (`initial_pose`): no axis points then,
+        // unless a fresh hypothesis needs them.
+        let axis = warm.is_none() || multi;
         let imprint =
             self.extractor
                 .extract_with(input.deformation, &cams, &mut scratch.imprint, axis);
         let t_icp = Instant::now();
         scratch.times.imprint_s += (t_icp - t_imprint).as_secs_f64();
         let imprint = imprint?;
-        let points = scratch.imprint.points();
-        let axis_points = scratch.imprint.axis_points();
-        let x0 = self.initial_pose(points, axis_points, input.warm_start.as_ref(), seed);
-        let r = register_with(
-            points,
-            &self.surface,
-            x0.inverse(),
-            &self.config.icp,
-            &mut scratch.hints,
-        );
+        let f = &input.wrench_ft;
+        let plane = match (&input.plane_grasp, self.config.contact.enabled) {
+            (Some(plane), true) => {
+                if !(f.force_n.iter().all(|v| v.is_finite())) {
+                    return Err(Error::InvalidInput {
+                        field: "wrench_ft",
+                        reason: "not finite",
+                    });
+                }
+                Some(plane)
+            }
+            _ => None,
+        };
+        let Scratch {
+            imprint: imp,
+            hints,
+            pooled,
+            footprint,
+            shallow,
+            times,
+        } = scratch;
+        // The pooled maps the scores read: the input's own, or the measured maps pooled.
+        let maps: Option<[&DeformationMap; 2]> = if !multi {
+            None
+        } else {
+            match input.deformation {
+                Deformation::Pooled(m) => Some(m),
+                Deformation::Full(m) => {
+                    let k = m[0].width / self.config.pooled_width.max(1);
+                    let ok = k >= 1
+                        && m.iter().zip(pooled.iter_mut()).all(|(map, out)| {
+                            avg_pool_into(map, k, out).is_ok()
+                        });
+                    ok.then_some([&pooled[0], &pooled[1]])
+                }
+            }
+            .filter(|m| self.rays.fits(*m))
+        };
+        // A shallow imprint (a loose grip) is read on the pooled maps, whose noise is a seventh
+        // of a pixel's, at a threshold relative to its depth: the fixed threshold leaves only
+        // the camera noise around the deepest point of it.
+        let mut from_pooled = false;
+        if let Some(m) = maps
+            && let Some(deepest) = self.rays.deepest_m(m)
+            && deepest < hyp.shallow_depth_m
+        {
+            let thr = (hyp.shallow_fraction * deepest).max(hyp.footprint_floor_m);
+            self.rays.footprint(m, &cams, thr, shallow);
+            from_pooled = shallow.len() >= self.config.imprint.min_points;
+        }
+        let points: &[Point3] = if from_pooled { shallow } else { imp.points() };
+        let axis_points = imp.axis_points();
+        let x0 = self.initial_pose(points, axis_points, warm.as_ref(), seed);
+        let r = register_with(points, &self.surface, x0.inverse(), &self.config.icp, hints);
+        let r = match r {
+            Ok(r) => r,
+            Err(e) => {
+                times.icp_s += t_icp.elapsed().as_secs_f64();
+                return Err(e);
+            }
+        };
+        let mut iterations = r.iterations;
+        let first = r.x_target_source.inverse();
+        let mut hyps = [Hypothesis {
+            x_grasp_tool: first,
+            rmse_m: r.rmse_m,
+            score_m: r.rmse_m,
+        }; MAX_HYPOTHESES];
+        let mut n_hyp = 1usize;
+        let mut choice = Choice {
+            index: 0,
+            runner_up_m: None,
+            ambiguous: false,
+        };
+        if let Some(maps) = maps {
+            let score = |x: &Pose3| -> f64 {
+                let fit = self.fit_residual(x, points);
+                let through = self.rays.penetration_rms_m(
+                    &self.shapes,
+                    x,
+                    &cams,
+                    maps,
+                    hyp.penetration_tolerance_m,
+                );
+                let env = match plane {
+                    Some(p) if hyp.environment_weight > 0.0 => {
+                        (-clearance(&self.surface, x, p) - hyp.environment_tolerance_m).max(0.0)
+                    }
+                    _ => 0.0,
+                };
+                (fit * fit
+                    + hyp.penetration_weight * through * through
+                    + hyp.environment_weight * env * env)
+                    .sqrt()
+            };
+            hyps[0].score_m = score(&first);
+            let mut register = |x0: Pose3, hints: &mut Vec<u32>| -> Option<Hypothesis> {
+                let r =
+                    register_with(points, &self.surface, x0.inverse(), &self.config.icp, hints)
+                        .ok()?;
+                iterations += r.iterations;
+                let x = r.x_target_source.inverse();
+                finite_pose(&x).then(|| Hypothesis {
+                    x_grasp_tool: x,
+                    rmse_m: r.rmse_m,
+                    score_m: score(&x),
+                })
+            };
+            if warm.is_some() {
+                // A fresh start along the footprint's main axis, its sign towards the first fit.
+                if let Some(deepest) = self.rays.deepest_m(maps) {
+                    let thr = (hyp.footprint_fraction * deepest).max(hyp.footprint_floor_m);
+                    self.rays.footprint(maps, &cams, thr, footprint);
+                }
+                let along: &[Point3] = if footprint.len() >= 3 {
+                    footprint
+                } else {
+                    axis_points
+                };
+                let sign = first.rotation * Vector3::z();
+                let x0 = self.fresh_pose(points, along, &sign, seed);
+                if axis_angle(&x0, &first) > hyp.gate_rad
+                    && let Some(h) = register(x0, hints)
+                {
+                    hyps[n_hyp] = h;
+                    n_hyp += 1;
+                }
+            }
+            if hyp.flips {
+                let n = points.len().max(1) as f64;
+                let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+                for i in 0..n_hyp {
+                    let turned = self.planarised(&turned_end_for_end(&hyps[i].x_grasp_tool, &centre));
+                    if n_hyp >= MAX_HYPOTHESES {
+                        break;
+                    }
+                    // Scored where it lies: a section the same both ways fits there as well
+                    // as the fit it was turned from, and one that is not needs the penetration
+                    // score, not a registration, to be told apart.
+                    hyps[n_hyp] = Hypothesis {
+                        x_grasp_tool: turned,
+                        rmse_m: self.fit_residual(&turned, points),
+                        score_m: score(&turned),
+                    };
+                    n_hyp += 1;
+                }
+            }
+            choice = self.choose(&hyps[..n_hyp], warm.as_ref());
+        }
         let t_projection = Instant::now();
-        scratch.times.icp_s += (t_projection - t_icp).as_secs_f64();
-        let r = r?;
-        scratch.times.icp_iterations += r.iterations;
-        let mut x_grasp_tool = r.x_target_source.inverse();
+        times.icp_s += (t_projection - t_icp).as_secs_f64();
+        times.icp_iterations += iterations;
+        let chosen = hyps[choice.index];
+        let mut x_grasp_tool = chosen.x_grasp_tool;
         let mut contact = false;
         let mut shift = 0.0;
-        if self.config.contact.enabled
-            && let Some(plane) = &input.plane_grasp
-        {
-            let f = &input.wrench_ft;
-            if !(f.force_n.iter().all(|v| v.is_finite())) {
-                return Err(Error::InvalidInput {
-                    field: "wrench_ft",
-                    reason: "not finite",
-                });
-            }
-            if in_contact(
-                f,
-                &self.gripper.x_grasp_ft,
-                plane,
-                self.config.contact.force_threshold_n,
-            ) {
+        if let Some(plane) = plane {
+            let cfg = &self.config.contact;
+            let force = in_contact(f, &self.gripper.x_grasp_ft, plane, cfg.force_threshold_n);
+            let gap = if cfg.reach_margin_m > 0.0 || cfg.max_gap_m > 0.0 {
+                clearance(&self.surface, &x_grasp_tool, plane)
+            } else {
+                0.0
+            };
+            let by_force = force && (cfg.max_gap_m <= 0.0 || gap < cfg.max_gap_m);
+            let by_reach = cfg.reach_margin_m > 0.0 && gap < cfg.reach_margin_m;
+            if by_force || by_reach {
                 contact = true;
-                let cfg = &self.config.contact;
                 let (p, s) = if cfg.along_tool_axis {
                     let axis = x_grasp_tool.rotation * Vector3::z();
                     project_to_contact_along(
@@ -414,21 +640,85 @@ impl ObservationModel {
                 shift = s;
             }
         }
-        scratch.times.projection_s += t_projection.elapsed().as_secs_f64();
+        times.projection_s += t_projection.elapsed().as_secs_f64();
         if !finite_pose(&x_grasp_tool) {
-            return Err(Error::Diverged {
-                iterations: r.iterations,
-            });
+            return Err(Error::Diverged { iterations });
         }
         Ok(Estimate {
             x_grasp_tool,
             planar: planar_from_pose(&x_grasp_tool),
-            rmse_m: r.rmse_m,
-            iterations: r.iterations,
+            rmse_m: chosen.rmse_m,
+            iterations,
             imprint,
             in_contact: contact,
             contact_shift_m: shift,
+            fit_residual_m: chosen.score_m,
+            runner_up_residual_m: choice.runner_up_m,
+            ambiguous: choice.ambiguous,
+            hypotheses: n_hyp,
         })
+    }
+
+    /// `pose` projected onto the registration's variant (planar: `(y, z, theta)` only).
+    fn planarised(&self, pose: &Pose3) -> Pose3 {
+        if self.config.icp.variant == IcpVariant::Planar {
+            let q = planar_from_pose(pose);
+            planar_pose(q.y_m, q.z_m, q.theta_rad)
+        } else {
+            *pose
+        }
+    }
+
+    /// The root mean squared distance of `points` (grasp frame) to the tool surface at
+    /// `x_grasp_tool`, metres.
+    pub fn fit_residual(&self, x_grasp_tool: &Pose3, points: &[Point3]) -> f64 {
+        let x_tool_grasp = x_grasp_tool.inverse();
+        let sum: f64 = points
+            .iter()
+            .map(|p| self.surface.closest(&(x_tool_grasp * p)).0)
+            .sum();
+        (sum / points.len().max(1) as f64).sqrt()
+    }
+
+    /// Keeps one hypothesis: among those that score within `ambiguity_ratio` of the best, the
+    /// one whose tool axis is nearest the warm start's (without one, the axis prior's).
+    fn choose(&self, hyps: &[Hypothesis], warm: Option<&Pose3>) -> Choice {
+        let cfg = &self.config.hypotheses;
+        let floor = cfg.score_floor_m;
+        let score = |h: &Hypothesis| h.score_m.max(floor);
+        let best = (0..hyps.len())
+            .min_by(|&a, &b| hyps[a].score_m.total_cmp(&hyps[b].score_m))
+            .unwrap_or(0);
+        let limit = score(&hyps[best]) * cfg.ambiguity_ratio;
+        let near = |i: usize| score(&hyps[i]) <= limit;
+        // Continuity: the warm start's axis, or without one the axis prior.
+        let reference = warm.map_or_else(
+            || Vector3::from(self.config.icp.axis_prior_grasp).normalize(),
+            |w| w.rotation * Vector3::z(),
+        );
+        let off = |h: &Hypothesis| {
+            (h.x_grasp_tool.rotation * Vector3::z())
+                .dot(&reference)
+                .clamp(-1.0, 1.0)
+                .acos()
+        };
+        let index = (0..hyps.len())
+            .filter(|&i| near(i))
+            .min_by(|&a, &b| off(&hyps[a]).total_cmp(&off(&hyps[b])))
+            .unwrap_or(best);
+        let chosen = &hyps[index].x_grasp_tool;
+        let distinct = |h: &Hypothesis| axis_angle(&h.x_grasp_tool, chosen) > cfg.gate_rad;
+        let runner_up_m = hyps
+            .iter()
+            .filter(|h| distinct(h))
+            .map(|h| h.score_m)
+            .min_by(f64::total_cmp);
+        let ambiguous = (0..hyps.len()).any(|i| near(i) && distinct(&hyps[i]));
+        Choice {
+            index,
+            runner_up_m,
+            ambiguous,
+        }
     }
 
     fn slot(&self) -> &Mutex<Scratch> {

@@ -67,6 +67,10 @@ pub struct StateRecord {
     pub estimate: Option<[f64; 3]>,
     /// Whether the observation model detected environment contact.
     pub estimate_in_contact: bool,
+    /// The estimate's fit residual ([`Estimate::fit_residual_m`]), if any.
+    pub estimate_fit_residual_m: Option<f64>,
+    /// Whether the estimate was ambiguous ([`Estimate::ambiguous`]).
+    pub estimate_ambiguous: bool,
     /// Largest full-resolution deformation over both membranes, metres.
     pub max_deformation_m: f64,
     /// Ground truth (simulation only).
@@ -84,6 +88,8 @@ impl StateRecord {
             stamp_ns: observed.state.stamp_ns,
             estimate: estimate.map(|e| [e.planar.y_m, e.planar.z_m, e.planar.theta_rad]),
             estimate_in_contact: estimate.is_some_and(|e| e.in_contact),
+            estimate_fit_residual_m: estimate.map(|e| e.fit_residual_m),
+            estimate_ambiguous: estimate.is_some_and(|e| e.ambiguous),
             max_deformation_m: observed.max_deformation_m(),
             label,
         }

@@ -52,7 +52,7 @@ pub const BLOCK_SCHEMA: JsonSchema = JsonSchema {
 /// `membrane.Transition`.
 pub const TRANSITION_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.Transition",
-    text: r##"{"title": "membrane.Transition", "description": "One transition (s_t, z, a_t, s_t+1)", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "index": {"type": "integer"}, "block": {"type": "integer"}, "tool": {"type": "string"}, "episode": {"type": "integer"}, "step": {"type": "integer"}, "policy": {"type": "string"}, "action": {"type": "object", "properties": {"grasp_width_m": {"type": "number"}, "dy_m": {"type": "number"}, "dz_m": {"type": "number"}, "dphi_rad": {"type": "number"}}}, "t": {"$ref": "#/$defs/state"}, "t1": {"$ref": "#/$defs/state"}}, "$defs": {"state": {"type": "object", "properties": {"stamp_ns": {"type": "integer"}, "pooled_width": {"type": "integer"}, "pooled_height": {"type": "integer"}, "pooled_left": {"type": "string", "contentEncoding": "base64"}, "pooled_right": {"type": "string", "contentEncoding": "base64"}, "wrench_ft": {"type": "array", "items": {"type": "number"}}, "x_world_grasp": {"type": "array", "items": {"type": "number"}}, "grasp_width_m": {"type": "number"}, "estimate": {"type": ["array", "null"], "items": {"type": "number"}}, "estimate_in_contact": {"type": "boolean"}, "max_deformation_m": {"type": "number"}}}}}"##,
+    text: r##"{"title": "membrane.Transition", "description": "One transition (s_t, z, a_t, s_t+1)", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "index": {"type": "integer"}, "block": {"type": "integer"}, "tool": {"type": "string"}, "episode": {"type": "integer"}, "step": {"type": "integer"}, "policy": {"type": "string"}, "action": {"type": "object", "properties": {"grasp_width_m": {"type": "number"}, "dy_m": {"type": "number"}, "dz_m": {"type": "number"}, "dphi_rad": {"type": "number"}}}, "t": {"$ref": "#/$defs/state"}, "t1": {"$ref": "#/$defs/state"}}, "$defs": {"state": {"type": "object", "properties": {"stamp_ns": {"type": "integer"}, "pooled_width": {"type": "integer"}, "pooled_height": {"type": "integer"}, "pooled_left": {"type": "string", "contentEncoding": "base64"}, "pooled_right": {"type": "string", "contentEncoding": "base64"}, "wrench_ft": {"type": "array", "items": {"type": "number"}}, "x_world_grasp": {"type": "array", "items": {"type": "number"}}, "grasp_width_m": {"type": "number"}, "estimate": {"type": ["array", "null"], "items": {"type": "number"}}, "estimate_in_contact": {"type": "boolean"}, "estimate_fit_residual_m": {"type": ["number", "null"]}, "estimate_ambiguous": {"type": "boolean"}, "max_deformation_m": {"type": "number"}}}}}"##,
 };
 
 /// `membrane.TransitionGroundTruth`.
@@ -171,6 +171,14 @@ pub struct StateMsg {
     pub estimate: Option<[f64; 3]>,
     /// The observation model detected environment contact.
     pub estimate_in_contact: bool,
+    /// How well the estimate agrees with the state (`membrane_observation::Estimate::
+    /// fit_residual_m`), m; `null` without an estimate (and in files written before it).
+    #[serde(default)]
+    pub estimate_fit_residual_m: Option<f64>,
+    /// A differing hypothesis fitted the state almost as well: the estimate is a choice
+    /// between them (`false` in files written before it).
+    #[serde(default)]
+    pub estimate_ambiguous: bool,
     /// Largest full-resolution deformation over both membranes, m.
     pub max_deformation_m: f64,
 }
