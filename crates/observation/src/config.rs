@@ -204,6 +204,17 @@ pub struct HypothesesConfig {
     pub penetration_tolerance_m: f64,
     /// Weight of the mean squared penetration against the mean squared ICP distance.
     pub penetration_weight: f64,
+    /// How much more than the tool at a pose pushes a cell may be deformed before it counts
+    /// as unexplained, metres (the membrane drapes around a contact).
+    pub unexplained_tolerance_m: f64,
+    /// Weight of the mean squared unexplained deformation (a flat face turned within its
+    /// plane leaves part of the measured imprint without tool).
+    pub unexplained_weight: f64,
+    /// Turns tried about the grasp axis around the best hypothesis, each side, to refine the
+    /// angle by the score (0: none) ...
+    pub refine_steps: usize,
+    /// ... this far apart, rad.
+    pub refine_step_rad: f64,
     /// How far the tool may stand in the environment surface before it counts, metres.
     pub environment_tolerance_m: f64,
     /// Weight of the squared depth the tool stands in the environment surface (0: off, the
@@ -232,6 +243,10 @@ impl Default for HypothesesConfig {
             shallow_fraction: 0.6,
             penetration_tolerance_m: 0.001,
             penetration_weight: 1.0,
+            unexplained_tolerance_m: 0.002,
+            unexplained_weight: 0.0,
+            refine_steps: 0,
+            refine_step_rad: 2f64.to_radians(),
             environment_tolerance_m: 0.002,
             environment_weight: 0.0,
             ambiguity_ratio: 1.25,
@@ -430,12 +445,27 @@ impl ObservationConfig {
             return Err(invalid("hypotheses.shallow_fraction", "must be in [0, 1]"));
         }
         if !(h.shallow_depth_m.is_finite() && h.shallow_depth_m >= 0.0) {
-            return Err(invalid("hypotheses.shallow_depth_m", "must be finite and >= 0"));
+            return Err(invalid(
+                "hypotheses.shallow_depth_m",
+                "must be finite and >= 0",
+            ));
         }
         for (field, v) in [
-            ("hypotheses.penetration_tolerance_m", h.penetration_tolerance_m),
+            (
+                "hypotheses.penetration_tolerance_m",
+                h.penetration_tolerance_m,
+            ),
             ("hypotheses.penetration_weight", h.penetration_weight),
-            ("hypotheses.environment_tolerance_m", h.environment_tolerance_m),
+            (
+                "hypotheses.unexplained_tolerance_m",
+                h.unexplained_tolerance_m,
+            ),
+            ("hypotheses.unexplained_weight", h.unexplained_weight),
+            ("hypotheses.refine_step_rad", h.refine_step_rad),
+            (
+                "hypotheses.environment_tolerance_m",
+                h.environment_tolerance_m,
+            ),
             ("hypotheses.environment_weight", h.environment_weight),
             ("hypotheses.gate_rad", h.gate_rad),
             ("hypotheses.score_floor_m", h.score_floor_m),

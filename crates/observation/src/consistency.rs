@@ -82,25 +82,30 @@ impl MembraneRays {
         })
     }
 
-    /// The root mean square distance by which the tool at `x_grasp_tool` stands through the
-    /// measured membranes `pooled` (beyond `tolerance_m`), over every cell with a ray,
-    /// metres. The cameras are at `x_grasp_camera` (left, right).
-    pub fn penetration_rms_m(
+    /// How the tool at `x_grasp_tool` disagrees with the measured membranes `pooled`, over
+    /// every cell with a ray: the root mean square depth by which it stands through them
+    /// (beyond `through_tolerance_m`), and the root mean square deformation it leaves
+    /// unexplained (measured beyond what the tool pushes there, less
+    /// `unexplained_tolerance_m`, which allows for the membrane's drape around the contact),
+    /// metres. The cameras are at `x_grasp_camera` (left, right); `placed` is a buffer for
+    /// the shapes' poses (it does not reallocate once its capacity suffices).
+    #[allow(clippy::too_many_arguments)]
+    pub fn disagreement_rms_m(
         &self,
         shapes: &[ToolShape],
         x_grasp_tool: &Pose3,
         x_grasp_camera: &[Pose3; 2],
         pooled: [&DeformationMap; 2],
-        tolerance_m: f64,
-    ) -> f64 {
-        let mut sum = 0.0;
+        through_tolerance_m: f64,
+        unexplained_tolerance_m: f64,
+        placed: &mut Vec<Pose3>,
+    ) -> (f64, f64) {
+        let (mut through_sum, mut unexplained_sum) = (0.0, 0.0);
         let mut n = 0usize;
         for (s, rays) in self.sides.iter().enumerate() {
             let x_camera_tool = x_grasp_camera[s].inverse() * x_grasp_tool;
-            let placed: Vec<Pose3> = shapes
-                .iter()
-                .map(|t| x_camera_tool * t.x_tool_shape)
-                .collect();
+            placed.clear();
+            placed.extend(shapes.iter().map(|t| x_camera_tool * t.x_tool_shape));
             let map = &pooled[s].data_m;
             for r in rays {
                 let m = f64::from(map[r.cell]);
@@ -115,18 +120,26 @@ impl MembraneRays {
                         hit = hit.min(toi);
                     }
                 }
-                if hit < r.rest_z_m {
-                    let through = (r.rest_z_m - hit) - m.max(0.0) - tolerance_m;
-                    if through > 0.0 {
-                        sum += through * through;
-                    }
+                let pushed = if hit < r.rest_z_m {
+                    r.rest_z_m - hit
+                } else {
+                    0.0
+                };
+                let through = pushed - m.max(0.0) - through_tolerance_m;
+                if through > 0.0 {
+                    through_sum += through * through;
+                }
+                let unexplained = m - pushed - unexplained_tolerance_m;
+                if unexplained > 0.0 {
+                    unexplained_sum += unexplained * unexplained;
                 }
             }
         }
         if n == 0 {
-            0.0
+            (0.0, 0.0)
         } else {
-            (sum / n as f64).sqrt()
+            let n = n as f64;
+            ((through_sum / n).sqrt(), (unexplained_sum / n).sqrt())
         }
     }
 
@@ -196,7 +209,9 @@ mod tests {
         // own plane, the ICP fit of its face is the same, but its edges stand where the
         // membrane is not deformed. (A face wider than the patch shows no edge to turn: its
         // turn within its plane leaves no trace in the membrane at all.)
-        let tool = ToolBuilder::cuboid("strip", [0.014, 0.008, 0.16]).build().unwrap();
+        let tool = ToolBuilder::cuboid("strip", [0.014, 0.008, 0.16])
+            .build()
+            .unwrap();
         let gripper = GripperModel::load_default().unwrap();
         let rest = rest(&gripper);
         let width = 0.02;
@@ -209,13 +224,36 @@ mod tests {
         let rays = MembraneRays::new(&rest, 25, 20);
         let maps = [&pooled[0], &pooled[1]];
         assert!(rays.fits(maps));
-        let at_truth = rays.penetration_rms_m(&tool.shapes, &truth, &cams, maps, 0.001);
+        let at_truth = rays
+            .disagreement_rms_m(
+                &tool.shapes,
+                &truth,
+                &cams,
+                maps,
+                0.001,
+                0.002,
+                &mut Vec::new(),
+            )
+            .0;
         let turned = planar_pose(0.0, 0.0, 0.2 + 40f64.to_radians());
-        let at_turned = rays.penetration_rms_m(&tool.shapes, &turned, &cams, maps, 0.001);
+        let at_turned = rays
+            .disagreement_rms_m(
+                &tool.shapes,
+                &turned,
+                &cams,
+                maps,
+                0.001,
+                0.002,
+                &mut Vec::new(),
+            )
+            .0;
         let deepest = rays.deepest_m(maps).unwrap();
         assert!(deepest > 0.003, "deepest {deepest}");
         assert!(at_truth < 1e-4, "true pose stands through by {at_truth}");
-        assert!(at_turned > 4.0 * at_truth && at_turned > 2e-4, "{at_turned} vs {at_truth}");
+        assert!(
+            at_turned > 4.0 * at_truth && at_turned > 2e-4,
+            "{at_turned} vs {at_truth}"
+        );
         let deepest = rays.deepest_m(maps).unwrap();
         let mut pts = Vec::new();
         rays.footprint(maps, &cams, 0.5 * deepest, &mut pts);

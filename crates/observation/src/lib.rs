@@ -50,7 +50,8 @@ pub mod surface;
 pub mod synthetic;
 
 pub use config::{
-    ContactConfig, HypothesesConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig, SurfaceConfig,
+    ContactConfig, HypothesesConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig,
+    SurfaceConfig,
 };
 pub use contact::Plane;
 pub use error::{Error, Result};

@@ -153,6 +153,8 @@ pub struct Scratch {
     pub footprint: Vec<Point3>,
     /// A shallow imprint's points, read on the pooled maps.
     pub shallow: Vec<Point3>,
+    /// The tool shapes' poses in a camera frame, for the penetration score.
+    pub placed: Vec<Pose3>,
 }
 
 /// The observation model for one tool.
@@ -256,6 +258,7 @@ impl ObservationModel {
                     pooled: empty_maps(),
                     footprint: Vec::new(),
                     shallow: Vec::new(),
+                    placed: Vec::new(),
                 })
             })
             .collect();
@@ -321,6 +324,7 @@ impl ObservationModel {
             pooled: empty_maps(),
             footprint: Vec::new(),
             shallow: Vec::new(),
+            placed: Vec::new(),
         }
     }
 
@@ -475,8 +479,10 @@ impl ObservationModel {
             pooled,
             footprint,
             shallow,
+            placed,
             times,
         } = scratch;
+        let placed = std::cell::RefCell::new(placed);
         // The pooled maps the scores read: the input's own, or the measured maps pooled.
         let maps: Option<[&DeformationMap; 2]> = if !multi {
             None
@@ -486,9 +492,9 @@ impl ObservationModel {
                 Deformation::Full(m) => {
                     let k = m[0].width / self.config.pooled_width.max(1);
                     let ok = k >= 1
-                        && m.iter().zip(pooled.iter_mut()).all(|(map, out)| {
-                            avg_pool_into(map, k, out).is_ok()
-                        });
+                        && m.iter()
+                            .zip(pooled.iter_mut())
+                            .all(|(map, out)| avg_pool_into(map, k, out).is_ok());
                     ok.then_some([&pooled[0], &pooled[1]])
                 }
             }
@@ -533,12 +539,14 @@ impl ObservationModel {
         if let Some(maps) = maps {
             let score = |x: &Pose3| -> f64 {
                 let fit = self.fit_residual(x, points);
-                let through = self.rays.penetration_rms_m(
+                let (through, unexplained) = self.rays.disagreement_rms_m(
                     &self.shapes,
                     x,
                     &cams,
                     maps,
                     hyp.penetration_tolerance_m,
+                    hyp.unexplained_tolerance_m,
+                    &mut placed.borrow_mut(),
                 );
                 let env = match plane {
                     Some(p) if hyp.environment_weight > 0.0 => {
@@ -548,14 +556,14 @@ impl ObservationModel {
                 };
                 (fit * fit
                     + hyp.penetration_weight * through * through
+                    + hyp.unexplained_weight * unexplained * unexplained
                     + hyp.environment_weight * env * env)
                     .sqrt()
             };
             hyps[0].score_m = score(&first);
             let mut register = |x0: Pose3, hints: &mut Vec<u32>| -> Option<Hypothesis> {
-                let r =
-                    register_with(points, &self.surface, x0.inverse(), &self.config.icp, hints)
-                        .ok()?;
+                let r = register_with(points, &self.surface, x0.inverse(), &self.config.icp, hints)
+                    .ok()?;
                 iterations += r.iterations;
                 let x = r.x_target_source.inverse();
                 finite_pose(&x).then(|| Hypothesis {
@@ -588,7 +596,8 @@ impl ObservationModel {
                 let n = points.len().max(1) as f64;
                 let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
                 for i in 0..n_hyp {
-                    let turned = self.planarised(&turned_end_for_end(&hyps[i].x_grasp_tool, &centre));
+                    let turned =
+                        self.planarised(&turned_end_for_end(&hyps[i].x_grasp_tool, &centre));
                     if n_hyp >= MAX_HYPOTHESES {
                         break;
                     }
@@ -604,6 +613,40 @@ impl ObservationModel {
                 }
             }
             choice = self.choose(&hyps[..n_hyp], warm.as_ref());
+            if hyp.refine_steps > 0 && hyp.refine_step_rad > 0.0 {
+                // The chosen hypothesis turned about the grasp axis through the imprint's
+                // centre, kept where the score is lowest: the angle a flat face's ICP fit
+                // cannot see, read from where the membrane is and is not pushed.
+                let n = points.len().max(1) as f64;
+                let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+                let turn = |x: &Pose3, angle: f64| {
+                    let q = UnitQuat::from_axis_angle(&Vector3::x_axis(), angle);
+                    let mut pivot = centre;
+                    pivot.x = x.translation.vector.x;
+                    let t = pivot + q * (x.translation.vector - pivot);
+                    self.planarised(&Pose3::from_parts(t.into(), q * x.rotation))
+                };
+                let mut h = hyps[choice.index];
+                let mut step = hyp.refine_step_rad;
+                for _ in 0..2 {
+                    let base = h.x_grasp_tool;
+                    for k in 1..=hyp.refine_steps {
+                        for sign in [-1.0, 1.0] {
+                            let x = turn(&base, sign * k as f64 * step);
+                            let sc = score(&x);
+                            if sc < h.score_m {
+                                h = Hypothesis {
+                                    x_grasp_tool: x,
+                                    rmse_m: self.fit_residual(&x, points),
+                                    score_m: sc,
+                                };
+                            }
+                        }
+                    }
+                    step *= 0.5;
+                }
+                hyps[choice.index] = h;
+            }
         }
         let t_projection = Instant::now();
         times.icp_s += (t_projection - t_icp).as_secs_f64();

@@ -193,8 +193,10 @@ fn imprint_selection_follows_the_rules() {
 #[test]
 fn pooled_maps_match_upsampling_everything() {
     let tool = common::marker();
-    // The same point bounds on both paths, so only the upsampling differs.
+    // The same point bounds on both paths, so only the upsampling differs (one registration:
+    // the hypotheses' scores read the maps pooled, which upsampling then pooling changes).
     let mut cfg = ObservationConfig::default();
+    cfg.hypotheses = HypothesesConfig::off();
     cfg.imprint.max_points_full = cfg.imprint.max_points;
     cfg.imprint.axis_points_full = cfg.imprint.axis_points;
     let m = model(&tool, cfg);
@@ -224,7 +226,11 @@ fn pooled_maps_match_upsampling_everything() {
 #[test]
 fn contact_projection_removes_penetration() {
     let tool = common::marker();
-    let m = model(&tool, ObservationConfig::default());
+    // The paper's rule: contact from the wrench alone.
+    let mut cfg = ObservationConfig::default();
+    cfg.contact.reach_margin_m = 0.0;
+    cfg.contact.max_gap_m = 0.0;
+    let m = model(&tool, cfg);
     let truth = planar_pose(0.0, 0.0, 0.1);
     let maps = common::render(&m, &tool, &truth, 0.025);
     // A board below the fingertips, its normal towards the palm, 50 mm from the grasp origin:
@@ -455,7 +461,9 @@ fn degenerate_inputs_give_typed_errors() {
 #[test]
 fn warm_start_is_used() {
     let tool = common::cylinder(0.007);
-    let m = model(&tool, ObservationConfig::default());
+    let mut cfg = ObservationConfig::default();
+    cfg.hypotheses = HypothesesConfig::off();
+    let m = model(&tool, cfg);
     let truth = planar_pose(0.003, 0.004, 0.3);
     let maps = common::render(&m, &tool, &truth, 0.025);
     let mut input = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), 0.025);
