@@ -229,6 +229,9 @@ pub struct HypothesesConfig {
     pub gate_rad: f64,
     /// Scores below this (metres, RMS) are all the same fit: noise.
     pub score_floor_m: f64,
+    /// Touching a surface, of the hypotheses that fit, only those whose tool comes within
+    /// this of the nearest one's distance to the surface are kept, metres (0: off).
+    pub contact_band_m: f64,
 }
 
 impl Default for HypothesesConfig {
@@ -252,6 +255,7 @@ impl Default for HypothesesConfig {
             ambiguity_ratio: 1.25,
             gate_rad: 20f64.to_radians(),
             score_floor_m: 0.0005,
+            contact_band_m: 0.0,
         }
     }
 }
@@ -469,6 +473,7 @@ impl ObservationConfig {
             ("hypotheses.environment_weight", h.environment_weight),
             ("hypotheses.gate_rad", h.gate_rad),
             ("hypotheses.score_floor_m", h.score_floor_m),
+            ("hypotheses.contact_band_m", h.contact_band_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(invalid(field, "must be finite and >= 0"));

@@ -102,9 +102,10 @@ pub struct Estimate {
     /// The best score of a hypothesis that differs from the estimate (tool axes more than
     /// `hypotheses.gate_rad` apart), metres; `None` when no such hypothesis was registered.
     pub runner_up_residual_m: Option<f64>,
-    /// A differing hypothesis fits almost as well (within `hypotheses.ambiguity_ratio`): the
-    /// estimate is a choice between them (kept by continuity with the warm start), not a
-    /// measurement.
+    /// A differing hypothesis fits almost as well (within `hypotheses.ambiguity_ratio`) and
+    /// continuity does not rule it out (from a warm start, it is less than a quarter turn
+    /// away): the estimate is a choice between them, not a measurement. A tool turned end for
+    /// end from the warm start is not counted: a symmetric section always has that twin.
     pub ambiguous: bool,
     /// Registrations run for this estimate.
     pub hypotheses: usize,
@@ -612,7 +613,16 @@ impl ObservationModel {
                     n_hyp += 1;
                 }
             }
-            choice = self.choose(&hyps[..n_hyp], warm.as_ref());
+            // Touching: the wrench says so, or a hypothesis reaches the surface.
+            let touching = plane.filter(|p| {
+                let c = &self.config.contact;
+                in_contact(f, &self.gripper.x_grasp_ft, p, c.force_threshold_n)
+                    || (c.reach_margin_m > 0.0
+                        && hyps[..n_hyp].iter().any(|h| {
+                            clearance(&self.surface, &h.x_grasp_tool, p) < c.reach_margin_m
+                        }))
+            });
+            choice = self.choose(&hyps[..n_hyp], warm.as_ref(), touching);
             if hyp.refine_steps > 0 && hyp.refine_step_rad > 0.0 {
                 // The chosen hypothesis turned about the grasp axis through the imprint's
                 // centre, kept where the score is lowest: the angle a flat face's ICP fit
@@ -723,9 +733,15 @@ impl ObservationModel {
         (sum / points.len().max(1) as f64).sqrt()
     }
 
-    /// Keeps one hypothesis: among those that score within `ambiguity_ratio` of the best, the
-    /// one whose tool axis is nearest the warm start's (without one, the axis prior's).
-    fn choose(&self, hyps: &[Hypothesis], warm: Option<&Pose3>) -> Choice {
+    /// Keeps one hypothesis: among those that score within `ambiguity_ratio` of the best (and,
+    /// touching `touching`, reach it), the one whose tool axis is nearest the warm start's
+    /// (without one, the axis prior's).
+    fn choose(
+        &self,
+        hyps: &[Hypothesis],
+        warm: Option<&Pose3>,
+        touching: Option<&Plane>,
+    ) -> Choice {
         let cfg = &self.config.hypotheses;
         let floor = cfg.score_floor_m;
         let score = |h: &Hypothesis| h.score_m.max(floor);
@@ -733,7 +749,21 @@ impl ObservationModel {
             .min_by(|&a, &b| hyps[a].score_m.total_cmp(&hyps[b].score_m))
             .unwrap_or(0);
         let limit = score(&hyps[best]) * cfg.ambiguity_ratio;
-        let near = |i: usize| score(&hyps[i]) <= limit;
+        let fits = |i: usize| score(&hyps[i]) <= limit;
+        // In contact, of the hypotheses that fit, the ones whose tool reaches the surface
+        // (within `contact_band_m` of the one that comes nearest to touching it): a pose turned
+        // end for end about an off-centre grasp holds its other end there.
+        let gaps: [f64; MAX_HYPOTHESES] = std::array::from_fn(|i| match (touching, hyps.get(i)) {
+            (Some(p), Some(h)) => clearance(&self.surface, &h.x_grasp_tool, p).abs(),
+            _ => 0.0,
+        });
+        let nearest_gap = (0..hyps.len())
+            .filter(|&i| fits(i))
+            .map(|i| gaps[i])
+            .fold(f64::INFINITY, f64::min);
+        let near = |i: usize| {
+            fits(i) && (cfg.contact_band_m <= 0.0 || gaps[i] <= nearest_gap + cfg.contact_band_m)
+        };
         // Continuity: the warm start's axis, or without one the axis prior.
         let reference = warm.map_or_else(
             || Vector3::from(self.config.icp.axis_prior_grasp).normalize(),
@@ -756,7 +786,13 @@ impl ObservationModel {
             .filter(|h| distinct(h))
             .map(|h| h.score_m)
             .min_by(f64::total_cmp);
-        let ambiguous = (0..hyps.len()).any(|i| near(i) && distinct(&hyps[i]));
+        // A differing fit is a real alternative unless continuity rules it out: from a warm
+        // start, a turn of more than a quarter turn in one step.
+        let plausible = |h: &Hypothesis| {
+            warm.is_none_or(|w| axis_angle(&h.x_grasp_tool, w) < std::f64::consts::FRAC_PI_2)
+        };
+        let ambiguous =
+            (0..hyps.len()).any(|i| near(i) && distinct(&hyps[i]) && plausible(&hyps[i]));
         Choice {
             index,
             runner_up_m,

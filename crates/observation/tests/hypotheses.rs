@@ -219,3 +219,31 @@ fn a_flat_strip_and_a_stepped_handle_over_a_sweep() {
         assert!(contact >= 0.5, "{}: {contact}", tool.name);
     }
 }
+
+#[test]
+fn a_symmetric_rod_without_a_warm_start_is_ambiguous_and_with_one_is_not() {
+    // A plain rod fits as well turned end for end: without a warm start nothing tells the
+    // ends apart; from a warm start, the other end would be a half turn in one step.
+    let tool = common::cylinder(0.007);
+    let m = model(&tool);
+    let truth = planar_pose(0.0, 0.0, 0.2);
+    let maps = common::render(&m, &tool, &truth, WIDTH_M);
+    let cold = m.estimate(&input(&maps), 2).unwrap();
+    assert!(cold.ambiguous, "{cold:?}");
+    let runner_up = cold.runner_up_residual_m.expect("the twin was scored");
+    assert!(
+        runner_up <= cold.fit_residual_m.max(5e-4) * 1.25,
+        "{cold:?}"
+    );
+    let mut inp = input(&maps);
+    inp.warm_start = Some(planar_pose(0.0, 0.0, 0.15));
+    let warm = m.estimate(&inp, 2).unwrap();
+    assert!(!warm.ambiguous, "{warm:?}");
+    // ICP stops early on a rod's ridge (its turn about the grasp axis is weakly constrained by
+    // the points near the ridge): 3.1 deg from a start 2.9 deg off.
+    assert!(
+        angle_error_deg(warm.planar.theta_rad, 0.2) < 4.0,
+        "{warm:?}"
+    );
+    assert!(warm.fit_residual_m.is_finite() && warm.fit_residual_m < 1e-3);
+}
