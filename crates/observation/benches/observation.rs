@@ -33,6 +33,9 @@ struct Fixture {
     tool: ToolModel,
     maps: Vec<[DeformationMap; 2]>,
     widths: Vec<f64>,
+    /// Each state's warm start: its true pose off by 0.5 mm and 2 deg, as the controller's
+    /// measured estimate is off from a predicted state.
+    warm: Vec<Pose3>,
 }
 
 fn fixture(model: &ObservationModel, n: usize) -> Fixture {
@@ -41,6 +44,7 @@ fn fixture(model: &ObservationModel, n: usize) -> Fixture {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut maps = Vec::new();
     let mut widths = Vec::new();
+    let mut warm = Vec::new();
     for _ in 0..n {
         let w = rng.random_range(0.02..0.03);
         let truth = planar_pose(
@@ -59,15 +63,39 @@ fn fixture(model: &ObservationModel, n: usize) -> Fixture {
         });
         maps.push(m);
         widths.push(w);
+        let q = membrane_core::math::planar_from_pose(&truth);
+        warm.push(planar_pose(
+            q.y_m + 0.0005,
+            q.z_m - 0.0005,
+            q.theta_rad + 2f64.to_radians(),
+        ));
     }
-    Fixture { tool, maps, widths }
+    Fixture {
+        tool,
+        maps,
+        widths,
+        warm,
+    }
 }
 
+/// The states without a warm start.
 fn inputs(f: &Fixture) -> Vec<ObservationInput<'_>> {
     f.maps
         .iter()
         .zip(&f.widths)
         .map(|(m, &w)| ObservationInput::new(Deformation::Pooled([&m[0], &m[1]]), w))
+        .collect()
+}
+
+/// The controller's path: the states warm-started near their truth.
+fn warm_inputs(f: &Fixture) -> Vec<ObservationInput<'_>> {
+    inputs(f)
+        .into_iter()
+        .zip(&f.warm)
+        .map(|(mut x, w)| {
+            x.warm_start = Some(*w);
+            x
+        })
         .collect()
 }
 
@@ -89,7 +117,18 @@ fn benches(c: &mut Criterion) {
     );
 
     let mut out = Vec::with_capacity(ins.len());
+    // The controller's path: 200 predicted (pooled) states a step, warm-started from the
+    // measured estimate, one registration each (`hypotheses.pooled = false`).
+    let warm_ins = warm_inputs(&f);
     c.bench_function("batch_200_pooled_estimates", |b| {
+        b.iter(|| {
+            model.estimate_batch(black_box(&warm_ins), 1, &mut out);
+            black_box(&out);
+        })
+    });
+    // Without a warm start every state gets the registration hypotheses and their
+    // membrane-consistency scores (a state the controller never estimates this way).
+    c.bench_function("batch_200_pooled_cold_hypotheses", |b| {
         b.iter(|| {
             model.estimate_batch(black_box(&ins), 1, &mut out);
             black_box(&out);
