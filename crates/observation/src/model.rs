@@ -596,7 +596,8 @@ impl ObservationModel {
             if hyp.flips {
                 let n = points.len().max(1) as f64;
                 let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
-                for i in 0..n_hyp {
+                let registered = n_hyp;
+                for i in 0..registered {
                     let turned =
                         self.planarised(&turned_end_for_end(&hyps[i].x_grasp_tool, &centre));
                     if n_hyp >= MAX_HYPOTHESES {

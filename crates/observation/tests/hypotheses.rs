@@ -103,8 +103,10 @@ fn a_start_turned_end_for_end_is_recovered() {
         ObservationConfig::paper(),
     )
     .unwrap();
-    let mut cfg = ObservationConfig::default();
-    cfg.hypotheses = HypothesesConfig::off();
+    let cfg = ObservationConfig {
+        hypotheses: HypothesesConfig::off(),
+        ..Default::default()
+    };
     let single = ObservationModel::with_nominal_rest(&tool, paper.gripper().clone(), cfg).unwrap();
     let kept = single.estimate(&inp, 3).unwrap();
     assert!(

@@ -195,8 +195,10 @@ fn pooled_maps_match_upsampling_everything() {
     let tool = common::marker();
     // The same point bounds on both paths, so only the upsampling differs (one registration:
     // the hypotheses' scores read the maps pooled, which upsampling then pooling changes).
-    let mut cfg = ObservationConfig::default();
-    cfg.hypotheses = HypothesesConfig::off();
+    let mut cfg = ObservationConfig {
+        hypotheses: HypothesesConfig::off(),
+        ..Default::default()
+    };
     cfg.imprint.max_points_full = cfg.imprint.max_points;
     cfg.imprint.axis_points_full = cfg.imprint.axis_points;
     let m = model(&tool, cfg);
@@ -461,8 +463,10 @@ fn degenerate_inputs_give_typed_errors() {
 #[test]
 fn warm_start_is_used() {
     let tool = common::cylinder(0.007);
-    let mut cfg = ObservationConfig::default();
-    cfg.hypotheses = HypothesesConfig::off();
+    let cfg = ObservationConfig {
+        hypotheses: HypothesesConfig::off(),
+        ..Default::default()
+    };
     let m = model(&tool, cfg);
     let truth = planar_pose(0.003, 0.004, 0.3);
     let maps = common::render(&m, &tool, &truth, 0.025);
