@@ -224,29 +224,12 @@ mod tests {
         let rays = MembraneRays::new(&rest, 25, 20);
         let maps = [&pooled[0], &pooled[1]];
         assert!(rays.fits(maps));
-        let at_truth = rays
-            .disagreement_rms_m(
-                &tool.shapes,
-                &truth,
-                &cams,
-                maps,
-                0.001,
-                0.002,
-                &mut Vec::new(),
-            )
-            .0;
-        let turned = planar_pose(0.0, 0.0, 0.2 + 40f64.to_radians());
-        let at_turned = rays
-            .disagreement_rms_m(
-                &tool.shapes,
-                &turned,
-                &cams,
-                maps,
-                0.001,
-                0.002,
-                &mut Vec::new(),
-            )
-            .0;
+        let through = |x: &Pose3| {
+            rays.disagreement_rms_m(&tool.shapes, x, &cams, maps, 0.001, 0.002, &mut Vec::new())
+                .0
+        };
+        let at_truth = through(&truth);
+        let at_turned = through(&planar_pose(0.0, 0.0, 0.2 + 40f64.to_radians()));
         let deepest = rays.deepest_m(maps).unwrap();
         assert!(deepest > 0.003, "deepest {deepest}");
         assert!(at_truth < 1e-4, "true pose stands through by {at_truth}");
