@@ -460,7 +460,13 @@ impl ObservationModel {
                 .extract_with(input.deformation, &cams, &mut scratch.imprint, axis);
         let t_icp = Instant::now();
         scratch.times.imprint_s += (t_icp - t_imprint).as_secs_f64();
-        let imprint = imprint?;
+        // Without anything deformed past the threshold, a shallow imprint may still be read on
+        // the pooled maps (below); other errors end the estimate here.
+        let imprint = match imprint {
+            Err(e @ (Error::NoImprint { .. } | Error::TooFewPoints { .. })) if multi => Err(e),
+            Err(e) => return Err(e),
+            Ok(s) => Ok(s),
+        };
         let f = &input.wrench_ft;
         let plane = match (&input.plane_grasp, self.config.contact.enabled) {
             (Some(plane), true) => {
@@ -513,8 +519,21 @@ impl ObservationModel {
             self.rays.footprint(m, &cams, thr, shallow);
             from_pooled = shallow.len() >= self.config.imprint.min_points;
         }
+        let imprint = match imprint {
+            Ok(s) => s,
+            Err(_) if from_pooled => ImprintStats {
+                candidates: 0,
+                top: 0,
+                points: shallow.len(),
+            },
+            Err(e) => return Err(e),
+        };
         let points: &[Point3] = if from_pooled { shallow } else { imp.points() };
-        let axis_points = imp.axis_points();
+        let axis_points: &[Point3] = if imprint.candidates == 0 {
+            &[]
+        } else {
+            imp.axis_points()
+        };
         let x0 = self.initial_pose(points, axis_points, warm.as_ref(), seed);
         let r = register_with(points, &self.surface, x0.inverse(), &self.config.icp, hints);
         let r = match r {

@@ -132,20 +132,20 @@ fn a_sixty_degree_jump_since_the_warm_start_is_recovered() {
 /// Estimates a sweep of in-hand angles along a warm-started track, with a surface below the
 /// tool's -z end touching it (`gap_m` 0) or 20 mm clear of it, and returns the angle errors
 /// (deg), the position errors (mm) and the contact agreement.
-fn sweep(tool: &ToolModel, gap_m: f64) -> (Vec<f64>, Vec<f64>, f64) {
+fn sweep(tool: &ToolModel, gap_m: f64, width_m: f64) -> (Vec<f64>, Vec<f64>, f64) {
     let m = model(tool);
     let mut warm: Option<Pose3> = None;
     let (mut angles, mut positions, mut agree, mut n) = (Vec::new(), Vec::new(), 0usize, 0usize);
     for k in 0..=16 {
         let theta = (-40.0 + 5.0 * k as f64).to_radians();
         let truth = planar_pose(0.0005, -0.001, theta);
-        let maps = common::render(&m, tool, &truth, WIDTH_M);
+        let maps = common::render(&m, tool, &truth, width_m);
         // The surface below the tool's -z end, its normal towards +z of the grasp frame
         // (towards the palm), placed so the tool touches it (or is `gap_m` above it).
         let probe = Plane::new(Point3::new(0.0, 0.0, -1.0), Vector3::z()).unwrap();
         let lowest = membrane_observation::contact::clearance(m.surface(), &truth, &probe) - 1.0;
         let plane = Plane::new(Point3::new(0.0, 0.0, lowest - gap_m), Vector3::z()).unwrap();
-        let mut inp = input(&maps);
+        let mut inp = ObservationInput::new(Deformation::Full([&maps[0], &maps[1]]), width_m);
         inp.plane_grasp = Some(plane);
         inp.warm_start = warm;
         // A light touch: below the wrench threshold, as most true contacts in the data are.
@@ -171,10 +171,10 @@ fn quantile(v: &[f64], q: f64) -> f64 {
 
 /// The sweep's figures in and out of contact: angle error median / p90 / p99 (deg), position
 /// error p90 (mm), contact agreement.
-fn figures(tool: &ToolModel) -> ([f64; 3], f64, f64) {
+fn figures(tool: &ToolModel, width_m: f64) -> ([f64; 3], f64, f64) {
     let (mut angles, mut positions, mut contact) = (Vec::new(), Vec::new(), 0.0);
     for gap_m in [0.0, 0.02] {
-        let (a, p, c) = sweep(tool, gap_m);
+        let (a, p, c) = sweep(tool, gap_m, width_m);
         angles.extend(a);
         positions.extend(p);
         contact += 0.5 * c;
@@ -190,24 +190,36 @@ fn figures(tool: &ToolModel) -> ([f64; 3], f64, f64) {
 fn a_ball_ended_rod_is_estimated_within_the_figures_over_a_sweep() {
     // The figures: angle median <= 2, p90 <= 5, p99 <= 15 deg; position p90 <= 3 mm;
     // contact agreement >= 0.9.
-    let (angle, position, contact) = figures(&ball_ended());
-    assert!(
-        angle[0] <= 2.0 && angle[1] <= 5.0 && angle[2] <= 15.0,
-        "{angle:?}"
-    );
-    assert!(position <= 3.0, "{position}");
-    assert!(contact >= 0.9, "{contact}");
+    for (tool, width_m) in [(ball_ended(), WIDTH_M)] {
+        let (angle, position, contact) = figures(&tool, width_m);
+        eprintln!(
+            "{}: angle {angle:.2?} deg, position p90 {position:.2} mm, contact {contact:.2}",
+            tool.name
+        );
+        assert!(
+            angle[0] <= 2.0 && angle[1] <= 5.0 && angle[2] <= 15.0,
+            "{}: {angle:?}",
+            tool.name
+        );
+        assert!(position <= 3.0, "{}: {position}", tool.name);
+        assert!(contact >= 0.9, "{}: {contact}", tool.name);
+    }
 }
 
 #[test]
-fn a_flat_strip_and_a_stepped_handle_over_a_sweep() {
+fn a_flat_strip_a_stepped_handle_and_a_thin_rod_over_a_sweep() {
     // Measured, not the figures (docs/observation.md): a flat face turned within its
     // own plane shows only at the strip's edges, and the registration reads it to within
     // about 10 deg (strip: median 6.2 / p90 9.5 / p99 9.9 deg, position p90 8.0 mm, contact
-    // 0.56; stepped: 7.2 / 12.5 / 14.5 deg, 2.1 mm, 0.79); the bounds here keep what is
+    // 0.56; stepped: 7.2 / 12.5 / 14.5 deg, 2.1 mm, 0.79; a 6 mm rod, gripped at 36 mm so
+    // that it is pressed in: 2.8 / 7.3 / 12.7 deg, 1.6 mm, 1.0); the bounds here keep what is
     // reached.
-    for tool in [strip(), stepped()] {
-        let (angle, position, contact) = figures(&tool);
+    for (tool, width_m) in [
+        (strip(), WIDTH_M),
+        (stepped(), WIDTH_M),
+        (common::cylinder(0.003), 0.036),
+    ] {
+        let (angle, position, contact) = figures(&tool, width_m);
         eprintln!(
             "{}: angle {angle:.2?} deg, position p90 {position:.2} mm, contact {contact:.2}",
             tool.name
