@@ -190,20 +190,13 @@ fn figures(tool: &ToolModel, width_m: f64) -> ([f64; 3], f64, f64) {
 fn a_ball_ended_rod_is_estimated_within_the_figures_over_a_sweep() {
     // The figures: angle median <= 2, p90 <= 5, p99 <= 15 deg; position p90 <= 3 mm;
     // contact agreement >= 0.9.
-    for (tool, width_m) in [(ball_ended(), WIDTH_M)] {
-        let (angle, position, contact) = figures(&tool, width_m);
-        eprintln!(
-            "{}: angle {angle:.2?} deg, position p90 {position:.2} mm, contact {contact:.2}",
-            tool.name
-        );
-        assert!(
-            angle[0] <= 2.0 && angle[1] <= 5.0 && angle[2] <= 15.0,
-            "{}: {angle:?}",
-            tool.name
-        );
-        assert!(position <= 3.0, "{}: {position}", tool.name);
-        assert!(contact >= 0.9, "{}: {contact}", tool.name);
-    }
+    let (angle, position, contact) = figures(&ball_ended(), WIDTH_M);
+    assert!(
+        angle[0] <= 2.0 && angle[1] <= 5.0 && angle[2] <= 15.0,
+        "{angle:?}"
+    );
+    assert!(position <= 3.0, "{position}");
+    assert!(contact >= 0.9, "{contact}");
 }
 
 #[test]
