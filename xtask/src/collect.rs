@@ -79,8 +79,9 @@ pub struct CollectArgs {
     /// ros2 sim-bridge --task T --tool TOOLS`; docs/ros2.md).
     #[arg(long, value_enum, default_value = "sim")]
     pub backend: Backend,
-    /// `--backend ros2`: the largest force the wrist may measure after its bias, N; above it
-    /// the robot holds and the sequence ends unrecorded.
+    /// The largest force the wrist may measure after its bias, N: the simulated robot's wrist
+    /// force limit (a step it stops is not recorded), and over ROS 2 the collection's own
+    /// (above it the robot holds and the sequence ends unrecorded).
     #[arg(long, default_value_t = 40.0)]
     pub max_force_n: f64,
     /// `--backend ros2`: the Zenoh session and the backend's TOML (as `membrane run`).
@@ -186,12 +187,18 @@ pub(crate) fn observer_for<'a>(
     })
 }
 
-fn build_rig(tasks: &AnyTask, gripper: &GripperModel, seed: u64) -> Result<(SimRig, SimLabeller)> {
-    let (rig, labeller, _oracle) = membrane_control::sim_rig::build_rig(
+fn build_rig(
+    tasks: &AnyTask,
+    gripper: &GripperModel,
+    seed: u64,
+    max_force_n: f64,
+) -> Result<(SimRig, SimLabeller)> {
+    let (rig, labeller, _oracle) = membrane_control::sim_rig::build_rig_with(
         tasks.surface(),
         tasks.action_bounds(),
         gripper,
         seed,
+        membrane_control::sim_rig::sim_limits(max_force_n)?,
     )?;
     Ok((rig, labeller))
 }
@@ -334,9 +341,10 @@ fn run_block(
     tool: &ToolModel,
     observer: &ObservationModel,
     plan: &BlockPlan,
+    max_force_n: f64,
     progress: &mut dyn FnMut(usize),
 ) -> Result<BlockData> {
-    let (mut rig, mut labeller) = build_rig(tasks, gripper, plan.seed)?;
+    let (mut rig, mut labeller) = build_rig(tasks, gripper, plan.seed, max_force_n)?;
     let outcome = collect_block(
         tasks,
         &mut rig,
@@ -499,6 +507,10 @@ fn cpu_time_s() -> Option<f64> {
 /// Runs `cargo xtask collect`.
 pub fn run(args: CollectArgs) -> Result<()> {
     let started = Instant::now();
+    let max_force_n = args.max_force_n;
+    if !(max_force_n > 0.0) {
+        bail!("--max-force-n {max_force_n} must be a positive number of newtons");
+    }
     let cpu0 = cpu_time_s();
     let tasks = Arc::new(args.task.load()?);
     let task_name = args.task.as_str();
@@ -649,6 +661,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
                             tool,
                             observer,
                             plan,
+                            max_force_n,
                             &mut progress,
                         )
                     })();

@@ -61,7 +61,7 @@ fn ros2_toml_with(domain: u32, deadline_ms: u64, down_after_s: f64) -> String {
          [limits]\n\
          workspace_min_m = [-1.0, -1.0, -1.0]\nworkspace_max_m = [1.0, 1.0, 1.0]\n\
          max_step_m = 1.0\nmax_step_rad = 3.141592653589793\n\
-         width_min_m = 0.0\nwidth_max_m = 1.0\n"
+         width_min_m = 0.0\nwidth_max_m = 1.0\nmax_wrist_force_n = 1e9\n"
     )
 }
 
@@ -206,6 +206,14 @@ fn collect(task: &str, tools: &str, out: &Path) -> Command {
         "1",
     ]);
     cmd.args(["--seed", &SEED.to_string(), "--out", out.to_str().unwrap()]);
+    cmd
+}
+
+/// The simulated collection the ROS 2 one is compared with: its robot's force limit lifted out
+/// of reach, as over ROS 2 (the bridge's arm has none; the backend's binds at other moments).
+fn sim_collect(task: &str, tools: &str, out: &Path) -> Command {
+    let mut cmd = collect(task, tools, out);
+    cmd.args(["--max-force-n", "1e9"]);
     cmd
 }
 
@@ -357,7 +365,7 @@ fn the_ros2_collect_is_the_simulated_one(task: TaskName, tools: &str, domain: u3
     let _bridge = Bridge::start(task, tools, &endpoint, &config);
     let (sim_file, ros2_file) = (dir.path().join("sim.mcap"), dir.path().join("ros2.mcap"));
     let name = task.as_str();
-    let sim = run_bounded(collect(name, tools, &sim_file));
+    let sim = run_bounded(sim_collect(name, tools, &sim_file));
     assert!(
         sim.status.success(),
         "{}",
@@ -474,7 +482,7 @@ fn ctrl_c_and_a_stream_down_end_the_run_keeping_what_was_written() {
     let config: Ros2Config = toml::from_str(&ros2_toml_with(domain, 5_000, 1.0)).unwrap();
     let name = task.as_str();
     let (sim_file, file) = (dir.path().join("sim.mcap"), dir.path().join("live.mcap"));
-    let sim = run_bounded(collect(name, tools, &sim_file));
+    let sim = run_bounded(sim_collect(name, tools, &sim_file));
     assert!(
         sim.status.success(),
         "{}",

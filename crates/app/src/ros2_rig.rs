@@ -28,8 +28,8 @@ use anyhow::Context;
 use membrane_control::run_loop::{EpisodeTruth, Tap, TapCamera, TapWrench};
 use membrane_core::math::{InHandPose, Pose3};
 use membrane_core::{
-    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, WrenchSample,
-    WrenchSensor,
+    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, StepReport,
+    WrenchSample, WrenchSensor,
 };
 use membrane_ros2::backend::{Ros2Backend, Ros2Camera, Ros2Robot, Ros2Wrench};
 use membrane_ros2::pose::pose_to_array;
@@ -375,22 +375,23 @@ impl Robot for SyncRobot {
         self.inner.limits()
     }
 
-    /// With [`RigOptions::collect`], a command the robot's limits changed, or a hold during
-    /// the sequence, is an error once the command is done.
-    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
+    /// With [`RigOptions::collect`], a command the robot's limits changed (the per-step and
+    /// workspace limits, or the wrist force limit stopping it), or a hold during the
+    /// sequence, is an error once the command is done.
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<StepReport> {
         let s = Arc::clone(&self.sync);
         s.held()?;
         let clamped = s.backend.health().clamped_commands;
-        s.ride(|| self.inner.execute(action))?;
+        let report = s.ride(|| self.inner.execute(action))?;
         s.after_command()?;
         s.held()?;
-        if s.collect && s.backend.health().clamped_commands > clamped {
+        if s.collect && (report.force_limited || s.backend.health().clamped_commands > clamped) {
             return Err(device(
                 "ros2 robot",
                 "the robot's limits changed the command ([limits]): the sequence ends unrecorded",
             ));
         }
-        Ok(())
+        Ok(report)
     }
 
     fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {

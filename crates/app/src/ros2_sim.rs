@@ -117,8 +117,11 @@ impl TaskBridge {
         let surface = self.task.load()?.surface().clone();
         let gripper = GripperModel::load_default()?;
         let first = self.tools.first().context("a task bridge needs a tool")?;
+        // No force limit in the bridge's arm: the backend on the other side enforces its own
+        // (`[limits] max_wrist_force_n`), as it would on a robot.
+        let limits = membrane_control::sim_rig::sim_limits(f64::INFINITY)?;
         let (parts, oracle) =
-            membrane_control::sim_rig::build_parts(&surface, &gripper, self.seed)?;
+            membrane_control::sim_rig::build_parts_with(&surface, &gripper, self.seed, limits)?;
         let [left, right] = parts.cameras;
         let devices = BridgeDevices {
             left: Box::new(left),

@@ -110,9 +110,13 @@ impl<R: Robot> Robot for TeeRobot<R> {
         self.inner.limits()
     }
 
-    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
-        self.inner.execute(action)?;
-        self.record()
+    fn execute(
+        &mut self,
+        action: BoundedAction,
+    ) -> membrane_core::Result<membrane_core::StepReport> {
+        let report = self.inner.execute(action)?;
+        self.record()?;
+        Ok(report)
     }
 
     fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {

@@ -52,6 +52,12 @@ pub struct StepLine {
     pub measured_theta_rad: f64,
     /// The force the wrist measured along the surface normal after the action, N.
     pub force_n: f64,
+    /// The robot stopped the action where the wrist force reached its limit
+    /// (`membrane_core::RobotLimits::max_wrist_force_n`, [`membrane_core::StepReport`]).
+    pub force_limited: bool,
+    /// The largest wrist force the robot saw during the action (the norm after the bias), N;
+    /// `None` where the robot does not say.
+    pub peak_wrist_force_n: Option<f64>,
     /// The true in-hand tool angle after the action, radians (a simulated world's ground
     /// truth; `None` on a robot). Never seen by the controller.
     pub true_theta_rad: Option<f64>,

@@ -36,7 +36,7 @@ use std::time::Instant;
 /// The schema of `/controller/step`: the chosen action and the predicted state of each step.
 pub const CONTROLLER_STEP_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.ControllerStep",
-    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"force_n":{"type":"number"},"true_theta_rad":{"type":["number","null"]},"true_tip_board_m":{"type":["array","null"],"items":{"type":"number"}},"times":{"type":"object"}}}"#,
+    text: r#"{"type":"object","properties":{"step":{"type":"integer"},"method":{"type":"string"},"action":{"type":"array","items":{"type":"number"}},"cost":{"type":"number"},"predicted_theta_rad":{"type":["number","null"]},"measured_theta_rad":{"type":"number"},"force_n":{"type":"number"},"force_limited":{"type":"boolean"},"peak_wrist_force_n":{"type":["number","null"]},"true_theta_rad":{"type":["number","null"]},"true_tip_board_m":{"type":["array","null"],"items":{"type":"number"}},"times":{"type":"object"}}}"#,
 };
 
 /// The schema of `/episode/info`.
@@ -442,13 +442,16 @@ where
             let stamp = l.stamp_ns(observed.state.stamp_ns);
             let _ = l.rec.action(topics::ACTION, stamp, &plan.action);
         }
-        if let Err(e) = rig.execute(plan.action) {
-            return Err(abort(
-                rig,
-                log,
-                Error::from(e).context(format!("executing action {actions}")),
-            ));
-        }
+        let step_report = match rig.execute_reported(plan.action) {
+            Ok((_, r)) => r,
+            Err(e) => {
+                return Err(abort(
+                    rig,
+                    log,
+                    Error::from(e).context(format!("executing action {actions}")),
+                ));
+            }
+        };
         if oracle.is_some_and(|o| o.last_action_failed()) {
             failed_actions += 1;
         }
@@ -511,6 +514,8 @@ where
             predicted_theta_rad: plan.predicted_theta_rad,
             measured_theta_rad: planar_from_pose(&est.x_grasp_tool).theta_rad,
             force_n,
+            force_limited: step_report.force_limited,
+            peak_wrist_force_n: step_report.peak_force_n,
             true_theta_rad: in_hand.map(|q| q.theta_rad),
             true_tip_board_m: true_tip,
             times: StageTimes {

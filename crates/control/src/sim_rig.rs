@@ -111,19 +111,36 @@ pub fn new_world(
     Ok(world)
 }
 
+/// The simulated arm's own safety limits: a 1 m workspace round the world origin (where the
+/// surfaces are), wide enough that only the task's bounds shape the actions, and the wrist
+/// force limit `max_wrist_force_n` (N; `f64::INFINITY` for none).
+pub fn sim_limits(max_wrist_force_n: f64) -> crate::Result<membrane_core::RobotLimits> {
+    Ok(membrane_core::RobotLimits::reach(1.0)?.with_max_wrist_force_n(max_wrist_force_n)?)
+}
+
 /// A simulated world with `surface`, seeded with `seed`: its sensors, arm, feeder and
-/// labeller, and the oracle (the world's ground truth and ink).
+/// labeller, and the oracle (the world's ground truth and ink). The arm has
+/// [`sim_limits`] with the default wrist force limit
+/// (`membrane_core::DEFAULT_MAX_WRIST_FORCE_N`).
 pub fn build_parts(
     surface: &membrane_scene::Surface,
     gripper: &GripperModel,
     seed: u64,
 ) -> crate::Result<(SimParts, Oracle)> {
+    let limits = sim_limits(membrane_core::DEFAULT_MAX_WRIST_FORCE_N)?;
+    build_parts_with(surface, gripper, seed, limits)
+}
+
+/// [`build_parts`] with the arm's limits `limits`.
+pub fn build_parts_with(
+    surface: &membrane_scene::Surface,
+    gripper: &GripperModel,
+    seed: u64,
+    limits: membrane_core::RobotLimits,
+) -> crate::Result<(SimParts, Oracle)> {
     let oracle = Oracle::new(new_world(surface, gripper, seed)?);
     let backend = oracle.backend();
     let cameras = [backend.camera(Side::Left)?, backend.camera(Side::Right)?];
-    // The simulated arm's own safety limits: a 1 m workspace round the world origin (where the
-    // surfaces are), wide enough that only the task's bounds shape the actions.
-    let limits = membrane_core::RobotLimits::reach(1.0)?;
     let parts = SimParts {
         cameras,
         wrench: backend.wrench_sensor(),
@@ -146,7 +163,19 @@ pub fn build_rig(
     gripper: &GripperModel,
     seed: u64,
 ) -> crate::Result<(SimRig, SimLabeller, Oracle)> {
-    let (p, oracle) = build_parts(surface, gripper, seed)?;
+    let limits = sim_limits(membrane_core::DEFAULT_MAX_WRIST_FORCE_N)?;
+    build_rig_with(surface, bounds, gripper, seed, limits)
+}
+
+/// [`build_rig`] with the arm's limits `limits`.
+pub fn build_rig_with(
+    surface: &membrane_scene::Surface,
+    bounds: membrane_core::ActionBounds,
+    gripper: &GripperModel,
+    seed: u64,
+    limits: membrane_core::RobotLimits,
+) -> crate::Result<(SimRig, SimLabeller, Oracle)> {
+    let (p, oracle) = build_parts_with(surface, gripper, seed, limits)?;
     let rig = SensorRig::new(p.cameras, p.wrench, p.robot, p.feeder, bounds);
     Ok((rig, p.labeller, oracle))
 }

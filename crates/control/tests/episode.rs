@@ -263,7 +263,10 @@ impl<R: Robot> Robot for Counting<R> {
     fn limits(&self) -> membrane_core::RobotLimits {
         self.inner.limits()
     }
-    fn execute(&mut self, action: membrane_core::BoundedAction) -> membrane_core::Result<()> {
+    fn execute(
+        &mut self,
+        action: membrane_core::BoundedAction,
+    ) -> membrane_core::Result<membrane_core::StepReport> {
         self.inner.execute(action)
     }
     fn move_to(&mut self, x: membrane_core::math::Pose3) -> membrane_core::Result<()> {

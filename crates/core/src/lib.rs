@@ -57,7 +57,7 @@ pub use episode::StateAssembler;
 pub use error::{Error, Result};
 pub use frame::{CameraInfo, DeformationMap, DepthFrame};
 pub use math::InHandPose;
-pub use robot::{Robot, RobotLimits};
+pub use robot::{DEFAULT_MAX_WRIST_FORCE_N, Robot, RobotLimits, StepReport};
 pub use side::Side;
 pub use state::MembraneState;
 pub use wrench::{GRAVITY_M_PER_S2, Payload, Wrench, WrenchSample};

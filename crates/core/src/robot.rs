@@ -11,10 +11,13 @@ use serde::{Deserialize, Serialize};
 /// Contract:
 /// - [`Robot::grasp_pose`] is the measured pose of the grasp frame in the world (`x_world_grasp`);
 ///   under impedance it may lag the commanded pose.
-/// - [`Robot::execute`] blocks until the motion has settled (quasi-static), then returns. It takes
-///   a [`BoundedAction`], so an action has been clamped to the task's
-///   [`crate::ActionBounds`] first; the robot then enforces its own [`Robot::limits`] on top
-///   ([`RobotLimits::limit`]: width range, per-step motion, workspace box).
+/// - [`Robot::execute`] blocks until the motion has settled (quasi-static), then returns what
+///   happened ([`StepReport`]). It takes a [`BoundedAction`], so an action has been clamped to
+///   the task's [`crate::ActionBounds`] first; the robot then enforces its own
+///   [`Robot::limits`] on top ([`RobotLimits::limit`]: width range, per-step motion, workspace
+///   box) and, while it moves, the wrist force limit ([`RobotLimits::max_wrist_force_n`]): a
+///   motion that would press harder stops where the force reaches the limit, and the report
+///   says so.
 /// - The displacement `(dy, dz)` is in the grasp frame's y-z plane at the start of the action and
 ///   `dphi` a rotation about its x axis; `grasp_width_m` is absolute
 ///   ([`crate::robot_model::next_grasp_pose`] is the resulting pose of a perfectly tracking robot).
@@ -33,8 +36,10 @@ pub trait Robot: Send {
     fn limits(&self) -> RobotLimits;
 
     /// Executes an already bounded action (within [`Robot::limits`]) and blocks until it has
-    /// settled. The grasp frame moves as [`crate::robot_model::next_grasp_pose`] says.
-    fn execute(&mut self, action: BoundedAction) -> Result<()>;
+    /// settled. The grasp frame moves as [`crate::robot_model::next_grasp_pose`] says, unless
+    /// the wrist force reaches [`RobotLimits::max_wrist_force_n`] on the way: the motion then
+    /// stops there and the report's [`StepReport::force_limited`] is set.
+    fn execute(&mut self, action: BoundedAction) -> Result<StepReport>;
 
     /// Moves the grasp frame to `x_world_grasp` and blocks until it has settled.
     fn move_to(&mut self, x_world_grasp: Pose3) -> Result<()>;
@@ -46,10 +51,35 @@ pub trait Robot: Send {
     fn hold(&mut self) -> Result<()>;
 }
 
+/// What one [`Robot::execute`] did besides moving.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StepReport {
+    /// The wrist force reached [`RobotLimits::max_wrist_force_n`]: the motion stopped there,
+    /// short of the command.
+    pub force_limited: bool,
+    /// The largest wrist force the robot saw during the motion (the norm of the force after
+    /// the sensor's bias), N; `None` where the robot had no biased reading to judge it by.
+    pub peak_force_n: Option<f64>,
+}
+
+/// The default wrist force limit, N ([`RobotLimits::max_wrist_force_n`]).
+///
+/// Chosen for the Soft Bubbles' safety: twice the largest force the tasks need (pivoting
+/// presses a tool into the table at about 20 N of wrist force; drawing aims at 2 N on the
+/// marker tip), and the same as the ROS 2 collection's `--max-force-n`. Above it a grasped
+/// tool squeezes the latex membranes against their finger plates (the jumbo marker's earlier
+/// episodes ran the wrist up to 200 N).
+pub const DEFAULT_MAX_WRIST_FORCE_N: f64 = 40.0;
+
+fn default_max_wrist_force_n() -> f64 {
+    DEFAULT_MAX_WRIST_FORCE_N
+}
+
 /// A robot's own safety limits, enforced by every [`Robot`] in addition to a task's
 /// [`crate::ActionBounds`]: a box the grasp frame's origin must stay in (world frame), the
-/// largest motion of one action, and the gripper's width range. Validated when made and when
-/// deserialised (finite, `min <= max`, positive steps).
+/// largest motion of one action, the gripper's width range, and the largest wrist force
+/// (`max_wrist_force_n`, default [`DEFAULT_MAX_WRIST_FORCE_N`]). Validated when made and when
+/// deserialised (finite, `min <= max`, positive steps, a positive force limit).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RobotLimits {
     workspace_min_world_m: Vector3,
@@ -57,6 +87,7 @@ pub struct RobotLimits {
     max_step_m: f64,
     max_step_rad: f64,
     width_range_m: [f64; 2],
+    max_wrist_force_n: f64,
 }
 
 #[derive(Deserialize)]
@@ -67,6 +98,8 @@ struct RawRobotLimits {
     max_step_m: f64,
     max_step_rad: f64,
     width_range_m: [f64; 2],
+    #[serde(default = "default_max_wrist_force_n")]
+    max_wrist_force_n: f64,
 }
 
 impl<'de> Deserialize<'de> for RobotLimits {
@@ -79,6 +112,7 @@ impl<'de> Deserialize<'de> for RobotLimits {
             r.max_step_rad,
             r.width_range_m,
         )
+        .and_then(|l| l.with_max_wrist_force_n(r.max_wrist_force_n))
         .map_err(serde::de::Error::custom)
     }
 }
@@ -86,7 +120,9 @@ impl<'de> Deserialize<'de> for RobotLimits {
 impl RobotLimits {
     /// Limits from the workspace box's corners (world frame), the largest translation
     /// (`max_step_m`, in the grasp plane) and rotation (`max_step_rad`) of one action, and the
-    /// gripper's `[min, max]` width; an error names the first invalid field.
+    /// gripper's `[min, max]` width; an error names the first invalid field. The wrist force
+    /// limit is [`DEFAULT_MAX_WRIST_FORCE_N`] ([`RobotLimits::with_max_wrist_force_n`] sets
+    /// another).
     pub fn new(
         workspace_min_world_m: Vector3,
         workspace_max_world_m: Vector3,
@@ -125,11 +161,27 @@ impl RobotLimits {
             max_step_m,
             max_step_rad,
             width_range_m,
+            max_wrist_force_n: DEFAULT_MAX_WRIST_FORCE_N,
         })
     }
 
+    /// The same limits with the wrist force limit `max_wrist_force_n` (N, the norm of the
+    /// wrist's force after its bias; positive, `f64::INFINITY` for none); an error names the
+    /// field.
+    pub fn with_max_wrist_force_n(mut self, max_wrist_force_n: f64) -> Result<Self> {
+        if max_wrist_force_n.is_nan() || max_wrist_force_n <= 0.0 {
+            return Err(Error::InvalidParameter {
+                field: "robot_limits.max_wrist_force_n".into(),
+                reason: format!("{max_wrist_force_n} is not a positive force"),
+            });
+        }
+        self.max_wrist_force_n = max_wrist_force_n;
+        Ok(self)
+    }
+
     /// Limits that never bind within `reach_m` of the world origin: a cube of half-side
-    /// `reach_m`, steps of `reach_m` and `pi` rad, widths 0 to 1 m (tests and set-up).
+    /// `reach_m`, steps of `reach_m` and `pi` rad, widths 0 to 1 m, no force limit (tests and
+    /// set-up; [`RobotLimits::with_max_wrist_force_n`] adds one).
     pub fn reach(reach_m: f64) -> Result<Self> {
         Self::new(
             Vector3::repeat(-reach_m),
@@ -137,7 +189,8 @@ impl RobotLimits {
             reach_m,
             std::f64::consts::PI,
             [0.0, 1.0],
-        )
+        )?
+        .with_max_wrist_force_n(f64::INFINITY)
     }
 
     /// The workspace box's lower corner, world frame, metres.
@@ -163,6 +216,18 @@ impl RobotLimits {
     /// The gripper's `[min, max]` width, metres.
     pub fn width_range_m(&self) -> [f64; 2] {
         self.width_range_m
+    }
+
+    /// The largest force the wrist may measure (the norm of its force after the sensor's
+    /// bias: what the environment and the tool add to the unloaded hand), N. A motion that
+    /// would exceed it stops where the force reaches it ([`Robot::execute`]).
+    pub fn max_wrist_force_n(&self) -> f64 {
+        self.max_wrist_force_n
+    }
+
+    /// Whether a wrist force of `force_n` (N, after the bias) exceeds the force limit.
+    pub fn force_exceeded(&self, force_n: f64) -> bool {
+        force_n > self.max_wrist_force_n
     }
 
     /// Whether a grasp frame origin lies in the workspace box.
@@ -277,5 +342,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("workspace"), "{e}");
+        let e = limits()
+            .with_max_wrist_force_n(-1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("robot_limits.max_wrist_force_n"), "{e}");
+    }
+
+    #[test]
+    fn the_force_limit_defaults_and_reads_from_toml() {
+        assert_eq!(limits().max_wrist_force_n(), DEFAULT_MAX_WRIST_FORCE_N);
+        assert_eq!(
+            RobotLimits::reach(1.0).unwrap().max_wrist_force_n(),
+            f64::INFINITY
+        );
+        let base = "workspace_min_world_m = [-1.0, -1.0, 0.0]\nworkspace_max_world_m = [1.0, 1.0, 1.0]\nmax_step_m = 0.02\nmax_step_rad = 0.2\nwidth_range_m = [0.0, 0.1]\n";
+        let l: RobotLimits = toml::from_str(base).unwrap();
+        assert_eq!(l.max_wrist_force_n(), DEFAULT_MAX_WRIST_FORCE_N);
+        let l: RobotLimits = toml::from_str(&format!("{base}max_wrist_force_n = 25.0\n")).unwrap();
+        assert_eq!(l.max_wrist_force_n(), 25.0);
+        assert!(l.force_exceeded(25.5) && !l.force_exceeded(25.0));
+        let e = toml::from_str::<RobotLimits>(&format!("{base}max_wrist_force_n = 0.0\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("max_wrist_force_n"), "{e}");
     }
 }

@@ -8,7 +8,10 @@
 //! (`trajectory_msgs/msg/JointTrajectory`). Every command is clamped by the task's
 //! action bounds (the trait takes a [`BoundedAction`]), then by the robot's [`RobotLimits`] from
 //! the TOML (width range, per-step motion, workspace box) from the last commanded pose, and
-//! finally kept within [`GUARD_STEPS`] steps of the measured pose.
+//! finally kept within [`GUARD_STEPS`] steps of the measured pose. While a command settles the
+//! robot watches the wrist: once a wrench sensor of the backend has been biased, a force (the
+//! norm after the bias) above `[limits] max_wrist_force_n` stops the motion where it is (the
+//! measured pose becomes the target) and the command's [`StepReport`] says so.
 //!
 //! Faults: each stream has a deadline. A monitor thread checks them every
 //! [`MONITOR_PERIOD`]; while any input is stale the robot holds (the measured pose is sent as
@@ -25,8 +28,8 @@ use crate::pose::{pose_from_parts, pose_to_parts};
 use crate::stream::{Stream, StreamStats};
 use membrane_core::math::{Pose3, UnitQuat, Vector3};
 use membrane_core::{
-    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, Wrench,
-    WrenchSample, WrenchSensor,
+    BoundedAction, CameraInfo, DepthCamera, DepthFrame, Robot, RobotLimits, Side, StepReport,
+    Wrench, WrenchSample, WrenchSensor,
 };
 use membrane_sensors::record::decode::depth_pixels;
 use membrane_sensors::record::ros2::{
@@ -72,6 +75,8 @@ pub struct Health {
     pub commands: u64,
     /// Commands changed by the per-step limit, the workspace box or the width range.
     pub clamped_commands: u64,
+    /// Commands stopped short because the wrist force reached `[limits] max_wrist_force_n`.
+    pub force_stops: u64,
     /// Streams stale for longer than `deadlines.down_after_s` (an episode must end).
     pub down: Vec<String>,
 }
@@ -85,6 +90,7 @@ struct Commander {
     holds: u64,
     commands: u64,
     clamped: u64,
+    force_stops: u64,
 }
 
 struct Shared {
@@ -97,6 +103,9 @@ struct Shared {
     limits: RobotLimits,
     commander: Mutex<Commander>,
     stop: AtomicBool,
+    /// The bias last taken by a wrench sensor of this backend: the force limit applies to the
+    /// biased force (an unbiased reading holds the hand's weight and the sensor's offset).
+    wrench_bias: Mutex<Option<Wrench>>,
 }
 
 fn ms(v: u64) -> Duration {
@@ -255,14 +264,15 @@ impl Shared {
         ))
     }
 
-    /// Sends one guarded target and waits for the measured pose and width to reach it;
-    /// `limited` says that the caller's limits already changed the command.
+    /// Sends one guarded target and waits for the measured pose and width to reach it, or for
+    /// the wrist force to reach the limit ([`Shared::wait_settled`]); `limited` says that the
+    /// caller's limits already changed the command.
     fn command(
         &self,
         desired: Pose3,
         width_m: Option<f64>,
         limited: bool,
-    ) -> membrane_core::Result<()> {
+    ) -> membrane_core::Result<StepReport> {
         self.refuse_if_stale()?;
         let now = Instant::now();
         let measured = self
@@ -286,12 +296,48 @@ impl Shared {
         self.wait_settled(&target, width)
     }
 
-    fn wait_settled(&self, target: &Pose3, width: Option<f64>) -> membrane_core::Result<()> {
+    /// The biased wrist force of the latest wrench sample, N; `None` before any bias.
+    fn biased_force_n(&self) -> Option<f64> {
+        let bias = (*self
+            .wrench_bias
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner))?;
+        let w = self.wrench.latest()?;
+        Some((w.wrench.force_n - bias.force_n).norm())
+    }
+
+    /// Waits until the measured pose and width reach the target (or the settle timeout
+    /// passes). Meanwhile a biased wrist force above the limit (and above the force at the
+    /// start) stops the motion: the measured pose becomes the target and the report says so.
+    fn wait_settled(
+        &self,
+        target: &Pose3,
+        width: Option<f64>,
+    ) -> membrane_core::Result<StepReport> {
         let c = &self.config.command;
         let end = Instant::now() + Duration::from_secs_f64(c.settle_timeout_s);
+        let mut report = StepReport::default();
+        // A command that starts above the limit may lower the force: it stops only when the
+        // force rises past where it started.
+        let start_n = self.biased_force_n().unwrap_or(0.0);
         loop {
             self.refuse_if_stale()?;
             let now = Instant::now();
+            if let Some(f) = self.biased_force_n() {
+                report.peak_force_n = Some(report.peak_force_n.map_or(f, |p| p.max(f)));
+                if self.limits.force_exceeded(f) && f > start_n {
+                    let measured = self
+                        .pose
+                        .fresh(now)
+                        .ok_or_else(|| device_err("ros2 robot", "grasp pose stale"))?;
+                    let mut cm = self.lock_commander();
+                    cm.force_stops += 1;
+                    self.publish_target(&mut cm, &measured, None)
+                        .map_err(|e| device_err("ros2 robot", e.to_string()))?;
+                    report.force_limited = true;
+                    return Ok(report);
+                }
+            }
             let pose_ok = self.pose.fresh(now).is_some_and(|m| {
                 (m.translation.vector - target.translation.vector).norm() <= c.settle_tolerance_m
                     && m.rotation.angle_to(&target.rotation) <= c.settle_tolerance_rad
@@ -306,7 +352,7 @@ impl Shared {
             // In contact the target may be out of reach (impedance control): the motion has
             // settled when the timeout passes.
             if (pose_ok && width_ok) || now >= end {
-                return Ok(());
+                return Ok(report);
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -356,6 +402,7 @@ impl Ros2Backend {
             holds: 0,
             commands: 0,
             clamped: 0,
+            force_stops: 0,
         };
         let shared = Arc::new(Shared {
             depth: [
@@ -372,6 +419,7 @@ impl Ros2Backend {
             limits,
             commander: Mutex::new(commander),
             stop: AtomicBool::new(false),
+            wrench_bias: Mutex::new(None),
             config,
         });
         let mut subs = Vec::new();
@@ -630,6 +678,7 @@ impl Ros2Backend {
             holds: c.holds,
             commands: c.commands,
             clamped_commands: c.clamped,
+            force_stops: c.force_stops,
             down,
         }
     }
@@ -850,6 +899,11 @@ impl Ros2Wrench {
         }
         let n = BIAS_SAMPLES as f64;
         self.bias = Wrench::new(f / n, t / n);
+        *self
+            .shared
+            .wrench_bias
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(self.bias);
         Ok(())
     }
 
@@ -969,8 +1023,9 @@ impl Robot for Ros2Robot {
     /// The grasp frame moves as `membrane_core::robot_model::next_grasp_pose` says from the last
     /// commanded pose (the measured one after a hold), after [`RobotLimits::limit`] from that
     /// pose, as the simulated robot does; the target is then kept within [`GUARD_STEPS`] steps
-    /// of the measured pose and inside the workspace box. Blocks until settled.
-    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
+    /// of the measured pose and inside the workspace box. Blocks until settled, or until the
+    /// biased wrist force exceeds `[limits] max_wrist_force_n` (the motion stops there).
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<StepReport> {
         self.shared.refuse_if_stale()?;
         let base = self.base()?;
         let a = action.get();
@@ -1010,7 +1065,15 @@ impl Robot for Ros2Robot {
         for i in 1..=steps {
             let s = i as f64 / steps as f64;
             let target = measured.lerp_slerp(&x_world_grasp, s);
-            self.shared.command(target, None, false)?;
+            if self.shared.command(target, None, false)?.force_limited {
+                return Err(device_err(
+                    "ros2 robot",
+                    format!(
+                        "the move stopped: the wrist force reached the limit of {} N",
+                        self.shared.limits.max_wrist_force_n()
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -1019,7 +1082,8 @@ impl Robot for Ros2Robot {
     fn set_width(&mut self, width_m: f64) -> membrane_core::Result<()> {
         self.shared.refuse_if_stale()?;
         let pose = self.base()?;
-        self.shared.command(pose, Some(width_m), false)
+        self.shared.command(pose, Some(width_m), false)?;
+        Ok(())
     }
 
     /// The measured pose becomes the target; no new targets until the next command.

@@ -279,6 +279,10 @@ pub struct LimitsConfig {
     pub width_min_m: f64,
     /// Largest commanded width, m.
     pub width_max_m: f64,
+    /// Largest wrist force (the norm after the sensor's bias), N: a command that would press
+    /// harder stops where the force reaches it. Default
+    /// [`membrane_core::DEFAULT_MAX_WRIST_FORCE_N`].
+    pub max_wrist_force_n: f64,
 }
 
 impl Default for LimitsConfig {
@@ -290,6 +294,7 @@ impl Default for LimitsConfig {
             max_step_rad: 0.2,
             width_min_m: 0.0,
             width_max_m: 0.1,
+            max_wrist_force_n: membrane_core::DEFAULT_MAX_WRIST_FORCE_N,
         }
     }
 }
@@ -304,7 +309,8 @@ impl LimitsConfig {
             self.max_step_m,
             self.max_step_rad,
             [self.width_min_m, self.width_max_m],
-        )?)
+        )?
+        .with_max_wrist_force_n(self.max_wrist_force_n)?)
     }
 }
 

@@ -435,13 +435,16 @@ impl Robot for Rig {
     fn limits(&self) -> RobotLimits {
         RobotLimits::reach(10.0).unwrap()
     }
-    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
+    fn execute(
+        &mut self,
+        action: BoundedAction,
+    ) -> membrane_core::Result<membrane_core::StepReport> {
         let a = action.get();
         self.executed.lock().unwrap().push(a);
         let mut p = self.pose.lock().unwrap();
         p.0 = membrane_core::robot_model::next_grasp_pose(&p.0, &a);
         p.1 = a.grasp_width_m;
-        Ok(())
+        Ok(membrane_core::StepReport::default())
     }
     fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
         self.pose.lock().unwrap().0 = x_world_grasp;
@@ -599,4 +602,179 @@ fn a_client_retries_a_late_listener_and_gives_up_after_its_timeout() {
         session.put("late/x", vec![1u8]).wait().unwrap();
         *got.lock().unwrap() > 0
     });
+}
+
+/// A fake arm over a board: it walks its measured pose towards the last target at 0.1 mm per
+/// 2 ms tick and publishes a wrench of 2000 N/m times its depth below `board_z_m`, on top of a
+/// constant -12 N (the hand's weight, which the bias removes).
+struct PressingArm {
+    _node: Arc<Node>,
+    _targets: membrane_ros2::node::Subscription,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// The largest wrist force (less the hand's weight) the arm has published, N.
+    peak_n: Arc<Mutex<f64>>,
+    /// The force it publishes now, N.
+    now_n: Arc<Mutex<f64>>,
+}
+
+impl PressingArm {
+    const K_N_PER_M: f64 = 2000.0;
+    const HAND_N: f64 = -12.0;
+
+    fn spawn(node: Arc<Node>, c: &Ros2Config, start_z_m: f64, board_z_m: f64) -> Self {
+        use membrane_sensors::record::ros2::{CameraInfoMsg, PoseStamped};
+        let info = CameraInfo::pinhole("cam", 4, 3, 100.0);
+        let infos: Vec<_> = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                node.publisher::<CameraInfoMsg>(&cam.camera_info, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        let depths: Vec<_> = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                node.publisher::<Image>(&cam.depth, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        let wrench = node
+            .publisher::<WrenchStamped>(&c.wrench.topic, Qos::sensor_data())
+            .unwrap();
+        let tf = node
+            .publisher::<TfMessage>(&c.pose.topic, Qos::default())
+            .unwrap();
+        let joints = node
+            .publisher::<JointState>(&c.gripper.joint_states, Qos::default())
+            .unwrap();
+        let target = Arc::new(Mutex::new(start_z_m));
+        let t = Arc::clone(&target);
+        let targets = node
+            .subscribe::<PoseStamped, _>(&c.command.target_pose, Qos::default(), move |r| {
+                if let Received::Message(m, _) = r {
+                    *t.lock().unwrap() = m.position[2];
+                }
+            })
+            .unwrap();
+        let joint = c.gripper.joint.clone();
+        let stop = Arc::new(AtomicBool::new(false));
+        let peak_n = Arc::new(Mutex::new(0.0f64));
+        let now_n = Arc::new(Mutex::new(0.0f64));
+        let (st, peak, now) = (Arc::clone(&stop), Arc::clone(&peak_n), Arc::clone(&now_n));
+        let thread = std::thread::spawn(move || {
+            let end = Instant::now() + PATIENCE * 3;
+            let mut z = start_z_m;
+            let mut tick = 0u64;
+            while !st.load(Ordering::Relaxed) && Instant::now() < end {
+                let goal = *target.lock().unwrap();
+                z += (goal - z).clamp(-1e-4, 1e-4);
+                let f = Self::K_N_PER_M * (board_z_m - z).max(0.0);
+                *now.lock().unwrap() = f;
+                let mut p = peak.lock().unwrap();
+                *p = p.max(f);
+                drop(p);
+                wrench.publish(&wrench_msg(Self::HAND_N + f)).unwrap();
+                tf.publish(&TfMessage {
+                    transforms: vec![TransformStamped {
+                        header: Header::new(1, "world"),
+                        child_frame_id: "grasp_frame".into(),
+                        translation: [0.1, 0.2, z],
+                        rotation: [0.0, 0.0, 0.0, 1.0],
+                    }],
+                })
+                .unwrap();
+                if tick % 5 == 0 {
+                    for (i, d) in infos.iter().zip(&depths) {
+                        i.publish(&CameraInfoMsg::from_camera_info(1, &info))
+                            .unwrap();
+                        d.publish(&Image::depth_16uc1(
+                            Header::new(1, "cam"),
+                            4,
+                            3,
+                            &[0.05; 12],
+                        ))
+                        .unwrap();
+                    }
+                    joints
+                        .publish(&JointState {
+                            header: Header::new(1, ""),
+                            name: vec![joint.clone()],
+                            position: vec![0.02],
+                            ..JointState::default()
+                        })
+                        .unwrap();
+                }
+                tick += 1;
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        });
+        Self {
+            _node: node,
+            _targets: targets,
+            stop,
+            thread: Some(thread),
+            peak_n,
+            now_n,
+        }
+    }
+}
+
+impl Drop for PressingArm {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+#[test]
+fn the_wrist_force_limit_stops_a_press_into_the_board() {
+    let (a, b) = two_sessions();
+    let mut config = test_config(17);
+    config.command.settle_timeout_s = 5.0;
+    config.limits.max_wrist_force_n = 20.0;
+    let arm = PressingArm::spawn(
+        Node::new(a, 17, KeyMode::RmwZenoh, "/", "pressing_arm").unwrap(),
+        &config,
+        0.3,
+        0.295,
+    );
+    let backend = Ros2Backend::new(
+        Node::new(b, 17, KeyMode::RmwZenoh, "/", "membrane").unwrap(),
+        config.clone(),
+    )
+    .unwrap();
+    backend.wait_ready(PATIENCE).unwrap();
+    let mut ft = backend.wrench_sensor();
+    ft.bias().unwrap();
+    let mut robot = backend.robot();
+    assert_eq!(robot.limits().max_wrist_force_n(), 20.0);
+    // 5 mm down per command (+dz is the downward vertical): the board is 5 mm below, so the
+    // third command would reach 20 N and the fourth 30 N.
+    let down = bounds().clamp(GripperAction::new(0.02, 0.0, 0.005, 0.0));
+    let mut reports = Vec::new();
+    for _ in 0..5 {
+        reports.push(robot.execute(down).unwrap());
+    }
+    let first = reports
+        .iter()
+        .position(|r| r.force_limited)
+        .unwrap_or_else(|| panic!("no command stopped at the limit: {reports:?}"));
+    assert!(first >= 2, "{reports:?}");
+    assert!(reports[..first].iter().all(|r| !r.force_limited));
+    assert!(backend.health().force_stops >= 1);
+    // The arm stops within a few ticks of the limit (the samples' and the hold's transport):
+    // nowhere near the 40 N that five commands ask for.
+    std::thread::sleep(Duration::from_millis(100));
+    let (peak, now) = (*arm.peak_n.lock().unwrap(), *arm.now_n.lock().unwrap());
+    assert!(peak <= 20.0 + 3.0, "peak {peak} N, {reports:?}");
+    assert!((17.0..=23.0).contains(&now), "now {now} N");
+    // The biased reading (the hand's weight removed) is what the robot judged by.
+    let read = ft.read().unwrap().wrench.force_n.z;
+    assert!((read - now).abs() < 1.0, "{read} vs {now}");
+    // A command away from the board is not stopped.
+    let up = bounds().clamp(GripperAction::new(0.02, 0.0, -0.005, 0.0));
+    assert!(!robot.execute(up).unwrap().force_limited);
 }

@@ -11,7 +11,7 @@ use crate::world::{GroundTruth, InkMask, World};
 use membrane_core::math::Pose3;
 use membrane_core::{
     BoundedAction, CameraInfo, DepthCamera, DepthFrame, GripperAction, Robot, RobotLimits, Side,
-    WrenchSample, WrenchSensor,
+    StepReport, WrenchSample, WrenchSensor,
 };
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -168,18 +168,24 @@ impl Robot for SimRobot {
     /// Executes the action after [`RobotLimits::limit`], resolved to
     /// [`COMMAND_RESOLUTION`] (1 nm, 1 nrad): a command that crossed a transport as an
     /// absolute pose and came back as a relative motion (the ROS 2 sim bridge's) differs from
-    /// the direct one in its last bits only, and becomes the same command.
-    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<()> {
+    /// the direct one in its last bits only, and becomes the same command. The wrist force
+    /// limit ([`RobotLimits::max_wrist_force_n`]) acts on the force of the environment on the
+    /// hand and the tool ([`World::execute_within`]).
+    fn execute(&mut self, action: BoundedAction) -> membrane_core::Result<StepReport> {
         let mut world = lock(&self.world)?;
         let limited = self
             .limits
             .limit(&world.x_world_grasp_command(), &action.get());
-        world.execute(resolve_command(limited))?;
-        Ok(())
+        let r = world.execute_within(resolve_command(limited), self.limits.max_wrist_force_n())?;
+        Ok(StepReport {
+            force_limited: r.force_limited,
+            peak_force_n: Some(r.peak_force_n),
+        })
     }
 
     /// A straight move of the command (position interpolated, rotation slerped) in the
-    /// preset's substeps, with the tool and environment interacting on the way.
+    /// preset's substeps, with the tool and environment interacting on the way; it stops where
+    /// the wrist force reaches the limit, as [`Robot::execute`] does.
     fn move_to(&mut self, x_world_grasp: Pose3) -> membrane_core::Result<()> {
         if !self.limits.contains(&x_world_grasp.translation.vector) {
             return Err(membrane_core::Error::InvalidParameter {
@@ -191,7 +197,7 @@ impl Robot for SimRobot {
             });
         }
         let mut world = lock(&self.world)?;
-        world.move_to(x_world_grasp)?;
+        world.move_to_within(x_world_grasp, self.limits.max_wrist_force_n())?;
         let width = world.width_m();
         // Settle where the move ended, as an action does.
         world.execute(GripperAction::new(width, 0.0, 0.0, 0.0))?;

@@ -958,3 +958,78 @@ fn the_in_hand_angle_is_reported_within_a_turn_and_keeps_the_pose() {
         q.theta_rad
     );
 }
+
+/// A marker on the whiteboard, pressed at 1.5 N, then driven straight down 5 mm per action:
+/// the robot's wrist force limit stops the press where the force reaches it.
+#[test]
+fn the_wrist_force_limit_stops_a_press_into_the_board() {
+    let press = |limits: RobotLimits| {
+        let mut world = bubble_world(4);
+        world.set_surface(Some(InkedSurface::load("whiteboard").unwrap()));
+        let marker = ToolBuilder::marker("marker", 0.13, 0.007, 0.01)
+            .mass_kg(0.015)
+            .build()
+            .unwrap();
+        world
+            .grasp(
+                marker,
+                fingertips_down(0.3),
+                width_for_squeeze(0.007, 0.008),
+                InHandPose::default(),
+            )
+            .unwrap();
+        world.press_onto_surface(1.5, 0.003, 0.001, 12).unwrap();
+        let width = world.width_m();
+        let oracle = Oracle::new(world);
+        let mut robot = oracle.backend().robot(limits);
+        let force = || {
+            let gt = oracle.ground_truth().unwrap();
+            (gt.env_force_world_n + gt.hand_env_force_world_n).norm()
+        };
+        let mut reports = Vec::new();
+        let mut forces = Vec::new();
+        for _ in 0..6 {
+            let before = robot.grasp_pose().unwrap();
+            let r = robot
+                .execute(drawing_bounds().clamp(GripperAction::new(width, 0.0, 0.005, 0.0)))
+                .unwrap();
+            let moved =
+                (robot.grasp_pose().unwrap().translation.vector - before.translation.vector).norm();
+            reports.push((r, moved));
+            forces.push(force());
+            assert!(
+                (r.peak_force_n.unwrap() - forces.last().unwrap()).abs() < 1e-9
+                    || r.peak_force_n.unwrap() >= *forces.last().unwrap(),
+                "{r:?} {forces:?}"
+            );
+        }
+        (reports, forces)
+    };
+    let limit = 8.0;
+    let free = press(RobotLimits::reach(1.0).unwrap());
+    // Without a force limit the press goes well past it (about 2.5 N per 5 mm action: the
+    // robot's impedance in series with the bubbles, the marker sliding in the grasp).
+    assert!(free.0.iter().all(|(r, _)| !r.force_limited));
+    assert!(*free.1.last().unwrap() > limit + 4.0, "{:?}", free.1);
+    let limited = press(
+        RobotLimits::reach(1.0)
+            .unwrap()
+            .with_max_wrist_force_n(limit)
+            .unwrap(),
+    );
+    let first = limited
+        .0
+        .iter()
+        .position(|(r, _)| r.force_limited)
+        .expect("a step stops at the force limit");
+    // The steps before it ran their 5 mm as without the limit; that step stopped short.
+    assert!(limited.0[..first].iter().all(|(r, _)| !r.force_limited));
+    assert_eq!(&limited.1[..first], &free.1[..first]);
+    assert!(limited.0[first].1 < 0.0049, "{:?}", limited.0);
+    // The force stays at the limit (within the substeps' interpolation and friction), never
+    // beyond it by more than a fraction of one substep's change.
+    for f in &limited.1 {
+        assert!(*f <= limit + 0.5, "{:?}", limited.1);
+    }
+    assert!(*limited.1.last().unwrap() > 0.8 * limit, "{:?}", limited.1);
+}

@@ -238,8 +238,14 @@ where
                 }
                 _ => random,
             };
-            let executed = match rig.execute(action) {
-                Ok(a) => a,
+            let executed = match rig.execute_reported(action) {
+                Ok((a, r)) if !r.force_limited => a,
+                // The robot stopped short at its wrist force limit: the action recorded would
+                // not be the motion made. The step is not recorded and the episode ends.
+                Ok(_) => {
+                    out.discard("force_limited");
+                    break;
+                }
                 Err(_) => {
                     out.discard("execution_failed");
                     break;
@@ -363,8 +369,13 @@ where
         let mut failed: Option<&str> = None;
         for step in 0..cfg.sequence_length {
             let action = uniform_action(&bounds, &mut rng);
-            let executed = match rig.execute(action) {
-                Ok(a) => a,
+            let executed = match rig.execute_reported(action) {
+                Ok((a, r)) if !r.force_limited => a,
+                // Stopped short at the wrist force limit: not the motion the action says.
+                Ok(_) => {
+                    failed = Some("force_limited");
+                    break;
+                }
                 Err(_) => {
                     failed = Some("execution_failed");
                     break;

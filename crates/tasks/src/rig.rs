@@ -204,9 +204,18 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
 
     /// Clamps `action` to the task's bounds, executes it and returns what was executed.
     pub fn execute(&mut self, action: GripperAction) -> Result<GripperAction> {
+        Ok(self.execute_reported(action)?.0)
+    }
+
+    /// [`SensorRig::execute`], with the robot's report of the step (whether its wrist force
+    /// limit stopped the motion).
+    pub fn execute_reported(
+        &mut self,
+        action: GripperAction,
+    ) -> Result<(GripperAction, membrane_core::StepReport)> {
         let bounded = self.bounds.clamp(action);
-        self.robot.execute(bounded)?;
-        Ok(bounded.get())
+        let report = self.robot.execute(bounded)?;
+        Ok((bounded.get(), report))
     }
 
     /// Reads both cameras, the wrist sensor and the robot into a state.

@@ -379,8 +379,11 @@ impl Robot for ReplayRobot {
         self.limits
     }
 
-    fn execute(&mut self, _action: BoundedAction) -> Result<()> {
-        self.command()
+    /// Advances the recording; a recording does not say whether its robot met its force
+    /// limit, so the report is the default one.
+    fn execute(&mut self, _action: BoundedAction) -> Result<membrane_core::StepReport> {
+        self.command()?;
+        Ok(membrane_core::StepReport::default())
     }
 
     fn move_to(&mut self, _x_world_grasp: Pose3) -> Result<()> {

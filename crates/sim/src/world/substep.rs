@@ -45,6 +45,13 @@ pub struct ActionReport {
     /// The fingers stopped short of the commanded width because the tool reached a plate (the
     /// membranes cannot be squeezed past their apex height).
     pub width_stopped: bool,
+    /// The force of the environment on the hand and the tool rose above the force limit of
+    /// [`World::execute_within`]: the action stopped where it reached the limit.
+    pub force_limited: bool,
+    /// The largest force of the environment on the hand and the tool
+    /// ([`World::environment_force_n`]) over the equilibria the action settled through, N (a
+    /// substep that crossed the limit was retracted and is not among them).
+    pub peak_force_n: f64,
 }
 
 /// Running counts of the equilibrium solves, for diagnostics and benches.
@@ -131,41 +138,98 @@ impl World {
     /// Executes one action in substeps (see `membrane_core::Robot::execute`): the grasp
     /// frame follows `membrane_core::robot_model::grasp_motion` from its pose at the start
     /// (`(dy, dz)` along the horizontal and downward vertical of the grasp plane, `dphi` about
-    /// the grasp axis), the width goes to `grasp_width_m`.
+    /// the grasp axis), the width goes to `grasp_width_m`. No force limit
+    /// ([`World::execute_within`] has one).
     ///
     /// Rejects a non-finite or out-of-range action ([`World::validate_action`]) with an error
     /// and leaves the world as it was. Every substep ends in an equilibrium; one that has none
     /// stops the action (see [`ActionReport`]).
     pub fn execute(&mut self, action: GripperAction) -> Result<ActionReport> {
+        self.execute_within(action, f64::INFINITY)
+    }
+
+    /// [`World::execute`] under a force limit, as a robot's force guard enforces it: when a
+    /// substep raises the force of the environment on the hand and the tool
+    /// ([`World::environment_force_n`]) above `max_force_n`, the command goes back along the
+    /// action's path to where the force reached the limit (linearly interpolated between the
+    /// two substeps; the substep's start if the force is still above there) and the action
+    /// stops, reported as [`ActionReport::force_limited`]. A motion that lowers a force
+    /// already above the limit goes on.
+    pub fn execute_within(
+        &mut self,
+        action: GripperAction,
+        max_force_n: f64,
+    ) -> Result<ActionReport> {
         let n = self.validate_action(&action)?;
         self.state_changed();
         let start = self.x_world_cmd;
         let w0 = self.width_m;
         let dw = action.grasp_width_m - w0;
+        let at = |s: f64| {
+            (
+                start
+                    * grasp_motion(
+                        &start,
+                        s * action.dy_m,
+                        s * action.dz_m,
+                        s * action.dphi_rad,
+                    ),
+                w0 + s * dw,
+            )
+        };
+        let report = self.run_substeps(n, at, max_force_n);
+        Ok(report)
+    }
+
+    /// The substeps `1..=n` of a motion whose command at fraction `s` of the way is `at(s)`,
+    /// under the force limit `max_force_n` ([`World::execute_within`]); then the final solve.
+    fn run_substeps(
+        &mut self,
+        n: usize,
+        at: impl Fn(f64) -> (Pose3, f64),
+        max_force_n: f64,
+    ) -> ActionReport {
         let mut report = ActionReport {
             completed_fraction: 1.0,
             ..ActionReport::default()
         };
-        let mut from = start;
-        let mut w_from = w0;
+        let (mut from, mut w_from) = (self.x_world_cmd, self.width_m);
+        let mut f_from = self.environment_force_n();
+        report.peak_force_n = f_from;
         for i in 1..=n {
             let s = i as f64 / n as f64;
-            let cmd = start
-                * grasp_motion(
-                    &start,
-                    s * action.dy_m,
-                    s * action.dz_m,
-                    s * action.dphi_rad,
-                );
-            let w = w0 + s * dw;
+            let (cmd, w) = at(s);
             if !self.substep_split(from, cmd, w_from, w, 0, &mut report) {
                 report.failed = true;
                 report.completed_fraction = (i - 1) as f64 / n as f64;
                 self.counters.failed_actions += 1;
                 break;
             }
+            let f = self.environment_force_n();
+            if f > max_force_n && f > f_from {
+                // Back to where the force reached the limit, on the motion's own path.
+                let t = ((max_force_n - f_from) / (f - f_from)).clamp(0.0, 1.0);
+                let s_back = (i as f64 - 1.0 + t) / n as f64;
+                let (back, w_back) = at(s_back);
+                let mut f_end = f;
+                if self.substep_split(cmd, back, w, w_back, 0, &mut report) {
+                    f_end = self.environment_force_n();
+                    if f_end > max_force_n
+                        && t > 0.0
+                        && self.substep_split(back, from, w_back, w_from, 0, &mut report)
+                    {
+                        f_end = self.environment_force_n();
+                    }
+                }
+                report.force_limited = true;
+                report.completed_fraction = s_back;
+                report.peak_force_n = report.peak_force_n.max(f_end.min(f));
+                break;
+            }
+            report.peak_force_n = report.peak_force_n.max(f);
             from = cmd;
             w_from = w;
+            f_from = f;
         }
         // Final solve at the settled pose, for rendering. The last substep's equilibrium may
         // have carried the tool out of the membranes (pushed along its axis through the
@@ -173,7 +237,17 @@ impl World {
         self.settle_membranes();
         report.dropped = self.dropped && self.held.is_none();
         self.last_action = report;
-        Ok(report)
+        report
+    }
+
+    /// The norm of the force the environment (the surface) exerts on the held tool and on the
+    /// hand, N: what a wrist sensor biased with the tool held in free air reads, without its
+    /// noise, drift and the hand's turn. Zero with nothing held.
+    pub fn environment_force_n(&self) -> f64 {
+        self.held.as_ref().map_or(0.0, |h| {
+            let f = &h.forces;
+            (f.env_c + f.hand_env_c).norm()
+        })
     }
 
     /// Solves the membranes at the settled pose; a held tool they no longer grip drops.
@@ -191,6 +265,16 @@ impl World {
     /// one action: its path is capped at `MOVE_SUBSTEP_FACTOR x max_substeps` substeps, so a
     /// finite but absurd target is an error, not a hang.
     pub fn move_to(&mut self, x_world_grasp: Pose3) -> Result<ActionReport> {
+        self.move_to_within(x_world_grasp, f64::INFINITY)
+    }
+
+    /// [`World::move_to`] under the force limit `max_force_n`, as [`World::execute_within`]
+    /// enforces it.
+    pub fn move_to_within(
+        &mut self,
+        x_world_grasp: Pose3,
+        max_force_n: f64,
+    ) -> Result<ActionReport> {
         let t = x_world_grasp.translation.vector;
         let q = x_world_grasp.rotation.coords;
         if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
@@ -217,25 +301,7 @@ impl World {
         }
         let n = n as usize;
         let w = self.width_m;
-        let mut report = ActionReport {
-            completed_fraction: 1.0,
-            ..ActionReport::default()
-        };
-        let mut from = start;
-        for i in 1..=n {
-            let cmd = start.lerp_slerp(&x_world_grasp, i as f64 / n as f64);
-            if !self.substep_split(from, cmd, w, w, 0, &mut report) {
-                report.failed = true;
-                report.completed_fraction = (i - 1) as f64 / n as f64;
-                self.counters.failed_actions += 1;
-                break;
-            }
-            from = cmd;
-        }
-        self.settle_membranes();
-        report.dropped = self.dropped && self.held.is_none();
-        self.last_action = report;
-        Ok(report)
+        Ok(self.run_substeps(n, |s| (start.lerp_slerp(&x_world_grasp, s), w), max_force_n))
     }
 
     /// The report of the last [`World::execute`].
