@@ -11,6 +11,7 @@
 use crate::config::{CostWeights, DrawingConfig};
 use crate::cost::{Goal, PoseFrame, TaskState};
 use crate::error::{Error, Result};
+use crate::path::DrawingPath;
 use crate::rig::{Feeder, Observed, SensorRig};
 use crate::score::{BoardMask, DrawingScore, drawing_score};
 use crate::task::{EndReason, Task, start_episode};
@@ -227,6 +228,52 @@ impl DrawingTask {
         };
         let goal = self.desired_mask(line, width, ink.resolution_m)?;
         drawing_score(ink, &goal)
+    }
+
+    /// The built-in path `name` (`membrane_tasks::path::BUILTIN_NAMES`; `line` is
+    /// [`DrawingTask::evaluation_line`]).
+    pub fn builtin_path(&self, name: &str) -> Result<DrawingPath> {
+        DrawingPath::builtin(name, &self.evaluation_line())
+    }
+
+    /// Checks that `tool` can draw `path` on this board ([`DrawingPath::validate`] at the
+    /// marker's ink width, every point on the board).
+    pub fn check_path(&self, path: &DrawingPath, tool: &ToolModel) -> Result<()> {
+        let width = Self::ink_width(tool)?;
+        path.validate(self.board.extent_m, 0.0, width)
+    }
+
+    /// The desired drawing of `path` as a mask of the board at `resolution_m`, as wide as the
+    /// ink (the same flattened strokes the path was checked on; pen-up moves are not in it).
+    pub fn path_mask(
+        &self,
+        path: &DrawingPath,
+        ink_width_m: f64,
+        resolution_m: f64,
+    ) -> Result<BoardMask> {
+        path.mask(self.board.extent_m, ink_width_m, resolution_m)
+    }
+
+    /// Scores the ink on the board against `path` drawn by `tool`: the paper's coverage and
+    /// precision on the path's mask.
+    pub fn score_path(
+        &self,
+        path: &DrawingPath,
+        tool: &ToolModel,
+        ink: &BoardMask,
+    ) -> Result<DrawingScore> {
+        let width = Self::ink_width(tool)?;
+        let goal = self.path_mask(path, width, ink.resolution_m)?;
+        drawing_score(ink, &goal)
+    }
+
+    fn ink_width(tool: &ToolModel) -> Result<f64> {
+        tool.marker
+            .map(|m| m.ink_width_m)
+            .ok_or_else(|| Error::Tool {
+                tool: tool.name.clone(),
+                reason: "not a marker".into(),
+            })
     }
 
     /// The Jacobian controller of the data collection: assuming the marker is held rigidly at

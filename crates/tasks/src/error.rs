@@ -15,6 +15,16 @@ pub enum Error {
         /// What is wrong, naming the key.
         reason: String,
     },
+    /// A drawing path cannot be read or drawn (`membrane_tasks::path`).
+    #[error("{path}: {element} {reason}")]
+    Path {
+        /// The path's source: an SVG file, a built-in's name.
+        path: String,
+        /// The element at fault (`<circle id="c1">`, `<line> #3`, `built-in square`).
+        element: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// A parameter given in code is out of range.
     #[error("invalid {field}: {reason}")]
     InvalidParameter {

@@ -8,6 +8,7 @@ pub mod cost;
 pub mod drawing;
 pub mod error;
 pub mod identity;
+pub mod path;
 pub mod perception;
 pub mod pivoting;
 pub mod rig;
