@@ -336,7 +336,6 @@ fn block_data(
 /// Runs one block on a fresh world.
 fn run_block(
     tasks: &AnyTask,
-    task: &str,
     gripper: &GripperModel,
     tool: &ToolModel,
     observer: &ObservationModel,
@@ -356,7 +355,7 @@ fn run_block(
         progress,
     )
     .with_context(|| format!("tool {}, block {}", tool.name, plan.block))?;
-    Ok(block_data(task, tool, plan, outcome, true))
+    Ok(block_data(tasks.name().as_str(), tool, plan, outcome, true))
 }
 
 /// Writes a finished block, without its first `skip` samples (kept from an interrupted file)
@@ -508,7 +507,7 @@ fn cpu_time_s() -> Option<f64> {
 pub fn run(args: CollectArgs) -> Result<()> {
     let started = Instant::now();
     let max_force_n = args.max_force_n;
-    if !(max_force_n > 0.0) {
+    if max_force_n.is_nan() || max_force_n <= 0.0 {
         bail!("--max-force-n {max_force_n} must be a positive number of newtons");
     }
     let cpu0 = cpu_time_s();
@@ -656,7 +655,6 @@ pub fn run(args: CollectArgs) -> Result<()> {
                         };
                         run_block(
                             tasks,
-                            task_name,
                             gripper,
                             tool,
                             observer,

@@ -684,7 +684,7 @@ impl PressingArm {
                     }],
                 })
                 .unwrap();
-                if tick % 5 == 0 {
+                if tick.is_multiple_of(5) {
                     for (i, d) in infos.iter().zip(&depths) {
                         i.publish(&CameraInfoMsg::from_camera_info(1, &info))
                             .unwrap();

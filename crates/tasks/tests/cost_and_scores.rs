@@ -311,24 +311,24 @@ fn paths_score_on_their_own_masks_and_the_line_is_the_task_line() {
     let mut ink = BoardMask::empty([0.86, 0.56], 0.001).unwrap();
     ink.stroke([-0.3, 0.0], [0.05, 0.001], width);
     ink.stroke([0.1, 0.2], [0.2, 0.2], width);
-    let a = task.score(&task.evaluation_line(), &tool, &ink).unwrap();
-    let b = task.score_path(&line, &tool, &ink).unwrap();
+    let a = task.score(&task.evaluation_line(), tool, &ink).unwrap();
+    let b = task.score_path(&line, tool, &ink).unwrap();
     assert_eq!(a, b);
     // Every built-in fits the board and is drawable at the marker's ink width; a circle drawn
     // as its own mask scores 1 / 1, the square's ink on the circle's mask much less.
     for name in membrane_tasks::path::BUILTIN_NAMES {
         let p = task.builtin_path(name).unwrap();
-        task.check_path(&p, &tool).unwrap();
+        task.check_path(&p, tool).unwrap();
     }
     let circle = task.builtin_path("circle").unwrap();
     let own = task.path_mask(&circle, width, 0.001).unwrap();
-    let s = task.score_path(&circle, &tool, &own).unwrap();
+    let s = task.score_path(&circle, tool, &own).unwrap();
     assert_eq!((s.coverage, s.precision), (1.0, 1.0));
     let square = task.builtin_path("square").unwrap();
     let sq_ink = task.path_mask(&square, width, 0.001).unwrap();
-    let s = task.score_path(&circle, &tool, &sq_ink).unwrap();
+    let s = task.score_path(&circle, tool, &sq_ink).unwrap();
     assert!(s.coverage < 0.2 && s.precision < 0.2, "{s:?}");
     // A pivoting tool cannot be scored on a path.
     let spatula = tools.tool("spatula_wood").unwrap();
-    assert!(task.score_path(&circle, &spatula, &own).is_err());
+    assert!(task.score_path(&circle, spatula, &own).is_err());
 }
