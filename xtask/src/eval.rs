@@ -252,6 +252,12 @@ pub struct EpisodeRecord {
     pub actions: usize,
     /// Actions the simulated world rejected.
     pub failed_actions: usize,
+    /// Actions the robot stopped at its wrist force limit (`RobotLimits::max_wrist_force_n`).
+    #[serde(default)]
+    pub force_limited_actions: usize,
+    /// The largest wrist force the robot saw during the actions (the norm after the bias), N.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_wrist_force_n: Option<f64>,
     /// Wall time, seconds.
     pub wall_s: f64,
     /// Pivoting detail.
@@ -392,6 +398,12 @@ fn record_of(
         end: outcome.end.into(),
         actions: outcome.actions,
         failed_actions: outcome.failed_actions,
+        force_limited_actions: outcome.steps.iter().filter(|l| l.force_limited).count(),
+        peak_wrist_force_n: outcome
+            .steps
+            .iter()
+            .filter_map(|l| l.peak_wrist_force_n)
+            .reduce(f64::max),
         wall_s: outcome.wall_s,
         pivoting,
         drawing,
