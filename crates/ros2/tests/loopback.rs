@@ -139,99 +139,155 @@ fn liveliness_tokens_announce_node_publishers_and_subscriptions() {
     assert!(kinds.iter().all(|e| e.node_name == "membrane"));
 }
 
-/// A fake robot side: publishes the inputs the backend needs at 200 Hz from a thread, the
-/// wrench only while `wrench_on`.
-struct FakeRobot {
-    /// Keeps the node (and its tokens) alive while the thread publishes.
-    _node: Arc<Node>,
-    wrench_on: Arc<AtomicBool>,
+/// The publishers of a fake rig: both cameras' info and depth, the wrist wrench, the grasp
+/// pose and the gripper's joint, on the topics of `c`.
+struct RigPublishers {
+    infos: Vec<membrane_ros2::node::Publisher<membrane_sensors::record::ros2::CameraInfoMsg>>,
+    depths: Vec<membrane_ros2::node::Publisher<Image>>,
+    wrench: membrane_ros2::node::Publisher<WrenchStamped>,
+    tf: membrane_ros2::node::Publisher<TfMessage>,
+    joints: membrane_ros2::node::Publisher<JointState>,
+    joint: String,
+    info: CameraInfo,
+}
+
+impl RigPublishers {
+    fn new(node: &Node, c: &Ros2Config) -> Self {
+        use membrane_sensors::record::ros2::CameraInfoMsg;
+        let infos = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                node.publisher::<CameraInfoMsg>(&cam.camera_info, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        let depths = [&c.left, &c.right]
+            .iter()
+            .map(|cam| {
+                node.publisher::<Image>(&cam.depth, Qos::sensor_data())
+                    .unwrap()
+            })
+            .collect();
+        Self {
+            infos,
+            depths,
+            wrench: node
+                .publisher::<WrenchStamped>(&c.wrench.topic, Qos::sensor_data())
+                .unwrap(),
+            tf: node
+                .publisher::<TfMessage>(&c.pose.topic, Qos::default())
+                .unwrap(),
+            joints: node
+                .publisher::<JointState>(&c.gripper.joint_states, Qos::default())
+                .unwrap(),
+            joint: c.gripper.joint.clone(),
+            info: CameraInfo::pinhole("cam", 4, 3, 100.0),
+        }
+    }
+
+    /// Both cameras' info and a flat depth image.
+    fn cameras(&self) {
+        use membrane_sensors::record::ros2::CameraInfoMsg;
+        for (i, d) in self.infos.iter().zip(&self.depths) {
+            i.publish(&CameraInfoMsg::from_camera_info(1, &self.info))
+                .unwrap();
+            d.publish(&Image::depth_16uc1(
+                Header::new(1, "cam"),
+                4,
+                3,
+                &[0.05; 12],
+            ))
+            .unwrap();
+        }
+    }
+
+    /// The grasp pose at height `z_m`.
+    fn pose(&self, z_m: f64) {
+        self.tf
+            .publish(&TfMessage {
+                transforms: vec![TransformStamped {
+                    header: Header::new(1, "world"),
+                    child_frame_id: "grasp_frame".into(),
+                    translation: [0.1, 0.2, z_m],
+                    rotation: [0.0, 0.0, 0.0, 1.0],
+                }],
+            })
+            .unwrap();
+    }
+
+    /// The gripper's joint at 20 mm.
+    fn joint(&self) {
+        self.joints
+            .publish(&JointState {
+                header: Header::new(1, ""),
+                name: vec![self.joint.clone()],
+                position: vec![0.02],
+                ..JointState::default()
+            })
+            .unwrap();
+    }
+}
+
+/// A publishing thread that stops and is joined when dropped.
+struct Publishing {
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-impl FakeRobot {
-    fn spawn(node: Arc<Node>, c: &Ros2Config) -> Self {
-        use membrane_sensors::record::ros2::CameraInfoMsg;
-        let info = CameraInfo::pinhole("cam", 4, 3, 100.0);
-        let n = &node;
-        let infos: Vec<_> = [&c.left, &c.right]
-            .iter()
-            .map(|cam| {
-                n.publisher::<CameraInfoMsg>(&cam.camera_info, Qos::sensor_data())
-                    .unwrap()
-            })
-            .collect();
-        let depths: Vec<_> = [&c.left, &c.right]
-            .iter()
-            .map(|cam| {
-                n.publisher::<Image>(&cam.depth, Qos::sensor_data())
-                    .unwrap()
-            })
-            .collect();
-        let wrench = n
-            .publisher::<WrenchStamped>(&c.wrench.topic, Qos::sensor_data())
-            .unwrap();
-        let tf = n
-            .publisher::<TfMessage>(&c.pose.topic, Qos::default())
-            .unwrap();
-        let joints = n
-            .publisher::<JointState>(&c.gripper.joint_states, Qos::default())
-            .unwrap();
-        let joint = c.gripper.joint.clone();
-        let wrench_on = Arc::new(AtomicBool::new(true));
+impl Publishing {
+    /// Runs `tick` every `period` until dropped (or for three patience spans at most).
+    fn spawn(period: Duration, mut tick: impl FnMut() + Send + 'static) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
-        let (w_on, st) = (Arc::clone(&wrench_on), Arc::clone(&stop));
+        let st = Arc::clone(&stop);
         let thread = std::thread::spawn(move || {
             let end = Instant::now() + PATIENCE * 3;
             while !st.load(Ordering::Relaxed) && Instant::now() < end {
-                for (i, d) in infos.iter().zip(&depths) {
-                    i.publish(&CameraInfoMsg::from_camera_info(1, &info))
-                        .unwrap();
-                    d.publish(&Image::depth_16uc1(
-                        Header::new(1, "cam"),
-                        4,
-                        3,
-                        &[0.05; 12],
-                    ))
-                    .unwrap();
-                }
-                if w_on.load(Ordering::Relaxed) {
-                    wrench.publish(&wrench_msg(1.0)).unwrap();
-                }
-                tf.publish(&TfMessage {
-                    transforms: vec![TransformStamped {
-                        header: Header::new(1, "world"),
-                        child_frame_id: "grasp_frame".into(),
-                        translation: [0.1, 0.2, 0.3],
-                        rotation: [0.0, 0.0, 0.0, 1.0],
-                    }],
-                })
-                .unwrap();
-                joints
-                    .publish(&JointState {
-                        header: Header::new(1, ""),
-                        name: vec![joint.clone()],
-                        position: vec![0.02],
-                        ..JointState::default()
-                    })
-                    .unwrap();
-                std::thread::sleep(Duration::from_millis(5));
+                tick();
+                std::thread::sleep(period);
             }
         });
         Self {
-            _node: node,
-            wrench_on,
             stop,
             thread: Some(thread),
         }
     }
 }
 
-impl Drop for FakeRobot {
+impl Drop for Publishing {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
+        }
+    }
+}
+
+/// A fake robot side: publishes the inputs the backend needs at 200 Hz from a thread, the
+/// wrench only while `wrench_on`.
+struct FakeRobot {
+    /// Keeps the node (and its tokens) alive while the thread publishes.
+    _node: Arc<Node>,
+    wrench_on: Arc<AtomicBool>,
+    _publishing: Publishing,
+}
+
+impl FakeRobot {
+    fn spawn(node: Arc<Node>, c: &Ros2Config) -> Self {
+        let rig = RigPublishers::new(&node, c);
+        let wrench_on = Arc::new(AtomicBool::new(true));
+        let w_on = Arc::clone(&wrench_on);
+        let publishing = Publishing::spawn(Duration::from_millis(5), move || {
+            rig.cameras();
+            if w_on.load(Ordering::Relaxed) {
+                rig.wrench.publish(&wrench_msg(1.0)).unwrap();
+            }
+            rig.pose(0.3);
+            rig.joint();
+        });
+        Self {
+            _node: node,
+            wrench_on,
+            _publishing: publishing,
         }
     }
 }
@@ -610,8 +666,7 @@ fn a_client_retries_a_late_listener_and_gives_up_after_its_timeout() {
 struct PressingArm {
     _node: Arc<Node>,
     _targets: membrane_ros2::node::Subscription,
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    _publishing: Publishing,
     /// The largest wrist force (less the hand's weight) the arm has published, N.
     peak_n: Arc<Mutex<f64>>,
     /// The force it publishes now, N.
@@ -623,31 +678,8 @@ impl PressingArm {
     const HAND_N: f64 = -12.0;
 
     fn spawn(node: Arc<Node>, c: &Ros2Config, start_z_m: f64, board_z_m: f64) -> Self {
-        use membrane_sensors::record::ros2::{CameraInfoMsg, PoseStamped};
-        let info = CameraInfo::pinhole("cam", 4, 3, 100.0);
-        let infos: Vec<_> = [&c.left, &c.right]
-            .iter()
-            .map(|cam| {
-                node.publisher::<CameraInfoMsg>(&cam.camera_info, Qos::sensor_data())
-                    .unwrap()
-            })
-            .collect();
-        let depths: Vec<_> = [&c.left, &c.right]
-            .iter()
-            .map(|cam| {
-                node.publisher::<Image>(&cam.depth, Qos::sensor_data())
-                    .unwrap()
-            })
-            .collect();
-        let wrench = node
-            .publisher::<WrenchStamped>(&c.wrench.topic, Qos::sensor_data())
-            .unwrap();
-        let tf = node
-            .publisher::<TfMessage>(&c.pose.topic, Qos::default())
-            .unwrap();
-        let joints = node
-            .publisher::<JointState>(&c.gripper.joint_states, Qos::default())
-            .unwrap();
+        use membrane_sensors::record::ros2::PoseStamped;
+        let rig = RigPublishers::new(&node, c);
         let target = Arc::new(Mutex::new(start_z_m));
         let t = Arc::clone(&target);
         let targets = node
@@ -657,74 +689,33 @@ impl PressingArm {
                 }
             })
             .unwrap();
-        let joint = c.gripper.joint.clone();
-        let stop = Arc::new(AtomicBool::new(false));
         let peak_n = Arc::new(Mutex::new(0.0f64));
         let now_n = Arc::new(Mutex::new(0.0f64));
-        let (st, peak, now) = (Arc::clone(&stop), Arc::clone(&peak_n), Arc::clone(&now_n));
-        let thread = std::thread::spawn(move || {
-            let end = Instant::now() + PATIENCE * 3;
-            let mut z = start_z_m;
-            let mut tick = 0u64;
-            while !st.load(Ordering::Relaxed) && Instant::now() < end {
-                let goal = *target.lock().unwrap();
-                z += (goal - z).clamp(-1e-4, 1e-4);
-                let f = Self::K_N_PER_M * (board_z_m - z).max(0.0);
-                *now.lock().unwrap() = f;
-                let mut p = peak.lock().unwrap();
-                *p = p.max(f);
-                drop(p);
-                wrench.publish(&wrench_msg(Self::HAND_N + f)).unwrap();
-                tf.publish(&TfMessage {
-                    transforms: vec![TransformStamped {
-                        header: Header::new(1, "world"),
-                        child_frame_id: "grasp_frame".into(),
-                        translation: [0.1, 0.2, z],
-                        rotation: [0.0, 0.0, 0.0, 1.0],
-                    }],
-                })
-                .unwrap();
-                if tick.is_multiple_of(5) {
-                    for (i, d) in infos.iter().zip(&depths) {
-                        i.publish(&CameraInfoMsg::from_camera_info(1, &info))
-                            .unwrap();
-                        d.publish(&Image::depth_16uc1(
-                            Header::new(1, "cam"),
-                            4,
-                            3,
-                            &[0.05; 12],
-                        ))
-                        .unwrap();
-                    }
-                    joints
-                        .publish(&JointState {
-                            header: Header::new(1, ""),
-                            name: vec![joint.clone()],
-                            position: vec![0.02],
-                            ..JointState::default()
-                        })
-                        .unwrap();
-                }
-                tick += 1;
-                std::thread::sleep(Duration::from_millis(2));
+        let (peak, now) = (Arc::clone(&peak_n), Arc::clone(&now_n));
+        let mut z = start_z_m;
+        let mut tick = 0u64;
+        let publishing = Publishing::spawn(Duration::from_millis(2), move || {
+            let goal = *target.lock().unwrap();
+            z += (goal - z).clamp(-1e-4, 1e-4);
+            let f = Self::K_N_PER_M * (board_z_m - z).max(0.0);
+            *now.lock().unwrap() = f;
+            let mut p = peak.lock().unwrap();
+            *p = p.max(f);
+            drop(p);
+            rig.wrench.publish(&wrench_msg(Self::HAND_N + f)).unwrap();
+            rig.pose(z);
+            if tick.is_multiple_of(5) {
+                rig.cameras();
+                rig.joint();
             }
+            tick += 1;
         });
         Self {
             _node: node,
             _targets: targets,
-            stop,
-            thread: Some(thread),
+            _publishing: publishing,
             peak_n,
             now_n,
-        }
-    }
-}
-
-impl Drop for PressingArm {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
         }
     }
 }
