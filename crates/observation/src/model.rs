@@ -634,7 +634,8 @@ impl ObservationModel {
                 }
             }
             // Touching: the wrench says so, or a hypothesis reaches the surface.
-            let touching = plane.filter(|p| {
+            // Only the contact band reads it (off by default: no clearances on that path).
+            let touching = plane.filter(|_| hyp.contact_band_m > 0.0).filter(|p| {
                 let c = &self.config.contact;
                 in_contact(f, &self.gripper.x_grasp_ft, p, c.force_threshold_n)
                     || (c.reach_margin_m > 0.0
