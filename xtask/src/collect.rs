@@ -84,6 +84,18 @@ pub struct CollectArgs {
     /// (above it the robot holds and the sequence ends unrecorded).
     #[arg(long, default_value_t = 40.0)]
     pub max_force_n: f64,
+    /// Drawing: the path of the evaluation share (`collect.evaluation_line_fraction`) instead
+    /// of the evaluation line: a built-in (`line`, `circle`, `square`, `wave`) or an SVG file
+    /// (random lines stay random).
+    #[arg(long)]
+    pub path: Option<String>,
+    /// Drawing with an SVG `--path`: the centre of the drawing on the board, `X,Y` in metres.
+    #[arg(long)]
+    pub path_origin: Option<String>,
+    /// Drawing with an SVG `--path`: the longer side of the drawing on the board, metres
+    /// (default: the SVG's units as millimetres).
+    #[arg(long)]
+    pub path_size: Option<f64>,
     /// `--backend ros2`: the Zenoh session and the backend's TOML (as `membrane run`).
     #[command(flatten)]
     pub ros2: ConnectArgs,
@@ -513,7 +525,23 @@ pub fn run(args: CollectArgs) -> Result<()> {
         bail!("--max-force-n {max_force_n} must be a positive number of newtons");
     }
     let cpu0 = cpu_time_s();
-    let tasks = Arc::new(args.task.load()?);
+    let tasks = match (args.task.load()?, &args.path) {
+        (AnyTask::Drawing(t), Some(spec)) => {
+            AnyTask::Drawing(t.with_path(membrane_control::tools::resolve_path(
+                spec,
+                args.path_origin.as_deref(),
+                args.path_size,
+            )?)?)
+        }
+        (_, Some(_)) => bail!("--path is for drawing collection"),
+        (t, None) => {
+            if args.path_origin.is_some() || args.path_size.is_some() {
+                bail!("--path-origin and --path-size place a --path SVG file; no --path given");
+            }
+            t
+        }
+    };
+    let tasks = Arc::new(tasks);
     let task_name = args.task.as_str();
     let tools = Arc::new(resolve_tools(&args.tools, args.task)?);
     let names: Vec<&str> = tools.iter().map(|t| t.name.as_str()).collect();
@@ -821,6 +849,9 @@ mod tests {
             quiet: true,
             backend: Backend::Sim,
             max_force_n: 40.0,
+            path: None,
+            path_origin: None,
+            path_size: None,
             ros2: ConnectArgs::default(),
         }
     }

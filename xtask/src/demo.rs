@@ -105,6 +105,9 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
             quiet: p.quiet,
             backend: membrane_app::connect::Backend::Sim,
             max_force_n: 40.0,
+            path: None,
+            path_origin: None,
+            path_size: None,
             ros2: Default::default(),
         })
         .with_context(|| format!("collecting {name}"))?;

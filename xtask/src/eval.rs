@@ -75,6 +75,19 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Drawing: what to draw, a built-in path (`line`, the default and Table 1's; `circle`,
+    /// `square`, `wave`) or an SVG file. Another path than the line writes to
+    /// `results/eval/path-NAME` unless `--out` says.
+    #[arg(long)]
+    pub path: Option<String>,
+    /// Drawing with an SVG `--path`: the centre of the drawing on the board, `X,Y` in metres
+    /// (default the board's centre).
+    #[arg(long)]
+    pub path_origin: Option<String>,
+    /// Drawing with an SVG `--path`: the longer side of the drawing on the board, metres
+    /// (default: the SVG's units as millimetres).
+    #[arg(long)]
+    pub path_size: Option<f64>,
 }
 
 impl EvalArgs {
@@ -93,6 +106,9 @@ impl EvalArgs {
             max_actions: None,
             config: None,
             quiet: false,
+            path: None,
+            path_origin: None,
+            path_size: None,
         }
     }
 }
@@ -215,8 +231,9 @@ impl MaskRuns {
 /// The drawing detail of an episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DrawingDetail {
-    /// The desired line: start (board x, y, m), direction (rad), length (m).
-    pub line: [f64; 4],
+    /// The desired path's name (`line`, a built-in's, an SVG file's).
+    #[serde(default)]
+    pub path: String,
     /// The true marker tip on the board after each step (board x, y), metres.
     pub tip_board_m: Vec<[f64; 2]>,
     /// The desired mask (kept for the overlay trials only).
@@ -289,11 +306,18 @@ pub struct EvalFile {
     pub models: String,
     /// The per-episode action limit, if any.
     pub max_actions: Option<usize>,
+    /// Drawing: the path drawn (`line`: the evaluation line of Table 1).
+    #[serde(default = "line_path_name")]
+    pub path: String,
     /// `I/N` for a shard file; absent for a complete run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shard: Option<String>,
     /// Every episode, in canonical order.
     pub episodes: Vec<EpisodeRecord>,
+}
+
+fn line_path_name() -> String {
+    "line".into()
 }
 
 /// One planned episode.
@@ -376,12 +400,7 @@ fn record_of(
         true_deg: t.true_rad.map(f64::to_degrees),
     });
     let drawing = outcome.drawing.as_ref().map(|d| DrawingDetail {
-        line: [
-            d.line.start_board_m[0],
-            d.line.start_board_m[1],
-            d.line.angle_rad,
-            d.line.length_m,
-        ],
+        path: d.path.name.clone(),
         tip_board_m: d.tip_board_m.clone(),
         desired: keep_masks.then(|| MaskRuns::encode(&d.desired)),
         ink: keep_masks.then(|| MaskRuns::encode(&d.ink)),
@@ -492,12 +511,39 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
         .clone()
         .unwrap_or_else(membrane_control::default_models_dir);
     let config = ControllerConfig::load_or_default(args.config.as_deref())?;
+    let path = match (&args.path, task) {
+        (Some(spec), TaskName::Drawing) => Some(membrane_control::tools::resolve_path(
+            spec,
+            args.path_origin.as_deref(),
+            args.path_size,
+        )?),
+        (Some(_), TaskName::Pivoting) => bail!("--path is for eval-drawing"),
+        (None, _) if args.path_origin.is_some() || args.path_size.is_some() => {
+            bail!("--path-origin and --path-size place a --path SVG file; no --path given")
+        }
+        (None, _) => None,
+    };
+    if let Some(p) = &path {
+        // Every marker must be able to draw it: an error names the element before any episode.
+        let drawing = membrane_tasks::drawing::DrawingTask::load_default()?;
+        for tool in &tools {
+            drawing
+                .check_path(p, tool)
+                .with_context(|| format!("--path {} with {}", p.name, tool.name))?;
+        }
+    }
+    let path_name = path
+        .as_ref()
+        .map_or_else(line_path_name, |p| p.name.clone());
     // Load once up front so that a missing model fails before any episode runs.
     let first_models = Models::load(&models_dir, task, &methods)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| crate::project_root().join("results").join("eval"));
+    let out = args.out.clone().unwrap_or_else(|| {
+        let eval = crate::project_root().join("results").join("eval");
+        match &path {
+            Some(p) if p.name != "line" => eval.join(format!("path-{}", file_stem(&p.name))),
+            _ => eval,
+        }
+    });
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let episodes_dir = out.join("episodes");
     if args.record {
@@ -537,7 +583,10 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
                         Some(m) => m,
                         None => Models::load(&models_dir, task, &methods)?,
                     };
-                    let runner = Runner::new(task, models, config);
+                    let runner = match &path {
+                        Some(p) => Runner::new(task, models, config).with_path(p.clone())?,
+                        None => Runner::new(task, models, config),
+                    };
                     loop {
                         if stop.load(Ordering::Relaxed) {
                             return Ok(());
@@ -626,6 +675,7 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
         wall_s: started.elapsed().as_secs_f64(),
         models: models_dir.display().to_string(),
         max_actions: args.max_actions,
+        path: path_name,
         shard: shard.map(|(i, n)| format!("{i}/{n}")),
         episodes,
     };
@@ -641,6 +691,13 @@ pub fn run(task: TaskName, args: &EvalArgs) -> Result<PathBuf> {
         path.display()
     );
     Ok(path)
+}
+
+/// A path's name as a file name part: an SVG file's stem, a built-in's name.
+fn file_stem(name: &str) -> String {
+    Path::new(name)
+        .file_stem()
+        .map_or_else(|| name.to_owned(), |s| s.to_string_lossy().into_owned())
 }
 
 fn write_json(path: &Path, file: &EvalFile) -> Result<()> {
@@ -695,7 +752,7 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
     );
     let mut any = false;
     for (task, what, decimals) in [
-        ("drawing", "line coverage, higher is better", 3usize),
+        ("drawing", "coverage, higher is better", 3usize),
         ("pivoting", "angle error (deg), lower is better", 2),
     ] {
         let path = dir.join(format!("{task}.json"));
@@ -704,6 +761,11 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
         }
         any = true;
         let file = read_file(&path)?;
+        let what = if task == "drawing" {
+            format!("{} {what}", file.path)
+        } else {
+            what.to_owned()
+        };
         let fmt = |s: Option<&SplitStats>| {
             s.map_or("–".to_string(), |s| {
                 format!("{:.d$} ± {:.d$}", s.mean, s.std, d = decimals)
@@ -783,10 +845,11 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<PathBuf> {
             && f.tools == first.tools
             && f.trials_per_tool == first.trials_per_tool
             && f.seed == first.seed
-            && f.max_actions == first.max_actions;
+            && f.max_actions == first.max_actions
+            && f.path == first.path;
         if !same {
             bail!(
-                "{}: a different run from {} (task, methods, tools, trials, seed and max actions must agree)",
+                "{}: a different run from {} (task, methods, tools, trials, seed, max actions and path must agree)",
                 p.display(),
                 inputs[0].display()
             );
@@ -855,6 +918,7 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<PathBuf> {
         wall_s: files.iter().map(|f| f.wall_s).sum(),
         models: first.models.clone(),
         max_actions: first.max_actions,
+        path: first.path.clone(),
         shard: None,
         episodes,
     };

@@ -279,7 +279,11 @@ pub fn overlay_plot(path: &Path, file: &EvalFile, method: &str) -> Result<()> {
     root.fill(&WHITE)?;
     let (title_area, rest) = root.split_vertically(title_h);
     let (legend_area, panels) = rest.split_vertically(legend_h);
-    let title = format!("Drawing with {}: desired vs drawn line", label(method));
+    let title = format!(
+        "Drawing {} with {}: desired vs drawn",
+        file.path,
+        label(method)
+    );
     let (tw, th) = plot::text_size(&title, TITLE_PX)?;
     title_area.draw_text(
         &title,
@@ -293,7 +297,7 @@ pub fn overlay_plot(path: &Path, file: &EvalFile, method: &str) -> Result<()> {
     let ink_c = RGBColor(31, 119, 180);
     let tip_c = RGBColor(214, 39, 40);
     let entries = vec![
-        (desired_c, "desired line".to_string()),
+        (desired_c, format!("desired {}", file.path)),
         (ink_c, "ink on the board".to_string()),
         (tip_c, "marker tip path".to_string()),
     ];

@@ -58,6 +58,18 @@ pub struct RunArgs {
     /// hand and to put it in.
     #[arg(long, default_value_t = 10.0)]
     pub feed_wait: f64,
+    /// Drawing: what to draw, a built-in path (`line`, the default and the paper's; `circle`,
+    /// `square`, `wave`) or an SVG file.
+    #[arg(long)]
+    pub path: Option<String>,
+    /// Drawing with an SVG `--path`: the centre of the drawing on the board, `X,Y` in metres
+    /// (default the board's centre).
+    #[arg(long)]
+    pub path_origin: Option<String>,
+    /// Drawing with an SVG `--path`: the longer side of the drawing on the board, metres
+    /// (default: the SVG's units as millimetres).
+    #[arg(long)]
+    pub path_size: Option<f64>,
     /// `--backend ros2`: the Zenoh session and the backend's TOML.
     #[command(flatten)]
     pub ros2: ConnectArgs,
@@ -121,7 +133,17 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(membrane_control::default_models_dir);
     let models = Models::load(&dir, args.task, &[method])?;
-    let runner = Runner::new(args.task, models, config);
+    let mut runner = Runner::new(args.task, models, config);
+    if let Some(spec) = &args.path {
+        let path = membrane_control::tools::resolve_path(
+            spec,
+            args.path_origin.as_deref(),
+            args.path_size,
+        )?;
+        runner = runner.with_path(path)?;
+    } else if args.path_origin.is_some() || args.path_size.is_some() {
+        anyhow::bail!("--path-origin and --path-size place a --path SVG file; no --path given");
+    }
     outln!(
         "{} with {} by {} (models {}, seed {})",
         args.task,

@@ -10,7 +10,7 @@ use crate::controller::{ControllerConfig, StageTimes};
 use crate::methods::Method;
 use crate::models::Models;
 use membrane_tasks::TaskName;
-use membrane_tasks::drawing::Line;
+use membrane_tasks::path::DrawingPath;
 use membrane_tasks::score::BoardMask;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -77,9 +77,9 @@ pub struct StepLine {
 /// The drawing part of an outcome.
 #[derive(Debug, Clone)]
 pub struct DrawingTrace {
-    /// The desired line.
-    pub line: Line,
-    /// The desired line as a board mask (the ink's width).
+    /// The desired path (the evaluation line unless the runner was given another).
+    pub path: DrawingPath,
+    /// The desired path as a board mask (the ink's width).
     pub desired: BoardMask,
     /// The ink on the board at the end.
     pub ink: BoardMask,
@@ -139,6 +139,7 @@ pub struct Runner {
     pub(crate) models: Models,
     pub(crate) config: ControllerConfig,
     pub(crate) observation: Option<membrane_observation::ObservationSettings>,
+    pub(crate) path: Option<DrawingPath>,
 }
 
 impl Runner {
@@ -150,7 +151,40 @@ impl Runner {
             models,
             config: config.for_task(task),
             observation: None,
+            path: None,
         }
+    }
+
+    /// The same runner drawing `path` instead of the evaluation line (drawing only; the path
+    /// must lie on the board, `membrane_tasks::drawing::DrawingTask::with_path`).
+    pub fn with_path(mut self, path: DrawingPath) -> crate::Result<Self> {
+        if self.task != TaskName::Drawing {
+            return Err(crate::Error::Invalid(format!(
+                "a path ({}) is for the drawing task, not {}",
+                path.name, self.task
+            )));
+        }
+        if let membrane_tasks::identity::AnyTask::Drawing(t) = self.task.load()? {
+            t.with_path(path.clone())?;
+        }
+        self.path = Some(path);
+        Ok(self)
+    }
+
+    /// The drawing path, if the runner was given one.
+    pub fn path(&self) -> Option<&DrawingPath> {
+        self.path.as_ref()
+    }
+
+    /// The runner's task with its path applied.
+    pub(crate) fn load_task(&self) -> crate::Result<membrane_tasks::identity::AnyTask> {
+        let task = self.task.load()?;
+        Ok(match (task, &self.path) {
+            (membrane_tasks::identity::AnyTask::Drawing(t), Some(p)) => {
+                membrane_tasks::identity::AnyTask::Drawing(t.with_path(p.clone())?)
+            }
+            (t, _) => t,
+        })
     }
 
     /// The same runner with these observation-model settings instead of the shipped

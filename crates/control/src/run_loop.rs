@@ -230,6 +230,9 @@ impl Log {
     }
 }
 
+/// Mixed into the seed of the estimate after a wrist move between actions.
+const FOLLOW_SEED: u64 = 0x464f_4c4c_4f57;
+
 enum EpisodeState {
     Drawing(membrane_tasks::drawing::DrawingEpisode),
     Pivoting(membrane_tasks::pivoting::PivotingEpisode),
@@ -257,7 +260,7 @@ pub fn run_episode(
     options: &EpisodeOptions,
     on_step: &mut dyn FnMut(&StepLine),
 ) -> crate::Result<EpisodeOutcome> {
-    let task = runner.task.load()?;
+    let task = runner.load_task()?;
     let gripper = GripperModel::load_default()?;
     let (parts, oracle) = crate::sim_rig::build_parts(task.surface(), &gripper, options.seed)?;
     let tap = Arc::new(Mutex::new(Tap::default()));
@@ -314,7 +317,7 @@ where
             runner.task.tool_kind()
         );
     }
-    let task = runner.task.load()?;
+    let task = runner.load_task()?;
     let gripper = GripperModel::load_default()?;
     let settings = match &runner.observation {
         Some(s) => s.clone(),
@@ -549,6 +552,47 @@ where
             end = r;
             break;
         }
+        // Drawing: between actions the wrist follows the path (a yaw, a corner, a pen-up move
+        // to the next stroke), from a fresh estimate only.
+        if let (AnyTask::Drawing(t), EpisodeState::Drawing(e), Some(_)) = (&task, &mut episode, &x)
+        {
+            let moved = match t.follow(
+                e,
+                rig,
+                tool,
+                &observer,
+                &observed,
+                &est,
+                seed.wrapping_add(actions as u64) ^ FOLLOW_SEED,
+            ) {
+                Ok(m) => m,
+                Err(err) => {
+                    return Err(abort(
+                        rig,
+                        log,
+                        Error::from(err)
+                            .context(format!("following the path after action {actions}")),
+                    ));
+                }
+            };
+            if let Some((_, o, new_est)) = moved {
+                observed = o;
+                est = new_est;
+                warm = est.x_grasp_tool;
+                let xs = task_state(&observed, &est);
+                if let Some(l) = &mut log
+                    && let Err(err) = l.state(&observed, Some(&est), oracle)
+                {
+                    return Err(abort(rig, log, err));
+                }
+                let ended = t.update(e, &observed, Some(&xs), actions);
+                x = Some(xs);
+                if let Some(r) = ended {
+                    end = r;
+                    break;
+                }
+            }
+        }
     }
 
     let (score, precision, drawing, pivoting) = match (&task, &episode) {
@@ -562,14 +606,14 @@ where
                 .transpose()?
                 .flatten()
                 .context("the board's ground truth has no ink mask")?;
-            let s = t.score(&e.line, tool, &ink)?;
+            let s = t.score_path(&e.path, tool, &ink)?;
             let width = tool.marker.map(|m| m.ink_width_m).unwrap_or(0.0);
-            let desired = t.desired_mask(&e.line, width, ink.resolution_m)?;
+            let desired = t.path_mask(&e.path, width, ink.resolution_m)?;
             (
                 s.coverage,
                 Some(s.precision),
                 Some(DrawingTrace {
-                    line: e.line,
+                    path: e.path.clone(),
                     desired,
                     ink,
                     tip_board_m: tip_board,

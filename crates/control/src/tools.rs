@@ -1,5 +1,6 @@
 //! Tool selection as the command line spells it: `train`, `test`, catalogue names, or the
-//! paths of tool URDF files (any file following the URDF extension of `docs/formats.md`).
+//! paths of tool URDF files (any file following the URDF extension of `docs/formats.md`); and
+//! drawing paths as it spells them (a built-in name or an SVG file, [`resolve_path`]).
 
 use crate::{Context, Error, bail};
 use membrane_scene::catalogue::tool_seed;
@@ -71,4 +72,50 @@ pub fn resolve_tools(spec: &str, kind: ToolKind) -> crate::Result<Vec<ToolModel>
         bail!("--tools {spec:?} selects no {kind:?} tool");
     }
     Ok(tools)
+}
+
+/// Resolves a drawing path as the command line spells it: a built-in name
+/// (`membrane_tasks::path::BUILTIN_NAMES`; `line` is the task's evaluation line) or an SVG file
+/// (a name ending in `.svg`), placed with its bounding box centred on `origin` (`"X,Y"`, board
+/// metres; default the board's centre) and scaled so that its longer side is `size_m` metres,
+/// or in the SVG's own units as millimetres without a size. A built-in takes no placement.
+pub fn resolve_path(
+    spec: &str,
+    origin: Option<&str>,
+    size_m: Option<f64>,
+) -> crate::Result<membrane_tasks::path::DrawingPath> {
+    use membrane_tasks::path::{DrawingPath, Placement};
+    let spec = spec.trim();
+    if !spec.to_ascii_lowercase().ends_with(".svg") {
+        if origin.is_some() || size_m.is_some() {
+            bail!(
+                "--path-origin and --path-size place an SVG file, not the built-in path {spec:?}"
+            );
+        }
+        let task = membrane_tasks::drawing::DrawingTask::load_default()?;
+        return Ok(task.builtin_path(spec)?);
+    }
+    let origin_board_m = match origin {
+        None => [0.0, 0.0],
+        Some(text) => {
+            let v: Vec<f64> = text
+                .split(',')
+                .map(|p| p.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|e| Error::Invalid(format!("--path-origin {text:?}: {e}")))?;
+            match v.as_slice() {
+                [x, y] if x.is_finite() && y.is_finite() => [*x, *y],
+                _ => bail!("--path-origin {text:?}: give two finite numbers X,Y in metres"),
+            }
+        }
+    };
+    let placement = match size_m {
+        Some(size_m) if size_m.is_finite() && size_m > 0.0 => Placement::Fit {
+            origin_board_m,
+            size_m,
+        },
+        Some(size_m) => bail!("--path-size {size_m}: must be a positive length in metres"),
+        None => Placement::Millimetres { origin_board_m },
+    };
+    Ok(DrawingPath::from_svg_file(Path::new(spec), placement)?)
 }

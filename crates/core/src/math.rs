@@ -85,6 +85,21 @@ impl InHandPose {
     }
 }
 
+/// The rotation whose columns are the orthonormal, right-handed axes `x`, `y`, `z` (a frame
+/// built from its axes), converted exactly (Shepperd's method).
+///
+/// Not `UnitQuaternion::from_matrix`: nalgebra's iterative polar decomposition starts from the
+/// identity and, for a rotation by half a turn (every drawing grasp, its z axis pointing down,
+/// is one), can settle on another rotation: of the drawing grasps at whole-degree headings,
+/// those at -138, -117, -116, -114, -93, -87, -76, -66, -58, 58, 66, 76, 87, 90, 93, 114, 116
+/// and 117 deg came back wrong, and an action from them moved the hand sideways
+/// (docs/control.md, "Drawing a path").
+pub fn rotation_from_axes(x: &Vector3, y: &Vector3, z: &Vector3) -> UnitQuat {
+    UnitQuat::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+        Matrix3::from_columns(&[*x, *y, *z]),
+    ))
+}
+
 /// Wraps an angle to `(-pi, pi]`.
 pub fn wrap_angle(angle_rad: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
@@ -100,6 +115,25 @@ pub fn wrap_angle(angle_rad: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rotation_from_axes_is_exact_for_half_turns() {
+        // Drawing grasps: y along the heading on the board, z straight down, x = y x z.
+        let mut worst_iterative = 0.0f64;
+        for k in -180..180 {
+            let h = (k as f64).to_radians();
+            let y = Vector3::new(h.cos(), h.sin(), 0.0);
+            let z = -Vector3::z();
+            let x = y.cross(&z);
+            let r = rotation_from_axes(&x, &y, &z);
+            assert!((r * Vector3::y() - y).norm() < 1e-12, "heading {k} deg");
+            assert!((r * Vector3::z() - z).norm() < 1e-12, "heading {k} deg");
+            let it = UnitQuat::from_matrix(&Matrix3::from_columns(&[x, y, z]));
+            worst_iterative = worst_iterative.max((it * Vector3::y() - y).norm());
+        }
+        // The iterative conversion it replaces fails on some of them (the bug it avoids).
+        assert!(worst_iterative > 0.1, "{worst_iterative}");
+    }
     use proptest::prelude::*;
 
     proptest! {

@@ -14,7 +14,7 @@
 //! whose z axis points straight down (the tasks' nominal grasps) the two frames coincide.
 
 use crate::action::GripperAction;
-use crate::math::{InHandPose, Matrix3, Pose3, UnitQuat, Vector3};
+use crate::math::{InHandPose, Pose3, UnitQuat, Vector3};
 
 /// The rotation (world frame) of the frame an action's `(dy, dz)` are expressed in, from the
 /// grasp pose at the start of the action: x the grasp's x axis, z the downward world vertical
@@ -31,7 +31,7 @@ pub fn action_frame(x_world_grasp: &Pose3) -> UnitQuat {
     }
     let z = -v / n;
     let y = z.cross(&x);
-    UnitQuat::from_matrix(&Matrix3::from_columns(&[x, y, z]))
+    crate::math::rotation_from_axes(&x, &y, &z)
 }
 
 /// The grasp frame's motion over the action `(dy, dz, dphi)` started at `x_world_grasp`,
@@ -66,7 +66,7 @@ pub fn next_grasp_pose(x_world_grasp: &Pose3, action: &GripperAction) -> Pose3 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::{Vector3, planar_from_pose};
+    use crate::math::{Matrix3, Vector3, planar_from_pose};
 
     /// The drawing grasp of a 0-deg marker: grasp z down, x along world y.
     fn facing_down() -> UnitQuat {

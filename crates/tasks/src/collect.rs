@@ -17,6 +17,7 @@
 use crate::drawing::{DrawingTask, uniform_action};
 use crate::error::{Error, Result};
 use crate::identity::AnyTask;
+use crate::path::DrawingPath;
 use crate::pivoting::PivotingTask;
 use crate::rig::{Feeder, Label, Labeller, Observed, SensorRig};
 use crate::task::{EndReason, Task, estimate, surface_plane, task_state};
@@ -141,6 +142,9 @@ pub fn block_seed(seed: u64, tool: &str, block: usize) -> u64 {
     item_seed(membrane_scene::catalogue::tool_seed(seed, tool), block)
 }
 
+/// Mixed into the seed of the estimate after a wrist move between actions.
+const FOLLOW_SEED: u64 = 0x464f_4c4c_4f57;
+
 /// Most set-ups in a row that may fail before a block gives up.
 const MAX_SETUP_FAILURES: u32 = 50;
 
@@ -195,7 +199,7 @@ where
     let cfg = task.config().collect;
     let drop_m = task.config().episode.drop_deformation_m;
     let plane = surface_plane(task.surface())?;
-    let tip = DrawingTask::tip(tool)?;
+    DrawingTask::tip(tool)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n_eval = (cfg.evaluation_line_fraction * n as f64).round() as usize;
     let mut out = BlockOutcome::default();
@@ -207,14 +211,14 @@ where
         } else {
             Policy::RandomLine
         };
-        let line = match policy {
-            Policy::EvaluationLine => task.evaluation_line(),
-            _ => task.random_line(&mut rng),
+        let path = match policy {
+            Policy::EvaluationLine => task.evaluation_path()?,
+            _ => DrawingPath::builtin("line", &task.random_line(&mut rng))?,
         };
         let ep_seed: u64 = rng.random();
         let episode_index = out.episodes;
         out.episodes += 1;
-        let (mut ep, obs, est) = match task.start_on(line, rig, tool, observer, ep_seed) {
+        let (mut ep, obs, est) = match task.start_path(path, rig, tool, observer, ep_seed) {
             Ok(v) => v,
             Err(e) => {
                 failures += 1;
@@ -239,9 +243,7 @@ where
             let greedy = rng.random::<f64>() >= cfg.epsilon;
             let random = task.random_action(&mut rng);
             let action = match (greedy, q) {
-                (true, Some(q)) => {
-                    task.jacobian_action(&line, &tip, ep.progress_m, &x_world_grasp, &q, width)
-                }
+                (true, Some(q)) => task.jacobian_action(&ep, &x_world_grasp, &q, width),
                 _ => random,
             };
             let executed = match rig.execute_reported(action) {
@@ -294,14 +296,38 @@ where
             let end = task
                 .update(&mut ep, &obs1, x1.as_ref(), step + 1)
                 .or_else(|| (obs1.imprint_depth_m() < drop_m).then_some(EndReason::Dropped));
-            rec = rec1;
-            q = est1.map(|e| e.x_grasp_tool);
-            x_world_grasp = obs1.state.x_world_grasp;
-            width = obs1.state.grasp_width_m;
             if let Some(end) = end {
                 out.end(end.name());
                 break;
             }
+            // Between actions the wrist follows the path (a yaw, a corner, a pen-up move): the
+            // next sample starts from the state after it.
+            let (obs1, est1, rec1) = match &est1 {
+                Some(e) => match task.follow(
+                    &mut ep,
+                    rig,
+                    tool,
+                    observer,
+                    &obs1,
+                    e,
+                    item_seed(ep_seed, step + 1) ^ FOLLOW_SEED,
+                ) {
+                    Ok(Some((_, o, e))) => {
+                        let r = StateRecord::new(&o, Some(&e), labeller.label());
+                        (o, Some(e), r)
+                    }
+                    Ok(None) => (obs1, est1, rec1),
+                    Err(_) => {
+                        out.end("follow_failed");
+                        break;
+                    }
+                },
+                None => (obs1, est1, rec1),
+            };
+            rec = rec1;
+            q = est1.map(|e| e.x_grasp_tool);
+            x_world_grasp = obs1.state.x_world_grasp;
+            width = obs1.state.grasp_width_m;
             if out.samples.len() >= n {
                 out.end("block_full");
                 break;

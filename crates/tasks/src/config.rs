@@ -178,6 +178,39 @@ pub struct DrawingCollectConfig {
     pub samples_per_tool: usize,
 }
 
+/// How the drawing task follows a path that is not a straight line (docs/control.md,
+/// "Drawing a path").
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathFollowConfig {
+    /// A vertex where the path turns by more than this from one segment to the next is a
+    /// corner, radians: the goals stop at it and the wrist turns in place there.
+    pub corner_turn_rad: f64,
+    /// The tip counts as at a corner within this distance before it along the path, metres.
+    pub corner_tolerance_m: f64,
+    /// Between actions the wrist yaws about the board normal through the estimated tip so
+    /// that the grasp plane points from the tip at the path point this far ahead of the tip's
+    /// progress, metres (0: along the path's chord over one goal spacing, with no correction
+    /// across it).
+    pub lookahead_m: f64,
+    /// A yaw smaller than this is not made, radians.
+    pub min_yaw_rad: f64,
+    /// Between strokes the pen rises this far above the board before it moves, metres.
+    pub pen_up_lift_m: f64,
+}
+
+impl Default for PathFollowConfig {
+    fn default() -> Self {
+        Self {
+            corner_turn_rad: 30f64.to_radians(),
+            corner_tolerance_m: 0.003,
+            lookahead_m: 0.0,
+            min_yaw_rad: 1e-4,
+            pen_up_lift_m: 0.02,
+        }
+    }
+}
+
 /// The drawing task's parameters (`assets/config/tasks/drawing.toml`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -188,6 +221,9 @@ pub struct DrawingConfig {
     pub board: BoardConfig,
     /// The desired line.
     pub line: LineConfig,
+    /// Following a path (a table of its own; the defaults where it is missing).
+    #[serde(default)]
+    pub path: PathFollowConfig,
     /// Episode start.
     pub start: StartConfig,
     /// The grip the controller may use.
@@ -424,6 +460,12 @@ impl DrawingConfig {
         check_positive(path, "line.length_m", l.length_m)?;
         check_positive(path, "line.goal_spacing_m", l.goal_spacing_m)?;
         check_non_negative(path, "line.end_tolerance_m", l.end_tolerance_m)?;
+        let f = &self.path;
+        check_non_negative(path, "path.corner_turn_rad", f.corner_turn_rad)?;
+        check_non_negative(path, "path.corner_tolerance_m", f.corner_tolerance_m)?;
+        check_non_negative(path, "path.lookahead_m", f.lookahead_m)?;
+        check_non_negative(path, "path.min_yaw_rad", f.min_yaw_rad)?;
+        check_positive(path, "path.pen_up_lift_m", f.pen_up_lift_m)?;
         check_non_negative(path, "goal.force_n", self.goal.force_n)?;
         let c = &self.collect;
         if !(0.0..=1.0).contains(&c.epsilon) {

@@ -11,15 +11,25 @@
 use crate::config::{CostWeights, DrawingConfig};
 use crate::cost::{Goal, PoseFrame, TaskState};
 use crate::error::{Error, Result};
-use crate::path::DrawingPath;
+use crate::path::{DrawingPath, Stroke};
 use crate::rig::{Feeder, Observed, SensorRig};
 use crate::score::{BoardMask, DrawingScore, drawing_score};
 use crate::task::{EndReason, Task, start_episode};
-use membrane_core::math::{Matrix3, Point3, Pose3, UnitQuat, Vector3, planar_from_pose};
+use membrane_core::math::{Point3, Pose3, UnitQuat, Vector3, planar_from_pose, wrap_angle};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel};
 use membrane_scene::{Surface, ToolKind, ToolModel};
 use rand::Rng;
+
+/// The ink width at which [`DrawingTask::with_path`] checks a path before a tool is known,
+/// metres (each episode checks it again at its marker's width).
+const MIN_CHECK_INK_WIDTH_M: f64 = 1e-3;
+
+/// How far behind the episode's progress the tip is looked for on its stroke, metres.
+const PROJECTION_BEHIND_M: f64 = 0.03;
+/// How far ahead of the episode's progress the tip is looked for on its stroke, metres (three
+/// of the longest forward actions).
+const PROJECTION_AHEAD_M: f64 = 0.06;
 
 /// A straight line on the board.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,14 +67,45 @@ impl Line {
 /// The state of one drawing episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DrawingEpisode {
-    /// The line being drawn.
-    pub line: Line,
+    /// The path being drawn.
+    pub path: DrawingPath,
+    /// The stroke being drawn (an index into `path.strokes`).
+    pub stroke: usize,
     /// The marker's tip in the tool frame.
     pub tip_tool: Point3,
-    /// Progress of the estimated tip along the line, metres.
+    /// Progress of the estimated tip along the stroke, metres.
     pub progress_m: f64,
-    /// The tip's distance from the line across it, metres (last estimate).
+    /// The tip's distance from the stroke across it, metres (last estimate).
     pub lateral_m: f64,
+    /// The direction of the grasp plane on the board: grasp y from the board's x axis,
+    /// radians (what the wrist's last yaw set).
+    pub heading_rad: f64,
+    /// The arc length of the last corner of the stroke the wrist turned at (negative: none
+    /// yet), metres.
+    pub corner_done_m: f64,
+}
+
+impl DrawingEpisode {
+    /// The stroke being drawn.
+    pub fn current_stroke(&self) -> &Stroke {
+        &self.path.strokes[self.stroke]
+    }
+
+    /// Whether the stroke being drawn is the path's last.
+    pub fn on_last_stroke(&self) -> bool {
+        self.stroke + 1 >= self.path.strokes.len()
+    }
+}
+
+/// What [`DrawingTask::follow`] did between two actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FollowMove {
+    /// The wrist yawed about the board normal through the estimated tip, radians.
+    Yaw(f64),
+    /// The wrist turned in place at a corner, radians.
+    Corner(f64),
+    /// The pen rose, moved and came down at the start of the next stroke.
+    PenUp,
 }
 
 /// The drawing task.
@@ -72,12 +113,34 @@ pub struct DrawingEpisode {
 pub struct DrawingTask {
     config: DrawingConfig,
     board: Surface,
+    path: Option<DrawingPath>,
 }
 
 impl DrawingTask {
     /// A task from its parameters and the board.
     pub fn new(config: DrawingConfig, board: Surface) -> Self {
-        Self { config, board }
+        Self {
+            config,
+            board,
+            path: None,
+        }
+    }
+
+    /// The same task drawing `path` wherever it drew the evaluation line ([`Task::start`],
+    /// the evaluation share of data collection); the path must lie on the board.
+    pub fn with_path(mut self, path: DrawingPath) -> Result<Self> {
+        path.validate(self.board.extent_m, 0.0, MIN_CHECK_INK_WIDTH_M)?;
+        self.path = Some(path);
+        Ok(self)
+    }
+
+    /// What the task draws: the path it was given ([`DrawingTask::with_path`]) or the
+    /// evaluation line as a path (`line`).
+    pub fn evaluation_path(&self) -> Result<DrawingPath> {
+        match &self.path {
+            Some(p) => Ok(p.clone()),
+            None => DrawingPath::builtin("line", &self.evaluation_line()),
+        }
     }
 
     /// The shipped configuration and board.
@@ -141,12 +204,24 @@ impl DrawingTask {
 
     /// The drawing grasp frame's orientation for a line (see the module docs).
     pub fn grasp_rotation(&self, line: &Line) -> UnitQuat {
-        let d = line.direction();
+        self.grasp_rotation_along(line.angle_rad)
+    }
+
+    /// The drawing grasp frame's orientation with grasp y along the board direction
+    /// `heading_rad` (from the board's x axis), z into the board.
+    pub fn grasp_rotation_along(&self, heading_rad: f64) -> UnitQuat {
         let r_ws = self.board.x_world_surface.rotation;
-        let y = r_ws * Vector3::new(d[0], d[1], 0.0);
+        let y = r_ws * Vector3::new(heading_rad.cos(), heading_rad.sin(), 0.0);
         let z = -(r_ws * Vector3::z());
         let x = y.cross(&z);
-        UnitQuat::from_matrix(&Matrix3::from_columns(&[x, y, z]))
+        membrane_core::math::rotation_from_axes(&x, &y, &z)
+    }
+
+    /// The board direction of a grasp pose's y axis (from the board's x axis), radians.
+    pub fn heading_of(&self, x_world_grasp: &Pose3) -> f64 {
+        let y =
+            self.board.x_world_surface.rotation.inverse() * (x_world_grasp.rotation * Vector3::y());
+        y.y.atan2(y.x)
     }
 
     /// The marker's tip in the tool frame.
@@ -160,47 +235,85 @@ impl DrawingTask {
         }
     }
 
-    /// The goal tool pose (world) with the tip at arc length `s_m`, `depth_m` into the board.
-    pub fn goal_pose(&self, line: &Line, tip_tool: &Point3, s_m: f64, depth_m: f64) -> Pose3 {
-        let r = self.grasp_rotation(line);
-        let p = self.board_to_world(line.point(s_m)) - self.board.normal_world * depth_m;
-        let t = p.coords - r * tip_tool.coords;
+    /// The goal tool pose (world) with the tip at arc length `s_m` of the episode's stroke,
+    /// `depth_m` into the board, the grasp plane along the episode's heading.
+    pub fn goal_pose(&self, episode: &DrawingEpisode, s_m: f64, depth_m: f64) -> Pose3 {
+        let r = self.grasp_rotation_along(episode.heading_rad);
+        let p = self.board_to_world(episode.current_stroke().point_at(s_m))
+            - self.board.normal_world * depth_m;
+        let t = p.coords - r * episode.tip_tool.coords;
         Pose3::from_parts(t.into(), r)
     }
 
-    /// The goal at arc length `s_m`: the tip on the line, the marker perpendicular, the goal
+    /// The goal at arc length `s_m`: the tip on the stroke, the marker perpendicular, the goal
     /// force along the board normal.
-    pub fn goal(&self, line: &Line, tip_tool: &Point3, s_m: f64) -> Goal {
+    pub fn goal(&self, episode: &DrawingEpisode, s_m: f64) -> Goal {
         Goal {
             frame: PoseFrame::World,
-            x_frame_tool: self.goal_pose(line, tip_tool, s_m, 0.0),
+            x_frame_tool: self.goal_pose(episode, s_m, 0.0),
             force_world_n: self.board.normal_world * self.config.goal.force_n,
         }
     }
 
-    /// Arc lengths of the goal poses along a line: every `goal_spacing_m`, ending at the end.
-    pub fn goal_arc_lengths(&self, line: &Line) -> Vec<f64> {
-        let h = self.config.line.goal_spacing_m;
-        let n = (line.length_m / h).ceil() as usize;
-        (1..=n).map(|k| (k as f64 * h).min(line.length_m)).collect()
+    /// Where the goals of the episode's stroke stop for now: the next corner the wrist has not
+    /// turned at, or the stroke's end, metres of arc.
+    pub fn stop_arc(&self, episode: &DrawingEpisode) -> f64 {
+        let stroke = episode.current_stroke();
+        stroke
+            .corners_m(self.config.path.corner_turn_rad)
+            .into_iter()
+            .find(|&c| c > episode.corner_done_m + 1e-9)
+            .unwrap_or_else(|| stroke.length_m())
     }
 
-    /// The arc length of the next goal ahead of progress `s_m`.
-    pub fn next_goal_arc(&self, line: &Line, s_m: f64) -> f64 {
+    /// The arc length of the next goal ahead of the episode's progress: every
+    /// `goal_spacing_m`, no further than [`DrawingTask::stop_arc`].
+    pub fn next_goal_arc(&self, episode: &DrawingEpisode) -> f64 {
         let h = self.config.line.goal_spacing_m;
-        (((s_m / h).floor() + 1.0) * h).min(line.length_m)
+        (((episode.progress_m / h).floor() + 1.0) * h).min(self.stop_arc(episode))
     }
 
-    /// The tip's position relative to a line: (progress along it, distance across it, height
-    /// above the board), metres.
-    pub fn tip_relative(&self, line: &Line, tip_world: &Point3) -> (f64, f64, f64) {
+    /// The tip's position relative to the episode's stroke near its progress: (progress along
+    /// it, distance across it, height above the board), metres.
+    pub fn tip_relative(&self, episode: &DrawingEpisode, tip_world: &Point3) -> (f64, f64, f64) {
         let p = self
             .board
             .x_world_surface
             .inverse_transform_point(tip_world);
-        let d = line.direction();
-        let (rx, ry) = (p.x - line.start_board_m[0], p.y - line.start_board_m[1]);
-        (rx * d[0] + ry * d[1], -rx * d[1] + ry * d[0], p.z)
+        let s = episode.progress_m;
+        let (along, across) = episode.current_stroke().project(
+            [p.x, p.y],
+            s - PROJECTION_BEHIND_M,
+            s + PROJECTION_AHEAD_M,
+        );
+        (along, across, p.z)
+    }
+
+    /// The actions an episode drawing `path` may take: `episode.max_actions` for a path as
+    /// long as the evaluation line, in proportion for a longer one.
+    pub fn action_budget(&self, path: &DrawingPath) -> usize {
+        let n = self.config.episode.max_actions;
+        let scaled = (n as f64 * path.length_m() / self.config.line.length_m).ceil();
+        if scaled.is_finite() && scaled > n as f64 {
+            scaled as usize
+        } else {
+            n
+        }
+    }
+
+    /// A new episode drawing `path` with the marker tip `tip_tool`, at its first stroke's
+    /// start, the grasp plane along that stroke's first segment.
+    pub fn episode_on(path: DrawingPath, tip_tool: Point3) -> DrawingEpisode {
+        let heading_rad = path.strokes[0].direction_at_rad(0.0);
+        DrawingEpisode {
+            path,
+            stroke: 0,
+            tip_tool,
+            progress_m: 0.0,
+            lateral_m: 0.0,
+            heading_rad,
+            corner_done_m: f64::NEG_INFINITY,
+        }
     }
 
     /// The desired line as a mask of the board at `resolution_m`, as wide as the ink.
@@ -278,18 +391,16 @@ impl DrawingTask {
 
     /// The Jacobian controller of the data collection: assuming the marker is held rigidly at
     /// its estimated in-hand pose, the action (inside the bounds, width kept) that brings it
-    /// closest to the next goal, the tip `press_depth_m` into the board.
+    /// closest to the episode's next goal, the tip `press_depth_m` into the board.
     pub fn jacobian_action(
         &self,
-        line: &Line,
-        tip_tool: &Point3,
-        progress_m: f64,
+        episode: &DrawingEpisode,
         x_world_grasp: &Pose3,
         x_grasp_tool: &Pose3,
         width_m: f64,
     ) -> GripperAction {
-        let s = self.next_goal_arc(line, progress_m);
-        let target = self.goal_pose(line, tip_tool, s, self.config.collect.press_depth_m);
+        let s = self.next_goal_arc(episode);
+        let target = self.goal_pose(episode, s, self.config.collect.press_depth_m);
         let x_target_grasp = target * x_grasp_tool.inverse();
         let rel = x_world_grasp.inverse() * x_target_grasp;
         let (dy, dz, dphi) =
@@ -320,9 +431,37 @@ impl DrawingTask {
         R: Robot,
         F: Feeder,
     {
+        self.start_path(
+            DrawingPath::builtin("line", &line)?,
+            rig,
+            tool,
+            observer,
+            seed,
+        )
+    }
+
+    /// Starts an episode drawing `path` (checked first, [`DrawingTask::check_path`]): the hand
+    /// placed with the tip above the first stroke's start and the grasp plane along it, then
+    /// pressed onto the board.
+    pub fn start_path<C, W, R, F>(
+        &self,
+        path: DrawingPath,
+        rig: &mut SensorRig<C, W, R, F>,
+        tool: &ToolModel,
+        observer: &ObservationModel,
+        seed: u64,
+    ) -> Result<(DrawingEpisode, Observed, Estimate)>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
         let tip = Self::tip(tool)?;
-        let rotation = self.grasp_rotation(&line);
-        let start_point = self.board_to_world(line.start_board_m);
+        self.check_path(&path, tool)?;
+        let mut episode = Self::episode_on(path, tip);
+        let rotation = self.grasp_rotation_along(episode.heading_rad);
+        let start_point = self.board_to_world(episode.current_stroke().point_at(0.0));
         let normal = self.board.normal_world;
         let gap = self.config.start.gap_m;
         let (observed, est) = start_episode(
@@ -346,16 +485,174 @@ impl DrawingTask {
                 )
             },
         )?;
-        let mut episode = DrawingEpisode {
-            line,
-            tip_tool: tip,
-            progress_m: 0.0,
-            lateral_m: 0.0,
-        };
         let x = crate::task::task_state(&observed, &est);
         let _ = self.update(&mut episode, &observed, Some(&x), 0);
         episode.progress_m = episode.progress_m.max(0.0);
         Ok((episode, observed, est))
+    }
+
+    /// The wrist's move between two actions that keeps the grasp plane on the path, if one is
+    /// due, made on `rig` (a robot motion outside the action space, as a robot yaws its wrist
+    /// between steps; docs/control.md, "Drawing a path"):
+    ///
+    /// - at the end of a stroke that is not the last: the pen rises `path.pen_up_lift_m`, moves
+    ///   above the next stroke's start with the grasp plane along it, and comes down as an
+    ///   episode starts (pressed until the wrist measures `start.press_force_n`);
+    /// - at a corner (the tip within `path.corner_tolerance_m` of it): the wrist turns in place
+    ///   about the board normal through the estimated tip, to the next segment's direction;
+    /// - otherwise a yaw about the same axis to the direction from the tip's progress to the
+    ///   path `lookahead_m` ahead (0: one goal spacing ahead, along the path's chord), when it
+    ///   exceeds `path.min_yaw_rad`. A straight line never yaws.
+    ///
+    /// Returns the move and the state after it with its estimate (warm-started from `est`);
+    /// `None` when no move was due.
+    #[allow(clippy::too_many_arguments)]
+    pub fn follow<C, W, R, F>(
+        &self,
+        episode: &mut DrawingEpisode,
+        rig: &mut SensorRig<C, W, R, F>,
+        tool: &ToolModel,
+        observer: &ObservationModel,
+        observed: &Observed,
+        est: &Estimate,
+        seed: u64,
+    ) -> Result<Option<(FollowMove, Observed, Estimate)>>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
+        let cfg = self.config.path;
+        let stroke_len = episode.current_stroke().length_m();
+        let x_world_grasp = observed.state.x_world_grasp;
+        let tip_world = x_world_grasp * est.x_grasp_tool * episode.tip_tool;
+        let plane = crate::task::surface_plane(&self.board)?;
+        let done_stroke = episode.progress_m >= stroke_len - self.config.line.end_tolerance_m;
+        let mv = if done_stroke && !episode.on_last_stroke() {
+            episode.stroke += 1;
+            episode.progress_m = 0.0;
+            episode.corner_done_m = f64::NEG_INFINITY;
+            episode.heading_rad = episode.current_stroke().direction_at_rad(0.0);
+            self.pen_up(rig, tool, observer, episode, &est.x_grasp_tool)?;
+            FollowMove::PenUp
+        } else if done_stroke {
+            return Ok(None);
+        } else {
+            let stop = self.stop_arc(episode);
+            let stroke = episode.current_stroke().clone();
+            let at_corner =
+                stop < stroke_len && episode.progress_m >= stop - cfg.corner_tolerance_m;
+            let (target, corner) = if at_corner {
+                episode.corner_done_m = stop;
+                episode.progress_m = episode.progress_m.max(stop);
+                (stroke.direction_at_rad(stop), true)
+            } else {
+                let b = self
+                    .board
+                    .x_world_surface
+                    .inverse_transform_point(&tip_world);
+                let (from, ahead) = if cfg.lookahead_m > 0.0 {
+                    ([b.x, b.y], cfg.lookahead_m)
+                } else {
+                    (
+                        stroke.point_at(episode.progress_m),
+                        self.config.line.goal_spacing_m,
+                    )
+                };
+                let to = stroke.point_at((episode.progress_m + ahead).min(stop));
+                let d = [to[0] - from[0], to[1] - from[1]];
+                if d[0].hypot(d[1]) < 1e-4 {
+                    (stroke.direction_at_rad(episode.progress_m), false)
+                } else {
+                    (d[1].atan2(d[0]), false)
+                }
+            };
+            let heading = self.heading_of(&x_world_grasp);
+            let yaw = wrap_angle(target - heading);
+            if std::env::var_os("MEMBRANE_DEBUG_FOLLOW").is_some() {
+                eprintln!(
+                    "follow: grasp {:?} tip_est {:?} progress {:.4} stop {:.4} heading {:.2} target {:.2} yaw {:.2} corner {corner}",
+                    x_world_grasp.translation.vector.as_slice(),
+                    tip_world.coords.as_slice(),
+                    episode.progress_m,
+                    stop,
+                    heading.to_degrees(),
+                    target.to_degrees(),
+                    yaw.to_degrees()
+                );
+            }
+            episode.heading_rad = target;
+            if yaw.abs() < cfg.min_yaw_rad {
+                return Ok(None);
+            }
+            let r = UnitQuat::from_axis_angle(
+                &nalgebra::Unit::new_normalize(self.board.normal_world),
+                yaw,
+            );
+            let t = tip_world.coords + r * (x_world_grasp.translation.vector - tip_world.coords);
+            rig.robot()
+                .move_to(Pose3::from_parts(t.into(), r * x_world_grasp.rotation))?;
+            if corner {
+                FollowMove::Corner(yaw)
+            } else {
+                FollowMove::Yaw(yaw)
+            }
+        };
+        let observed = rig.observe()?;
+        let est =
+            crate::task::estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
+        Ok(Some((mv, observed, est)))
+    }
+
+    /// The pen-up move to the episode's (new) stroke start: up, across, down and pressed.
+    fn pen_up<C, W, R, F>(
+        &self,
+        rig: &mut SensorRig<C, W, R, F>,
+        tool: &ToolModel,
+        observer: &ObservationModel,
+        episode: &DrawingEpisode,
+        x_grasp_tool: &Pose3,
+    ) -> Result<()>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
+        let normal = self.board.normal_world;
+        let lift = self.config.path.pen_up_lift_m;
+        let here = rig.grasp_pose()?;
+        let up = Pose3::from_parts(
+            (here.translation.vector + normal * lift).into(),
+            here.rotation,
+        );
+        rig.robot().move_to(up)?;
+        let start_point = self.board_to_world(episode.current_stroke().point_at(0.0));
+        let above = crate::task::place_above(
+            tool,
+            x_grasp_tool,
+            self.grasp_rotation_along(episode.heading_rad),
+            &episode.tip_tool,
+            &start_point,
+            &normal,
+            lift,
+        );
+        rig.robot().move_to(above)?;
+        let down = Pose3::from_parts(
+            (above.translation.vector - normal * (lift - self.config.start.gap_m)).into(),
+            above.rotation,
+        );
+        rig.robot().move_to(down)?;
+        let width = rig.width_m()?;
+        crate::task::press_onto(
+            rig,
+            observer.gripper(),
+            &self.board,
+            &self.config.start,
+            width,
+        )?;
+        Ok(())
     }
 
     fn tip_of(&self, x: &TaskState, tip_tool: &Point3) -> Point3 {
@@ -408,16 +705,17 @@ impl Task for DrawingTask {
         R: Robot,
         F: Feeder,
     {
-        self.start_on(self.evaluation_line(), rig, tool, observer, seed)
+        self.start_path(self.evaluation_path()?, rig, tool, observer, seed)
     }
 
     fn goals(&self, episode: &DrawingEpisode, _x: &TaskState, horizon: usize, out: &mut Vec<Goal>) {
         out.clear();
         let h = self.config.line.goal_spacing_m;
-        let first = self.next_goal_arc(&episode.line, episode.progress_m);
+        let first = self.next_goal_arc(episode);
+        let stop = self.stop_arc(episode);
         for k in 0..horizon {
-            let s = (first + k as f64 * h).min(episode.line.length_m);
-            out.push(self.goal(&episode.line, &episode.tip_tool, s));
+            let s = (first + k as f64 * h).min(stop);
+            out.push(self.goal(episode, s));
         }
     }
 
@@ -433,7 +731,7 @@ impl Task for DrawingTask {
         }
         if let Some(x) = x {
             let tip = self.tip_of(x, &episode.tip_tool);
-            let (s, lateral, height) = self.tip_relative(&episode.line, &tip);
+            let (s, lateral, height) = self.tip_relative(episode, &tip);
             episode.progress_m = episode.progress_m.max(s);
             episode.lateral_m = lateral;
             let b = self.board.x_world_surface.inverse_transform_point(&tip);
@@ -445,10 +743,13 @@ impl Task for DrawingTask {
             {
                 return Some(EndReason::LeftWorkspace);
             }
-            if episode.progress_m >= episode.line.length_m - self.config.line.end_tolerance_m {
+            if episode.on_last_stroke()
+                && episode.progress_m
+                    >= episode.current_stroke().length_m() - self.config.line.end_tolerance_m
+            {
                 return Some(EndReason::Done);
             }
         }
-        (actions >= self.config.episode.max_actions).then_some(EndReason::MaxActions)
+        (actions >= self.action_budget(&episode.path)).then_some(EndReason::MaxActions)
     }
 }

@@ -59,6 +59,101 @@ impl Stroke {
         let p = &self.points_board_m;
         p.len() > 2 && dist(p[0], p[p.len() - 1]) < 1e-6
     }
+
+    /// The arc length at each point, metres (0 at the first, the length at the last).
+    pub fn arc_lengths_m(&self) -> Vec<f64> {
+        let mut acc = 0.0;
+        let mut out = Vec::with_capacity(self.points_board_m.len());
+        out.push(0.0);
+        for w in self.points_board_m.windows(2) {
+            acc += dist(w[0], w[1]);
+            out.push(acc);
+        }
+        out
+    }
+
+    /// The segment holding arc length `s_m` (clamped to the stroke) and the arc lengths.
+    fn segment_at(&self, s_m: f64) -> (usize, Vec<f64>) {
+        let arcs = self.arc_lengths_m();
+        let n = self.points_board_m.len();
+        let i = arcs[1..n - 1].partition_point(|&a| a <= s_m);
+        (i, arcs)
+    }
+
+    /// The board point at arc length `s_m`, clamped to the stroke, (x, y).
+    pub fn point_at(&self, s_m: f64) -> [f64; 2] {
+        let (i, arcs) = self.segment_at(s_m);
+        let (a, b) = (self.points_board_m[i], self.points_board_m[i + 1]);
+        let l = arcs[i + 1] - arcs[i];
+        let t = if l > 0.0 {
+            ((s_m - arcs[i]) / l).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
+    }
+
+    /// The direction (from the board's x axis, radians) of the segment holding arc length
+    /// `s_m` (clamped to the stroke; at a vertex, the segment after it).
+    pub fn direction_at_rad(&self, s_m: f64) -> f64 {
+        let (i, _) = self.segment_at(s_m);
+        let (a, b) = (self.points_board_m[i], self.points_board_m[i + 1]);
+        (b[1] - a[1]).atan2(b[0] - a[0])
+    }
+
+    /// The arc lengths of the stroke's corners, metres: the inner points where it turns by
+    /// more than `min_turn_rad` from one segment to the next.
+    pub fn corners_m(&self, min_turn_rad: f64) -> Vec<f64> {
+        let arcs = self.arc_lengths_m();
+        let p = &self.points_board_m;
+        (1..p.len().saturating_sub(1))
+            .filter(|&i| {
+                let d0 = [p[i][0] - p[i - 1][0], p[i][1] - p[i - 1][1]];
+                let d1 = [p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1]];
+                let turn = (d0[0] * d1[1] - d0[1] * d1[0])
+                    .atan2(d0[0] * d1[0] + d0[1] * d1[1])
+                    .abs();
+                turn > min_turn_rad
+            })
+            .map(|i| arcs[i])
+            .collect()
+    }
+
+    /// Projects the board point `p` onto the part of the stroke between arc lengths `from_m`
+    /// and `to_m` (the whole stroke where no segment lies there): (arc length, signed
+    /// distance across, positive to the left of the direction), metres. Before the first
+    /// segment and past the last the projection runs on along their lines, so the arc length
+    /// may be negative or above the length.
+    pub fn project(&self, p: [f64; 2], from_m: f64, to_m: f64) -> (f64, f64) {
+        let arcs = self.arc_lengths_m();
+        let pts = &self.points_board_m;
+        let last = pts.len() - 2;
+        let mut best = (f64::INFINITY, 0.0, 0.0);
+        let window = |i: usize| arcs[i + 1] >= from_m && arcs[i] <= to_m;
+        let any = (0..=last).any(window);
+        for i in 0..=last {
+            if any && !window(i) {
+                continue;
+            }
+            let (a, b) = (pts[i], pts[i + 1]);
+            let l = arcs[i + 1] - arcs[i];
+            if l <= 0.0 {
+                continue;
+            }
+            let d = [(b[0] - a[0]) / l, (b[1] - a[1]) / l];
+            let (rx, ry) = (p[0] - a[0], p[1] - a[1]);
+            let along = rx * d[0] + ry * d[1];
+            let lo = if i == 0 { f64::NEG_INFINITY } else { 0.0 };
+            let hi = if i == last { f64::INFINITY } else { l };
+            let t = along.clamp(lo, hi);
+            let across = -rx * d[1] + ry * d[0];
+            let gap = (along - t).hypot(across);
+            if gap < best.0 {
+                best = (gap, arcs[i] + t, across);
+            }
+        }
+        (best.1, best.2)
+    }
 }
 
 /// A path to draw: strokes on the board, pen up between them.

@@ -13,9 +13,7 @@ use crate::error::Result;
 use crate::rig::{Feeder, Observed, SensorRig};
 use crate::score::pivoting_score_deg;
 use crate::task::{EndReason, Task, place_above, start_episode};
-use membrane_core::math::{
-    Matrix3, Point3, UnitQuat, Vector3, planar_from_pose, planar_pose, wrap_angle,
-};
+use membrane_core::math::{Point3, UnitQuat, Vector3, planar_from_pose, planar_pose, wrap_angle};
 use membrane_core::{ActionBounds, DepthCamera, InHandPose, Robot, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel};
 use membrane_scene::{Surface, ToolModel};
@@ -97,7 +95,7 @@ impl PivotingTask {
         let y = r_ws * Vector3::x();
         let z = -(r_ws * Vector3::z());
         let x = y.cross(&z);
-        let base = UnitQuat::from_matrix(&Matrix3::from_columns(&[x, y, z]));
+        let base = membrane_core::math::rotation_from_axes(&x, &y, &z);
         base * UnitQuat::from_axis_angle(&Vector3::x_axis(), tilt_rad - theta_rad)
     }
 

@@ -193,6 +193,29 @@ where
     rig.feeder().move_to(&x_world_grasp)?;
     let gripper = observer.gripper().clone();
     rig.bias_wrench(gripper.payload())?;
+    let observed = press_onto(rig, &gripper, surface, start, width)?;
+    let est = estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
+    Ok((observed, est))
+}
+
+/// Presses the hand towards `surface` along its normal in `start.press_step_m` actions at
+/// `width_m` until the wrist measures `start.press_force_n` along the normal (at most
+/// `start.press_max_steps`); returns the state reached. The surface normal must lie near the
+/// grasp plane.
+pub fn press_onto<C, W, R, F>(
+    rig: &mut SensorRig<C, W, R, F>,
+    gripper: &GripperModel,
+    surface: &Surface,
+    start: &StartConfig,
+    width_m: f64,
+) -> Result<Observed>
+where
+    C: DepthCamera,
+    W: WrenchSensor,
+    R: Robot,
+    F: Feeder,
+{
+    let x_world_grasp = rig.grasp_pose()?;
     let n = surface.normal_world;
     let down_g = x_world_grasp.rotation.inverse() * -n;
     let planar = nalgebra::Vector2::new(down_g.y, down_g.z);
@@ -208,12 +231,11 @@ where
     );
     let mut observed = rig.observe()?;
     for _ in 0..start.press_max_steps {
-        if normal_force_n(&observed, &gripper, &n) >= start.press_force_n {
+        if normal_force_n(&observed, gripper, &n) >= start.press_force_n {
             break;
         }
-        rig.execute(GripperAction::new(width, dy, dz, 0.0))?;
+        rig.execute(GripperAction::new(width_m, dy, dz, 0.0))?;
         observed = rig.observe()?;
     }
-    let est = estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
-    Ok((observed, est))
+    Ok(observed)
 }
