@@ -190,8 +190,7 @@ pub struct PathFollowConfig {
     pub corner_tolerance_m: f64,
     /// Between actions the wrist yaws about the board normal through the estimated tip so
     /// that the grasp plane points from the tip at the path point this far ahead of the tip's
-    /// progress, metres (0: along the path's chord over one goal spacing, with no correction
-    /// across it).
+    /// progress, metres (0: at the next goal, so that the tip runs along the path's chords).
     pub lookahead_m: f64,
     /// A yaw smaller than this is not made, radians.
     pub min_yaw_rad: f64,

@@ -500,9 +500,12 @@ impl DrawingTask {
     ///   episode starts (pressed until the wrist measures `start.press_force_n`);
     /// - at a corner (the tip within `path.corner_tolerance_m` of it): the wrist turns in place
     ///   about the board normal through the estimated tip, to the next segment's direction;
-    /// - otherwise a yaw about the same axis to the direction from the tip's progress to the
-    ///   path `lookahead_m` ahead (0: one goal spacing ahead, along the path's chord), when it
-    ///   exceeds `path.min_yaw_rad`. A straight line never yaws.
+    /// - otherwise a yaw about the same axis to the direction from the estimated tip to the
+    ///   next goal on the path (or the one after, where the tip is within half a goal spacing
+    ///   of it; with `path.lookahead_m` > 0, the path point that far ahead of the tip's
+    ///   progress), when it exceeds `path.min_yaw_rad`. The tip thus runs along the path's
+    ///   chords and back onto the path where it strayed across it; a straight line, which the
+    ///   grasp plane contains, never yaws.
     ///
     /// Returns the move and the state after it with its estimate (warm-started from `est`);
     /// `None` when no move was due.
@@ -552,17 +555,24 @@ impl DrawingTask {
                     .board
                     .x_world_surface
                     .inverse_transform_point(&tip_world);
-                let (from, ahead) = if cfg.lookahead_m > 0.0 {
-                    ([b.x, b.y], cfg.lookahead_m)
-                } else {
-                    (
-                        stroke.point_at(episode.progress_m),
-                        self.config.line.goal_spacing_m,
-                    )
+                let from = [b.x, b.y];
+                let h = self.config.line.goal_spacing_m;
+                let away = |s: f64| {
+                    let p = stroke.point_at(s);
+                    ([p[0] - from[0], p[1] - from[1]], (p[0] - from[0]).hypot(p[1] - from[1]))
                 };
-                let to = stroke.point_at((episode.progress_m + ahead).min(stop));
-                let d = [to[0] - from[0], to[1] - from[1]];
-                if d[0].hypot(d[1]) < 1e-4 {
+                let (d, len) = if cfg.lookahead_m > 0.0 {
+                    away((episode.progress_m + cfg.lookahead_m).min(stop))
+                } else {
+                    // The goal the planner aims at next, or the one after where the tip is
+                    // nearly there: the tip then runs along the path's chord to it.
+                    let g = self.next_goal_arc(episode);
+                    match away(g) {
+                        (_, len) if len < 0.5 * h => away((g + h).min(stop)),
+                        v => v,
+                    }
+                };
+                if len < 1e-4 {
                     (stroke.direction_at_rad(episode.progress_m), false)
                 } else {
                     (d[1].atan2(d[0]), false)
