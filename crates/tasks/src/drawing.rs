@@ -25,6 +25,10 @@ use rand::Rng;
 /// metres (each episode checks it again at its marker's width).
 const MIN_CHECK_INK_WIDTH_M: f64 = 1e-3;
 
+/// The most the grasp plane turns away from the path's direction to bring the tip back onto
+/// it, radians (45 deg).
+const MAX_PURSUIT_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
 /// How far behind the episode's progress the tip is looked for on its stroke, metres.
 const PROJECTION_BEHIND_M: f64 = 0.03;
 /// How far ahead of the episode's progress the tip is looked for on its stroke, metres (three
@@ -559,7 +563,10 @@ impl DrawingTask {
                 let h = self.config.line.goal_spacing_m;
                 let away = |s: f64| {
                     let p = stroke.point_at(s);
-                    ([p[0] - from[0], p[1] - from[1]], (p[0] - from[0]).hypot(p[1] - from[1]))
+                    (
+                        [p[0] - from[0], p[1] - from[1]],
+                        (p[0] - from[0]).hypot(p[1] - from[1]),
+                    )
                 };
                 let (d, len) = if cfg.lookahead_m > 0.0 {
                     away((episode.progress_m + cfg.lookahead_m).min(stop))
@@ -572,10 +579,14 @@ impl DrawingTask {
                         v => v,
                     }
                 };
+                // Never more than `MAX_PURSUIT_RAD` off the path's own direction: a tip that
+                // ran past its goal must not turn the pen back.
+                let along = stroke.direction_at_rad(episode.progress_m.clamp(0.0, stop));
                 if len < 1e-4 {
-                    (stroke.direction_at_rad(episode.progress_m), false)
+                    (along, false)
                 } else {
-                    (d[1].atan2(d[0]), false)
+                    let off = wrap_angle(d[1].atan2(d[0]) - along);
+                    (along + off.clamp(-MAX_PURSUIT_RAD, MAX_PURSUIT_RAD), false)
                 }
             };
             let heading = self.heading_of(&x_world_grasp);
@@ -638,10 +649,16 @@ impl DrawingTask {
             here.rotation,
         );
         rig.robot().move_to(up)?;
+        // Off the board the tool settles in the hand (a marker tilted by the drag turns back):
+        // place it from where it is now.
+        let plane = crate::task::surface_plane(&self.board)?;
+        let lifted = rig.observe()?;
+        let x_grasp_tool =
+            crate::task::estimate(observer, &lifted, &plane, Some(x_grasp_tool), 0)?.x_grasp_tool;
         let start_point = self.board_to_world(episode.current_stroke().point_at(0.0));
         let above = crate::task::place_above(
             tool,
-            x_grasp_tool,
+            &x_grasp_tool,
             self.grasp_rotation_along(episode.heading_rad),
             &episode.tip_tool,
             &start_point,

@@ -1001,6 +1001,44 @@ mod tests {
         apart.validate(BOARD, 0.0, 0.002).unwrap();
     }
 
+    #[test]
+    fn a_stroke_is_walked_by_arc_length_projected_onto_and_cut_at_its_corners() {
+        let sq = DrawingPath::builtin("square", &line()).unwrap();
+        let s = &sq.strokes[0];
+        let h = 0.5 * SQUARE_SIDE_M;
+        assert_eq!(s.arc_lengths_m(), vec![0.0, 0.25, 0.5, 0.75, 1.0]);
+        // Points and directions by arc length (a vertex belongs to the side after it).
+        let p = s.point_at(0.3);
+        assert!(
+            (p[0] - h).abs() < 1e-12 && (p[1] - (0.05 - h)).abs() < 1e-12,
+            "{p:?}"
+        );
+        assert!((s.direction_at_rad(0.1) - 0.0).abs() < 1e-12);
+        assert!((s.direction_at_rad(0.25) - 0.5 * PI).abs() < 1e-12);
+        assert!((s.direction_at_rad(0.9) + 0.5 * PI).abs() < 1e-12);
+        assert_eq!(s.point_at(-1.0), [-h, -h]);
+        assert_eq!(s.point_at(9.0), [-h, -h]);
+        // Four corners of 90 deg at a 30 deg threshold; none above 100 deg.
+        assert_eq!(s.corners_m(30f64.to_radians()), vec![0.25, 0.5, 0.75]);
+        assert!(s.corners_m(100f64.to_radians()).is_empty());
+        // Projection: across is positive to the left (inside this counter-clockwise square).
+        let (along, across) = s.project([h - 0.01, -h + 0.1], 0.2, 0.5);
+        assert!((along - 0.35).abs() < 1e-12 && (across - 0.01).abs() < 1e-12);
+        // Only the window is searched: near the start of the closed stroke the same point
+        // is at arc 0 from the first side, at arc 1 from the last.
+        let (a0, _) = s.project([-h + 0.001, -h + 0.0005], -0.03, 0.06);
+        let (a1, _) = s.project([-h + 0.001, -h + 0.0005], 0.94, 1.03);
+        assert!((a0 - 0.001).abs() < 1e-12, "{a0}");
+        assert!((a1 - (1.0 - 0.0005)).abs() < 1e-12, "{a1}");
+        // Before the first segment the projection runs on along it.
+        let l = DrawingPath::builtin("line", &line()).unwrap();
+        let (a, c) = l.strokes[0].project([-0.32, 0.004], -1.0, 1.0);
+        assert!((a + 0.02).abs() < 1e-12 && (c - 0.004).abs() < 1e-12);
+        // The flattened circle has no corner at 30 deg.
+        let c = DrawingPath::builtin("circle", &line()).unwrap();
+        assert!(c.strokes[0].corners_m(30f64.to_radians()).is_empty());
+    }
+
     fn line() -> Line {
         Line {
             start_board_m: [-0.3, 0.0],
