@@ -796,7 +796,8 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
             let splits = file.methods.get(m);
             let train = splits.and_then(|s| s.get("train"));
             let test = splits.and_then(|s| s.get("test"));
-            let p = paper_numbers(task, m);
+            // The paper evaluated the line only.
+            let p = paper_numbers(task, m).filter(|_| !drawing || file.path == "line");
             text.push_str(&format!(
                 "| {label} | {} | {} | {} | {} |",
                 fmt(train),

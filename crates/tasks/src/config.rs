@@ -188,6 +188,10 @@ pub struct PathFollowConfig {
     pub corner_turn_rad: f64,
     /// The tip counts as at a corner within this distance before it along the path, metres.
     pub corner_tolerance_m: f64,
+    /// The pen rises this far off the board for the turn at a corner and comes down pressed
+    /// as an episode starts, metres (0: the wrist turns with the tip on the board).
+    #[serde(default)]
+    pub corner_lift_m: f64,
     /// Between actions the wrist yaws about the board normal through the estimated tip so
     /// that the grasp plane points from the tip at the path point this far ahead of the tip's
     /// progress, metres (0: at the next goal, so that the tip runs along the path's chords).
@@ -203,6 +207,7 @@ impl Default for PathFollowConfig {
         Self {
             corner_turn_rad: 30f64.to_radians(),
             corner_tolerance_m: 0.003,
+            corner_lift_m: 0.0,
             lookahead_m: 0.0,
             min_yaw_rad: 1e-4,
             pen_up_lift_m: 0.02,
@@ -462,6 +467,7 @@ impl DrawingConfig {
         let f = &self.path;
         check_non_negative(path, "path.corner_turn_rad", f.corner_turn_rad)?;
         check_non_negative(path, "path.corner_tolerance_m", f.corner_tolerance_m)?;
+        check_non_negative(path, "path.corner_lift_m", f.corner_lift_m)?;
         check_non_negative(path, "path.lookahead_m", f.lookahead_m)?;
         check_non_negative(path, "path.min_yaw_rad", f.min_yaw_rad)?;
         check_positive(path, "path.pen_up_lift_m", f.pen_up_lift_m)?;

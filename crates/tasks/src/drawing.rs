@@ -612,8 +612,27 @@ impl DrawingTask {
                 yaw,
             );
             let t = tip_world.coords + r * (x_world_grasp.translation.vector - tip_world.coords);
-            rig.robot()
-                .move_to(Pose3::from_parts(t.into(), r * x_world_grasp.rotation))?;
+            let turned = Pose3::from_parts(t.into(), r * x_world_grasp.rotation);
+            if corner && cfg.corner_lift_m > 0.0 {
+                // Off the board for the turn: the true tip swings round the estimated one by
+                // what the estimate has wrong, and on the board that swing is ink.
+                let lift = self.board.normal_world * cfg.corner_lift_m;
+                let up =
+                    |x: &Pose3| Pose3::from_parts((x.translation.vector + lift).into(), x.rotation);
+                rig.robot().move_to(up(&x_world_grasp))?;
+                rig.robot().move_to(up(&turned))?;
+                rig.robot().move_to(turned)?;
+                let width = rig.width_m()?;
+                crate::task::press_onto(
+                    rig,
+                    observer.gripper(),
+                    &self.board,
+                    &self.config.start,
+                    width,
+                )?;
+            } else {
+                rig.robot().move_to(turned)?;
+            }
             if corner {
                 FollowMove::Corner(yaw)
             } else {
