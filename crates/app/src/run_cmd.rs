@@ -145,8 +145,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         anyhow::bail!("--path-origin and --path-size place a --path SVG file; no --path given");
     }
     outln!(
-        "{} with {} by {} (models {}, seed {})",
+        "{}{} with {} by {} (models {}, seed {})",
         args.task,
+        runner
+            .path()
+            .map_or_else(String::new, |p| format!(" ({})", p.name)),
         tool.name,
         method,
         dir.display(),

@@ -270,3 +270,51 @@ fn the_pen_rises_between_strokes_and_draws_the_next() {
         assert_eq!(ink.inked_at(p.x, p.y), Some(false), "ink at {p:?}");
     }
 }
+
+#[test]
+fn the_command_line_path_is_a_built_in_or_an_svg_placed_on_the_board() {
+    use membrane_control::tools::resolve_path;
+    assert_eq!(resolve_path("circle", None, None).unwrap().name, "circle");
+    let err = resolve_path("spiral", None, None).unwrap_err().to_string();
+    assert!(err.contains("spiral") && err.contains("circle"), "{err}");
+    let err = resolve_path("square", Some("0,0"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--path-origin"), "{err}");
+    let dir = std::env::temp_dir().join(format!("membrane-path-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("l.svg");
+    std::fs::write(
+        &file,
+        r#"<svg xmlns="http://www.w3.org/2000/svg"><line x1="0" y1="0" x2="10" y2="0"/></svg>"#,
+    )
+    .unwrap();
+    let spec = file.to_str().unwrap();
+    // Fitted: 0.2 m long, centred on (0.1, -0.05).
+    let p = resolve_path(spec, Some("0.1,-0.05"), Some(0.2)).unwrap();
+    let pts = &p.strokes[0].points_board_m;
+    assert!(
+        (pts[0][0] - 0.0).abs() < 1e-9 && (pts[1][0] - 0.2).abs() < 1e-9,
+        "{pts:?}"
+    );
+    assert!((pts[0][1] + 0.05).abs() < 1e-9, "{pts:?}");
+    // In the SVG's millimetres: 10 mm.
+    let p = resolve_path(spec, None, None).unwrap();
+    assert!((p.length_m() - 0.01).abs() < 1e-9);
+    for (origin, size) in [
+        (Some("1,2,3"), None),
+        (Some("x,0"), None),
+        (None, Some(-1.0)),
+    ] {
+        assert!(
+            resolve_path(spec, origin, size).is_err(),
+            "{origin:?} {size:?}"
+        );
+    }
+    // A path off the board is an error naming the element, before any episode.
+    let task = DrawingTask::load_default().unwrap();
+    let far = resolve_path(spec, Some("2,0"), Some(0.2)).unwrap();
+    let err = task.with_path(far).unwrap_err().to_string();
+    assert!(err.contains("<line") && err.contains("board"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
