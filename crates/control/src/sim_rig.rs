@@ -43,10 +43,20 @@ impl Feeder for SimFeeder {
     }
 
     fn move_to(&mut self, x_world_grasp: &Pose3) -> membrane_tasks::Result<()> {
-        self.oracle
-            .world()
-            .map_err(sim_err)?
-            .teleport(*x_world_grasp);
+        let mut w = self.oracle.world().map_err(sim_err)?;
+        w.teleport(*x_world_grasp);
+        // Settle where the hand arrived, as a robot's move does: a teleport keeps the grasp's
+        // last equilibrium, solved at the feeding station with the hand pointing up, so the
+        // wrist would read the tool's weight reversed (the start biases the sensor here, and
+        // every later force read 2 m g low: 0.9 N for a 45 g marker; docs/control.md).
+        let width = w.width_m();
+        w.execute(GripperAction::new(width, 0.0, 0.0, 0.0))
+            .map_err(sim_err)?;
+        if w.dropped() {
+            return Err(membrane_tasks::Error::Episode {
+                reason: "the tool fell out of the hand on the move".into(),
+            });
+        }
         Ok(())
     }
 }

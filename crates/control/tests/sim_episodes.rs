@@ -2,6 +2,7 @@
 //! in-hand angle's range, and what a held tool's labels say.
 
 use membrane_control::sim_rig::{SimLabeller, SimRig, build_rig};
+use membrane_core::math::{Pose3, Vector3};
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimConfig};
@@ -165,4 +166,35 @@ fn a_marker_pushed_out_of_the_grasp_is_dropped_not_held_with_no_grip() {
             out.ends
         );
     }
+}
+
+#[test]
+fn the_wrist_reads_the_tools_weight_where_the_feeder_moved_the_hand() {
+    // The feeding station holds the hand fingers up; the drawing start moves it fingers down
+    // and biases the wrist sensor there. The wrist must then carry the hand's and the tool's
+    // weight downwards: a move that kept the station's equilibrium read the tool's weight
+    // reversed, and every later force of the episode 2 m g low.
+    let task = DrawingTask::load_default().unwrap();
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("jumbo_marker")
+        .unwrap()
+        .clone();
+    let (mut rig, _, oracle) = rig(&task, 3);
+    rig.feeder().release().unwrap();
+    rig.feeder().feed(&tool, 0.02, [0.0, 0.0, 0.0]).unwrap();
+    let rotation = task.grasp_rotation(&task.evaluation_line());
+    let above = task.board_to_world([0.0, 0.0]).coords + Vector3::z() * 0.2;
+    rig.feeder()
+        .move_to(&Pose3::from_parts(above.into(), rotation))
+        .unwrap();
+    let world = oracle.world().unwrap();
+    let x_world_ft = world.x_world_grasp() * world.gripper().x_grasp_ft;
+    let force_z_n = (x_world_ft.rotation * world.true_wrench().force_n).z;
+    let hand_kg = SimConfig::soft_bubble().unwrap().ft.hand_mass_kg;
+    let want_n = -(hand_kg + tool.mass_kg) * membrane_core::GRAVITY_M_PER_S2;
+    assert!(
+        (force_z_n - want_n).abs() < 0.02,
+        "the wrist carries {force_z_n:.3} N along world z, the hand and the tool weigh {want_n:.3} N"
+    );
 }
