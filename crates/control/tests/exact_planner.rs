@@ -72,11 +72,16 @@ impl DynamicsModel for ExactTurn {
                 f64::from(a[2]),
                 f64::from(a[3]),
             );
-            if world.execute(act).is_err() {
+            // A copy whose tool fell earlier in the sequence keeps the fallen state below.
+            if world.dropped() || world.execute(act).is_err() {
                 continue;
             }
             let truth = world.ground_truth();
             let Some(q) = truth.in_hand else {
+                // The tool fell: it has no in-hand angle, and no goal is reached from there.
+                // The exact model says so with the angle farthest from every goal's (half a
+                // turn away), instead of the unchanged state that made a drop look free.
+                out[2] = row[2] + std::f32::consts::PI;
                 continue;
             };
             out[0] = q.y_m as f32;
@@ -132,7 +137,7 @@ fn turns_to_the_goal(name: &str, seed: u64) {
     let mut config = ControllerConfig::load_default()
         .unwrap()
         .for_task(TaskName::Pivoting);
-    config.num_samples = 24;
+    config.num_samples = 48;
     config.horizon = 2;
     let mut planner = Planner::new(PlannerParts {
         method: Method::ObjectPose,
