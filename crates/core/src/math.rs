@@ -86,7 +86,7 @@ impl InHandPose {
 }
 
 /// The rotation whose columns are the orthonormal, right-handed axes `x`, `y`, `z` (a frame
-/// built from its axes), converted exactly (Shepperd's method).
+/// built from its axes), converted exactly.
 ///
 /// Not `UnitQuaternion::from_matrix`: nalgebra's iterative polar decomposition starts from the
 /// identity and, for a rotation by half a turn (every drawing grasp, its z axis pointing down,
@@ -94,10 +94,19 @@ impl InHandPose {
 /// those at -138, -117, -116, -114, -93, -87, -76, -66, -58, 58, 66, 76, 87, 90, 93, 114, 116
 /// and 117 deg came back wrong, and an action from them moved the hand sideways
 /// (docs/control.md, "Drawing a path").
+///
+/// Where the iterative conversion is right (to 1e-9) its result is kept, bit for bit what this
+/// code computed before, so that the simulator's equilibria (sensitive to the last bits of a
+/// command, issue 26) and every figure measured with them stay as they were; elsewhere the
+/// exact one replaces it.
 pub fn rotation_from_axes(x: &Vector3, y: &Vector3, z: &Vector3) -> UnitQuat {
-    UnitQuat::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-        Matrix3::from_columns(&[*x, *y, *z]),
-    ))
+    let m = Matrix3::from_columns(&[*x, *y, *z]);
+    let iterative = UnitQuat::from_matrix(&m);
+    if (iterative.to_rotation_matrix().into_inner() - m).amax() < 1e-9 {
+        iterative
+    } else {
+        UnitQuat::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m))
+    }
 }
 
 /// Wraps an angle to `(-pi, pi]`.
