@@ -622,14 +622,7 @@ impl DrawingTask {
                 rig.robot().move_to(up(&x_world_grasp))?;
                 rig.robot().move_to(up(&turned))?;
                 rig.robot().move_to(turned)?;
-                let width = rig.width_m()?;
-                crate::task::press_onto(
-                    rig,
-                    observer.gripper(),
-                    &self.board,
-                    &self.config.start,
-                    width,
-                )?;
+                self.press_down(rig, observer)?;
             } else {
                 rig.robot().move_to(turned)?;
             }
@@ -690,6 +683,21 @@ impl DrawingTask {
             above.rotation,
         );
         rig.robot().move_to(down)?;
+        self.press_down(rig, observer)
+    }
+
+    /// Presses the pen onto the board at the width it has, as an episode starts.
+    fn press_down<C, W, R, F>(
+        &self,
+        rig: &mut SensorRig<C, W, R, F>,
+        observer: &ObservationModel,
+    ) -> Result<()>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
         let width = rig.width_m()?;
         crate::task::press_onto(
             rig,
