@@ -420,30 +420,6 @@ impl DrawingTask {
         uniform_action(&self.config.action_bounds, rng)
     }
 
-    /// Starts an episode on `line` (the public [`Task::start`] draws the evaluation line).
-    pub fn start_on<C, W, R, F>(
-        &self,
-        line: Line,
-        rig: &mut SensorRig<C, W, R, F>,
-        tool: &ToolModel,
-        observer: &ObservationModel,
-        seed: u64,
-    ) -> Result<(DrawingEpisode, Observed, Estimate)>
-    where
-        C: DepthCamera,
-        W: WrenchSensor,
-        R: Robot,
-        F: Feeder,
-    {
-        self.start_path(
-            DrawingPath::builtin("line", &line)?,
-            rig,
-            tool,
-            observer,
-            seed,
-        )
-    }
-
     /// Starts an episode drawing `path` (checked first, [`DrawingTask::check_path`]): the hand
     /// placed with the tip above the first stroke's start and the grasp plane along it, then
     /// pressed onto the board.
@@ -591,18 +567,6 @@ impl DrawingTask {
             };
             let heading = self.heading_of(&x_world_grasp);
             let yaw = wrap_angle(target - heading);
-            if std::env::var_os("MEMBRANE_DEBUG_FOLLOW").is_some() {
-                eprintln!(
-                    "follow: grasp {:?} tip_est {:?} progress {:.4} stop {:.4} heading {:.2} target {:.2} yaw {:.2} corner {corner}",
-                    x_world_grasp.translation.vector.as_slice(),
-                    tip_world.coords.as_slice(),
-                    episode.progress_m,
-                    stop,
-                    heading.to_degrees(),
-                    target.to_degrees(),
-                    yaw.to_degrees()
-                );
-            }
             episode.heading_rad = target;
             if yaw.abs() < cfg.min_yaw_rad {
                 return Ok(None);
