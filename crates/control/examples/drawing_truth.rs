@@ -1,4 +1,4 @@
-//! `cargo run --release -p membrane-control --example drawing_truth -- TOOL SEED`: one drawing
+//! `cargo run --release -p membrane-control --example drawing_truth -- TOOL SEED [PATH]`: one drawing
 //! episode of bubble dynamics (as `membrane run --task drawing`), with the simulator's truth
 //! beside the controller's measurements after every action: the force of the board on the
 //! tool and on the hand, the wrist force the controller measured, the wrist's turn, the true
@@ -23,6 +23,7 @@ use membrane_tasks::task::Task;
 /// The oracle, printing the truth each time the loop reads the in-hand pose (once a step).
 struct Printing {
     oracle: Oracle,
+    tip_tool: Option<membrane_core::math::Point3>,
     step: Mutex<usize>,
 }
 
@@ -37,14 +38,19 @@ impl EpisodeTruth for Printing {
             let x_wft = w.x_world_grasp() * w.gripper().x_grasp_ft;
             n.dot(&(x_wft.rotation * w.true_wrench().force_n))
         });
+        let tip_z_mm = match (gt.x_world_tool, self.tip_tool) {
+            (Some(x), Some(t)) => (x * t).z * 1e3,
+            _ => f64::NAN,
+        };
         if let Some(q) = gt.in_hand {
             println!(
-                "truth {:3} th {:6.1} y {:5.1} z {:5.1} mm wrist {:5.1} deg | board on tool {:6.2} N on hand {:6.2} N | true wrist force along n {:7.3} N",
+                "truth {:3} th {:6.1} y {:5.1} z {:5.1} mm wrist {:5.1} deg tip z {:5.2} mm | board on tool {:6.2} N on hand {:6.2} N | true wrist force along n {:7.3} N",
                 *k,
                 q.theta_rad.to_degrees(),
                 q.y_m * 1e3,
                 q.z_m * 1e3,
                 wrist_deg,
+                tip_z_mm,
                 n.dot(&gt.env_force_world_n),
                 n.dot(&gt.hand_env_force_world_n),
                 wrist_world_n,
@@ -70,11 +76,14 @@ fn main() -> anyhow::Result<()> {
     let tool = resolve_tools(tool_name, membrane_scene::ToolKind::Marker)?.remove(0);
     let method = Method::parse("bubble-dynamics")?;
     let models = Models::load(&default_models_dir(), TaskName::Drawing, &[method])?;
-    let runner = Runner::new(
+    let mut runner = Runner::new(
         TaskName::Drawing,
         models,
         ControllerConfig::load_or_default(None)?,
     );
+    if let Some(spec) = args.get(3) {
+        runner = runner.with_path(membrane_control::tools::resolve_path(spec, None, None)?)?;
+    }
     let task = DrawingTask::load_default()?;
     let gripper = GripperModel::load_default()?;
     let (parts, oracle) = membrane_control::sim_rig::build_parts(task.surface(), &gripper, seed)?;
@@ -92,6 +101,7 @@ fn main() -> anyhow::Result<()> {
     );
     let truth = Printing {
         oracle,
+        tip_tool: tool.marker.map(|m| m.tip_tool),
         step: Mutex::new(0),
     };
     let options = EpisodeOptions {

@@ -44,6 +44,7 @@ pub mod frame;
 pub mod hash;
 pub mod math;
 pub mod processing;
+pub mod raster;
 pub mod robot;
 pub mod robot_model;
 pub mod side;

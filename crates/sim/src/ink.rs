@@ -1,13 +1,13 @@
 //! The ink a marker leaves on a surface: a binary mask at 1 px/mm and the width of the line.
 
+use membrane_core::raster::SubpixelCover;
 use nalgebra::Vector2;
 
-/// Slack of the ink's edge, metres: far below a pixel, above the rounding of a tip position.
-const INK_SLACK_M: f64 = 1e-9;
-
 /// A binary ink mask over a surface at a fixed resolution, row-major, rows along the surface's
-/// y axis and columns along its x axis, pixel (0, 0) at the surface's (-x, -y) corner.
-#[derive(Debug, Clone, PartialEq)]
+/// y axis and columns along its x axis, pixel (0, 0) at the surface's (-x, -y) corner. A pixel
+/// is inked when the ink covers at least a quarter of it (`membrane_core::raster`, the rule
+/// of the drawing score's goal mask).
+#[derive(Debug, Clone)]
 pub struct InkMask {
     /// Columns.
     pub width_px: usize,
@@ -17,6 +17,18 @@ pub struct InkMask {
     pub resolution_m: f64,
     /// `true` where ink was deposited.
     pub data: Vec<bool>,
+    /// The sub-pixel samples the ink has covered.
+    cover: SubpixelCover,
+}
+
+impl PartialEq for InkMask {
+    /// Equal pixels (the sub-pixel samples are how they came about).
+    fn eq(&self, other: &Self) -> bool {
+        self.width_px == other.width_px
+            && self.height_px == other.height_px
+            && self.resolution_m == other.resolution_m
+            && self.data == other.data
+    }
 }
 
 impl InkMask {
@@ -29,7 +41,14 @@ impl InkMask {
             height_px,
             resolution_m,
             data: vec![false; width_px * height_px],
+            cover: SubpixelCover::new(width_px, height_px, resolution_m),
         }
+    }
+
+    /// Clears the ink.
+    pub fn clear(&mut self) {
+        self.data.iter_mut().for_each(|d| *d = false);
+        self.cover.clear();
     }
 
     /// Number of inked pixels.
@@ -66,40 +85,12 @@ impl InkMask {
         )
     }
 
-    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre):
-    /// every pixel whose centre lies within `radius_m` of the segment, the radius at least half
-    /// a pixel, so that ink narrower than a pixel still darkens the pixels it runs over (a
-    /// 0.8 mm line along a pixel boundary would otherwise ink nothing at 1 px/mm).
+    /// Inks a capsule from `a` to `b` (surface coordinates, metres, origin at the centre) of
+    /// `radius_m` (at least a quarter pixel): every pixel it and the strokes before it cover
+    /// by a quarter or more ([`membrane_core::raster::SubpixelCover::stroke`]).
     pub(crate) fn stroke(&mut self, a: Vector2<f64>, b: Vector2<f64>, radius_m: f64) {
-        let radius_m = radius_m.max(0.5 * self.resolution_m);
-        let half = Vector2::new(
-            0.5 * self.width_px as f64 * self.resolution_m,
-            0.5 * self.height_px as f64 * self.resolution_m,
-        );
-        let lo = a.inf(&b) - Vector2::repeat(radius_m) + half;
-        let hi = a.sup(&b) + Vector2::repeat(radius_m) + half;
-        let res = self.resolution_m;
-        let c0 = (lo.x / res).floor().max(0.0) as usize;
-        let r0 = (lo.y / res).floor().max(0.0) as usize;
-        let c1 = ((hi.x / res).ceil().max(0.0) as usize).min(self.width_px);
-        let r1 = ((hi.y / res).ceil().max(0.0) as usize).min(self.height_px);
-        let ab = b - a;
-        let len2 = ab.norm_squared();
-        for row in r0..r1 {
-            for col in c0..c1 {
-                let p = Vector2::new((col as f64 + 0.5) * res, (row as f64 + 0.5) * res) - half;
-                let t = if len2 > 0.0 {
-                    ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                // 1 nm of slack: a line along a pixel boundary puts pixel centres at exactly
-                // the stroke's radius, and the tip's rounding must not decide them.
-                if (p - (a + ab * t)).norm() <= radius_m + INK_SLACK_M {
-                    self.data[row * self.width_px + col] = true;
-                }
-            }
-        }
+        self.cover
+            .stroke(&mut self.data, [a.x, a.y], [b.x, b.y], radius_m);
     }
 }
 

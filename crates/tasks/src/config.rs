@@ -200,6 +200,12 @@ pub struct PathFollowConfig {
     pub min_yaw_rad: f64,
     /// Between strokes the pen rises this far above the board before it moves, metres.
     pub pen_up_lift_m: f64,
+    /// After a yaw the wrist measures the board's force along the normal; below this it
+    /// presses the pen down again as an episode starts, N (0: never). A wrist turned with the
+    /// tip pinned on the board spends the grip's friction on the twist, and the marker slides
+    /// back in the hand under the board's push (docs/control.md, "Drawing a path").
+    #[serde(default)]
+    pub repress_force_n: f64,
 }
 
 impl Default for PathFollowConfig {
@@ -211,6 +217,7 @@ impl Default for PathFollowConfig {
             lookahead_m: 0.0,
             min_yaw_rad: 1e-4,
             pen_up_lift_m: 0.02,
+            repress_force_n: 0.0,
         }
     }
 }

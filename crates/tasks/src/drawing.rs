@@ -243,10 +243,21 @@ impl DrawingTask {
     /// `depth_m` into the board, the grasp plane along the episode's heading.
     pub fn goal_pose(&self, episode: &DrawingEpisode, s_m: f64, depth_m: f64) -> Pose3 {
         let r = self.grasp_rotation_along(episode.heading_rad);
-        let p = self.board_to_world(episode.current_stroke().point_at(s_m))
-            - self.board.normal_world * depth_m;
+        let p =
+            self.board_to_world(self.goal_point(episode, s_m)) - self.board.normal_world * depth_m;
         let t = p.coords - r * episode.tip_tool.coords;
         Pose3::from_parts(t.into(), r)
+    }
+
+    /// The board point the tip aims at for arc length `s_m` of the episode's stroke: on a curve,
+    /// moved out so that the tip's straight runs from goal to goal (one action each, about
+    /// `goal_spacing_m` long) lie on the curve on average ([`Stroke::chord_point_at`], between
+    /// the corners either side); on a straight stretch, the stroke's own point.
+    pub fn goal_point(&self, episode: &DrawingEpisode, s_m: f64) -> [f64; 2] {
+        let stroke = episode.current_stroke();
+        let lo = episode.corner_done_m.max(0.0);
+        let hi = self.stop_arc(episode);
+        stroke.chord_point_at(s_m, self.config.line.goal_spacing_m, lo, hi)
     }
 
     /// The goal at arc length `s_m`: the tip on the stroke, the marker perpendicular, the goal
@@ -538,7 +549,7 @@ impl DrawingTask {
                 let from = [b.x, b.y];
                 let h = self.config.line.goal_spacing_m;
                 let away = |s: f64| {
-                    let p = stroke.point_at(s);
+                    let p = self.goal_point(episode, s);
                     (
                         [p[0] - from[0], p[1] - from[1]],
                         (p[0] - from[0]).hypot(p[1] - from[1]),
@@ -589,6 +600,15 @@ impl DrawingTask {
                 self.press_down(rig, observer)?;
             } else {
                 rig.robot().move_to(turned)?;
+                if cfg.repress_force_n > 0.0 {
+                    let after = rig.observe()?;
+                    let n = self.board.normal_world;
+                    if crate::task::normal_force_n(&after, observer.gripper(), &n)
+                        < cfg.repress_force_n
+                    {
+                        self.press_down(rig, observer)?;
+                    }
+                }
             }
             if corner {
                 FollowMove::Corner(yaw)

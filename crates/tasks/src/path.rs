@@ -93,6 +93,35 @@ impl Stroke {
         [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
     }
 
+    /// The point at arc length `s_m` moved off the stroke so that straight runs of `chord_m`
+    /// from one such point to the next lie, on average, on the stroke: out from its centre of
+    /// curvature by `kappa chord^2 / 12` (a chord lies inside its arc by `kappa chord^2 / 8`
+    /// at its middle and by two thirds of that on average). The curvature is the circle's
+    /// through the points `chord_m` behind and ahead, taken only inside `[lo_m, hi_m]` (a
+    /// corner there would read as a tight curve); a straight stroke gives `point_at`.
+    pub fn chord_point_at(&self, s_m: f64, chord_m: f64, lo_m: f64, hi_m: f64) -> [f64; 2] {
+        let b = self.point_at(s_m);
+        let (sa, sc) = ((s_m - chord_m).max(lo_m), (s_m + chord_m).min(hi_m));
+        if chord_m <= 0.0 || sa >= s_m - 0.25 * chord_m || sc <= s_m + 0.25 * chord_m {
+            return b;
+        }
+        let (a, c) = (self.point_at(sa), self.point_at(sc));
+        let (ab, bc, ac) = (dist(a, b), dist(b, c), dist(a, c));
+        if ab * bc * ac <= 0.0 {
+            return b;
+        }
+        let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+        // Signed curvature, positive turning left (the centre to the left of the direction).
+        let kappa = 2.0 * cross / (ab * bc * ac);
+        if kappa.abs() < 1e-6 {
+            return b; // straight to rounding: bit for bit the stroke's point
+        }
+        let d = [(c[0] - a[0]) / ac, (c[1] - a[1]) / ac];
+        let left = [-d[1], d[0]];
+        let off = -kappa * chord_m * chord_m / 12.0;
+        [b[0] + off * left[0], b[1] + off * left[1]]
+    }
+
     /// The direction (from the board's x axis, radians) of the segment holding arc length
     /// `s_m` (clamped to the stroke; at a vertex, the segment after it).
     pub fn direction_at_rad(&self, s_m: f64) -> f64 {

@@ -8,9 +8,10 @@
 
 use crate::error::{Error, Result};
 use membrane_core::math::wrap_angle;
+use membrane_core::raster::SubpixelCover;
 
 /// A binary mask over the board.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct BoardMask {
     /// Columns (along the board's x).
     pub width_px: usize,
@@ -20,6 +21,18 @@ pub struct BoardMask {
     pub resolution_m: f64,
     /// `true` where set, row-major.
     pub data: Vec<bool>,
+    /// The sub-pixel samples strokes have covered.
+    cover: SubpixelCover,
+}
+
+impl PartialEq for BoardMask {
+    /// Equal pixels (the sub-pixel samples are how they came about).
+    fn eq(&self, other: &Self) -> bool {
+        self.width_px == other.width_px
+            && self.height_px == other.height_px
+            && self.resolution_m == other.resolution_m
+            && self.data == other.data
+    }
 }
 
 impl BoardMask {
@@ -43,6 +56,7 @@ impl BoardMask {
             height_px,
             resolution_m,
             data: vec![false; width_px * height_px],
+            cover: SubpixelCover::new(width_px, height_px, resolution_m),
         })
     }
 
@@ -64,6 +78,7 @@ impl BoardMask {
             width_px,
             height_px,
             resolution_m,
+            cover: SubpixelCover::from_pixels(width_px, height_px, resolution_m, &data),
             data,
         })
     }
@@ -82,38 +97,12 @@ impl BoardMask {
         ]
     }
 
-    /// Sets every pixel whose centre lies within `width_m / 2` of the segment `a`-`b` (board
-    /// coordinates, metres): a stroke of that width with round ends. As the simulator's ink: a
-    /// stroke narrower than a pixel sets the pixels it runs over (radius at least half a
-    /// pixel), and the edge has 1 nm of slack, so a line on a pixel boundary sets the rows on
-    /// both sides alike whatever the rounding.
+    /// Sets every pixel that the segment `a`-`b` (board coordinates, metres) stroked at
+    /// `width_m` with round ends, with the strokes before it, covers by a quarter or more
+    /// (`membrane_core::raster`): the simulator's ink follows the same rule, so a drawing
+    /// that runs on the path scores 1 whatever its width and wherever it crosses the pixels.
     pub fn stroke(&mut self, a: [f64; 2], b: [f64; 2], width_m: f64) {
-        let radius = (0.5 * width_m).max(0.5 * self.resolution_m) + 1e-9;
-        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-        let len2 = dx * dx + dy * dy;
-        let r = self.resolution_m;
-        let half = [
-            0.5 * self.width_px as f64 * r,
-            0.5 * self.height_px as f64 * r,
-        ];
-        let lo = |i: usize| ((a[i].min(b[i]) - radius + half[i]) / r).floor().max(0.0) as usize;
-        let hi = |i: usize, n: usize| {
-            (((a[i].max(b[i]) + radius + half[i]) / r).ceil().max(0.0) as usize).min(n)
-        };
-        for row in lo(1)..hi(1, self.height_px) {
-            for col in lo(0)..hi(0, self.width_px) {
-                let [px, py] = self.pixel_centre_m(col, row);
-                let t = if len2 > 0.0 {
-                    (((px - a[0]) * dx + (py - a[1]) * dy) / len2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let (ex, ey) = (px - a[0] - t * dx, py - a[1] - t * dy);
-                if ex * ex + ey * ey <= radius * radius {
-                    self.data[row * self.width_px + col] = true;
-                }
-            }
-        }
+        self.cover.stroke(&mut self.data, a, b, 0.5 * width_m);
     }
 }
 

@@ -200,7 +200,7 @@ impl World {
         self.ft_bias = Vector6::zeros();
         self.membranes.iter_mut().for_each(Membrane::reset);
         if let Some(surface) = &mut self.surface {
-            surface.ink.data.iter_mut().for_each(|d| *d = false);
+            surface.ink.clear();
         }
     }
 
