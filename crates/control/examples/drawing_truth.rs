@@ -120,9 +120,11 @@ fn main() -> anyhow::Result<()> {
         &options,
         &mut |l| {
             println!(
-                "step  {:3} measured force {:6.2} N  action [{:5.1} {:5.1} {:5.1} mm {:5.2} deg]",
+                "step  {:3} measured force {:6.2} N  theta est {:6.1} true {:6.1} deg  action [{:5.1} {:5.1} {:5.1} mm {:5.2} deg]",
                 l.step,
                 l.force_n,
+                l.measured_theta_rad.to_degrees(),
+                l.true_theta_rad.map_or(f64::NAN, f64::to_degrees),
                 l.action[0] * 1e3,
                 l.action[1] * 1e3,
                 l.action[2] * 1e3,

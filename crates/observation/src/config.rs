@@ -24,7 +24,8 @@ pub enum IcpVariant {
 pub struct ImprintConfig {
     /// A pixel is a candidate when its inward deformation is at least this, metres (paper: 3 mm).
     pub min_deformation_m: f64,
-    /// Fraction of the candidates kept, the most deformed first (paper: the top 10 %).
+    /// Fraction of the candidates kept, the most deformed first (paper: the top 10 %; the
+    /// default half, a departure: docs/observation.md, "The top fraction").
     pub top_fraction: f64,
     /// Points farther than this from the imprint cluster are dropped as noise, metres (paper:
     /// 15 mm). Distances are measured in the grasp y-z plane, so the two membranes' imprints,
@@ -35,7 +36,8 @@ pub struct ImprintConfig {
     /// (a departure from the paper, for speed; 0 keeps all).
     pub max_points: usize,
     /// The same bound for full-resolution maps (the measured state, once a step), where more
-    /// points average the ToF noise (0 keeps all).
+    /// points average the ToF noise (0 keeps all; the default 256 keeps the cost of the top
+    /// half at about that of the paper's top 10 %).
     pub max_points_full: usize,
     /// Fewest points a registration may run on.
     pub min_points: usize,
@@ -53,10 +55,10 @@ impl Default for ImprintConfig {
     fn default() -> Self {
         Self {
             min_deformation_m: 0.003,
-            top_fraction: 0.10,
+            top_fraction: 0.5,
             cluster_radius_m: 0.015,
             max_points: 48,
-            max_points_full: 0,
+            max_points_full: 256,
             min_points: 6,
             axis_points: 192,
             axis_points_full: 512,
@@ -343,10 +345,11 @@ fn positive(field: &str, v: f64) -> Result<()> {
 
 impl ObservationConfig {
     /// The paper's settings where they differ from the defaults: the initial orientation drawn
-    /// within 20 deg of the imprint's main axis, plain (unaccelerated) ICP, no bound on the
-    /// imprint points.
+    /// within 20 deg of the imprint's main axis, plain (unaccelerated) ICP, the top 10 % of
+    /// the candidates and no bound on the imprint points.
     pub fn paper() -> Self {
         let mut c = Self::default();
+        c.imprint.top_fraction = 0.10;
         c.icp.init_jitter_rad = 20f64.to_radians();
         c.imprint.axis_points = 0;
         c.imprint.axis_points_full = 0;
@@ -505,7 +508,8 @@ mod tests {
         let c = ObservationConfig::default();
         c.validate().unwrap();
         assert_eq!(c.imprint.min_deformation_m, 0.003);
-        assert_eq!(c.imprint.top_fraction, 0.10);
+        assert_eq!(c.imprint.top_fraction, 0.5);
+        assert_eq!(ObservationConfig::paper().imprint.top_fraction, 0.10);
         assert_eq!(c.imprint.cluster_radius_m, 0.015);
         assert_eq!(c.icp.iterations, 20);
         let p = ObservationConfig::paper();

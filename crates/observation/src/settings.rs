@@ -168,7 +168,7 @@ mod tests {
         .unwrap();
         let d = s.config_for("unknown_tool");
         assert_eq!(d.imprint.min_deformation_m, 0.004);
-        assert_eq!(d.imprint.top_fraction, 0.10);
+        assert_eq!(d.imprint.top_fraction, 0.5);
         let t = s.config_for("spatula");
         assert_eq!(
             t.imprint.min_deformation_m, 0.004,

@@ -110,6 +110,7 @@ fn imprint_selection_follows_the_rules() {
     let tool = common::cylinder(0.007);
     let mut cfg = ObservationConfig::default();
     cfg.imprint.max_points_full = 0;
+    cfg.imprint.top_fraction = 0.10;
     let m = model(&tool, cfg);
     let (w, h) = (175, 140);
     let mut left = DeformationMap::zeros(w, h);
