@@ -528,7 +528,16 @@ impl DrawingTask {
             episode.progress_m = 0.0;
             episode.corner_done_m = f64::NEG_INFINITY;
             episode.heading_rad = episode.current_stroke().direction_at_rad(0.0);
-            self.pen_up(rig, tool, observer, episode, &est.x_grasp_tool)?;
+            let start = episode.current_stroke().point_at(0.0);
+            self.place_from_air(
+                rig,
+                tool,
+                observer,
+                episode,
+                &est.x_grasp_tool,
+                start,
+                self.config.path.pen_up_lift_m,
+            )?;
             FollowMove::PenUp
         } else if done_stroke {
             return Ok(None);
@@ -589,15 +598,34 @@ impl DrawingTask {
             let t = tip_world.coords + r * (x_world_grasp.translation.vector - tip_world.coords);
             let turned = Pose3::from_parts(t.into(), r * x_world_grasp.rotation);
             if corner && cfg.corner_lift_m > 0.0 {
-                // Off the board for the turn: the true tip swings round the estimated one by
-                // what the estimate has wrong, and on the board that swing is ink.
-                let lift = self.board.normal_world * cfg.corner_lift_m;
-                let up =
-                    |x: &Pose3| Pose3::from_parts((x.translation.vector + lift).into(), x.rotation);
-                rig.robot().move_to(up(&x_world_grasp))?;
-                rig.robot().move_to(up(&turned))?;
-                rig.robot().move_to(turned)?;
-                self.press_down(rig, observer)?;
+                // Off the board for the turn: on it, the true tip swings round the estimated
+                // one by what the estimate has wrong, and that swing is ink. Lifted, a marker
+                // tilted by the drag turns back in the hand; it is placed from where it is
+                // then, with its tip over the corner (where the last action carried it past
+                // or short of it), and pressed down again.
+                let corner_point = stroke.point_at(stop);
+                // First, on the board, the hand moves back over the tip by what the drag has
+                // tilted the marker: lifted as it is, the tilt springs back and the tip runs
+                // on past the corner, inking, before it leaves the board.
+                let q = est.planar;
+                let upright = membrane_core::InHandPose::new(q.y_m, q.z_m, 0.0).to_pose();
+                let tip_upright = x_world_grasp * upright * episode.tip_tool;
+                let n = self.board.normal_world;
+                let back = tip_world - tip_upright;
+                let back = back - n * n.dot(&back);
+                rig.robot().move_to(Pose3::from_parts(
+                    (x_world_grasp.translation.vector + back).into(),
+                    x_world_grasp.rotation,
+                ))?;
+                self.place_from_air(
+                    rig,
+                    tool,
+                    observer,
+                    episode,
+                    &est.x_grasp_tool,
+                    corner_point,
+                    cfg.corner_lift_m,
+                )?;
             } else {
                 rig.robot().move_to(turned)?;
                 if cfg.repress_force_n > 0.0 {
@@ -622,14 +650,19 @@ impl DrawingTask {
         Ok(Some((mv, observed, est)))
     }
 
-    /// The pen-up move to the episode's (new) stroke start: up, across, down and pressed.
-    fn pen_up<C, W, R, F>(
+    /// The pen lifted by `lift_m`, estimated again in the air, moved with its tip above
+    /// `point_board` and the grasp plane along the episode's heading, brought down and pressed:
+    /// the pen-up move to a stroke's start, and the turn at a corner.
+    #[allow(clippy::too_many_arguments)]
+    fn place_from_air<C, W, R, F>(
         &self,
         rig: &mut SensorRig<C, W, R, F>,
         tool: &ToolModel,
         observer: &ObservationModel,
         episode: &DrawingEpisode,
         x_grasp_tool: &Pose3,
+        point_board: [f64; 2],
+        lift_m: f64,
     ) -> Result<()>
     where
         C: DepthCamera,
@@ -638,7 +671,7 @@ impl DrawingTask {
         F: Feeder,
     {
         let normal = self.board.normal_world;
-        let lift = self.config.path.pen_up_lift_m;
+        let lift = lift_m;
         let here = rig.grasp_pose()?;
         let up = Pose3::from_parts(
             (here.translation.vector + normal * lift).into(),
@@ -651,13 +684,13 @@ impl DrawingTask {
         let lifted = rig.observe()?;
         let x_grasp_tool =
             crate::task::estimate(observer, &lifted, &plane, Some(x_grasp_tool), 0)?.x_grasp_tool;
-        let start_point = self.board_to_world(episode.current_stroke().point_at(0.0));
+        let target = self.board_to_world(point_board);
         let above = crate::task::place_above(
             tool,
             &x_grasp_tool,
             self.grasp_rotation_along(episode.heading_rad),
             &episode.tip_tool,
-            &start_point,
+            &target,
             &normal,
             lift,
         );
