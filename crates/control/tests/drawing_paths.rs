@@ -1,5 +1,5 @@
 //! Drawing a path that is not a straight line on the simulated rig: the wrist yaws along a
-//! curve, turns in place at a corner and lifts the pen between strokes
+//! curve, turns off the board at a corner and lifts the pen between strokes
 //! (`membrane_tasks::drawing::DrawingTask::follow`), with the data collection's Jacobian
 //! controller acting and the simulator's truth checking where the tip went.
 
@@ -189,13 +189,13 @@ fn polyline(points: &str) -> DrawingPath {
 }
 
 #[test]
-fn the_wrist_turns_in_place_at_a_corner() {
+fn the_wrist_turns_off_the_board_at_a_corner_and_draws_no_overrun() {
     // An L: 50 mm along +x, then 50 mm along the board's y (SVG y runs the other way).
     let path = polyline("0,0 50,0 50,50");
     let pts = path.strokes[0].points_board_m.clone();
     let side2 = (pts[2][1] - pts[1][1]).atan2(pts[2][0] - pts[1][0]);
     let side1 = (pts[1][1] - pts[0][1]).atan2(pts[1][0] - pts[0][0]);
-    let (steps, _) = draw(path, &marker(), 30, 4);
+    let (steps, oracle) = draw(path, &marker(), 30, 4);
     let corner = steps
         .iter()
         .position(|s| matches!(s.moved, Some(FollowMove::Corner(_))))
@@ -227,6 +227,18 @@ fn the_wrist_turns_in_place_at_a_corner() {
     }
     let along = (after.last().unwrap().tip_board_m[1] - pts[1][1]).abs();
     assert!(along > 0.02, "went {along} m along the second side");
+    // The turn is made in the air with the tip put back over the corner: no ink runs on
+    // past it along the first side.
+    let ink = oracle.ink_mask().unwrap().unwrap();
+    let dir = [side1.cos(), side1.sin()];
+    for past_m in [0.006, 0.012, 0.02] {
+        let p = [pts[1][0] + past_m * dir[0], pts[1][1] + past_m * dir[1]];
+        assert_eq!(
+            ink.inked_at(p[0], p[1]),
+            Some(false),
+            "ink {past_m} m past the corner"
+        );
+    }
 }
 
 #[test]

@@ -106,7 +106,8 @@ impl DrawingEpisode {
 pub enum FollowMove {
     /// The wrist yawed about the board normal through the estimated tip, radians.
     Yaw(f64),
-    /// The wrist turned in place at a corner, radians.
+    /// The wrist turned at a corner, radians: the drag's tilt undone on the board, the pen
+    /// lifted, estimated again, turned and put down with its tip over the corner.
     Corner(f64),
     /// The pen rose, moved and came down at the start of the next stroke.
     PenUp,
@@ -489,14 +490,18 @@ impl DrawingTask {
     /// - at the end of a stroke that is not the last: the pen rises `path.pen_up_lift_m`, moves
     ///   above the next stroke's start with the grasp plane along it, and comes down as an
     ///   episode starts (pressed until the wrist measures `start.press_force_n`);
-    /// - at a corner (the tip within `path.corner_tolerance_m` of it): the wrist turns in place
-    ///   about the board normal through the estimated tip, to the next segment's direction;
-    /// - otherwise a yaw about the same axis to the direction from the estimated tip to the
-    ///   next goal on the path (or the one after, where the tip is within half a goal spacing
-    ///   of it; with `path.lookahead_m` > 0, the path point that far ahead of the tip's
-    ///   progress), when it exceeds `path.min_yaw_rad`. The tip thus runs along the path's
-    ///   chords and back onto the path where it strayed across it; a straight line, which the
-    ///   grasp plane contains, never yaws.
+    /// - at a corner (the tip within `path.corner_tolerance_m` of it): the hand moves back over
+    ///   the tip by the drag's tilt of the marker, the pen rises `path.corner_lift_m` (with
+    ///   `corner_lift_m` 0 the wrist turns on the board about the estimated tip instead), is
+    ///   estimated again, turns to the next segment's direction with the tip over the corner,
+    ///   and comes down pressed;
+    /// - otherwise a yaw about the board normal through the estimated tip to the direction from
+    ///   it to the next goal on the path (or the one after, where the tip is within half a goal
+    ///   spacing of it; with `path.lookahead_m` > 0, the path point that far ahead of the tip's
+    ///   progress), when it exceeds `path.min_yaw_rad`, then the pen pressed down again where
+    ///   the board's force fell under `path.repress_force_n`. The tip thus runs along the
+    ///   path's chords and back onto the path where it strayed across it; a straight line,
+    ///   which the grasp plane contains, never yaws.
     ///
     /// Returns the move and the state after it with its estimate (warm-started from `est`);
     /// `None` when no move was due.

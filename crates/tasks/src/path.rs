@@ -1093,4 +1093,37 @@ mod tests {
         assert_eq!(l.mask(BOARD, 0.004, 0.001).unwrap(), m);
         assert!(DrawingPath::builtin("spiral", &line()).is_err());
     }
+
+    #[test]
+    fn chord_points_lie_outside_a_curve_so_the_chords_run_on_it_on_average() {
+        let c = DrawingPath::builtin("circle", &line()).unwrap();
+        let st = &c.strokes[0];
+        let (r, h, len) = (CIRCLE_RADIUS_M, 0.01, st.length_m());
+        for s in [0.05, 0.2, 0.4] {
+            let p = st.chord_point_at(s, h, 0.0, len);
+            let q = st.point_at(s);
+            // Out by kappa h^2 / 12 (the flattened circle's radius to 0.05 mm of chord).
+            let want = h * h / (12.0 * r);
+            let out = p[0].hypot(p[1]) - q[0].hypot(q[1]);
+            assert!((out - want).abs() < 0.05 * want, "s {s}: {out} vs {want}");
+            // The mean offset of the chord between two such points from the circle is ~0.
+            let b = st.chord_point_at(s + h, h, 0.0, len);
+            let mean: f64 = (0..=100)
+                .map(|k| {
+                    let t = k as f64 / 100.0;
+                    let x = [p[0] + t * (b[0] - p[0]), p[1] + t * (b[1] - p[1])];
+                    x[0].hypot(x[1]) - r
+                })
+                .sum::<f64>()
+                / 101.0;
+            assert!(mean.abs() < 0.1 * want, "s {s}: chord mean {mean}");
+        }
+        // A straight stroke, and a window too short for a curvature, give the point itself.
+        let l = DrawingPath::builtin("line", &line()).unwrap();
+        assert_eq!(
+            l.strokes[0].chord_point_at(0.3, h, 0.0, 0.6),
+            l.strokes[0].point_at(0.3)
+        );
+        assert_eq!(st.chord_point_at(0.2, h, 0.198, 0.202), st.point_at(0.2));
+    }
 }
