@@ -122,7 +122,13 @@ fn translate_tip(
     x_grasp_tool: &Pose3,
     obs: &membrane_tasks::rig::Observed,
 ) -> GripperAction {
-    let goal = task.goal_pose(ep, task.next_goal_arc(ep), 0.001) * ep.tip_tool;
+    // The next goal, or the one after where the tip is within half a spacing of it (as the
+    // wrist's pursuit does): a tip that stops just short of a goal must not stall on it.
+    let mut s = task.next_goal_arc(ep);
+    if s - ep.progress_m < 0.005 {
+        s = (s + 0.01).min(task.stop_arc(ep));
+    }
+    let goal = task.goal_pose(ep, s, 0.001) * ep.tip_tool;
     let tip = x_world_grasp * x_grasp_tool * ep.tip_tool;
     let d = x_world_grasp.rotation.inverse() * (goal - tip);
     let (dy, dz, _) = membrane_core::robot_model::action_for_motion(

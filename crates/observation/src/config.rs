@@ -36,8 +36,8 @@ pub struct ImprintConfig {
     /// (a departure from the paper, for speed; 0 keeps all).
     pub max_points: usize,
     /// The same bound for full-resolution maps (the measured state, once a step), where more
-    /// points average the ToF noise (0 keeps all; the default 256 keeps the cost of the top
-    /// half at about that of the paper's top 10 %).
+    /// points average the ToF noise (0 keeps all, the default: 256 left a hex marker's
+    /// estimate in free air 16 deg off where all points found it; docs/observation.md).
     pub max_points_full: usize,
     /// Fewest points a registration may run on.
     pub min_points: usize,
@@ -58,7 +58,7 @@ impl Default for ImprintConfig {
             top_fraction: 0.5,
             cluster_radius_m: 0.015,
             max_points: 48,
-            max_points_full: 256,
+            max_points_full: 0,
             min_points: 6,
             axis_points: 192,
             axis_points_full: 512,
