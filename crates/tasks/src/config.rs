@@ -478,6 +478,7 @@ impl DrawingConfig {
         check_non_negative(path, "path.lookahead_m", f.lookahead_m)?;
         check_non_negative(path, "path.min_yaw_rad", f.min_yaw_rad)?;
         check_positive(path, "path.pen_up_lift_m", f.pen_up_lift_m)?;
+        check_non_negative(path, "path.repress_force_n", f.repress_force_n)?;
         check_non_negative(path, "goal.force_n", self.goal.force_n)?;
         let c = &self.collect;
         if !(0.0..=1.0).contains(&c.epsilon) {

@@ -596,26 +596,18 @@ impl DrawingTask {
             if yaw.abs() < cfg.min_yaw_rad {
                 return Ok(None);
             }
-            let r = UnitQuat::from_axis_angle(
-                &nalgebra::Unit::new_normalize(self.board.normal_world),
-                yaw,
-            );
-            let t = tip_world.coords + r * (x_world_grasp.translation.vector - tip_world.coords);
-            let turned = Pose3::from_parts(t.into(), r * x_world_grasp.rotation);
+            let n = self.board.normal_world;
             if corner && cfg.corner_lift_m > 0.0 {
                 // Off the board for the turn: on it, the true tip swings round the estimated
-                // one by what the estimate has wrong, and that swing is ink. Lifted, a marker
-                // tilted by the drag turns back in the hand; it is placed from where it is
-                // then, with its tip over the corner (where the last action carried it past
-                // or short of it), and pressed down again.
-                let corner_point = stroke.point_at(stop);
-                // First, on the board, the hand moves back over the tip by what the drag has
-                // tilted the marker: lifted as it is, the tilt springs back and the tip runs
-                // on past the corner, inking, before it leaves the board.
+                // one by what the estimate has wrong, and that swing is ink. First, on the
+                // board, the hand moves back over the tip by what the drag has tilted the
+                // marker (lifted as it is, the tilt springs back and the tip runs on past the
+                // corner, inking); then it is lifted, estimated again where it has settled,
+                // and put down with its tip over the corner (where the last action carried it
+                // past or short of it).
                 let q = est.planar;
                 let upright = membrane_core::InHandPose::new(q.y_m, q.z_m, 0.0).to_pose();
                 let tip_upright = x_world_grasp * upright * episode.tip_tool;
-                let n = self.board.normal_world;
                 let back = tip_world - tip_upright;
                 let back = back - n * n.dot(&back);
                 rig.robot().move_to(Pose3::from_parts(
@@ -628,14 +620,17 @@ impl DrawingTask {
                     observer,
                     episode,
                     &est.x_grasp_tool,
-                    corner_point,
+                    stroke.point_at(stop),
                     cfg.corner_lift_m,
                 )?;
             } else {
-                rig.robot().move_to(turned)?;
+                let r = UnitQuat::from_axis_angle(&nalgebra::Unit::new_normalize(n), yaw);
+                let t =
+                    tip_world.coords + r * (x_world_grasp.translation.vector - tip_world.coords);
+                rig.robot()
+                    .move_to(Pose3::from_parts(t.into(), r * x_world_grasp.rotation))?;
                 if cfg.repress_force_n > 0.0 {
                     let after = rig.observe()?;
-                    let n = self.board.normal_world;
                     if crate::task::normal_force_n(&after, observer.gripper(), &n)
                         < cfg.repress_force_n
                     {
