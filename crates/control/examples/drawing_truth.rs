@@ -1,4 +1,4 @@
-//! `cargo run --release -p membrane-control --example drawing_truth -- TOOL SEED [PATH]`: one drawing
+//! `cargo run --release -p membrane-control --example drawing_truth -- TOOL SEED [PATH [SIZE_M]]`: one drawing
 //! episode of bubble dynamics (as `membrane run --task drawing`), with the simulator's truth
 //! beside the controller's measurements after every action: the force of the board on the
 //! tool and on the hand, the wrist force the controller measured, the wrist's turn, the true
@@ -38,18 +38,30 @@ impl EpisodeTruth for Printing {
             let x_wft = w.x_world_grasp() * w.gripper().x_grasp_ft;
             n.dot(&(x_wft.rotation * w.true_wrench().force_n))
         });
-        let tip_z_mm = match (gt.x_world_tool, self.tip_tool) {
-            (Some(x), Some(t)) => (x * t).z * 1e3,
-            _ => f64::NAN,
+        let tip_mm = match (gt.x_world_tool, self.tip_tool) {
+            (Some(x), Some(t)) => (x * t).coords * 1e3,
+            _ => Vector3::repeat(f64::NAN),
         };
+        let tip_z_mm = tip_mm.z;
+        // The marker's axis (the tool's z) from the board's inward normal, degrees.
+        let tilt_deg = gt.x_world_tool.map_or(f64::NAN, |x| {
+            (x.rotation * Vector3::z())
+                .dot(&-n)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        });
         if let Some(q) = gt.in_hand {
             println!(
-                "truth {:3} th {:6.1} y {:5.1} z {:5.1} mm wrist {:5.1} deg tip z {:5.2} mm | board on tool {:6.2} N on hand {:6.2} N | true wrist force along n {:7.3} N",
+                "truth {:3} th {:6.1} y {:5.1} z {:5.1} mm wrist {:5.1} deg tilt {:5.1} deg tip ({:6.1}, {:6.1}, {:5.2}) mm | board on tool {:6.2} N on hand {:6.2} N | true wrist force along n {:7.3} N",
                 *k,
                 q.theta_rad.to_degrees(),
                 q.y_m * 1e3,
                 q.z_m * 1e3,
                 wrist_deg,
+                tilt_deg,
+                tip_mm.x,
+                tip_mm.y,
                 tip_z_mm,
                 n.dot(&gt.env_force_world_n),
                 n.dot(&gt.hand_env_force_world_n),
@@ -82,7 +94,8 @@ fn main() -> anyhow::Result<()> {
         ControllerConfig::load_or_default(None)?,
     );
     if let Some(spec) = args.get(3) {
-        runner = runner.with_path(membrane_control::tools::resolve_path(spec, None, None)?)?;
+        let size_m = args.get(4).map(|s| s.parse::<f64>()).transpose()?;
+        runner = runner.with_path(membrane_control::tools::resolve_path(spec, None, size_m)?)?;
     }
     let task = DrawingTask::load_default()?;
     let gripper = GripperModel::load_default()?;

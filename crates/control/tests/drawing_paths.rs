@@ -42,10 +42,12 @@ fn rig(task: &DrawingTask, seed: u64) -> (SimRig, SimLabeller, Oracle) {
 }
 
 /// One step of the drawn path: the move the wrist made after the action, the true tip on the
-/// board after it (x, y, height) and the episode after it.
+/// board after it (x, y, height), the marker's true tilt from the board's normal and the
+/// episode after it.
 struct Step {
     moved: Option<FollowMove>,
     tip_board_m: [f64; 3],
+    tilt_rad: f64,
     episode: DrawingEpisode,
     heading_rad: f64,
 }
@@ -99,10 +101,18 @@ fn draw(path: DrawingPath, tool: &ToolModel, actions: usize, seed: u64) -> (Vec<
             None
         };
         let gt = oracle.ground_truth().unwrap();
-        let tip = board.inverse_transform_point(&(gt.x_world_tool.unwrap() * tip_tool));
+        let x_world_tool = gt.x_world_tool.unwrap();
+        let tip = board.inverse_transform_point(&(x_world_tool * tip_tool));
+        // The marker's axis (the tool's z, tip ahead) against the board's inward normal.
+        let axis = x_world_tool.rotation * Vector3::z();
+        let tilt_rad = axis
+            .dot(&-task.surface().normal_world)
+            .clamp(-1.0, 1.0)
+            .acos();
         out.push(Step {
             moved,
             tip_board_m: [tip.x, tip.y, tip.z],
+            tilt_rad,
             episode: ep.clone(),
             heading_rad: task.heading_of(&obs.state.x_world_grasp),
         });
@@ -277,8 +287,29 @@ fn the_pen_rises_between_strokes_and_draws_the_next() {
         steps.last().unwrap().episode.progress_m > 0.02,
         "the second stroke was not drawn"
     );
-    // No ink on the board between the strokes (the pen-up move is off the board).
+    // The hand turned so that the marker came down perpendicular to the board, whatever
+    // the drag had tilted it in the hand.
+    let tilt_before = steps[up - 1].tilt_rad.to_degrees();
+    let tilt_down = steps[up].tilt_rad.to_degrees();
+    eprintln!("tilt before the pen-up {tilt_before:.1} deg, placed {tilt_down:.1} deg");
+    assert!(tilt_down < 4.0, "placed {tilt_down} deg from the normal");
+    // No ink on the board between the strokes (the pen-up move is off the board), neither
+    // past the first stroke's end (the hand moved back over the tip before the lift) nor
+    // before the second one's start (the marker came down upright and did not slide back
+    // under the press).
     let ink = oracle.ink_mask().unwrap().unwrap();
+    for past_m in [0.006, 0.012] {
+        assert_eq!(
+            ink.inked_at(first_end[0] + past_m, first_end[1]),
+            Some(false),
+            "ink {past_m} m past the first stroke's end"
+        );
+        assert_eq!(
+            ink.inked_at(second_start[0] - past_m, second_start[1]),
+            Some(false),
+            "ink {past_m} m before the second stroke's start"
+        );
+    }
     for t in [0.2, 0.5, 0.8] {
         let p = Vector3::new(
             first_end[0] + t * (second_start[0] - first_end[0]),

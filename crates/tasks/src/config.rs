@@ -206,6 +206,13 @@ pub struct PathFollowConfig {
     /// back in the hand under the board's push (docs/control.md, "Drawing a path").
     #[serde(default)]
     pub repress_force_n: f64,
+    /// Where the pen is placed from the air (a corner, a stroke's start after a pen-up), the
+    /// hand turns about the grasp axis against the marker's estimated in-hand angle, so that
+    /// the marker comes down perpendicular to the board (false: the hand comes down upright,
+    /// the marker as tilted as the drag left it in the hand; pressed so, the tip slides back
+    /// along the board, inking before the point).
+    #[serde(default)]
+    pub upright: bool,
 }
 
 impl Default for PathFollowConfig {
@@ -218,6 +225,7 @@ impl Default for PathFollowConfig {
             min_yaw_rad: 1e-4,
             pen_up_lift_m: 0.02,
             repress_force_n: 0.0,
+            upright: false,
         }
     }
 }

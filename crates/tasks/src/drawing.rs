@@ -222,6 +222,15 @@ impl DrawingTask {
         membrane_core::math::rotation_from_axes(&x, &y, &z)
     }
 
+    /// The grasp frame's orientation with its y axis along `heading_rad` on the board that
+    /// holds a tool at in-hand pose `x_grasp_tool` perpendicular to the board: the hand turned
+    /// about the grasp axis (x) against the in-hand angle.
+    pub fn upright_rotation(&self, heading_rad: f64, x_grasp_tool: &Pose3) -> UnitQuat {
+        let theta = planar_from_pose(x_grasp_tool).theta_rad;
+        self.grasp_rotation_along(heading_rad)
+            * UnitQuat::from_axis_angle(&Vector3::x_axis(), -theta)
+    }
+
     /// The board direction of a grasp pose's y axis (from the board's x axis), radians.
     pub fn heading_of(&self, x_world_grasp: &Pose3) -> f64 {
         let y =
@@ -534,6 +543,9 @@ impl DrawingTask {
             episode.corner_done_m = f64::NEG_INFINITY;
             episode.heading_rad = episode.current_stroke().direction_at_rad(0.0);
             let start = episode.current_stroke().point_at(0.0);
+            // As at a corner: lifted where the drag tilts the marker, the tilt springs back
+            // and the tip runs on past the stroke's end, inking.
+            self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &episode.tip_tool)?;
             self.place_from_air(
                 rig,
                 tool,
@@ -605,15 +617,7 @@ impl DrawingTask {
                 // corner, inking); then it is lifted, estimated again where it has settled,
                 // and put down with its tip over the corner (where the last action carried it
                 // past or short of it).
-                let q = est.planar;
-                let upright = membrane_core::InHandPose::new(q.y_m, q.z_m, 0.0).to_pose();
-                let tip_upright = x_world_grasp * upright * episode.tip_tool;
-                let back = tip_world - tip_upright;
-                let back = back - n * n.dot(&back);
-                rig.robot().move_to(Pose3::from_parts(
-                    (x_world_grasp.translation.vector + back).into(),
-                    x_world_grasp.rotation,
-                ))?;
+                self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &episode.tip_tool)?;
                 self.place_from_air(
                     rig,
                     tool,
@@ -648,6 +652,37 @@ impl DrawingTask {
         let est =
             crate::task::estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
         Ok(Some((mv, observed, est)))
+    }
+
+    /// Moves the hand, on the board, back over the tip by what the drag has tilted the marker
+    /// in the hand (the estimate's in-hand angle; the marker upright at angle 0), parallel to
+    /// the board: done before the pen is lifted at a corner or a stroke's end, where the tilt
+    /// would otherwise spring back in the air and the tip run on past the point, inking.
+    fn undo_drag_tilt<C, W, R, F>(
+        &self,
+        rig: &mut SensorRig<C, W, R, F>,
+        est: &Estimate,
+        x_world_grasp: &Pose3,
+        tip_world: &Point3,
+        tip_tool: &Point3,
+    ) -> Result<()>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
+        let n = self.board.normal_world;
+        let q = est.planar;
+        let upright = membrane_core::InHandPose::new(q.y_m, q.z_m, 0.0).to_pose();
+        let tip_upright = x_world_grasp * upright * tip_tool;
+        let back = tip_world - tip_upright;
+        let back = back - n * n.dot(&back);
+        rig.robot().move_to(Pose3::from_parts(
+            (x_world_grasp.translation.vector + back).into(),
+            x_world_grasp.rotation,
+        ))?;
+        Ok(())
     }
 
     /// The pen lifted by `lift_m`, estimated again in the air, moved with its tip above
@@ -685,10 +720,15 @@ impl DrawingTask {
         let x_grasp_tool =
             crate::task::estimate(observer, &lifted, &plane, Some(x_grasp_tool), 0)?.x_grasp_tool;
         let target = self.board_to_world(point_board);
+        let rotation = if self.config.path.upright {
+            self.upright_rotation(episode.heading_rad, &x_grasp_tool)
+        } else {
+            self.grasp_rotation_along(episode.heading_rad)
+        };
         let above = crate::task::place_above(
             tool,
             &x_grasp_tool,
-            self.grasp_rotation_along(episode.heading_rad),
+            rotation,
             &episode.tip_tool,
             &target,
             &normal,

@@ -332,3 +332,27 @@ fn paths_score_on_their_own_masks_and_the_line_is_the_task_line() {
     let spatula = tools.tool("spatula_wood").unwrap();
     assert!(task.score_path(&circle, spatula, &own).is_err());
 }
+
+#[test]
+fn the_upright_grasp_holds_a_tilted_marker_perpendicular_to_the_board_along_the_heading() {
+    use membrane_core::InHandPose;
+    use membrane_tasks::task::Task;
+    let task = DrawingTask::load_default().unwrap();
+    let inward = -task.surface().normal_world;
+    for (heading_deg, theta_deg) in [(0.0, 0.0), (30.0, 25.0), (-120.0, -40.0), (170.0, 55.0)] {
+        let heading = f64::to_radians(heading_deg);
+        let x_grasp_tool = InHandPose::new(0.002, -0.001, f64::to_radians(theta_deg)).to_pose();
+        let r = task.upright_rotation(heading, &x_grasp_tool);
+        // The tool's axis (z) along the board's inward normal.
+        let axis = r * x_grasp_tool.rotation * Vector3::z();
+        assert!(
+            (axis - inward).norm() < 1e-9,
+            "{heading_deg} {theta_deg}: {axis:?}"
+        );
+        // The grasp plane still along the heading: the turn is about the grasp axis only.
+        let x = Pose3::from_parts(Vector3::zeros().into(), r);
+        assert!((task.heading_of(&x) - heading).abs() < 1e-9);
+        let along = task.grasp_rotation_along(heading) * Vector3::x();
+        assert!((r * Vector3::x() - along).norm() < 1e-9);
+    }
+}
