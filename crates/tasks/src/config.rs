@@ -213,6 +213,13 @@ pub struct PathFollowConfig {
     /// along the board, inking before the point).
     #[serde(default)]
     pub upright: bool,
+    /// On a curved stroke the next goal lies one `line.goal_spacing_m` ahead of the tip's
+    /// progress, not at the next multiple of it along the stroke (false: the multiples, as on
+    /// lines and polygons always). On the multiples the tip ran chords of 5-15 mm to its goal
+    /// and stopped 7-13 mm along them: off a chord's end a tip stops off the curve, inside
+    /// when short, outside when past.
+    #[serde(default)]
+    pub goals_from_tip: bool,
 }
 
 impl Default for PathFollowConfig {
@@ -226,6 +233,7 @@ impl Default for PathFollowConfig {
             pen_up_lift_m: 0.02,
             repress_force_n: 0.0,
             upright: false,
+            goals_from_tip: false,
         }
     }
 }

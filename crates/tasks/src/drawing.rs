@@ -291,11 +291,20 @@ impl DrawingTask {
             .unwrap_or_else(|| stroke.length_m())
     }
 
-    /// The arc length of the next goal ahead of the episode's progress: every
-    /// `goal_spacing_m`, no further than [`DrawingTask::stop_arc`].
+    /// The arc length of the next goal ahead of the episode's progress, no further than
+    /// [`DrawingTask::stop_arc`]: every `goal_spacing_m` along the stroke, or, on a curved
+    /// stroke with `[path] goals_from_tip`, one spacing ahead of the tip's progress (so that
+    /// every chord the tip runs to its goal is one spacing long, the length the curve's goal
+    /// offset is made for).
     pub fn next_goal_arc(&self, episode: &DrawingEpisode) -> f64 {
         let h = self.config.line.goal_spacing_m;
-        (((episode.progress_m / h).floor() + 1.0) * h).min(self.stop_arc(episode))
+        let path = &self.config.path;
+        let s = if path.goals_from_tip && episode.current_stroke().is_curved(path.corner_turn_rad) {
+            episode.progress_m.max(0.0) + h
+        } else {
+            ((episode.progress_m / h).floor() + 1.0) * h
+        };
+        s.min(self.stop_arc(episode))
     }
 
     /// The tip's position relative to the episode's stroke near its progress: (progress along

@@ -148,6 +148,21 @@ impl Stroke {
             .collect()
     }
 
+    /// Whether the stroke bends anywhere other than at its corners: an inner point where it
+    /// turns, by no more than `min_turn_rad` (a flattened curve). A line, or a polygon's
+    /// straight sides, do not.
+    pub fn is_curved(&self, min_turn_rad: f64) -> bool {
+        let p = &self.points_board_m;
+        (1..p.len().saturating_sub(1)).any(|i| {
+            let d0 = [p[i][0] - p[i - 1][0], p[i][1] - p[i - 1][1]];
+            let d1 = [p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1]];
+            let turn = (d0[0] * d1[1] - d0[1] * d1[0])
+                .atan2(d0[0] * d1[0] + d0[1] * d1[1])
+                .abs();
+            turn > 1e-9 && turn <= min_turn_rad
+        })
+    }
+
     /// Projects the board point `p` onto the part of the stroke between arc lengths `from_m`
     /// and `to_m` (the whole stroke where no segment lies there): (arc length, signed
     /// distance across, positive to the left of the direction), metres. Before the first

@@ -356,3 +356,42 @@ fn the_upright_grasp_holds_a_tilted_marker_perpendicular_to_the_board_along_the_
         assert!((r * Vector3::x() - along).norm() < 1e-9);
     }
 }
+
+#[test]
+fn goals_on_a_curve_lie_one_spacing_ahead_of_the_tip_and_on_lines_and_polygons_on_the_grid() {
+    use membrane_tasks::task::Task;
+    let task = DrawingTask::load_default().unwrap();
+    let cfg = task.config().clone();
+    assert!(
+        cfg.path.goals_from_tip,
+        "the shipped config follows curves from the tip"
+    );
+    let h = cfg.line.goal_spacing_m;
+    let turn = cfg.path.corner_turn_rad;
+    for (name, curved) in [
+        ("line", false),
+        ("square", false),
+        ("circle", true),
+        ("wave", true),
+    ] {
+        let path = task.builtin_path(name).unwrap();
+        assert_eq!(path.strokes[0].is_curved(turn), curved, "{name}");
+        let mut ep = DrawingTask::episode_on(path, Point3::origin());
+        ep.progress_m = 0.0234;
+        let want = if curved { 0.0234 + h } else { 0.03 };
+        assert!((task.next_goal_arc(&ep) - want).abs() < 1e-12, "{name}");
+        // Never past where the goals stop (a corner, the stroke's end).
+        ep.progress_m = task.stop_arc(&ep) - 0.1 * h;
+        assert!(
+            task.next_goal_arc(&ep) <= task.stop_arc(&ep) + 1e-12,
+            "{name}"
+        );
+    }
+    // With the flag off every path keeps the grid.
+    let mut off = cfg.clone();
+    off.path.goals_from_tip = false;
+    let grid = DrawingTask::new(off, task.surface().clone());
+    let mut ep = DrawingTask::episode_on(grid.builtin_path("circle").unwrap(), Point3::origin());
+    ep.progress_m = 0.0234;
+    assert!((grid.next_goal_arc(&ep) - 0.03).abs() < 1e-12);
+}
