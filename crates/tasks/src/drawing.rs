@@ -547,6 +547,7 @@ impl DrawingTask {
         let plane = crate::task::surface_plane(&self.board)?;
         let done_stroke = episode.progress_m >= stroke_len - self.config.line.end_tolerance_m;
         let mv = if done_stroke && !episode.on_last_stroke() {
+            let reach_m = self.undo_reach_m(episode.current_stroke(), stroke_len, tool)?;
             episode.stroke += 1;
             episode.progress_m = 0.0;
             episode.corner_done_m = f64::NEG_INFINITY;
@@ -554,7 +555,8 @@ impl DrawingTask {
             let start = episode.current_stroke().point_at(0.0);
             // As at a corner: lifted where the drag tilts the marker, the tilt springs back
             // and the tip runs on past the stroke's end, inking.
-            self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &episode.tip_tool)?;
+            let tip_tool = episode.tip_tool;
+            self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &tip_tool, reach_m)?;
             self.place_from_air(
                 rig,
                 tool,
@@ -626,7 +628,9 @@ impl DrawingTask {
                 // corner, inking); then it is lifted, estimated again where it has settled,
                 // and put down with its tip over the corner (where the last action carried it
                 // past or short of it).
-                self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &episode.tip_tool)?;
+                let reach_m = self.undo_reach_m(&stroke, stop, tool)?;
+                let tip_tool = episode.tip_tool;
+                self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &tip_tool, reach_m)?;
                 self.place_from_air(
                     rig,
                     tool,
@@ -663,10 +667,26 @@ impl DrawingTask {
         Ok(Some((mv, observed, est)))
     }
 
+    /// How far the hand may move back on the board before the pen is lifted at arc length
+    /// `at_m` of `stroke` (its end, or a corner), metres: where the marker is tilted far, the
+    /// move drags the tip back with it along the stroke's direction there, and on a curve of
+    /// curvature `kappa` a straight drag of `d` leaves the curve by `kappa d^2 / 2`; it is
+    /// kept within half the ink width, `d <= sqrt(w / kappa)` (unbounded on a straight end).
+    fn undo_reach_m(&self, stroke: &Stroke, at_m: f64, tool: &ToolModel) -> Result<f64> {
+        let kappa = stroke.curvature_before(at_m, self.config.line.goal_spacing_m);
+        let w = Self::ink_width(tool)?;
+        Ok(if kappa > 1e-6 {
+            (w / kappa).sqrt()
+        } else {
+            f64::INFINITY
+        })
+    }
+
     /// Moves the hand, on the board, back over the tip by what the drag has tilted the marker
     /// in the hand (the estimate's in-hand angle; the marker upright at angle 0), parallel to
-    /// the board: done before the pen is lifted at a corner or a stroke's end, where the tilt
-    /// would otherwise spring back in the air and the tip run on past the point, inking.
+    /// the board, by at most `reach_m` ([`DrawingTask::undo_reach_m`]): done before the pen
+    /// is lifted at a corner or a stroke's end, where the tilt would otherwise spring back in
+    /// the air and the tip run on past the point, inking.
     fn undo_drag_tilt<C, W, R, F>(
         &self,
         rig: &mut SensorRig<C, W, R, F>,
@@ -674,6 +694,7 @@ impl DrawingTask {
         x_world_grasp: &Pose3,
         tip_world: &Point3,
         tip_tool: &Point3,
+        reach_m: f64,
     ) -> Result<()>
     where
         C: DepthCamera,
@@ -687,6 +708,12 @@ impl DrawingTask {
         let tip_upright = x_world_grasp * upright * tip_tool;
         let back = tip_world - tip_upright;
         let back = back - n * n.dot(&back);
+        let len = back.norm();
+        let back = if len > reach_m {
+            back * (reach_m / len)
+        } else {
+            back
+        };
         rig.robot().move_to(Pose3::from_parts(
             (x_world_grasp.translation.vector + back).into(),
             x_world_grasp.rotation,

@@ -148,6 +148,27 @@ impl Stroke {
             .collect()
     }
 
+    /// The stroke's curvature just before arc length `s_m`, 1/m: that of the circle through
+    /// its points at `s_m - 2 chord_m`, `s_m - chord_m` and `s_m` (clamped to the stroke), 0
+    /// where they are in a line or the stroke is shorter.
+    pub fn curvature_before(&self, s_m: f64, chord_m: f64) -> f64 {
+        let s = s_m.clamp(0.0, self.length_m());
+        if chord_m <= 0.0 || s < 2.0 * chord_m {
+            return 0.0;
+        }
+        let (a, b, c) = (
+            self.point_at(s - 2.0 * chord_m),
+            self.point_at(s - chord_m),
+            self.point_at(s),
+        );
+        let (ab, bc, ac) = (dist(a, b), dist(b, c), dist(a, c));
+        if ab * bc * ac <= 0.0 {
+            return 0.0;
+        }
+        let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+        (2.0 * cross / (ab * bc * ac)).abs()
+    }
+
     /// Whether the stroke bends anywhere other than at its corners: an inner point where it
     /// turns, by no more than `min_turn_rad` (a flattened curve). A line, or a polygon's
     /// straight sides, do not.
@@ -1107,6 +1128,21 @@ mod tests {
         m.stroke([-0.3, 0.0], [0.3, 0.0], 0.004);
         assert_eq!(l.mask(BOARD, 0.004, 0.001).unwrap(), m);
         assert!(DrawingPath::builtin("spiral", &line()).is_err());
+    }
+
+    #[test]
+    fn the_curvature_before_a_point_is_the_circles_and_a_lines_is_zero() {
+        let c = DrawingPath::builtin("circle", &line()).unwrap();
+        let st = &c.strokes[0];
+        for s in [0.05, 0.3, st.length_m()] {
+            let k = st.curvature_before(s, 0.01);
+            // Read off the flattened circle, whose points bend the three-point circle a little.
+            assert!((k * CIRCLE_RADIUS_M - 1.0).abs() < 0.1, "s {s}: {k}");
+        }
+        // Too close to the start for two chords behind.
+        assert_eq!(st.curvature_before(0.015, 0.01), 0.0);
+        let l = DrawingPath::builtin("line", &line()).unwrap();
+        assert_eq!(l.strokes[0].curvature_before(0.6, 0.01), 0.0);
     }
 
     #[test]
