@@ -555,8 +555,14 @@ impl DrawingTask {
             let start = episode.current_stroke().point_at(0.0);
             // As at a corner: lifted where the drag tilts the marker, the tilt springs back
             // and the tip runs on past the stroke's end, inking.
-            let tip_tool = episode.tip_tool;
-            self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &tip_tool, reach_m)?;
+            self.undo_drag_tilt(
+                rig,
+                est,
+                &x_world_grasp,
+                &tip_world,
+                &episode.tip_tool,
+                reach_m,
+            )?;
             self.place_from_air(
                 rig,
                 tool,
@@ -629,8 +635,14 @@ impl DrawingTask {
                 // and put down with its tip over the corner (where the last action carried it
                 // past or short of it).
                 let reach_m = self.undo_reach_m(&stroke, stop, tool)?;
-                let tip_tool = episode.tip_tool;
-                self.undo_drag_tilt(rig, est, &x_world_grasp, &tip_world, &tip_tool, reach_m)?;
+                self.undo_drag_tilt(
+                    rig,
+                    est,
+                    &x_world_grasp,
+                    &tip_world,
+                    &episode.tip_tool,
+                    reach_m,
+                )?;
                 self.place_from_air(
                     rig,
                     tool,

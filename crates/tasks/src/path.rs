@@ -106,16 +106,13 @@ impl Stroke {
             return b;
         }
         let (a, c) = (self.point_at(sa), self.point_at(sc));
-        let (ab, bc, ac) = (dist(a, b), dist(b, c), dist(a, c));
-        if ab * bc * ac <= 0.0 {
+        let Some(kappa) = three_point_curvature(a, b, c) else {
             return b;
-        }
-        let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
-        // Signed curvature, positive turning left (the centre to the left of the direction).
-        let kappa = 2.0 * cross / (ab * bc * ac);
+        };
         if kappa.abs() < 1e-6 {
             return b; // straight to rounding: bit for bit the stroke's point
         }
+        let ac = dist(a, c);
         let d = [(c[0] - a[0]) / ac, (c[1] - a[1]) / ac];
         let left = [-d[1], d[0]];
         let off = -kappa * chord_m * chord_m / 12.0;
@@ -134,18 +131,21 @@ impl Stroke {
     /// more than `min_turn_rad` from one segment to the next.
     pub fn corners_m(&self, min_turn_rad: f64) -> Vec<f64> {
         let arcs = self.arc_lengths_m();
-        let p = &self.points_board_m;
-        (1..p.len().saturating_sub(1))
-            .filter(|&i| {
-                let d0 = [p[i][0] - p[i - 1][0], p[i][1] - p[i - 1][1]];
-                let d1 = [p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1]];
-                let turn = (d0[0] * d1[1] - d0[1] * d1[0])
-                    .atan2(d0[0] * d1[0] + d0[1] * d1[1])
-                    .abs();
-                turn > min_turn_rad
-            })
+        (1..self.points_board_m.len().saturating_sub(1))
+            .filter(|&i| self.turn_at_rad(i) > min_turn_rad)
             .map(|i| arcs[i])
             .collect()
+    }
+
+    /// How far the stroke turns at its inner point `i`, from one segment to the next,
+    /// radians (unsigned).
+    fn turn_at_rad(&self, i: usize) -> f64 {
+        let p = &self.points_board_m;
+        let d0 = [p[i][0] - p[i - 1][0], p[i][1] - p[i - 1][1]];
+        let d1 = [p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1]];
+        (d0[0] * d1[1] - d0[1] * d1[0])
+            .atan2(d0[0] * d1[0] + d0[1] * d1[1])
+            .abs()
     }
 
     /// The stroke's curvature just before arc length `s_m`, 1/m: that of the circle through
@@ -156,30 +156,20 @@ impl Stroke {
         if chord_m <= 0.0 || s < 2.0 * chord_m {
             return 0.0;
         }
-        let (a, b, c) = (
+        three_point_curvature(
             self.point_at(s - 2.0 * chord_m),
             self.point_at(s - chord_m),
             self.point_at(s),
-        );
-        let (ab, bc, ac) = (dist(a, b), dist(b, c), dist(a, c));
-        if ab * bc * ac <= 0.0 {
-            return 0.0;
-        }
-        let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
-        (2.0 * cross / (ab * bc * ac)).abs()
+        )
+        .map_or(0.0, f64::abs)
     }
 
     /// Whether the stroke bends anywhere other than at its corners: an inner point where it
     /// turns, by no more than `min_turn_rad` (a flattened curve). A line, or a polygon's
     /// straight sides, do not.
     pub fn is_curved(&self, min_turn_rad: f64) -> bool {
-        let p = &self.points_board_m;
-        (1..p.len().saturating_sub(1)).any(|i| {
-            let d0 = [p[i][0] - p[i - 1][0], p[i][1] - p[i - 1][1]];
-            let d1 = [p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1]];
-            let turn = (d0[0] * d1[1] - d0[1] * d1[0])
-                .atan2(d0[0] * d1[0] + d0[1] * d1[1])
-                .abs();
+        (1..self.points_board_m.len().saturating_sub(1)).any(|i| {
+            let turn = self.turn_at_rad(i);
             turn > 1e-9 && turn <= min_turn_rad
         })
     }
@@ -246,6 +236,17 @@ pub enum Placement {
         /// The centre of the drawing on the board (x, y), metres.
         origin_board_m: [f64; 2],
     },
+}
+
+/// The signed curvature of the circle through `a`, `b`, `c` (positive turning left: the
+/// centre to the left of the direction), 1/m; `None` where two of them coincide.
+fn three_point_curvature(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> Option<f64> {
+    let (ab, bc, ac) = (dist(a, b), dist(b, c), dist(a, c));
+    if ab * bc * ac <= 0.0 {
+        return None;
+    }
+    let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+    Some(2.0 * cross / (ab * bc * ac))
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
