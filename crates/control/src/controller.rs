@@ -616,6 +616,27 @@ impl<'a> Planner<'a> {
         })
     }
 
+    /// The action space from the next step on: a task narrows it for a step (the drawing
+    /// task's shorter moves along a curve, [`membrane_tasks::DrawingTask::step_bounds`]). The
+    /// sampling noise keeps the spread of the bounds the planner was built with.
+    pub fn set_bounds(&mut self, bounds: ActionBounds) -> crate::Result<()> {
+        if bounds == self.bounds {
+            return Ok(());
+        }
+        if let Inner::Mppi(mppi) = &mut self.inner {
+            let lo = bounds.low().to_array();
+            let hi = bounds.high().to_array();
+            mppi.set_u_bounds(Some(membrane_mppi::Bounds::new(lo.to_vec(), hi.to_vec())?))?;
+        }
+        self.bounds = bounds;
+        Ok(())
+    }
+
+    /// The action space of the next step.
+    pub fn bounds(&self) -> &ActionBounds {
+        &self.bounds
+    }
+
     /// The state row of a measured state for a model of `kind`.
     fn initial_state(
         kind: StateKind,

@@ -378,6 +378,9 @@ where
         AnyTask::Pivoting(t) => t.cost(tool, &gripper)?,
     };
     let dynamics = runner.models.dynamics(method)?;
+    let planning_bounds =
+        task.grip()
+            .planning_bounds(&task.action_bounds(), tool.radius_m, &gripper)?;
     let mut planner = Planner::new(PlannerParts {
         method,
         dynamics,
@@ -385,9 +388,7 @@ where
         observer: &observer,
         cost,
         plane_world: plane,
-        bounds: task
-            .grip()
-            .planning_bounds(&task.action_bounds(), tool.radius_m, &gripper)?,
+        bounds: planning_bounds,
         points_tool: &tool.points_tool,
         tool_name: &tool.name,
         config: runner.config,
@@ -416,7 +417,15 @@ where
         let xs = x.unwrap_or_else(|| task_state(&observed, &est));
         match (&task, &episode) {
             (AnyTask::Drawing(t), EpisodeState::Drawing(e)) => {
-                t.goals(e, &xs, runner.config.horizon, &mut goals)
+                t.goals(e, &xs, runner.config.horizon, &mut goals);
+                // Along a tight curve each action is one short straight run of the tip.
+                if let Err(err) = planner.set_bounds(t.step_bounds(e, &planning_bounds)) {
+                    return Err(abort(
+                        rig,
+                        log,
+                        err.context(format!("bounding step {actions}")),
+                    ));
+                }
             }
             (AnyTask::Pivoting(t), EpisodeState::Pivoting(e)) => {
                 t.goals(e, &xs, runner.config.horizon, &mut goals)

@@ -279,6 +279,34 @@ impl<D: Dynamics, C: RunningCost, F: TerminalCost> Mppi<D, C, F> {
         }
     }
 
+    /// Replaces the bounds of the perturbed controls (`MppiConfig::u_bounds`; the smooth
+    /// variant's derivatives), as a task narrows its action space for a step; `None` removes
+    /// them. The nominal sequence is clamped into them. The noise distribution is kept.
+    ///
+    /// Fails if the bounds' dimension is not the controls'.
+    pub fn set_u_bounds(&mut self, bounds: Option<crate::noise::Bounds>) -> Result<()> {
+        if let Some(b) = &bounds
+            && b.dim() != self.nu
+        {
+            return Err(MppiError::Shape {
+                what: "u_bounds",
+                expected: self.nu,
+                got: b.dim(),
+            });
+        }
+        let k = self.config.num_samples;
+        let (lo, hi) = bound_rows(bounds.as_ref(), self.nu);
+        self.lo_rep = lo.repeat(k);
+        self.hi_rep = hi.repeat(k);
+        if let Some(b) = &bounds {
+            for u_t in self.u.chunks_exact_mut(self.nu) {
+                b.clamp(u_t);
+            }
+        }
+        self.config.u_bounds = bounds;
+        Ok(())
+    }
+
     /// Changes the horizon T: truncates the nominal sequence, or extends it with `u_init`
     /// (smooth variant: the action sequence extends with its last action). Reallocates the
     /// buffers.

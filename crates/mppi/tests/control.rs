@@ -233,3 +233,53 @@ fn per_sample_start_states() {
     let short = Batch::new(&[0.0; 10], 10, 1).unwrap();
     assert!(mppi.refine(short).is_err());
 }
+
+#[test]
+fn narrowed_control_bounds_hold_from_the_next_command() {
+    let cost = PositionCost {
+        target_m: 1.0,
+        w_v: 0.1,
+    };
+    let plant = DoubleIntegrator { dt_s: 0.1 };
+    let mut mppi = Mppi::new(
+        double_integrator_config(5),
+        DoubleIntegrator { dt_s: 0.1 },
+        cost,
+    )
+    .unwrap()
+    .with_terminal_cost(ArriveAtRest {
+        target_m: 1.0,
+        w: 10.0,
+    });
+    let mut x = [0.0, 0.0];
+    // Far from the target the controller pushes at its bound.
+    let a = mppi.command(&x).unwrap().get(0, 0);
+    assert!(a > 0.5, "first push {a}");
+    x = plant.step_one(&x, a);
+    mppi.set_u_bounds(Some(Bounds::symmetric(&[0.2]).unwrap()))
+        .unwrap();
+    let nominal = mppi.nominal_actions().as_slice().to_vec();
+    assert!(
+        nominal.iter().all(|u| u.abs() <= 0.2),
+        "nominal {nominal:?}"
+    );
+    let mut pushes = Vec::new();
+    for _ in 0..10 {
+        let a = mppi.command(&x).unwrap().get(0, 0);
+        pushes.push(a);
+        x = plant.step_one(&x, a);
+    }
+    assert!(pushes.iter().all(|a| a.abs() <= 0.2), "{pushes:?}");
+    assert!(
+        pushes.iter().any(|a| *a > 0.15),
+        "still pushing: {pushes:?}"
+    );
+    mppi.set_u_bounds(Some(Bounds::symmetric(&[1.0]).unwrap()))
+        .unwrap();
+    let a = mppi.command(&x).unwrap().get(0, 0);
+    assert!(a.abs() > 0.2, "widened again: {a}");
+    assert!(
+        mppi.set_u_bounds(Some(Bounds::symmetric(&[1.0, 1.0]).unwrap()))
+            .is_err()
+    );
+}

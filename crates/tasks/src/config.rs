@@ -220,6 +220,18 @@ pub struct PathFollowConfig {
     /// when short, outside when past.
     #[serde(default)]
     pub goals_from_tip: bool,
+    /// On a curved stroke the goals are closer than `line.goal_spacing_m` where a straight
+    /// run of that length would sag off the curve by more than this at its middle, metres
+    /// (`kappa h^2 / 8`), and each action moves the hand no further along the grasp plane
+    /// than that spacing (0: the spacing everywhere, the planner free within its bounds). An
+    /// action is one straight run of the tip: on a 52 mm radius 10 mm runs sag 0.24 mm, a
+    /// third of a fine marker's ink.
+    #[serde(default)]
+    pub curve_sag_m: f64,
+    /// The closest the goals on a curve come, metres (the curve's spacing never falls below
+    /// it, however tight the curve).
+    #[serde(default)]
+    pub curve_min_spacing_m: f64,
 }
 
 impl Default for PathFollowConfig {
@@ -234,6 +246,8 @@ impl Default for PathFollowConfig {
             repress_force_n: 0.0,
             upright: false,
             goals_from_tip: false,
+            curve_sag_m: 0.0,
+            curve_min_spacing_m: 0.0,
         }
     }
 }
@@ -495,6 +509,8 @@ impl DrawingConfig {
         check_non_negative(path, "path.min_yaw_rad", f.min_yaw_rad)?;
         check_positive(path, "path.pen_up_lift_m", f.pen_up_lift_m)?;
         check_non_negative(path, "path.repress_force_n", f.repress_force_n)?;
+        check_non_negative(path, "path.curve_sag_m", f.curve_sag_m)?;
+        check_non_negative(path, "path.curve_min_spacing_m", f.curve_min_spacing_m)?;
         check_non_negative(path, "goal.force_n", self.goal.force_n)?;
         let c = &self.collect;
         if !(0.0..=1.0).contains(&c.epsilon) {

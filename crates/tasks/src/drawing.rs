@@ -25,6 +25,10 @@ use rand::Rng;
 /// metres (each episode checks it again at its marker's width).
 const MIN_CHECK_INK_WIDTH_M: f64 = 1e-3;
 
+/// The most the hand turns about the grasp axis to put a tilted marker down upright
+/// ([`DrawingTask::upright_rotation`]), radians (60 deg).
+const MAX_UPRIGHT_RAD: f64 = std::f64::consts::FRAC_PI_3;
+
 /// The most the grasp plane turns away from the path's direction to bring the tip back onto
 /// it, radians (45 deg).
 const MAX_PURSUIT_RAD: f64 = std::f64::consts::FRAC_PI_4;
@@ -224,11 +228,15 @@ impl DrawingTask {
 
     /// The grasp frame's orientation with its y axis along `heading_rad` on the board that
     /// holds a tool at in-hand pose `x_grasp_tool` perpendicular to the board: the hand turned
-    /// about the grasp axis (x) against the in-hand angle.
+    /// about the grasp axis (x) against the in-hand angle, by at most `MAX_UPRIGHT_RAD` (60
+    /// deg: further over, the grasp plane would point off the board and its heading with it).
     pub fn upright_rotation(&self, heading_rad: f64, x_grasp_tool: &Pose3) -> UnitQuat {
         let theta = planar_from_pose(x_grasp_tool).theta_rad;
         self.grasp_rotation_along(heading_rad)
-            * UnitQuat::from_axis_angle(&Vector3::x_axis(), -theta)
+            * UnitQuat::from_axis_angle(
+                &Vector3::x_axis(),
+                (-theta).clamp(-MAX_UPRIGHT_RAD, MAX_UPRIGHT_RAD),
+            )
     }
 
     /// The board direction of a grasp pose's y axis (from the board's x axis), radians.
@@ -267,7 +275,7 @@ impl DrawingTask {
         let stroke = episode.current_stroke();
         let lo = episode.corner_done_m.max(0.0);
         let hi = self.stop_arc(episode);
-        stroke.chord_point_at(s_m, self.config.line.goal_spacing_m, lo, hi)
+        stroke.chord_point_at(s_m, self.spacing(episode), lo, hi)
     }
 
     /// The goal at arc length `s_m`: the tip on the stroke, the marker perpendicular, the goal
@@ -300,11 +308,56 @@ impl DrawingTask {
         let h = self.config.line.goal_spacing_m;
         let path = &self.config.path;
         let s = if path.goals_from_tip && episode.current_stroke().is_curved(path.corner_turn_rad) {
-            episode.progress_m.max(0.0) + h
+            episode.progress_m.max(0.0) + self.spacing(episode)
         } else {
             ((episode.progress_m / h).floor() + 1.0) * h
         };
         s.min(self.stop_arc(episode))
+    }
+
+    /// The goals' spacing ahead of the episode's progress, metres: `line.goal_spacing_m`, or
+    /// on a curved stroke with `[path] curve_sag_m` set, [`DrawingTask::curve_spacing`] there
+    /// (between the corners either side).
+    pub fn spacing(&self, episode: &DrawingEpisode) -> f64 {
+        let lo = episode.corner_done_m.max(0.0);
+        let hi = self.stop_arc(episode);
+        self.curve_spacing(episode.current_stroke(), episode.progress_m, lo, hi)
+    }
+
+    /// The spacing of the goals on `stroke` ahead of arc length `s_m`, metres: the largest, up
+    /// to `line.goal_spacing_m`, whose straight run sags off the curve there by no more than
+    /// `path.curve_sag_m` (`kappa h^2 / 8 <= sag`), never below `path.curve_min_spacing_m`.
+    /// The curvature is read inside `[lo_m, hi_m]` ([`Stroke::curvature_ahead`]). Lines,
+    /// polygons, and every stroke with `curve_sag_m` 0 get `line.goal_spacing_m`.
+    pub fn curve_spacing(&self, stroke: &Stroke, s_m: f64, lo_m: f64, hi_m: f64) -> f64 {
+        let h = self.config.line.goal_spacing_m;
+        let path = &self.config.path;
+        if path.curve_sag_m <= 0.0 || !stroke.is_curved(path.corner_turn_rad) {
+            return h;
+        }
+        let kappa = stroke.curvature_ahead(s_m, h, lo_m, hi_m);
+        if kappa < 1e-6 {
+            return h;
+        }
+        (8.0 * path.curve_sag_m / kappa)
+            .sqrt()
+            .clamp(path.curve_min_spacing_m.min(h), h)
+    }
+
+    /// The action space of the episode's next step within `bounds` (the planner's): on a
+    /// curved stroke with `[path] curve_sag_m` set, the hand moves no further along the grasp
+    /// plane than the goals' spacing there ([`DrawingTask::spacing`]), so that each of the
+    /// tip's straight runs is about one spacing; elsewhere `bounds` itself.
+    pub fn step_bounds(&self, episode: &DrawingEpisode, bounds: &ActionBounds) -> ActionBounds {
+        let path = &self.config.path;
+        let curved = episode.current_stroke().is_curved(path.corner_turn_rad);
+        let h = self.spacing(episode);
+        let (low, mut high) = (bounds.low(), bounds.high());
+        if path.curve_sag_m <= 0.0 || !curved || h >= high.dy_m {
+            return *bounds;
+        }
+        high.dy_m = h.max(low.dy_m);
+        ActionBounds::new(low, high).unwrap_or(*bounds)
     }
 
     /// The tip's position relative to the episode's stroke near its progress: (progress along
@@ -324,15 +377,49 @@ impl DrawingTask {
     }
 
     /// The actions an episode drawing `path` may take: `episode.max_actions` for a path as
-    /// long as the evaluation line, in proportion for a longer one.
+    /// long as the evaluation line, in proportion for a longer one (a curve drawn in shorter
+    /// steps counted longer by as much).
     pub fn action_budget(&self, path: &DrawingPath) -> usize {
         let n = self.config.episode.max_actions;
-        let scaled = (n as f64 * path.length_m() / self.config.line.length_m).ceil();
+        let scaled = (n as f64 * self.budget_length_m(path) / self.config.line.length_m).ceil();
         if scaled.is_finite() && scaled > n as f64 {
             scaled as usize
         } else {
             n
         }
+    }
+
+    /// The length the action budget is made for, metres: the strokes' length, where a curve's
+    /// goals are closer than `line.goal_spacing_m` ([`DrawingTask::curve_spacing`]) counted
+    /// in goal spacings (each millimetre of the curve as `goal_spacing_m / spacing` of them),
+    /// so that a curve drawn in shorter steps gets as many more actions.
+    fn budget_length_m(&self, path: &DrawingPath) -> f64 {
+        let h = self.config.line.goal_spacing_m;
+        let turn = self.config.path.corner_turn_rad;
+        path.strokes
+            .iter()
+            .map(|stroke| {
+                let len = stroke.length_m();
+                if self.config.path.curve_sag_m <= 0.0 || !stroke.is_curved(turn) {
+                    return len;
+                }
+                let mut bounds = vec![0.0];
+                bounds.extend(stroke.corners_m(turn));
+                bounds.push(len);
+                let step = 1e-3;
+                let n = (len / step).ceil().max(1.0) as usize;
+                let ds = len / n as f64;
+                (0..n)
+                    .map(|i| {
+                        let s = (i as f64 + 0.5) * ds;
+                        let k = bounds
+                            .partition_point(|&b| b <= s)
+                            .clamp(1, bounds.len() - 1);
+                        ds * h / self.curve_spacing(stroke, s, bounds[k - 1], bounds[k])
+                    })
+                    .sum()
+            })
+            .sum()
     }
 
     /// A new episode drawing `path` with the marker tip `tip_tool`, at its first stroke's
@@ -590,7 +677,7 @@ impl DrawingTask {
                     .x_world_surface
                     .inverse_transform_point(&tip_world);
                 let from = [b.x, b.y];
-                let h = self.config.line.goal_spacing_m;
+                let h = self.spacing(episode);
                 let away = |s: f64| {
                     let p = self.goal_point(episode, s);
                     (
@@ -869,7 +956,7 @@ impl Task for DrawingTask {
 
     fn goals(&self, episode: &DrawingEpisode, _x: &TaskState, horizon: usize, out: &mut Vec<Goal>) {
         out.clear();
-        let h = self.config.line.goal_spacing_m;
+        let h = self.spacing(episode);
         let first = self.next_goal_arc(episode);
         let stop = self.stop_arc(episode);
         for k in 0..horizon {

@@ -164,6 +164,24 @@ impl Stroke {
         .map_or(0.0, f64::abs)
     }
 
+    /// The stroke's curvature just ahead of arc length `s_m`, 1/m: that of the circle through
+    /// its points at `s_m`, half a `chord_m` and a `chord_m` further, all taken inside
+    /// `[lo_m, hi_m]` (a corner outside them would read as a tight curve); 0 where they are
+    /// in a line or less than a quarter chord of the stroke lies ahead.
+    pub fn curvature_ahead(&self, s_m: f64, chord_m: f64, lo_m: f64, hi_m: f64) -> f64 {
+        let a = s_m.clamp(lo_m.max(0.0), hi_m.min(self.length_m()));
+        let c = (a + chord_m).min(hi_m).min(self.length_m());
+        if chord_m <= 0.0 || c - a < 0.25 * chord_m {
+            return 0.0;
+        }
+        three_point_curvature(
+            self.point_at(a),
+            self.point_at(0.5 * (a + c)),
+            self.point_at(c),
+        )
+        .map_or(0.0, f64::abs)
+    }
+
     /// Whether the stroke bends anywhere other than at its corners: an inner point where it
     /// turns, by no more than `min_turn_rad` (a flattened curve). A line, or a polygon's
     /// straight sides, do not.
@@ -1144,6 +1162,26 @@ mod tests {
         assert_eq!(st.curvature_before(0.015, 0.01), 0.0);
         let l = DrawingPath::builtin("line", &line()).unwrap();
         assert_eq!(l.strokes[0].curvature_before(0.6, 0.01), 0.0);
+    }
+
+    #[test]
+    fn the_curvature_ahead_is_the_circles_a_lines_zero_and_stops_at_a_corner() {
+        let c = DrawingPath::builtin("circle", &line()).unwrap();
+        let st = &c.strokes[0];
+        for s in [0.0, 0.3, st.length_m() - 0.02] {
+            let k = st.curvature_ahead(s, 0.01, 0.0, st.length_m());
+            assert!((k * CIRCLE_RADIUS_M - 1.0).abs() < 0.1, "s {s}: {k}");
+        }
+        // Less than a quarter chord left before `hi`.
+        assert_eq!(st.curvature_ahead(0.3, 0.01, 0.0, 0.302), 0.0);
+        let l = DrawingPath::builtin("line", &line()).unwrap();
+        assert_eq!(l.strokes[0].curvature_ahead(0.3, 0.01, 0.0, 0.6), 0.0);
+        // A square's side up to its corner reads straight; across the corner it would not.
+        let sq = DrawingPath::builtin("square", &line()).unwrap();
+        let st = &sq.strokes[0];
+        let corner = st.corners_m(0.5)[0];
+        assert_eq!(st.curvature_ahead(corner - 0.008, 0.01, 0.0, corner), 0.0);
+        assert!(st.curvature_ahead(corner - 0.005, 0.01, 0.0, st.length_m()) > 10.0);
     }
 
     #[test]

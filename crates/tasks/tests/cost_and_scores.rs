@@ -355,6 +355,19 @@ fn the_upright_grasp_holds_a_tilted_marker_perpendicular_to_the_board_along_the_
         let along = task.grasp_rotation_along(heading) * Vector3::x();
         assert!((r * Vector3::x() - along).norm() < 1e-9);
     }
+    // Turned in the hand past 60 deg, the hand turns 60 deg and no further: its grasp plane,
+    // and the heading read from it, stay on the board's side.
+    for theta_deg in [75.0f64, -100.0, 137.0] {
+        let x_grasp_tool = InHandPose::new(0.0, 0.0, theta_deg.to_radians()).to_pose();
+        let r = task.upright_rotation(0.3, &x_grasp_tool);
+        let turn = r.angle_to(&task.grasp_rotation_along(0.3));
+        assert!(
+            (turn - 60f64.to_radians()).abs() < 1e-9,
+            "{theta_deg}: {turn}"
+        );
+        let x = Pose3::from_parts(Vector3::zeros().into(), r);
+        assert!((task.heading_of(&x) - 0.3).abs() < 1e-9, "{theta_deg}");
+    }
 }
 
 #[test]
@@ -378,7 +391,11 @@ fn goals_on_a_curve_lie_one_spacing_ahead_of_the_tip_and_on_lines_and_polygons_o
         assert_eq!(path.strokes[0].is_curved(turn), curved, "{name}");
         let mut ep = DrawingTask::episode_on(path, Point3::origin());
         ep.progress_m = 0.0234;
-        let want = if curved { 0.0234 + h } else { 0.03 };
+        let want = if curved {
+            0.0234 + task.spacing(&ep)
+        } else {
+            0.03
+        };
         assert!((task.next_goal_arc(&ep) - want).abs() < 1e-12, "{name}");
         // Never past where the goals stop (a corner, the stroke's end).
         ep.progress_m = task.stop_arc(&ep) - 0.1 * h;
@@ -394,4 +411,69 @@ fn goals_on_a_curve_lie_one_spacing_ahead_of_the_tip_and_on_lines_and_polygons_o
     let mut ep = DrawingTask::episode_on(grid.builtin_path("circle").unwrap(), Point3::origin());
     ep.progress_m = 0.0234;
     assert!((grid.next_goal_arc(&ep) - 0.03).abs() < 1e-12);
+}
+
+#[test]
+fn a_tight_curve_gets_closer_goals_shorter_moves_and_more_actions_and_a_line_none() {
+    use membrane_tasks::task::Task;
+    let task = DrawingTask::load_default().unwrap();
+    let cfg = task.config().clone();
+    let (h, sag) = (cfg.line.goal_spacing_m, cfg.path.curve_sag_m);
+    assert!(sag > 0.0, "the shipped config shortens the steps on tight curves");
+    let bounds = task.action_bounds();
+    for name in ["line", "square", "circle", "wave"] {
+        let path = task.builtin_path(name).unwrap();
+        let stroke = path.strokes[0].clone();
+        let mut ep = DrawingTask::episode_on(path.clone(), Point3::origin());
+        ep.progress_m = 0.0234;
+        let spacing = task.spacing(&ep);
+        let step = task.step_bounds(&ep, &bounds);
+        if name == "circle" {
+            // kappa h^2 / 8 = sag on the 0.12 m circle (its curvature read off the flattened
+            // points, whose chords bend the three-point circle by up to a tenth).
+            let want = (8.0 * sag * 0.12).sqrt();
+            assert!((spacing - want).abs() < 0.1 * want, "{spacing} vs {want}");
+            assert!(spacing < h);
+            // The hand moves no further than the spacing; nothing else narrows.
+            assert!((step.high().dy_m - spacing).abs() < 1e-12);
+            assert_eq!(step.low(), bounds.low());
+            assert_eq!(step.high().dz_m, bounds.high().dz_m);
+            assert_eq!(step.high().grasp_width_m, bounds.high().grasp_width_m);
+            // One action for each spacing: the budget grows by h / spacing.
+            let mut flat = cfg.clone();
+            flat.path.curve_sag_m = 0.0;
+            let base = DrawingTask::new(flat, task.surface().clone());
+            let ratio = task.action_budget(&path) as f64 / base.action_budget(&path) as f64;
+            assert!(
+                (ratio - h / spacing).abs() < 0.03 * ratio,
+                "{ratio} vs {}",
+                h / spacing
+            );
+            assert_eq!(base.step_bounds(&ep, &bounds), bounds);
+        }
+        if name == "line" || name == "square" {
+            // Straight strokes: the spacing, the bounds and the budget as without it.
+            assert_eq!(spacing, h, "{name}");
+            assert_eq!(step, bounds, "{name}");
+            let mut flat = cfg.clone();
+            flat.path.curve_sag_m = 0.0;
+            let base = DrawingTask::new(flat, task.surface().clone());
+            assert_eq!(
+                task.action_budget(&path),
+                base.action_budget(&path),
+                "{name}"
+            );
+        }
+        // Tighter curves, closer goals, never closer than the floor.
+        let mut ep_tight = ep.clone();
+        for s in [0.01, 0.05, 0.1] {
+            ep_tight.progress_m = s;
+            let sp = task.spacing(&ep_tight);
+            assert!(sp <= h + 1e-12 && sp >= cfg.path.curve_min_spacing_m.min(h) - 1e-12);
+            let k = stroke.curvature_ahead(s, h, 0.0, stroke.length_m());
+            if k > 1e-6 && sp < h && sp > cfg.path.curve_min_spacing_m {
+                assert!((k * sp * sp / 8.0 - sag).abs() < 1e-9 * sag, "{name} {s}");
+            }
+        }
+    }
 }
