@@ -617,7 +617,7 @@ impl<'a> Planner<'a> {
     }
 
     /// The action space from the next step on: a task narrows it for a step (the drawing
-    /// task's shorter moves along a curve, [`membrane_tasks::DrawingTask::step_bounds`]). The
+    /// task's shorter moves along a curve, [`membrane_tasks::drawing::DrawingTask::step_bounds`]). The
     /// sampling noise keeps the spread of the bounds the planner was built with.
     pub fn set_bounds(&mut self, bounds: ActionBounds) -> crate::Result<()> {
         if bounds == self.bounds {

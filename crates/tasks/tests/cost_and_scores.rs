@@ -419,7 +419,10 @@ fn a_tight_curve_gets_closer_goals_shorter_moves_and_more_actions_and_a_line_non
     let task = DrawingTask::load_default().unwrap();
     let cfg = task.config().clone();
     let (h, sag) = (cfg.line.goal_spacing_m, cfg.path.curve_sag_m);
-    assert!(sag > 0.0, "the shipped config shortens the steps on tight curves");
+    assert!(
+        sag > 0.0,
+        "the shipped config shortens the steps on tight curves"
+    );
     let bounds = task.action_bounds();
     for name in ["line", "square", "circle", "wave"] {
         let path = task.builtin_path(name).unwrap();
