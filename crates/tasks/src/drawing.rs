@@ -330,11 +330,17 @@ impl DrawingTask {
     /// The curvature is read inside `[lo_m, hi_m]` ([`Stroke::curvature_ahead`]). Lines,
     /// polygons, and every stroke with `curve_sag_m` 0 get `line.goal_spacing_m`.
     pub fn curve_spacing(&self, stroke: &Stroke, s_m: f64, lo_m: f64, hi_m: f64) -> f64 {
-        let h = self.config.line.goal_spacing_m;
         let path = &self.config.path;
         if path.curve_sag_m <= 0.0 || !stroke.is_curved(path.corner_turn_rad) {
-            return h;
+            return self.config.line.goal_spacing_m;
         }
+        self.curved_spacing(stroke, s_m, lo_m, hi_m)
+    }
+
+    /// [`DrawingTask::curve_spacing`] on a stroke known to be curved, with `curve_sag_m` set.
+    fn curved_spacing(&self, stroke: &Stroke, s_m: f64, lo_m: f64, hi_m: f64) -> f64 {
+        let h = self.config.line.goal_spacing_m;
+        let path = &self.config.path;
         let kappa = stroke.curvature_ahead(s_m, h, lo_m, hi_m);
         if kappa < 1e-6 {
             return h;
@@ -415,7 +421,7 @@ impl DrawingTask {
                         let k = bounds
                             .partition_point(|&b| b <= s)
                             .clamp(1, bounds.len() - 1);
-                        ds * h / self.curve_spacing(stroke, s, bounds[k - 1], bounds[k])
+                        ds * h / self.curved_spacing(stroke, s, bounds[k - 1], bounds[k])
                     })
                     .sum()
             })
@@ -642,20 +648,15 @@ impl DrawingTask {
             let start = episode.current_stroke().point_at(0.0);
             // As at a corner: lifted where the drag tilts the marker, the tilt springs back
             // and the tip runs on past the stroke's end, inking.
-            self.undo_drag_tilt(
-                rig,
-                est,
-                &x_world_grasp,
-                &tip_world,
-                &episode.tip_tool,
-                reach_m,
-            )?;
-            self.place_from_air(
+            self.undo_and_place(
                 rig,
                 tool,
                 observer,
                 episode,
-                &est.x_grasp_tool,
+                est,
+                &x_world_grasp,
+                &tip_world,
+                reach_m,
                 start,
                 self.config.path.pen_up_lift_m,
             )?;
@@ -722,20 +723,15 @@ impl DrawingTask {
                 // and put down with its tip over the corner (where the last action carried it
                 // past or short of it).
                 let reach_m = self.undo_reach_m(&stroke, stop, tool)?;
-                self.undo_drag_tilt(
-                    rig,
-                    est,
-                    &x_world_grasp,
-                    &tip_world,
-                    &episode.tip_tool,
-                    reach_m,
-                )?;
-                self.place_from_air(
+                self.undo_and_place(
                     rig,
                     tool,
                     observer,
                     episode,
-                    &est.x_grasp_tool,
+                    est,
+                    &x_world_grasp,
+                    &tip_world,
+                    reach_m,
                     stroke.point_at(stop),
                     cfg.corner_lift_m,
                 )?;
@@ -779,6 +775,48 @@ impl DrawingTask {
         } else {
             f64::INFINITY
         })
+    }
+
+    /// [`DrawingTask::undo_drag_tilt`] from the measured hand pose `x_world_grasp`, then
+    /// [`DrawingTask::place_from_air`] at `point_board` from `lift_m` up: the move at a corner
+    /// and at a stroke's end.
+    #[allow(clippy::too_many_arguments)]
+    fn undo_and_place<C, W, R, F>(
+        &self,
+        rig: &mut SensorRig<C, W, R, F>,
+        tool: &ToolModel,
+        observer: &ObservationModel,
+        episode: &DrawingEpisode,
+        est: &Estimate,
+        x_world_grasp: &Pose3,
+        tip_world: &Point3,
+        reach_m: f64,
+        point_board: [f64; 2],
+        lift_m: f64,
+    ) -> Result<()>
+    where
+        C: DepthCamera,
+        W: WrenchSensor,
+        R: Robot,
+        F: Feeder,
+    {
+        self.undo_drag_tilt(
+            rig,
+            est,
+            x_world_grasp,
+            tip_world,
+            &episode.tip_tool,
+            reach_m,
+        )?;
+        self.place_from_air(
+            rig,
+            tool,
+            observer,
+            episode,
+            &est.x_grasp_tool,
+            point_board,
+            lift_m,
+        )
     }
 
     /// Moves the hand, on the board, back over the tip by what the drag has tilted the marker
