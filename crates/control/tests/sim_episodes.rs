@@ -198,3 +198,41 @@ fn the_wrist_reads_the_tools_weight_where_the_feeder_moved_the_hand() {
         "the wrist carries {force_z_n:.3} N along world z, the hand and the tool weigh {want_n:.3} N"
     );
 }
+
+#[test]
+fn a_pivoting_block_with_a_thin_heavy_urdf_tool_finishes_with_every_kept_action_complete() {
+    // An 8 mm steel bar from outside the catalogue: the task's widths below about 14 mm do not
+    // touch it, so collection draws them from the widths that grip it (each membrane 2 mm in:
+    // 20 mm and up). Every kept transition ran to its command on a held tool.
+    let task = PivotingTask::load_default().unwrap();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/steel_bar_8mm.urdf");
+    let tool = ToolModel::from_urdf(&path, membrane_scene::tool::DEFAULT_POINTS, 0).unwrap();
+    let observer = observer(&tool);
+    let seed = block_seed(0, &tool.name, 0);
+    let (mut rig, mut labeller, _) = rig(&task, seed);
+    let out = collect_block(
+        &AnyTask::Pivoting(task.clone()),
+        &mut rig,
+        &mut labeller,
+        &tool,
+        &observer,
+        seed,
+        15,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(out.samples.len(), 15, "discarded {:?}", out.discarded);
+    for s in &out.samples {
+        let l = s.t1.label.unwrap();
+        assert!(
+            l.converged && !l.dropped && l.in_hand.is_some(),
+            "episode {} step {}: converged {} dropped {}",
+            s.episode,
+            s.step,
+            l.converged,
+            l.dropped
+        );
+        assert!(s.action.grasp_width_m >= 0.020 - 1e-9, "{:?}", s.action);
+    }
+}

@@ -11,8 +11,14 @@
 //!   lines (random start and direction) with the same controller. Episodes end as the task says
 //!   (last goal, drop, leaving the board, action budget).
 //! - Pivoting: the tool fed at a random angle, brought to +-45 deg against the table (random
-//!   sign), then `sequence_length` uniformly random actions; a sequence in which the tool
-//!   drops or an execution fails is discarded and restarted.
+//!   sign), then `sequence_length` uniformly random actions, their widths drawn from the
+//!   widths that grip the tool
+//!   ([`PivotingCollectConfig::gripping_bounds`](crate::config::PivotingCollectConfig::gripping_bounds));
+//!   a sequence in which the tool drops, an execution fails or an action stops short of its
+//!   command ([`STOPPED_SHORT`]) is discarded and restarted.
+//! - Drawing: an action that stops short of its command ends its episode, unrecorded.
+//!
+//! The summary counts every discard by its reason.
 
 use crate::drawing::{DrawingTask, uniform_action};
 use crate::error::{Error, Result};
@@ -145,6 +151,10 @@ pub fn block_seed(seed: u64, tool: &str, block: usize) -> u64 {
 /// Mixed into the seed of the estimate after a wrist move between actions.
 const FOLLOW_SEED: u64 = 0x464f_4c4c_4f57;
 
+/// The discard reason of an action that the simulated world stopped short of its command
+/// (its ground truth's `converged` is false: a substep found no equilibrium).
+pub const STOPPED_SHORT: &str = "stopped_short";
+
 /// Most set-ups in a row that may fail before a block gives up.
 const MAX_SETUP_FAILURES: u32 = 50;
 
@@ -276,7 +286,15 @@ where
                 item_seed(ep_seed, step + 1),
             )
             .ok();
-            let rec1 = StateRecord::new(&obs1, est1.as_ref(), labeller.label());
+            let label1 = labeller.label();
+            if label1.is_some_and(|l| !l.converged) {
+                // The world stopped the action short of its command (no equilibrium on the
+                // way): not the motion the action says. Not recorded; the episode ends, its
+                // earlier transitions stand.
+                out.discard(STOPPED_SHORT);
+                break;
+            }
+            let rec1 = StateRecord::new(&obs1, est1.as_ref(), label1);
             out.samples.push(Sample {
                 episode: episode_index,
                 step: step as u32,
@@ -363,7 +381,8 @@ where
     let cfg = task.config().collect;
     let drop_m = task.config().episode.drop_deformation_m;
     let plane = surface_plane(task.surface())?;
-    let bounds = task.config().action_bounds;
+    // Widths that do not touch the tool would drop it and discard the sequence.
+    let bounds = cfg.gripping_bounds(&task.config().action_bounds, tool, observer.gripper())?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = BlockOutcome::default();
     let mut restarts = 0usize;
@@ -428,7 +447,14 @@ where
                 item_seed(ep_seed, step + 1),
             )
             .ok();
-            let rec1 = StateRecord::new(&obs1, est1.as_ref(), labeller.label());
+            let label1 = labeller.label();
+            if label1.is_some_and(|l| !l.converged) {
+                // The world stopped the action short of its command: the recorded turn would
+                // not be the action's. Not data.
+                failed = Some(STOPPED_SHORT);
+                break;
+            }
+            let rec1 = StateRecord::new(&obs1, est1.as_ref(), label1);
             pending.push(Sample {
                 episode: episode_index,
                 step: step as u32,

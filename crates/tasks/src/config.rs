@@ -78,24 +78,95 @@ impl GripConfig {
         radius_m: f64,
         gripper: &membrane_scene::GripperModel,
     ) -> Result<ActionBounds> {
-        let (mut lo, mut hi) = (bounds.low(), bounds.high());
-        if self.min_squeeze_m <= 0.0 || !radius_m.is_finite() {
+        if !radius_m.is_finite() {
             return Ok(*bounds);
         }
-        let Some(w) = width_for_squeeze_m(radius_m, gripper, self.min_squeeze_m) else {
+        match squeeze_floor_width_m(radius_m, gripper, self.min_squeeze_m) {
+            None => Ok(*bounds),
+            Some(w) => with_width_floor(bounds, w, gripper, "grip.min_squeeze_m"),
+        }
+    }
+}
+
+/// The width at which `gripper` presses each membrane `min_squeeze_m` into a tool of grasp
+/// radius `radius_m`, the floor of a width range; `None` for no floor (`min_squeeze_m` 0) or
+/// a gripper whose apex gap does not change with the width.
+pub fn squeeze_floor_width_m(
+    radius_m: f64,
+    gripper: &membrane_scene::GripperModel,
+    min_squeeze_m: f64,
+) -> Option<f64> {
+    if min_squeeze_m <= 0.0 {
+        return None;
+    }
+    width_for_squeeze_m(radius_m, gripper, min_squeeze_m)
+}
+
+/// `bounds` with its width range cut at `floor_width_m` on the side that squeezes less (a
+/// lower bound where a wider command closes the gap); a floor beyond the range pins the width
+/// at the bound that squeezes most. `field` names the setting in errors.
+fn with_width_floor(
+    bounds: &ActionBounds,
+    floor_width_m: f64,
+    gripper: &membrane_scene::GripperModel,
+    field: &str,
+) -> Result<ActionBounds> {
+    let (mut lo, mut hi) = (bounds.low(), bounds.high());
+    let w = floor_width_m.clamp(lo.grasp_width_m, hi.grasp_width_m);
+    if gripper.apex_gap_per_width < 0.0 {
+        // Wider closes the gap: the floor is a lower bound.
+        lo.grasp_width_m = w;
+    } else {
+        hi.grasp_width_m = w;
+    }
+    ActionBounds::new(lo, hi).map_err(|e| Error::InvalidParameter {
+        field: field.into(),
+        reason: e.to_string(),
+    })
+}
+
+impl PivotingCollectConfig {
+    /// The random actions' bounds for `tool` held by `gripper`: `bounds` with the width range
+    /// cut to the widths that grip it (each membrane pressed at least `min_squeeze_m` into it,
+    /// [`squeeze_floor_width_m`]). A tool that no width in the bounds presses that far cannot
+    /// be held: an error naming it, its grasp radius and the squeeze at the tightest width.
+    pub fn gripping_bounds(
+        &self,
+        bounds: &ActionBounds,
+        tool: &membrane_scene::ToolModel,
+        gripper: &membrane_scene::GripperModel,
+    ) -> Result<ActionBounds> {
+        let Some(w) = squeeze_floor_width_m(tool.radius_m, gripper, self.min_squeeze_m) else {
             return Ok(*bounds);
         };
-        let w = w.clamp(lo.grasp_width_m, hi.grasp_width_m);
-        if gripper.apex_gap_per_width < 0.0 {
-            // Wider closes the gap: the floor is a lower bound.
-            lo.grasp_width_m = w;
+        let wider_closes = gripper.apex_gap_per_width < 0.0;
+        let tightest_m = if wider_closes {
+            bounds.high().grasp_width_m
         } else {
-            hi.grasp_width_m = w;
+            bounds.low().grasp_width_m
+        };
+        let reachable = if wider_closes {
+            w <= tightest_m
+        } else {
+            w >= tightest_m
+        };
+        if !reachable {
+            // Also a NaN floor (a tool without a finite grasp radius).
+            let squeeze_m = tool.radius_m - 0.5 * gripper.apex_gap_m(tightest_m);
+            return Err(Error::InvalidParameter {
+                field: format!("tool {}", tool.name),
+                reason: format!(
+                    "cannot be held: its grasp radius is {:.1} mm, and the tightest width in the \
+                     action bounds ({:.1} mm) presses each membrane {:.1} mm into it, less than \
+                     the {:.1} mm of collect.min_squeeze_m",
+                    1e3 * tool.radius_m,
+                    1e3 * tightest_m,
+                    1e3 * squeeze_m,
+                    1e3 * self.min_squeeze_m
+                ),
+            });
         }
-        ActionBounds::new(lo, hi).map_err(|e| Error::InvalidParameter {
-            field: "grip.min_squeeze_m".into(),
-            reason: e.to_string(),
-        })
+        with_width_floor(bounds, w, gripper, "collect.min_squeeze_m")
     }
 }
 
@@ -326,6 +397,13 @@ pub struct PivotingCollectConfig {
     pub block_samples: usize,
     /// Default samples per train tool (the paper: 800).
     pub samples_per_tool: usize,
+    /// The random actions' widths stay where each membrane is pressed at least this far into
+    /// the tool, metres ([`PivotingCollectConfig::gripping_bounds`]; 0: the whole width range,
+    /// the paper's). A width that does not touch the tool drops it, and its sequence is
+    /// discarded: a thin tool (the 6 mm wrench handle, an 8 mm bar) would be held by a few of
+    /// the paper's widths only.
+    #[serde(default)]
+    pub min_squeeze_m: f64,
 }
 
 /// The pivoting task's parameters (`assets/config/tasks/pivoting.toml`).
@@ -568,6 +646,7 @@ impl PivotingConfig {
         check_positive(path, "goal.tolerance_rad", self.goal.tolerance_rad)?;
         check_non_negative(path, "goal.force_n", self.goal.force_n)?;
         check_positive(path, "goal.tilt_rad", self.goal.tilt_rad)?;
+        check_non_negative(path, "collect.min_squeeze_m", self.collect.min_squeeze_m)?;
         let c = &self.collect;
         if c.sequence_length == 0 {
             return Err(bad(path, "collect.sequence_length", "must be at least 1"));

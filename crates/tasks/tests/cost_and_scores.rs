@@ -301,6 +301,67 @@ fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() 
 }
 
 #[test]
+fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds() {
+    use membrane_scene::{GripperModel, ToolBuilder};
+    let gripper = GripperModel::load_default().unwrap();
+    let pivoting = PivotingConfig::load_default().unwrap();
+    let (bounds, collect) = (pivoting.action_bounds, pivoting.collect);
+    assert_eq!(collect.min_squeeze_m, 0.002);
+    // An 8 mm bar: the apexes are 14.5 mm apart at the lowest width (5 mm), so widths below
+    // about 14 mm do not touch it. The floor is where each membrane is pressed 2 mm in.
+    let bar = ToolBuilder::cylinder("steel_bar_8mm", 0.2, 0.004)
+        .mass_kg(0.079)
+        .build()
+        .unwrap();
+    let b = collect.gripping_bounds(&bounds, &bar, &gripper).unwrap();
+    let lo = b.low().grasp_width_m;
+    let squeeze = bar.radius_m - 0.5 * gripper.apex_gap_m(lo);
+    assert!(
+        (squeeze - 0.002).abs() < 1e-12,
+        "width {lo} m squeezes {squeeze} m"
+    );
+    assert!((lo - 0.020).abs() < 1e-12, "{lo}");
+    assert_eq!(b.high(), bounds.high());
+    assert_eq!(
+        (b.low().dy_m, b.low().dz_m, b.low().dphi_rad),
+        (bounds.low().dy_m, bounds.low().dz_m, bounds.low().dphi_rad)
+    );
+    // A tool every width presses 2 mm in keeps the whole range (the 25 mm screwdriver).
+    let thick = ToolBuilder::cylinder("thick", 0.2, 0.0125).build().unwrap();
+    assert_eq!(
+        collect.gripping_bounds(&bounds, &thick, &gripper).unwrap(),
+        bounds
+    );
+    // No floor: the paper's whole range.
+    let mut paper = collect;
+    paper.min_squeeze_m = 0.0;
+    assert_eq!(
+        paper.gripping_bounds(&bounds, &bar, &gripper).unwrap(),
+        bounds
+    );
+    // Widths up to 15 mm never press a 3 mm rod 2 mm in: an error naming it and why.
+    let mut hi = bounds.high();
+    hi.grasp_width_m = 0.015;
+    let narrow = membrane_core::ActionBounds::new(bounds.low(), hi).unwrap();
+    let rod = ToolBuilder::cylinder("thin_rod", 0.1, 0.0015)
+        .build()
+        .unwrap();
+    let text = collect
+        .gripping_bounds(&narrow, &rod, &gripper)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        text.contains("thin_rod") && text.contains("cannot be held") && text.contains("15.0 mm"),
+        "{text}"
+    );
+    // A negative floor in a file is refused, naming the key.
+    let file = std::fs::read_to_string(tasks_config_dir().join("pivoting.toml")).unwrap();
+    let bad = file.replace("min_squeeze_m = 0.002", "min_squeeze_m = -0.001");
+    let err = PivotingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
+    assert!(err.to_string().contains("collect.min_squeeze_m"), "{err}");
+}
+
+#[test]
 fn paths_score_on_their_own_masks_and_the_line_is_the_task_line() {
     let task = DrawingTask::load_default().unwrap();
     let tools = Catalogue::load_default().unwrap();
