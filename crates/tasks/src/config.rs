@@ -53,8 +53,9 @@ impl StartConfig {
     }
 }
 
-/// The grip the controller may use (planning only: data collection samples the task's whole
-/// action space, as the paper's does).
+/// The grip the controller may use (planning only: drawing collection samples the task's whole
+/// action space, as the paper's does; pivoting collection has its own floor,
+/// [`PivotingCollectConfig::min_squeeze_m`]).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GripConfig {
