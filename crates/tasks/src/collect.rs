@@ -381,7 +381,7 @@ where
     let cfg = task.config().collect;
     let drop_m = task.config().episode.drop_deformation_m;
     let plane = surface_plane(task.surface())?;
-    // Widths that do not touch the tool would drop it and discard the sequence.
+    // At widths that do not touch the tool its actions stop short or drop it.
     let bounds = cfg.gripping_bounds(&task.config().action_bounds, tool, observer.gripper())?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = BlockOutcome::default();

@@ -400,9 +400,9 @@ pub struct PivotingCollectConfig {
     pub samples_per_tool: usize,
     /// The random actions' widths stay where each membrane is pressed at least this far into
     /// the tool, metres ([`PivotingCollectConfig::gripping_bounds`]; 0: the whole width range,
-    /// the paper's). A width that does not touch the tool drops it, and its sequence is
-    /// discarded: a thin tool (the 6 mm wrench handle, an 8 mm bar) would be held by a few of
-    /// the paper's widths only.
+    /// the paper's). At a width that does not touch the tool the action stops short or the
+    /// tool drops, and the sequence is discarded: the default gripper touches the wrench's
+    /// 6 mm handle only above 17 mm of width, an 8 mm bar above 14 mm.
     #[serde(default)]
     pub min_squeeze_m: f64,
 }
