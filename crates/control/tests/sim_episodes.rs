@@ -236,3 +236,49 @@ fn a_pivoting_block_with_a_thin_heavy_urdf_tool_finishes_with_every_kept_action_
         assert!(s.action.grasp_width_m >= 0.020 - 1e-9, "{:?}", s.action);
     }
 }
+
+/// The simulator's labels, every action reported stopped short of its command.
+struct NeverConverged(SimLabeller);
+
+impl membrane_tasks::rig::Labeller for NeverConverged {
+    fn label(&mut self) -> Option<membrane_tasks::rig::Label> {
+        self.0.label().map(|l| membrane_tasks::rig::Label {
+            converged: false,
+            ..l
+        })
+    }
+}
+
+#[test]
+fn drawing_keeps_no_stopped_short_action_and_a_block_of_empty_episodes_is_an_error() {
+    // Every action reported stopped short: each episode ends at its first action with nothing
+    // kept, and after 50 such episodes in a row the block gives up naming the tool and why
+    // (it used to loop for as long as the world kept stopping the first action).
+    let task = DrawingTask::load_default().unwrap();
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("bullet_marker")
+        .unwrap()
+        .clone();
+    let observer = observer(&tool);
+    let (mut rig, labeller, _) = rig(&task, 3);
+    let mut labeller = NeverConverged(labeller);
+    let err = collect_block(
+        &AnyTask::Drawing(task.clone()),
+        &mut rig,
+        &mut labeller,
+        &tool,
+        &observer,
+        3,
+        5,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("51 drawing episodes in a row kept no sample")
+            && err.contains("bullet_marker")
+            && err.contains("stopped_short"),
+        "{err}"
+    );
+}

@@ -155,8 +155,9 @@ const FOLLOW_SEED: u64 = 0x464f_4c4c_4f57;
 /// (its ground truth's `converged` is false: a substep found no equilibrium).
 pub const STOPPED_SHORT: &str = "stopped_short";
 
-/// Most set-ups in a row that may fail before a block gives up.
-const MAX_SETUP_FAILURES: u32 = 50;
+/// Most drawing episodes in a row that may keep no sample (a failed set-up, or a first action
+/// that was stopped or failed) before a block gives up.
+const MAX_EMPTY_EPISODES: u32 = 50;
 
 /// Collects `n_samples` samples of one block; `progress` is called with the number of samples
 /// kept so far whenever it grows.
@@ -233,10 +234,11 @@ where
             Err(e) => {
                 failures += 1;
                 out.discard("setup_failed");
-                if failures > MAX_SETUP_FAILURES {
+                if failures > MAX_EMPTY_EPISODES {
                     return Err(Error::Episode {
                         reason: format!(
-                            "{} drawing set-ups in a row failed for tool {} (last: {e})",
+                            "{} drawing episodes in a row kept no sample for tool {} (last: the \
+                             set-up failed: {e})",
                             failures, tool.name
                         ),
                     });
@@ -244,7 +246,7 @@ where
                 continue;
             }
         };
-        failures = 0;
+        let kept_before = out.samples.len();
         let mut rec = StateRecord::new(&obs, Some(&est), labeller.label());
         let mut q: Option<Pose3> = Some(est.x_grasp_tool);
         let mut x_world_grasp = obs.state.x_world_grasp;
@@ -354,6 +356,22 @@ where
                 // The evaluation-line share of the block is full: random lines from here.
                 out.end("share_full");
                 break;
+            }
+        }
+        if out.samples.len() > kept_before {
+            failures = 0;
+        } else {
+            // The first action was stopped (the force limit, an equilibrium the world did not
+            // find) or failed: nothing of the episode is data.
+            failures += 1;
+            if failures > MAX_EMPTY_EPISODES {
+                return Err(Error::Episode {
+                    reason: format!(
+                        "{} drawing episodes in a row kept no sample for tool {} (discarded so \
+                         far: {:?})",
+                        failures, tool.name, out.discarded
+                    ),
+                });
             }
         }
     }
