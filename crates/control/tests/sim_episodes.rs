@@ -7,17 +7,26 @@ use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimConfig};
 use membrane_tasks::AnyTask;
-use membrane_tasks::collect::{block_seed, collect_block};
+use membrane_tasks::collect::{BlockOutcome, block_seed, collect_block};
 use membrane_tasks::drawing::DrawingTask;
 use membrane_tasks::pivoting::PivotingTask;
-use membrane_tasks::rig::Feeder;
+use membrane_tasks::rig::{Feeder, Label, Labeller};
 use membrane_tasks::task::Task;
 
 /// The simulated rig of `task` (the one `cargo xtask collect` and the episodes build).
 fn rig(task: &impl Task, seed: u64) -> (SimRig, SimLabeller, Oracle) {
+    rig_on(task.surface(), task.action_bounds(), seed)
+}
+
+/// The simulated rig on `surface` with the action space `bounds`.
+fn rig_on(
+    surface: &membrane_scene::Surface,
+    bounds: membrane_core::ActionBounds,
+    seed: u64,
+) -> (SimRig, SimLabeller, Oracle) {
     build_rig(
-        task.surface(),
-        task.action_bounds(),
+        surface,
+        bounds,
         &GripperModel::load_default().unwrap(),
         seed,
     )
@@ -32,6 +41,30 @@ fn observer(tool: &ToolModel) -> ObservationModel {
         settings.config_for(&tool.name),
     )
     .unwrap()
+}
+
+/// One collection block of `n` samples of `tool` on `task`'s simulated rig (the rig's and the
+/// block's seed `seed`), with the simulator's labels passed through `labels`.
+fn block<L: Labeller>(
+    task: &AnyTask,
+    tool: &ToolModel,
+    seed: u64,
+    n: usize,
+    labels: impl FnOnce(SimLabeller) -> L,
+) -> membrane_tasks::Result<BlockOutcome> {
+    let observer = observer(tool);
+    let (mut rig, labeller, _) = rig_on(task.surface(), task.action_bounds(), seed);
+    let mut labeller = labels(labeller);
+    collect_block(
+        task,
+        &mut rig,
+        &mut labeller,
+        tool,
+        &observer,
+        seed,
+        n,
+        &mut |_| {},
+    )
 }
 
 #[test]
@@ -80,19 +113,7 @@ fn a_pivoting_block_keeps_no_sample_whose_tool_has_dropped() {
         .tool("rod_aluminium")
         .unwrap()
         .clone();
-    let observer = observer(&tool);
-    let (mut rig, mut labeller, _) = rig(&task, 4);
-    let out = collect_block(
-        &AnyTask::Pivoting(task.clone()),
-        &mut rig,
-        &mut labeller,
-        &tool,
-        &observer,
-        4,
-        20,
-        &mut |_| {},
-    )
-    .unwrap();
+    let out = block(&AnyTask::Pivoting(task.clone()), &tool, 4, 20, |l| l).unwrap();
     assert_eq!(out.samples.len(), 20);
     for s in &out.samples {
         for (what, l) in [("t", s.t.label.unwrap()), ("t1", s.t1.label.unwrap())] {
@@ -127,20 +148,8 @@ fn a_marker_pushed_out_of_the_grasp_is_dropped_not_held_with_no_grip() {
         .tool("sharpie_fine")
         .unwrap()
         .clone();
-    let observer = observer(&tool);
     let seed = block_seed(0, &tool.name, 0);
-    let (mut rig, mut labeller, _) = rig(&task, seed);
-    let out = collect_block(
-        &AnyTask::Drawing(task.clone()),
-        &mut rig,
-        &mut labeller,
-        &tool,
-        &observer,
-        seed,
-        3,
-        &mut |_| {},
-    )
-    .unwrap();
+    let out = block(&AnyTask::Drawing(task.clone()), &tool, seed, 3, |l| l).unwrap();
     let min_grip = SimConfig::soft_bubble().unwrap().grasp.min_grip_n;
     let mut dropped_at = None;
     for (i, s) in out.samples.iter().enumerate() {
@@ -208,20 +217,8 @@ fn a_pivoting_block_with_a_thin_heavy_urdf_tool_finishes_with_every_kept_action_
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/steel_bar_8mm.urdf");
     let tool = ToolModel::from_urdf(&path, membrane_scene::tool::DEFAULT_POINTS, 0).unwrap();
-    let observer = observer(&tool);
     let seed = block_seed(0, &tool.name, 0);
-    let (mut rig, mut labeller, _) = rig(&task, seed);
-    let out = collect_block(
-        &AnyTask::Pivoting(task.clone()),
-        &mut rig,
-        &mut labeller,
-        &tool,
-        &observer,
-        seed,
-        15,
-        &mut |_| {},
-    )
-    .unwrap();
+    let out = block(&AnyTask::Pivoting(task.clone()), &tool, seed, 15, |l| l).unwrap();
     assert_eq!(out.samples.len(), 15, "discarded {:?}", out.discarded);
     for s in &out.samples {
         let l = s.t1.label.unwrap();
@@ -240,9 +237,9 @@ fn a_pivoting_block_with_a_thin_heavy_urdf_tool_finishes_with_every_kept_action_
 /// The simulator's labels, every action reported stopped short of its command.
 struct NeverConverged(SimLabeller);
 
-impl membrane_tasks::rig::Labeller for NeverConverged {
-    fn label(&mut self) -> Option<membrane_tasks::rig::Label> {
-        self.0.label().map(|l| membrane_tasks::rig::Label {
+impl Labeller for NeverConverged {
+    fn label(&mut self) -> Option<Label> {
+        self.0.label().map(|l| Label {
             converged: false,
             ..l
         })
@@ -260,21 +257,9 @@ fn drawing_keeps_no_stopped_short_action_and_a_block_of_empty_episodes_is_an_err
         .tool("bullet_marker")
         .unwrap()
         .clone();
-    let observer = observer(&tool);
-    let (mut rig, labeller, _) = rig(&task, 3);
-    let mut labeller = NeverConverged(labeller);
-    let err = collect_block(
-        &AnyTask::Drawing(task.clone()),
-        &mut rig,
-        &mut labeller,
-        &tool,
-        &observer,
-        3,
-        5,
-        &mut |_| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let err = block(&AnyTask::Drawing(task.clone()), &tool, 3, 5, NeverConverged)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("51 drawing episodes in a row kept no sample")
             && err.contains("bullet_marker")

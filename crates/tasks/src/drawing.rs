@@ -777,9 +777,12 @@ impl DrawingTask {
         })
     }
 
-    /// [`DrawingTask::undo_drag_tilt`] from the measured hand pose `x_world_grasp`, then
-    /// [`DrawingTask::place_from_air`] at `point_board` from `lift_m` up: the move at a corner
-    /// and at a stroke's end.
+    /// Moves the hand, on the board, back over the tip by what the drag has tilted the marker
+    /// in the hand (the estimate's in-hand angle; the marker upright at angle 0), parallel to
+    /// the board, by at most `reach_m` ([`DrawingTask::undo_reach_m`]), from the measured hand
+    /// pose `x_world_grasp`; then [`DrawingTask::place_from_air`] at `point_board` from
+    /// `lift_m` up: the move at a corner and at a stroke's end, where the tilt would otherwise
+    /// spring back in the air and the tip run on past the point, inking.
     #[allow(clippy::too_many_arguments)]
     fn undo_and_place<C, W, R, F>(
         &self,
@@ -800,49 +803,10 @@ impl DrawingTask {
         R: Robot,
         F: Feeder,
     {
-        self.undo_drag_tilt(
-            rig,
-            est,
-            x_world_grasp,
-            tip_world,
-            &episode.tip_tool,
-            reach_m,
-        )?;
-        self.place_from_air(
-            rig,
-            tool,
-            observer,
-            episode,
-            &est.x_grasp_tool,
-            point_board,
-            lift_m,
-        )
-    }
-
-    /// Moves the hand, on the board, back over the tip by what the drag has tilted the marker
-    /// in the hand (the estimate's in-hand angle; the marker upright at angle 0), parallel to
-    /// the board, by at most `reach_m` ([`DrawingTask::undo_reach_m`]): done before the pen
-    /// is lifted at a corner or a stroke's end, where the tilt would otherwise spring back in
-    /// the air and the tip run on past the point, inking.
-    fn undo_drag_tilt<C, W, R, F>(
-        &self,
-        rig: &mut SensorRig<C, W, R, F>,
-        est: &Estimate,
-        x_world_grasp: &Pose3,
-        tip_world: &Point3,
-        tip_tool: &Point3,
-        reach_m: f64,
-    ) -> Result<()>
-    where
-        C: DepthCamera,
-        W: WrenchSensor,
-        R: Robot,
-        F: Feeder,
-    {
         let n = self.board.normal_world;
         let q = est.planar;
         let upright = membrane_core::InHandPose::new(q.y_m, q.z_m, 0.0).to_pose();
-        let tip_upright = x_world_grasp * upright * tip_tool;
+        let tip_upright = x_world_grasp * upright * episode.tip_tool;
         let back = tip_world - tip_upright;
         let back = back - n * n.dot(&back);
         let len = back.norm();
@@ -855,7 +819,15 @@ impl DrawingTask {
             (x_world_grasp.translation.vector + back).into(),
             x_world_grasp.rotation,
         ))?;
-        Ok(())
+        self.place_from_air(
+            rig,
+            tool,
+            observer,
+            episode,
+            &est.x_grasp_tool,
+            point_board,
+            lift_m,
+        )
     }
 
     /// The pen lifted by `lift_m`, estimated again in the air, moved with its tip above
