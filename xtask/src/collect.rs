@@ -28,7 +28,7 @@ use membrane_core::math::pose_to_vector6;
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, Split, ToolKind, ToolModel};
 use membrane_sensors::record::dataset::{
-    self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, LabelMsg, StateMsg,
+    self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, HiddenMsg, LabelMsg, StateMsg,
     TransitionMsg,
 };
 use membrane_sensors::record::schema::Time;
@@ -247,6 +247,14 @@ fn label_msg(l: &Label) -> LabelMsg {
         env_sliding: l.env_sliding,
         dropped: l.dropped,
         converged: l.converged,
+        hidden: l.hidden.map(|h| HiddenMsg {
+            anchor_tool_m: h.anchor_tool_m,
+            anchor_theta_rad: h.anchor_theta_rad,
+            grasp_stiffness: h.grasp_stiffness,
+            env_elastic_m: h.env_elastic_m,
+            membrane_force_g: h.membrane_force_g,
+            wrench_ft_true: h.wrench_ft_true,
+        }),
     }
 }
 

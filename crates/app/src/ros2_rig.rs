@@ -610,6 +610,8 @@ impl Labeller for BridgeTruth {
             env_sliding: c.env_sliding,
             dropped: w.dropped,
             converged: c.converged,
+            // The bridge's truth message carries no mechanics state.
+            hidden: None,
         })
     }
 }

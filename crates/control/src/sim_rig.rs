@@ -6,7 +6,7 @@ use membrane_core::math::Pose3;
 use membrane_core::{GripperAction, InHandPose, Side};
 use membrane_scene::{GripperModel, ToolModel};
 use membrane_sim::{Oracle, SimCamera, SimConfig, SimRobot, SimWrenchSensor, World};
-use membrane_tasks::rig::{Feeder, Label, Labeller, SensorRig};
+use membrane_tasks::rig::{Feeder, HiddenLabel, Label, Labeller, SensorRig};
 
 /// The simulator's feeder: places tools in the hand and moves it through free space.
 pub struct SimFeeder {
@@ -85,6 +85,24 @@ impl Labeller for SimLabeller {
             env_sliding: g.env_sliding,
             dropped: g.dropped,
             converged: g.converged,
+            hidden: g.hidden.map(|h| {
+                let w = w.true_wrench();
+                HiddenLabel {
+                    anchor_tool_m: h.anchor_tool_m,
+                    anchor_theta_rad: h.anchor_theta_rad,
+                    grasp_stiffness: h.grasp_stiffness.unwrap_or_default(),
+                    env_elastic_m: h.env_elastic_m,
+                    membrane_force_g: h.membrane_force_g,
+                    wrench_ft_true: [
+                        w.force_n.x,
+                        w.force_n.y,
+                        w.force_n.z,
+                        w.torque_nm.x,
+                        w.torque_nm.y,
+                        w.torque_nm.z,
+                    ],
+                }
+            }),
         })
     }
 }

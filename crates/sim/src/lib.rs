@@ -51,4 +51,4 @@ pub use error::{Error, Result};
 pub use ink::InkMask;
 pub use membrane::ContactStats;
 pub use surface::InkedSurface;
-pub use world::{GroundTruth, World};
+pub use world::{GroundTruth, HiddenState, World};

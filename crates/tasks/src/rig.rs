@@ -57,6 +57,30 @@ pub struct Label {
     pub dropped: bool,
     /// The simulator's last equilibrium solve converged.
     pub converged: bool,
+    /// The mechanics' state beyond the pose, `None` without a held tool or without a
+    /// simulator.
+    pub hidden: Option<HiddenLabel>,
+}
+
+/// The simulator's in-hand state that the pose does not give (`membrane_sim::HiddenState`),
+/// and the wrench the wrist would read without bias and noise: recorded so that a dataset
+/// shows what decides an action's turn (`docs/simulator.md`, "What the world's state is").
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HiddenLabel {
+    /// The tool-frame point `(y, z)` the membranes stick to, m.
+    pub anchor_tool_m: [f64; 2],
+    /// The tool angle at which the grasp's torsional spring is relaxed, rad.
+    pub anchor_theta_rad: f64,
+    /// The grasp's (shear N/m, torsion N m/rad) stiffness, zeros before the first substep.
+    pub grasp_stiffness: [f64; 2],
+    /// The environment contact's elastic tangential displacement, m.
+    pub env_elastic_m: f64,
+    /// The membranes' force on the tool `(y, z)` in the measured grasp frame, N, and their
+    /// torque about the grasp axis, N m.
+    pub membrane_force_g: [f64; 3],
+    /// The load on the wrist in the F/T frame without bias or noise `(fx, fy, fz, tx, ty,
+    /// tz)`, N and N m.
+    pub wrench_ft_true: [f64; 6],
 }
 
 /// Gives ground-truth labels.

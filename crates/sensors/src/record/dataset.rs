@@ -58,7 +58,7 @@ pub const TRANSITION_SCHEMA: JsonSchema = JsonSchema {
 /// `membrane.TransitionGroundTruth`.
 pub const GROUND_TRUTH_SCHEMA: JsonSchema = JsonSchema {
     name: "membrane.TransitionGroundTruth",
-    text: r##"{"title": "membrane.TransitionGroundTruth", "description": "Simulator ground truth at s_t and s_t+1 (evaluation only)", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "index": {"type": "integer"}, "t": {"$ref": "#/$defs/label"}, "t1": {"$ref": "#/$defs/label"}}, "$defs": {"label": {"type": ["object", "null"], "properties": {"in_hand": {"type": ["array", "null"], "items": {"type": "number"}}, "grip_n": {"type": "array", "items": {"type": "number"}}, "patch_area_m2": {"type": "array", "items": {"type": "number"}}, "env_force_world_n": {"type": "array", "items": {"type": "number"}}, "env_contact": {"type": "boolean"}, "slip_translation": {"type": "boolean"}, "slip_rotation": {"type": "boolean"}, "env_sliding": {"type": "boolean"}, "dropped": {"type": "boolean"}, "converged": {"type": "boolean"}}}}}"##,
+    text: r##"{"title": "membrane.TransitionGroundTruth", "description": "Simulator ground truth at s_t and s_t+1 (evaluation only)", "type": "object", "properties": {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}, "index": {"type": "integer"}, "t": {"$ref": "#/$defs/label"}, "t1": {"$ref": "#/$defs/label"}}, "$defs": {"label": {"type": ["object", "null"], "properties": {"in_hand": {"type": ["array", "null"], "items": {"type": "number"}}, "grip_n": {"type": "array", "items": {"type": "number"}}, "patch_area_m2": {"type": "array", "items": {"type": "number"}}, "env_force_world_n": {"type": "array", "items": {"type": "number"}}, "env_contact": {"type": "boolean"}, "slip_translation": {"type": "boolean"}, "slip_rotation": {"type": "boolean"}, "env_sliding": {"type": "boolean"}, "dropped": {"type": "boolean"}, "converged": {"type": "boolean"}, "hidden": {"type": ["object", "null"], "properties": {"anchor_tool_m": {"type": "array", "items": {"type": "number"}}, "anchor_theta_rad": {"type": "number"}, "grasp_stiffness": {"type": "array", "items": {"type": "number"}}, "env_elastic_m": {"type": "number"}, "membrane_force_g": {"type": "array", "items": {"type": "number"}}, "wrench_ft_true": {"type": "array", "items": {"type": "number"}}}}}}}}"##,
 };
 
 /// `membrane.DatasetBlockEnd`.
@@ -231,6 +231,29 @@ pub struct LabelMsg {
     pub dropped: bool,
     /// The simulator's last solve converged.
     pub converged: bool,
+    /// The mechanics' state beyond the pose; absent in files written before it was recorded
+    /// and from a bridge that does not send it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hidden: Option<HiddenMsg>,
+}
+
+/// The simulator's in-hand state that the pose does not give, and the wrist's load without
+/// bias or noise (`docs/formats.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HiddenMsg {
+    /// The tool-frame point `(y, z)` the membranes stick to, m.
+    pub anchor_tool_m: [f64; 2],
+    /// The tool angle at which the grasp's torsional spring is relaxed, rad.
+    pub anchor_theta_rad: f64,
+    /// The grasp's (shear N/m, torsion N m/rad) stiffness.
+    pub grasp_stiffness: [f64; 2],
+    /// The environment contact's elastic tangential displacement, m.
+    pub env_elastic_m: f64,
+    /// The membranes' force `(y, z)` on the tool in the measured grasp frame, N, and their
+    /// torque about the grasp axis, N m.
+    pub membrane_force_g: [f64; 3],
+    /// The load on the wrist in the F/T frame without bias or noise, N and N m.
+    pub wrench_ft_true: [f64; 6],
 }
 
 /// Ground truth of a transition.

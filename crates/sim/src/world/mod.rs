@@ -69,6 +69,31 @@ pub struct GroundTruth {
     pub hand_env_force_world_n: Vector3,
     /// What the last action did.
     pub last_action: ActionReport,
+    /// The mechanics' own state beyond the pose: what no sensor reads directly; `None` when
+    /// no tool is held.
+    pub hidden: Option<HiddenState>,
+}
+
+/// The in-hand mechanics' state that the pose does not give: the grasp's elasto-plastic
+/// anchor and stiffness and the environment contact's stick spring (issue 26's trace of what
+/// decides an action's turn; `docs/simulator.md`, "What the world's state is").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HiddenState {
+    /// The tool-frame point `(y, z)` the membranes stick to, metres.
+    pub anchor_tool_m: [f64; 2],
+    /// The tool angle at which the torsional spring is relaxed, radians (the same turn as
+    /// the in-hand angle).
+    pub anchor_theta_rad: f64,
+    /// The grasp's (shear N/m, torsion N m/rad) stiffness of the last accepted substep;
+    /// `None` before the first.
+    pub grasp_stiffness: Option<[f64; 2]>,
+    /// The environment contact's elastic tangential displacement, metres.
+    pub env_elastic_m: f64,
+    /// The membranes' shear force on the tool `(y, z)` in the measured grasp frame (the
+    /// frame of [`GroundTruth::in_hand`]), N, and their torque about the grasp axis, N m.
+    /// The return mapping keeps the anchors where these are the elastic forces: `-k_s e`,
+    /// with `e` the anchor point's place in the grasp frame, and `-k_r (theta - theta_a)`.
+    pub membrane_force_g: [f64; 3],
 }
 
 /// Everything about the grasped tool.
@@ -507,8 +532,19 @@ impl World {
             converged: !self.last_action.failed,
             hand_env_force_world_n: Vector3::zeros(),
             last_action: self.last_action,
+            hidden: None,
         };
         if let Some(h) = &self.held {
+            gt.hidden = Some(HiddenState {
+                anchor_tool_m: [h.anchor.material_tool.x, h.anchor.material_tool.y],
+                anchor_theta_rad: h.anchor.theta_rad,
+                grasp_stiffness: h.stiffness.map(|(s, r)| [s, r]),
+                env_elastic_m: h.env.elastic_m,
+                membrane_force_g: {
+                    let f_g = rot2(-self.lag[5], h.forces.membrane_c);
+                    [f_g.x, f_g.y, h.forces.membrane_torque_nm]
+                },
+            });
             gt.in_hand = Some(h.q);
             gt.x_world_tool = Some(x_world_grasp * h.q.to_pose());
             let f = &h.forces;
