@@ -28,8 +28,8 @@ use membrane_core::math::pose_to_vector6;
 use membrane_observation::{ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, Split, ToolKind, ToolModel};
 use membrane_sensors::record::dataset::{
-    self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, HiddenMsg, LabelMsg, StateMsg,
-    TransitionMsg,
+    self, ActionMsg, BlockEndMsg, BlockMsg, DatasetWriter, GroundTruthMsg, HiddenMsg, LabelMsg,
+    StateMsg, TransitionMsg,
 };
 use membrane_sensors::record::schema::Time;
 use membrane_sensors::record::{McapReader, RecordedMessage, RecorderOptions};

@@ -5,11 +5,11 @@
 //! load: two states that agree on those hold the same anchors, and (the world being
 //! deterministic and smooth, `examples/action_smoothness.rs`) give the same next state.
 
+use membrane_core::GRAVITY_M_PER_S2;
 use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_scene::{Catalogue, GripperModel};
-use membrane_core::GRAVITY_M_PER_S2;
 use membrane_sim::{InkedSurface, SimConfig, World};
 use std::f64::consts::PI;
 
@@ -132,5 +132,8 @@ fn the_grasp_anchors_are_the_loads_the_wrist_reads_for_every_pivoting_tool() {
     }
     // The sequences reach the table and leave it: both kinds of state were checked.
     assert!(states >= 30, "{states} states checked");
-    assert!(in_contact >= 15 && in_contact < states, "{in_contact} of {states} in contact");
+    assert!(
+        in_contact >= 15 && in_contact < states,
+        "{in_contact} of {states} in contact"
+    );
 }
