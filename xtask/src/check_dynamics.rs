@@ -396,6 +396,7 @@ impl Readout<'_> {
                     wrench_ft: Wrench::from_vector6(&v(&s[block..block + WRENCH_DIM])),
                     plane_grasp: Some(self.plane_world.transformed(&x_world_grasp.inverse())),
                     warm_start: Some(warm[k]),
+                    wrist: None,
                 }
             })
             .collect();

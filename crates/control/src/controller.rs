@@ -413,6 +413,8 @@ impl StepCost<'_> {
                                 self.plane_world.transformed(&x_world_grasp.inverse()),
                             ),
                             warm_start: Some(self.warm),
+                            // Predicted states: one registration, no hypotheses to tell apart.
+                            wrist: None,
                         }
                     })
                     .collect();

@@ -234,6 +234,34 @@ pub struct HypothesesConfig {
     /// Touching a surface, of the hypotheses that fit, only those whose tool comes within
     /// this of the nearest one's distance to the surface are kept, metres (0: off).
     pub contact_band_m: f64,
+    /// Given where the wrist sensor was zeroed ([`crate::WristReading`]): weight of the
+    /// squared torque error by which a hypothesis misses the wrist's torque about the grasp
+    /// axis (the tool's weight and the surface's push, `crate::wrist`), beyond
+    /// `wrench_tolerance_nm` and in metres through `wrench_m_per_nm`, against the squared
+    /// membrane scores (0: off). A round handle turned end for end fits the membranes as well
+    /// as the truth, and a flat face turned within its plane leaves the fit flat; neither puts
+    /// the tool's centre of mass and its end on the surface where the truth does.
+    pub wrench_weight: f64,
+    /// Metres of membrane fit that one N m of torque error counts as.
+    pub wrench_m_per_nm: f64,
+    /// Whether the torque error also enters the hypotheses' scores, so that it chooses
+    /// between them (an end-for-end twin, say); off, it only turns each hypothesis within its
+    /// fit's valley.
+    pub wrench_in_score: bool,
+    /// Torque errors this much worse than the best are noise, N m (the F/T sensor's torque
+    /// noise plus its force noise times its distance from the grasp frame, a few times over).
+    pub wrench_tolerance_nm: f64,
+    /// A state whose best hypothesis still misses the torque by this much (the fingers
+    /// touching the surface) is scored without the wrist, N m.
+    pub wrench_gate_nm: f64,
+    /// With the wrist, each hypothesis is first turned about the imprint's centre to where
+    /// the fit and the wrist's torque agree best: this many turns each side ...
+    pub wrench_refine_steps: usize,
+    /// ... this far apart, rad, then twice more, each time a quarter as far apart.
+    pub wrench_refine_step_rad: f64,
+    /// ... among the turns whose membrane fit is within this of the hypothesis' own, metres
+    /// (the membranes say the angle of a round section; only a flat face's is left open).
+    pub wrench_valley_m: f64,
 }
 
 impl Default for HypothesesConfig {
@@ -258,6 +286,14 @@ impl Default for HypothesesConfig {
             gate_rad: 20f64.to_radians(),
             score_floor_m: 0.0005,
             contact_band_m: 0.0,
+            wrench_weight: 1.0,
+            wrench_m_per_nm: 0.03,
+            wrench_in_score: false,
+            wrench_tolerance_nm: 0.015,
+            wrench_gate_nm: 0.05,
+            wrench_refine_steps: 6,
+            wrench_refine_step_rad: 4f64.to_radians(),
+            wrench_valley_m: 0.0003,
         }
     }
 }
@@ -477,6 +513,15 @@ impl ObservationConfig {
             ("hypotheses.gate_rad", h.gate_rad),
             ("hypotheses.score_floor_m", h.score_floor_m),
             ("hypotheses.contact_band_m", h.contact_band_m),
+            ("hypotheses.wrench_weight", h.wrench_weight),
+            ("hypotheses.wrench_m_per_nm", h.wrench_m_per_nm),
+            ("hypotheses.wrench_tolerance_nm", h.wrench_tolerance_nm),
+            ("hypotheses.wrench_gate_nm", h.wrench_gate_nm),
+            (
+                "hypotheses.wrench_refine_step_rad",
+                h.wrench_refine_step_rad,
+            ),
+            ("hypotheses.wrench_valley_m", h.wrench_valley_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(invalid(field, "must be finite and >= 0"));

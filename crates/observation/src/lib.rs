@@ -48,6 +48,7 @@ pub mod model;
 pub mod settings;
 pub mod surface;
 pub mod synthetic;
+pub mod wrist;
 
 pub use config::{
     ContactConfig, HypothesesConfig, IcpConfig, IcpVariant, ImprintConfig, ObservationConfig,
@@ -59,3 +60,4 @@ pub use imprint::{Deformation, ImprintExtractor, ImprintStats, LazyUpsampler, Re
 pub use model::{Estimate, EstimateTimes, ObservationInput, ObservationModel, Scratch, item_seed};
 pub use settings::ObservationSettings;
 pub use surface::{ClosestPoint, PointCloudSurface, ToolSurface};
+pub use wrist::{BiasReference, WristModel, WristReading};

@@ -10,6 +10,7 @@ use crate::imprint::{
     principal_axis_yz,
 };
 use crate::surface::ToolSurface;
+use crate::wrist::{WristModel, WristReading};
 use membrane_core::DeformationMap;
 use membrane_core::Side;
 use membrane_core::math::{
@@ -44,6 +45,9 @@ pub struct ObservationInput<'a> {
     pub plane_grasp: Option<Plane>,
     /// The previous estimate `x_grasp_tool`, used as the ICP start when warm starts are on.
     pub warm_start: Option<Pose3>,
+    /// The state's grasp pose and where the wrist sensor was zeroed: with them the wrench
+    /// tells hypotheses apart (`hypotheses.wrench_weight`); `None` leaves it out.
+    pub wrist: Option<WristReading>,
 }
 
 impl<'a> ObservationInput<'a> {
@@ -55,6 +59,7 @@ impl<'a> ObservationInput<'a> {
             wrench_ft: Wrench::default(),
             plane_grasp: None,
             warm_start: None,
+            wrist: None,
         }
     }
 
@@ -71,6 +76,7 @@ impl<'a> ObservationInput<'a> {
             wrench_ft: state.wrench,
             plane_grasp: plane_world.map(|p| p.transformed(&x_grasp_world)),
             warm_start: None,
+            wrist: None,
         }
     }
 }
@@ -96,7 +102,8 @@ pub struct Estimate {
     /// How well the estimate (before the contact shift) agrees with the state, metres: the
     /// root of the ICP fit's mean squared distance plus, where the hypotheses ran, the
     /// weighted mean squared depth by which the tool stands through the measured membranes
-    /// and the squared depth it stands in the environment surface
+    /// and the squared depth it stands in the environment surface, and, given where the wrist
+    /// sensor was zeroed, the weighted squared torque it fails to explain
     /// (see [`crate::HypothesesConfig`]). The smaller, the surer.
     pub fit_residual_m: f64,
     /// The best score of a hypothesis that differs from the estimate (tool axes more than
@@ -168,6 +175,9 @@ pub struct ObservationModel {
     shapes: Vec<ToolShape>,
     rays: MembraneRays,
     pool: Vec<Mutex<Scratch>>,
+    /// The tool's mass, kg, and centre of mass, tool frame (the wrist's torque model).
+    mass_kg: f64,
+    com_tool: Point3,
 }
 
 impl std::fmt::Debug for ObservationModel {
@@ -192,6 +202,9 @@ fn empty_maps() -> [DeformationMap; 2] {
 
 /// Most hypotheses one estimate registers (the first start, a fresh one, each end for end).
 const MAX_HYPOTHESES: usize = 4;
+
+/// Points of the membrane fit in the wrist's angle search (`hypotheses.wrench_refine_steps`).
+const WRIST_FIT_POINTS: usize = 48;
 
 /// The hypothesis kept and what the others say about it.
 struct Choice {
@@ -273,6 +286,8 @@ impl ObservationModel {
             shapes: tool.shapes.clone(),
             rays,
             pool,
+            mass_kg: tool.mass_kg,
+            com_tool: tool.com_tool,
         })
     }
 
@@ -643,20 +658,115 @@ impl ObservationModel {
                             clearance(&self.surface, &h.x_grasp_tool, p) < c.reach_margin_m
                         }))
             });
+            // The wrist (`crate::wrist`): how far each hypothesis misses the torque that the
+            // tool's weight and the surface's push put on the sensor, added to the scores.
+            let wrist = input
+                .wrist
+                .filter(|_| hyp.wrench_weight > 0.0 && n_hyp > 1)
+                .and_then(|r| {
+                    WristModel::new(&r, f, &self.gripper.x_grasp_ft, self.mass_kg, self.com_tool)
+                });
+            let torque_error = |w: &WristModel, x: &Pose3| -> f64 {
+                let c = &self.config.contact;
+                let predicted = w.predicted_torque_nm(
+                    &self.surface,
+                    x,
+                    input.plane_grasp.as_ref(),
+                    c.max_gap_m.max(c.reach_margin_m),
+                    c.min_axis_incidence_rad,
+                );
+                (w.measured_torque_nm() - predicted).abs()
+            };
+            // The torque error beyond the sensor's noise, in metres of membrane fit: the same
+            // for every tool, so that a light tool's noise does not weigh more.
+            let lever_m = |w: &WristModel, x: &Pose3| -> f64 {
+                (torque_error(w, x) - hyp.wrench_tolerance_nm).max(0.0) * hyp.wrench_m_per_nm
+            };
+            let wrist_score = |w: &WristModel, x: &Pose3, membranes_m: f64| -> f64 {
+                let lever = lever_m(w, x);
+                (membranes_m * membranes_m + hyp.wrench_weight * lever * lever).sqrt()
+            };
+            let n_points = points.len().max(1) as f64;
+            let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n_points;
+            let turn = |x: &Pose3, angle: f64| {
+                let q = UnitQuat::from_axis_angle(&Vector3::x_axis(), angle);
+                let mut pivot = centre;
+                pivot.x = x.translation.vector.x;
+                let t = pivot + q * (x.translation.vector - pivot);
+                self.planarised(&Pose3::from_parts(t.into(), q * x.rotation))
+            };
+            let mut wrist_used = None;
+            if let Some(w) = wrist {
+                // Each hypothesis turned about the imprint's centre to where the membranes'
+                // fit and the wrist's torque agree best: a flat face turned within its plane
+                // leaves the fit flat, and the torque of the surface's push (its lever) and
+                // of the weight then say the angle.
+                // The fit on at most `WRIST_FIT_POINTS` of the points, evenly spread: the
+                // search's cost, not its answer (the score below uses them all).
+                let stride = points.len().div_ceil(WRIST_FIT_POINTS).max(1);
+                let mut refined = hyps;
+                for h in &mut refined[..n_hyp] {
+                    // Only within the fit's valley: where the membranes do not say the angle.
+                    let objective = |x: &Pose3, stride: usize, ceiling: f64| {
+                        let fit = self.fit_residual_every(x, points, stride);
+                        if fit > ceiling {
+                            return f64::INFINITY;
+                        }
+                        let lever = lever_m(&w, x);
+                        fit * fit + hyp.wrench_weight * lever * lever
+                    };
+                    let mut best = h.x_grasp_tool;
+                    let mut step = hyp.wrench_refine_step_rad;
+                    // Two coarse rounds on the spread points, the finest on all of them.
+                    for (round, every) in [stride, stride, 1].into_iter().enumerate() {
+                        let ceiling = self.fit_residual_every(&h.x_grasp_tool, points, every)
+                            + hyp.wrench_valley_m;
+                        let base = best;
+                        let mut lowest = objective(&base, every, ceiling);
+                        for k in 1..=hyp.wrench_refine_steps {
+                            for sign in [-1.0, 1.0] {
+                                let x = turn(&base, sign * k as f64 * step);
+                                let o = objective(&x, every, ceiling);
+                                if o < lowest {
+                                    (lowest, best) = (o, x);
+                                }
+                            }
+                        }
+                        if round == 2 && objective(&h.x_grasp_tool, 1, f64::INFINITY) <= lowest {
+                            best = h.x_grasp_tool;
+                        }
+                        step *= 0.25;
+                    }
+                    h.x_grasp_tool = best;
+                }
+                let best_error = refined[..n_hyp]
+                    .iter()
+                    .map(|h| torque_error(&w, &h.x_grasp_tool))
+                    .fold(f64::INFINITY, f64::min);
+                // A reading that no hypothesis explains (the fingers pushing on the surface,
+                // which the model leaves out) decides nothing.
+                if best_error <= hyp.wrench_gate_nm {
+                    for h in &mut refined[..n_hyp] {
+                        h.rmse_m = self.fit_residual(&h.x_grasp_tool, points);
+                        let membranes = score(&h.x_grasp_tool);
+                        h.score_m = if hyp.wrench_in_score {
+                            wrist_score(&w, &h.x_grasp_tool, membranes)
+                        } else {
+                            membranes
+                        };
+                    }
+                    hyps = refined;
+                    wrist_used = hyp.wrench_in_score.then_some(w);
+                }
+            }
+            let with_wrist = |x: &Pose3, membranes_m: f64| -> f64 {
+                wrist_used.map_or(membranes_m, |w| wrist_score(&w, x, membranes_m))
+            };
             choice = self.choose(&hyps[..n_hyp], warm.as_ref(), touching);
             if hyp.refine_steps > 0 && hyp.refine_step_rad > 0.0 {
                 // The chosen hypothesis turned about the grasp axis through the imprint's
                 // centre, kept where the score is lowest: the angle a flat face's ICP fit
                 // cannot see, read from where the membrane is and is not pushed.
-                let n = points.len().max(1) as f64;
-                let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
-                let turn = |x: &Pose3, angle: f64| {
-                    let q = UnitQuat::from_axis_angle(&Vector3::x_axis(), angle);
-                    let mut pivot = centre;
-                    pivot.x = x.translation.vector.x;
-                    let t = pivot + q * (x.translation.vector - pivot);
-                    self.planarised(&Pose3::from_parts(t.into(), q * x.rotation))
-                };
                 let mut h = hyps[choice.index];
                 let mut step = hyp.refine_step_rad;
                 for _ in 0..2 {
@@ -664,7 +774,7 @@ impl ObservationModel {
                     for k in 1..=hyp.refine_steps {
                         for sign in [-1.0, 1.0] {
                             let x = turn(&base, sign * k as f64 * step);
-                            let sc = score(&x);
+                            let sc = with_wrist(&x, score(&x));
                             if sc < h.score_m {
                                 h = Hypothesis {
                                     x_grasp_tool: x,
@@ -746,12 +856,19 @@ impl ObservationModel {
     /// The root mean squared distance of `points` (grasp frame) to the tool surface at
     /// `x_grasp_tool`, metres.
     pub fn fit_residual(&self, x_grasp_tool: &Pose3, points: &[Point3]) -> f64 {
+        self.fit_residual_every(x_grasp_tool, points, 1)
+    }
+
+    /// [`ObservationModel::fit_residual`] over every `stride`-th point.
+    fn fit_residual_every(&self, x_grasp_tool: &Pose3, points: &[Point3], stride: usize) -> f64 {
         let x_tool_grasp = x_grasp_tool.inverse();
-        let sum: f64 = points
+        let (sum, n) = points
             .iter()
-            .map(|p| self.surface.closest(&(x_tool_grasp * p)).0)
-            .sum();
-        (sum / points.len().max(1) as f64).sqrt()
+            .step_by(stride.max(1))
+            .fold((0.0, 0usize), |(sum, n), p| {
+                (sum + self.surface.closest(&(x_tool_grasp * p)).0, n + 1)
+            });
+        (sum / n.max(1) as f64).sqrt()
     }
 
     /// Keeps one hypothesis: among those that score within `ambiguity_ratio` of the best (and,

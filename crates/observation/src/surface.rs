@@ -301,25 +301,41 @@ impl ToolSurface {
     /// Used for the contact projection: with `direction` the environment normal, this is the
     /// tool's lowest point along it.
     pub fn min_along(&self, direction_tool: &Vector3) -> f64 {
-        let mut best = f64::INFINITY;
+        self.lowest_along(direction_tool).0
+    }
+
+    /// The tool's point farthest along `direction_tool` (tool frame): its support point. The
+    /// origin for a tool without parts.
+    pub fn support_point(&self, direction_tool: &Vector3) -> Point3 {
+        self.lowest_along(&-direction_tool).1
+    }
+
+    /// The smallest value of `direction_tool . x` over the tool's points and a point where it
+    /// is reached.
+    fn lowest_along(&self, direction_tool: &Vector3) -> (f64, Point3) {
+        let mut best = (f64::INFINITY, Point3::origin());
         for part in &self.parts {
-            let v = match &part.kind {
+            let candidate = match &part.kind {
                 PartKind::Primitive(shape, _) => {
                     let d_local = part.x_part_tool.rotation * (-direction_tool);
-                    match shape.as_support_map() {
-                        Some(sm) => {
-                            let s = part.x_tool_part * sm.local_support_point(&d_local);
-                            direction_tool.dot(&s.coords)
-                        }
-                        None => f64::INFINITY,
-                    }
+                    shape.as_support_map().map(|sm| {
+                        let s = part.x_tool_part * sm.local_support_point(&d_local);
+                        (direction_tool.dot(&s.coords), s)
+                    })
                 }
                 PartKind::Sampled { support, .. } => support
                     .iter()
-                    .map(|s| direction_tool.dot(&(part.x_tool_part * s).coords))
-                    .fold(f64::INFINITY, f64::min),
+                    .map(|s| {
+                        let p = part.x_tool_part * s;
+                        (direction_tool.dot(&p.coords), p)
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0)),
             };
-            best = best.min(v);
+            if let Some(c) = candidate
+                && c.0 < best.0
+            {
+                best = c;
+            }
         }
         best
     }

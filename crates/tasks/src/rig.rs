@@ -15,6 +15,7 @@ use membrane_core::{
     DeformationMap, DepthCamera, GripperAction, MembraneState, Robot, WrenchSensor,
 };
 use membrane_core::{Payload, StateAssembler};
+use membrane_observation::BiasReference;
 use membrane_scene::ToolModel;
 
 /// Pooling kernel from the 175x140 crop to 25x20.
@@ -106,6 +107,9 @@ pub struct Observed {
     pub state: MembraneState,
     /// The pooled maps (25x20, left then right; `NaN` where a window had no valid pixel).
     pub pooled: [DeformationMap; 2],
+    /// Where the wrist sensor was zeroed, when the rig knows the tool's pose then
+    /// ([`SensorRig::bias_wrench_holding`]): the observation model reads the wrench against it.
+    pub bias: Option<BiasReference>,
 }
 
 impl Observed {
@@ -180,6 +184,8 @@ pub struct SensorRig<C: DepthCamera, W: WrenchSensor, R, F> {
     robot: R,
     feeder: F,
     bounds: ActionBounds,
+    /// Where the wrist sensor was last zeroed with a known tool pose.
+    bias: Option<BiasReference>,
 }
 
 impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F> {
@@ -192,6 +198,7 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
             robot,
             feeder,
             bounds,
+            bias: None,
         }
     }
 
@@ -209,11 +216,14 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
     /// over the same devices would (a data collection's next block).
     pub fn clear(&mut self) {
         self.assembler.clear();
+        self.bias = None;
     }
 
     /// Captures each bubble's undeformed reference from `frames` frames (at least one; the hand
     /// must be empty).
     pub fn capture_references(&mut self, frames: usize) -> Result<()> {
+        // An empty hand: whatever the sensor was zeroed holding is gone.
+        self.bias = None;
         Ok(self.assembler.capture_references(frames.max(1))?)
     }
 
@@ -221,9 +231,23 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
     /// `payload` (the hand below the sensor, [`membrane_scene::GripperModel::payload`]) as the
     /// wrist turns away from its orientation now.
     pub fn bias_wrench(&mut self, payload: Payload) -> Result<()> {
+        self.bias = None;
         Ok(self
             .assembler
             .bias_wrench_with_payload(&mut self.robot, payload)?)
+    }
+
+    /// Records that the tool is held at `x_grasp_tool` (its estimate) where the wrist sensor
+    /// was last zeroed, with the hand not moved since: later states carry where the sensor was
+    /// zeroed ([`Observed::bias`]), so that the wrench, which reads the tool's weight less its
+    /// weight at the bias, tells the observation model where the tool's mass lies.
+    pub fn note_bias_pose(&mut self, x_grasp_tool: &Pose3) -> Result<BiasReference> {
+        let reference = BiasReference {
+            x_world_grasp: self.robot.grasp_pose()?,
+            x_grasp_tool: *x_grasp_tool,
+        };
+        self.bias = Some(reference);
+        Ok(reference)
     }
 
     /// Clamps `action` to the task's bounds, executes it and returns what was executed.
@@ -253,6 +277,7 @@ impl<C: DepthCamera, W: WrenchSensor, R: Robot, F: Feeder> SensorRig<C, W, R, F>
         Ok(Observed {
             pooled: state.pooled.clone(),
             state,
+            bias: self.bias,
         })
     }
 

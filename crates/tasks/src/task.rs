@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::rig::{Feeder, Observed, SensorRig};
 use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_core::{ActionBounds, DepthCamera, GripperAction, Robot, WrenchSensor};
-use membrane_observation::{Estimate, ObservationInput, ObservationModel, Plane};
+use membrane_observation::{Estimate, ObservationInput, ObservationModel, Plane, WristReading};
 use membrane_scene::{GripperModel, Surface, ToolModel};
 
 /// Why an episode ended.
@@ -109,6 +109,10 @@ pub fn estimate(
 ) -> membrane_observation::Result<Estimate> {
     let mut input = ObservationInput::from_state(&observed.state, Some(plane_world));
     input.warm_start = warm.copied();
+    input.wrist = observed.bias.map(|bias| WristReading {
+        x_world_grasp: observed.state.x_world_grasp,
+        bias,
+    });
     observer.estimate(&input, seed)
 }
 
@@ -193,7 +197,15 @@ where
     rig.feeder().move_to(&x_world_grasp)?;
     let gripper = observer.gripper().clone();
     rig.bias_wrench(gripper.payload())?;
-    let observed = press_onto(rig, &gripper, surface, start, width)?;
+    // The tool settles in the hand as the wrist turns: estimated again where the sensor was
+    // zeroed, in free air, so that later wrenches are read against its weight there.
+    let mut observed = rig.observe()?;
+    let mut input = ObservationInput::from_state(&observed.state, None);
+    input.warm_start = Some(est.x_grasp_tool);
+    if let Ok(at_bias) = observer.estimate(&input, seed) {
+        observed.bias = Some(rig.note_bias_pose(&at_bias.x_grasp_tool)?);
+    }
+    let observed = press_onto_from(rig, &gripper, surface, start, width, observed)?;
     let est = estimate(observer, &observed, &plane, Some(&est.x_grasp_tool), seed)?;
     Ok((observed, est))
 }
@@ -215,6 +227,25 @@ where
     R: Robot,
     F: Feeder,
 {
+    let observed = rig.observe()?;
+    press_onto_from(rig, gripper, surface, start, width_m, observed)
+}
+
+/// [`press_onto`] from `observed`, the state the rig is in now.
+pub fn press_onto_from<C, W, R, F>(
+    rig: &mut SensorRig<C, W, R, F>,
+    gripper: &GripperModel,
+    surface: &Surface,
+    start: &StartConfig,
+    width_m: f64,
+    mut observed: Observed,
+) -> Result<Observed>
+where
+    C: DepthCamera,
+    W: WrenchSensor,
+    R: Robot,
+    F: Feeder,
+{
     let x_world_grasp = rig.grasp_pose()?;
     let n = surface.normal_world;
     let down_g = x_world_grasp.rotation.inverse() * -n;
@@ -229,7 +260,6 @@ where
         &x_world_grasp,
         &membrane_core::InHandPose::new(step.x, step.y, 0.0),
     );
-    let mut observed = rig.observe()?;
     for _ in 0..start.press_max_steps {
         if normal_force_n(&observed, gripper, &n) >= start.press_force_n {
             break;
