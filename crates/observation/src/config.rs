@@ -289,11 +289,11 @@ impl Default for HypothesesConfig {
             wrench_weight: 1.0,
             wrench_m_per_nm: 0.03,
             wrench_in_score: false,
-            wrench_tolerance_nm: 0.015,
+            wrench_tolerance_nm: 0.02,
             wrench_gate_nm: 0.05,
             wrench_refine_steps: 6,
             wrench_refine_step_rad: 4f64.to_radians(),
-            wrench_valley_m: 0.0003,
+            wrench_valley_m: 0.0001,
         }
     }
 }

@@ -12,9 +12,10 @@
 //! with `g` gravity in the grasp frame now and at the bias, `c` the tool's centre of mass at the
 //! pose (`c_bias` at the bias), `E` the surface's force on the tool and `r` where it acts. The
 //! force part gives `E` whatever the pose; the torque part then depends on the pose through `c`
-//! and `r`. A round handle turned end for end fits the membranes as well as the truth, but its
-//! centre of mass and its end on the surface lie elsewhere, and the wrist tells them apart
-//! (issue 25; `docs/observation.md`, "The wrist tells the ends apart").
+//! and `r`. A flat face turned within its plane leaves the membranes' fit flat, but moves the
+//! surface's lever and the weight's; a round handle turned end for end fits the membranes as
+//! well as the truth, but its centre of mass lies elsewhere (issue 25; `docs/observation.md`,
+//! departure 12, for what the estimate does with it and what it measured).
 
 use crate::contact::{Plane, clearance, project_to_contact_along};
 use crate::surface::ToolSurface;
