@@ -278,8 +278,24 @@ fn messages(path: &Path) -> Messages {
 /// The messages with the stamps left out.
 fn unstamped(m: &Messages) -> Vec<(String, u64, u64, Vec<u8>)> {
     m.iter()
-        .map(|(t, l, p, d, _)| (t.clone(), *l, *p, d.clone()))
+        .map(|(t, l, p, d, _)| (t.clone(), *l, *p, without_hidden(t, d)))
         .collect()
+}
+
+/// A ground-truth message without its labels' `hidden` mechanics state, which the simulated
+/// backend records and the sim bridge's truth message does not carry (docs/formats.md); other
+/// messages as they are.
+fn without_hidden(topic: &str, data: &[u8]) -> Vec<u8> {
+    if topic != dataset::GROUND_TRUTH {
+        return data.to_vec();
+    }
+    let mut v: serde_json::Value = serde_json::from_slice(data).unwrap();
+    for k in ["t", "t1"] {
+        if let Some(label) = v.get_mut(k).and_then(|l| l.as_object_mut()) {
+            label.remove("hidden");
+        }
+    }
+    serde_json::to_vec(&v).unwrap()
 }
 
 /// The fields in which two JSON messages differ, `path: a != b`.
