@@ -108,7 +108,7 @@ pub struct Observed {
     /// The pooled maps (25x20, left then right; `NaN` where a window had no valid pixel).
     pub pooled: [DeformationMap; 2],
     /// Where the wrist sensor was zeroed, when the rig knows the tool's pose then
-    /// ([`SensorRig::bias_wrench_holding`]): the observation model reads the wrench against it.
+    /// ([`SensorRig::note_bias_pose`]): the observation model reads the wrench against it.
     pub bias: Option<BiasReference>,
 }
 
