@@ -85,23 +85,13 @@ impl Labeller for SimLabeller {
             env_sliding: g.env_sliding,
             dropped: g.dropped,
             converged: g.converged,
-            hidden: g.hidden.map(|h| {
-                let w = w.true_wrench();
-                HiddenLabel {
-                    anchor_tool_m: h.anchor_tool_m,
-                    anchor_theta_rad: h.anchor_theta_rad,
-                    grasp_stiffness: h.grasp_stiffness.unwrap_or_default(),
-                    env_elastic_m: h.env_elastic_m,
-                    membrane_force_g: h.membrane_force_g,
-                    wrench_ft_true: [
-                        w.force_n.x,
-                        w.force_n.y,
-                        w.force_n.z,
-                        w.torque_nm.x,
-                        w.torque_nm.y,
-                        w.torque_nm.z,
-                    ],
-                }
+            hidden: g.hidden.map(|h| HiddenLabel {
+                anchor_tool_m: h.anchor_tool_m,
+                anchor_theta_rad: h.anchor_theta_rad,
+                grasp_stiffness: h.grasp_stiffness.unwrap_or_default(),
+                env_elastic_m: h.env_elastic_m,
+                membrane_force_g: h.membrane_force_g,
+                wrench_ft_true: w.true_wrench().to_vector6().into(),
             }),
         })
     }

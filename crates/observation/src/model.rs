@@ -627,9 +627,10 @@ impl ObservationModel {
                     n_hyp += 1;
                 }
             }
+            // The imprint's centre: what a hypothesis is turned end for end and turned about.
+            let n_points = points.len().max(1) as f64;
+            let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n_points;
             if hyp.flips {
-                let n = points.len().max(1) as f64;
-                let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
                 let registered = n_hyp;
                 for i in 0..registered {
                     let turned =
@@ -686,8 +687,6 @@ impl ObservationModel {
                 let lever = lever_m(w, x);
                 (membranes_m * membranes_m + hyp.wrench_weight * lever * lever).sqrt()
             };
-            let n_points = points.len().max(1) as f64;
-            let centre = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n_points;
             let turn = |x: &Pose3, angle: f64| {
                 let q = UnitQuat::from_axis_angle(&Vector3::x_axis(), angle);
                 let mut pivot = centre;

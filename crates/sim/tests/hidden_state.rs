@@ -10,18 +10,14 @@ use membrane_core::GripperAction;
 use membrane_core::InHandPose;
 use membrane_core::math::{Point3, Pose3, Vector3};
 use membrane_scene::{Catalogue, GripperModel};
+use membrane_sim::mechanics::rot2;
 use membrane_sim::{InkedSurface, SimConfig, World};
+use nalgebra::Vector2;
 use std::f64::consts::PI;
 
 /// The commanded width that presses each membrane `squeeze_m` into a tool of grasp radius `r_m`.
 fn width_for_squeeze(gripper: &GripperModel, r_m: f64, squeeze_m: f64) -> f64 {
     (2.0 * r_m - 2.0 * squeeze_m - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width
-}
-
-/// `v` turned by `a` in the plane.
-fn rot2(a: f64, v: [f64; 2]) -> [f64; 2] {
-    let (s, c) = a.sin_cos();
-    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
 }
 
 /// The anchors against the loads, and the wrist against the loads, in the world's state now.
@@ -34,7 +30,7 @@ fn check_state(world: &World, what: &str) -> bool {
     let [k_s, k_r] = h.grasp_stiffness.expect("a solved grasp has a stiffness");
     let [f_y, f_z, tau] = h.membrane_force_g;
     // Where the anchor point sits in the grasp frame: the membranes' shear is -k_s times it.
-    let m = rot2(q.theta_rad, h.anchor_tool_m);
+    let m = rot2(q.theta_rad, Vector2::from(h.anchor_tool_m));
     let e = [q.y_m + m[0], q.z_m + m[1]];
     let scale = 1.0 + f_y.hypot(f_z);
     assert!(

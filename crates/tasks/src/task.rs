@@ -116,6 +116,19 @@ pub fn estimate(
     observer.estimate(&input, seed)
 }
 
+/// Estimates the tool pose of `observed` with no surface (no contact projection) and no wrist
+/// reading, warm-started from `warm`: the start's estimates in free air.
+fn estimate_in_free_air(
+    observer: &ObservationModel,
+    observed: &Observed,
+    warm: Option<&Pose3>,
+    seed: u64,
+) -> membrane_observation::Result<Estimate> {
+    let mut input = ObservationInput::from_state(&observed.state, None);
+    input.warm_start = warm.copied();
+    observer.estimate(&input, seed)
+}
+
 /// The task state of an observed state and its estimate.
 pub fn task_state(observed: &Observed, estimate: &Estimate) -> TaskState {
     TaskState {
@@ -190,9 +203,7 @@ where
     rig.feeder().feed(tool, width, in_hand)?;
     // In free air: the estimate without contact projection.
     let observed = rig.observe()?;
-    let mut input = ObservationInput::from_state(&observed.state, None);
-    input.warm_start = None;
-    let est = observer.estimate(&input, seed)?;
+    let est = estimate_in_free_air(observer, &observed, None, seed)?;
     let x_world_grasp = place(&est);
     rig.feeder().move_to(&x_world_grasp)?;
     let gripper = observer.gripper().clone();
@@ -200,9 +211,7 @@ where
     // The tool settles in the hand as the wrist turns: estimated again where the sensor was
     // zeroed, in free air, so that later wrenches are read against its weight there.
     let mut observed = rig.observe()?;
-    let mut input = ObservationInput::from_state(&observed.state, None);
-    input.warm_start = Some(est.x_grasp_tool);
-    if let Ok(at_bias) = observer.estimate(&input, seed) {
+    if let Ok(at_bias) = estimate_in_free_air(observer, &observed, Some(&est.x_grasp_tool), seed) {
         observed.bias = Some(rig.note_bias_pose(&at_bias.x_grasp_tool)?);
     }
     let observed = press_onto_from(rig, &gripper, surface, start, width, observed)?;
