@@ -306,9 +306,10 @@ fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds
     let gripper = GripperModel::load_default().unwrap();
     let pivoting = PivotingConfig::load_default().unwrap();
     let (bounds, collect) = (pivoting.action_bounds, pivoting.collect);
-    assert_eq!(collect.min_squeeze_m, 0.002);
+    assert_eq!(collect.min_squeeze_m, 0.006);
     // An 8 mm bar: the apexes are 14.5 mm apart at the lowest width (5 mm), so widths below
-    // about 14 mm do not touch it. The floor is where each membrane is pressed 2 mm in.
+    // about 14 mm do not touch it. The floor is where each membrane is pressed 6 mm in: the
+    // apexes 4 mm past each other, (18 + 4) / 0.7 = 31.4 mm.
     let bar = ToolBuilder::cylinder("steel_bar_8mm", 0.2, 0.004)
         .mass_kg(0.079)
         .build()
@@ -317,17 +318,17 @@ fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds
     let lo = b.low().grasp_width_m;
     let squeeze = bar.radius_m - 0.5 * gripper.apex_gap_m(lo);
     assert!(
-        (squeeze - 0.002).abs() < 1e-12,
+        (squeeze - 0.006).abs() < 1e-12,
         "width {lo} m squeezes {squeeze} m"
     );
-    assert!((lo - 0.020).abs() < 1e-12, "{lo}");
+    assert!((lo - 0.022 / 0.7).abs() < 1e-12, "{lo}");
     assert_eq!(b.high(), bounds.high());
     assert_eq!(
         (b.low().dy_m, b.low().dz_m, b.low().dphi_rad),
         (bounds.low().dy_m, bounds.low().dz_m, bounds.low().dphi_rad)
     );
-    // A tool every width presses 2 mm in keeps the whole range (the 25 mm screwdriver).
-    let thick = ToolBuilder::cylinder("thick", 0.2, 0.0125).build().unwrap();
+    // A tool every width presses 6 mm in keeps the whole range (28 mm across: 14 - 7.25).
+    let thick = ToolBuilder::cylinder("thick", 0.2, 0.014).build().unwrap();
     assert_eq!(
         collect.gripping_bounds(&bounds, &thick, &gripper).unwrap(),
         bounds
@@ -339,7 +340,7 @@ fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds
         paper.gripping_bounds(&bounds, &bar, &gripper).unwrap(),
         bounds
     );
-    // Widths up to 15 mm never press a 3 mm rod 2 mm in: an error naming it and why.
+    // Widths up to 15 mm never press a 3 mm rod 6 mm in: an error naming it and why.
     let mut hi = bounds.high();
     hi.grasp_width_m = 0.015;
     let narrow = membrane_core::ActionBounds::new(bounds.low(), hi).unwrap();
@@ -356,7 +357,7 @@ fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds
     );
     // A negative floor in a file is refused, naming the key.
     let file = std::fs::read_to_string(tasks_config_dir().join("pivoting.toml")).unwrap();
-    let bad = file.replace("min_squeeze_m = 0.002", "min_squeeze_m = -0.001");
+    let bad = file.replace("min_squeeze_m = 0.006", "min_squeeze_m = -0.001");
     let err = PivotingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
     assert!(err.to_string().contains("collect.min_squeeze_m"), "{err}");
 }
