@@ -151,11 +151,9 @@ fn turns_to_the_goal(name: &str, seed: u64) {
         observer: &observer,
         cost: task.cost(&tool, &gripper).unwrap(),
         plane_world: plane,
-        bounds: task
-            .config()
-            .grip
-            .planning_bounds(&task.action_bounds(), tool.radius_m, &gripper)
-            .unwrap(),
+        // The paper's whole width range: the shipped grip floor keeps the learned models'
+        // plans within the widths their data hold, which an exact model does not need.
+        bounds: task.action_bounds(),
         points_tool: &tool.points_tool,
         tool_name: &tool.name,
         config,

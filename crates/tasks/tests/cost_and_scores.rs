@@ -284,14 +284,23 @@ fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() 
         none.planning_bounds(&bounds, 0.009, &gripper).unwrap(),
         bounds
     );
-    // The shipped pivoting task keeps its loose grips.
+    // The shipped pivoting task plans within the widths its data hold: the planner's floor is
+    // collection's, so any tool gets the same width range from both.
     let pivoting = PivotingConfig::load_default().unwrap();
+    let tool = membrane_scene::ToolBuilder::cylinder("rod_9mm", 0.2, 0.009)
+        .build()
+        .unwrap();
+    let planned = pivoting
+        .grip
+        .planning_bounds(&pivoting.action_bounds, tool.radius_m, &gripper)
+        .unwrap();
+    assert_ne!(planned, pivoting.action_bounds);
     assert_eq!(
+        planned,
         pivoting
-            .grip
-            .planning_bounds(&pivoting.action_bounds, 0.009, &gripper)
-            .unwrap(),
-        pivoting.action_bounds
+            .collect
+            .gripping_bounds(&pivoting.action_bounds, &tool, &gripper)
+            .unwrap()
     );
     // A negative floor in a file is refused, naming the key.
     let text = std::fs::read_to_string(tasks_config_dir().join("drawing.toml")).unwrap();
@@ -357,7 +366,14 @@ fn collection_draws_widths_that_grip_a_thin_tool_and_names_a_tool_no_width_holds
     );
     // A negative floor in a file is refused, naming the key.
     let file = std::fs::read_to_string(tasks_config_dir().join("pivoting.toml")).unwrap();
-    let bad = file.replace("min_squeeze_m = 0.006", "min_squeeze_m = -0.001");
+    // The last occurrence is `[collect]`'s (`[grip]` has the same floor).
+    let key = "min_squeeze_m = 0.006";
+    let i = file.rfind(key).unwrap();
+    let bad = format!(
+        "{}min_squeeze_m = -0.001{}",
+        &file[..i],
+        &file[i + key.len()..]
+    );
     let err = PivotingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
     assert!(err.to_string().contains("collect.min_squeeze_m"), "{err}");
 }
