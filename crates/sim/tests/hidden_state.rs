@@ -4,6 +4,8 @@
 //! reads those loads. So the anchors follow from the pose, the grasp's stiffness and the wrist
 //! load: two states that agree on those hold the same anchors, and (the world being
 //! deterministic and smooth, `examples/action_smoothness.rs`) give the same next state.
+//! The second test checks that last claim directly: two histories to the same command whose
+//! states read the same give the same next state.
 
 use membrane_core::GRAVITY_M_PER_S2;
 use membrane_core::GripperAction;
@@ -132,4 +134,184 @@ fn the_grasp_anchors_are_the_loads_the_wrist_reads_for_every_pivoting_tool() {
         in_contact >= 15 && in_contact < states,
         "{in_contact} of {states} in contact"
     );
+}
+
+/// What the sensors read in the world's state now: the true in-hand pose (what the imprint
+/// shows: the membranes are solved at the pose and the width), the noise-free wrist wrench,
+/// the hand's true pose (the arm's encoders; it lags the command under load) and the width;
+/// and the commanded hand pose.
+struct Readings {
+    q: InHandPose,
+    wrench: [f64; 6],
+    hand: Pose3,
+    command: Pose3,
+    width_m: f64,
+}
+
+fn readings(world: &World) -> Readings {
+    let gt = world.ground_truth();
+    Readings {
+        q: gt.in_hand.expect("a held tool"),
+        wrench: world.true_wrench().to_vector6().into(),
+        hand: gt.x_world_grasp,
+        command: gt.x_world_grasp_command,
+        width_m: world.width_m(),
+    }
+}
+
+/// `a - b` wrapped into (-pi, pi], absolute, degrees.
+fn angle_gap_deg(a: f64, b: f64) -> f64 {
+    ((a - b + PI).rem_euclid(2.0 * PI) - PI).abs().to_degrees()
+}
+
+#[test]
+fn two_states_that_read_the_same_give_the_same_next_state() {
+    // Two histories to the same hand pose and width: one action, or the same displacement in
+    // two actions with a detour (further along, then back). Where the histories leave every
+    // reading within the sensors' resolution (F/T noise 0.05 N, 5 mN m; 0.2 mm and 0.2 deg of
+    // in-hand and of hand pose, well under the estimate's error), a common next action must give next
+    // states within the world's response to a nudge no sensor could see: 1 mm and 1 deg of
+    // action move the turn by at most 1.6 deg (`examples/action_smoothness.rs`, 146 states),
+    // so 1.6 deg and 1 mm. Histories that leave the readings apart (the tool slid in the hand
+    // or on the table during the detour) are counted, not judged: the sensors tell them apart.
+    let catalogue = Catalogue::load_default().unwrap();
+    let gripper = GripperModel::load_default().unwrap();
+    let tools = [
+        "brush",
+        "rod_aluminium",
+        "spatula_metal",
+        "spatula_wood",
+        "wrench",
+        "screwdriver",
+    ];
+    // (squeeze, dy, dz, dphi) of the shared action; the detour adds and then takes back
+    // (ddy, ddz, ddphi); then the common next action.
+    let cases = [
+        (
+            (0.007, 0.010, 0.004, 0.15),
+            (0.010, 0.004, 0.10),
+            (0.007, -0.015, 0.004, 0.20),
+        ),
+        (
+            (0.008, -0.015, 0.006, -0.20),
+            (-0.010, 0.003, -0.10),
+            (0.008, 0.010, -0.003, 0.25),
+        ),
+        (
+            (0.006, 0.005, -0.004, 0.10),
+            (0.008, -0.004, 0.15),
+            (0.006, 0.020, 0.005, -0.20),
+        ),
+        (
+            (0.009, 0.000, 0.008, 0.00),
+            (0.005, 0.000, 0.05),
+            (0.009, -0.010, 0.004, 0.15),
+        ),
+        (
+            (0.007, 0.012, 0.000, -0.10),
+            (0.000, 0.005, 0.00),
+            (0.007, 0.000, 0.006, 0.10),
+        ),
+        (
+            (0.010, -0.008, -0.002, 0.05),
+            (0.004, 0.002, -0.05),
+            (0.010, 0.015, 0.002, -0.10),
+        ),
+    ];
+    let (mut same, mut apart) = (0, 0);
+    let (mut worst_turn_deg, mut worst_slide_m) = (0.0f64, 0.0f64);
+    for name in tools {
+        let tool = catalogue.tool(name).unwrap().clone();
+        let radius = tool.radius_m;
+        let width = |squeeze: f64| width_for_squeeze(&gripper, radius, squeeze).clamp(0.005, 0.040);
+        let mut start = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 11).unwrap();
+        start.set_surface(Some(InkedSurface::load("table").unwrap()));
+        let down = Pose3::translation(0.0, 0.0, 0.4) * Pose3::rotation(Vector3::x() * PI);
+        start
+            .grasp(
+                tool,
+                down,
+                width(0.008),
+                InHandPose::new(0.0, 0.0, 30f64.to_radians()),
+            )
+            .unwrap();
+        start.press_onto_surface(1.0, 0.003, 0.001, 12).unwrap();
+        for ((s, dy, dz, dphi), (ddy, ddz, ddphi), (s2, ny, nz, nphi)) in cases {
+            let w = width(s);
+            let mut a = start.clone();
+            let direct = a.execute(GripperAction::new(w, dy, dz, dphi)).unwrap();
+            let mut b = start.clone();
+            let out = b
+                .execute(GripperAction::new(w, dy + ddy, dz + ddz, dphi + ddphi))
+                .unwrap();
+            let back = b
+                .execute(GripperAction::new(w, -ddy, -ddz, -ddphi))
+                .unwrap();
+            if direct.failed || out.failed || back.failed || a.dropped() || b.dropped() {
+                continue;
+            }
+            let (ra, rb) = (readings(&a), readings(&b));
+            // The same hand pose and width by construction (the action frame does not turn
+            // with the wrist's turn about the grasp axis).
+            let command_gap =
+                (ra.command.translation.vector - rb.command.translation.vector).norm();
+            assert!(
+                command_gap < 1e-9 && ra.command.rotation.angle_to(&rb.command.rotation) < 1e-9,
+                "{name}: the two histories end at other commands ({command_gap} m)"
+            );
+            let hand_gap_m = (ra.hand.translation.vector - rb.hand.translation.vector).norm();
+            let hand_turn_gap = ra.hand.rotation.angle_to(&rb.hand.rotation).to_degrees();
+            assert!((ra.width_m - rb.width_m).abs() < 1e-12);
+            let force_gap = (0..3)
+                .map(|i| (ra.wrench[i] - rb.wrench[i]).abs())
+                .fold(0.0, f64::max);
+            let torque_gap = (3..6)
+                .map(|i| (ra.wrench[i] - rb.wrench[i]).abs())
+                .fold(0.0, f64::max);
+            let pose_gap_m = (ra.q.y_m - rb.q.y_m).hypot(ra.q.z_m - rb.q.z_m);
+            let angle_gap = angle_gap_deg(ra.q.theta_rad, rb.q.theta_rad);
+            let reads_same = force_gap < 0.05
+                && torque_gap < 0.005
+                && pose_gap_m < 2e-4
+                && angle_gap < 0.2
+                && hand_gap_m < 2e-4
+                && hand_turn_gap < 0.2;
+            eprintln!(
+                "{name}: readings apart by force {force_gap:.3} N, torque {torque_gap:.4} N m, \
+                 in-hand {:.3} mm / {angle_gap:.3} deg, hand {:.3} mm / {hand_turn_gap:.3} deg",
+                1e3 * pose_gap_m,
+                1e3 * hand_gap_m
+            );
+            if !reads_same {
+                apart += 1;
+                continue;
+            }
+            let next = GripperAction::new(width(s2), ny, nz, nphi);
+            let (na, nb) = (a.execute(next).unwrap(), b.execute(next).unwrap());
+            if na.failed || nb.failed || a.dropped() || b.dropped() {
+                continue;
+            }
+            let (qa, qb) = (readings(&a).q, readings(&b).q);
+            let turn_gap = angle_gap_deg(qa.theta_rad, qb.theta_rad);
+            let slide_gap_m = (qa.y_m - qb.y_m).hypot(qa.z_m - qb.z_m);
+            assert!(
+                turn_gap <= 1.6 && slide_gap_m <= 1e-3,
+                "{name}: the same readings (force {force_gap:.3} N, torque {torque_gap:.4} N m, \
+                 pose {:.2} mm / {angle_gap:.3} deg apart) gave next states {turn_gap:.2} deg and \
+                 {:.2} mm apart",
+                1e3 * pose_gap_m,
+                1e3 * slide_gap_m
+            );
+            worst_turn_deg = worst_turn_deg.max(turn_gap);
+            worst_slide_m = worst_slide_m.max(slide_gap_m);
+            same += 1;
+        }
+    }
+    eprintln!(
+        "{same} pairs read the same and were compared (next states at most {worst_turn_deg:.4} \
+         deg and {:.4} mm apart), {apart} read apart",
+        1e3 * worst_slide_m
+    );
+    // Most histories leave the readings within resolution: the comparison is not vacuous.
+    assert!(same >= 9, "{same} pairs compared ({apart} read apart)");
 }
