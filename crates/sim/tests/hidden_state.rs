@@ -22,6 +22,26 @@ fn width_for_squeeze(gripper: &GripperModel, r_m: f64, squeeze_m: f64) -> f64 {
     (2.0 * r_m - 2.0 * squeeze_m - gripper.apex_gap_at_zero_width_m) / gripper.apex_gap_per_width
 }
 
+/// `name` from the catalogue fed at 30 deg at the width that squeezes each membrane 8 mm into
+/// it, the hand facing down, pressed onto the table (world seed `seed`).
+fn pressed_on_table(catalogue: &Catalogue, gripper: &GripperModel, name: &str, seed: u64) -> World {
+    let tool = catalogue.tool(name).unwrap().clone();
+    let width = width_for_squeeze(gripper, tool.radius_m, 0.008).clamp(0.005, 0.040);
+    let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), seed).unwrap();
+    world.set_surface(Some(InkedSurface::load("table").unwrap()));
+    let down = Pose3::translation(0.0, 0.0, 0.4) * Pose3::rotation(Vector3::x() * PI);
+    world
+        .grasp(
+            tool,
+            down,
+            width,
+            InHandPose::new(0.0, 0.0, 30f64.to_radians()),
+        )
+        .unwrap();
+    world.press_onto_surface(1.0, 0.003, 0.001, 12).unwrap();
+    world
+}
+
 /// The anchors against the loads, and the wrist against the loads, in the world's state now.
 /// Returns whether the tool touched the table.
 fn check_state(world: &World, what: &str) -> bool {
@@ -100,20 +120,8 @@ fn the_grasp_anchors_are_the_loads_the_wrist_reads_for_every_pivoting_tool() {
     ];
     let (mut states, mut in_contact) = (0, 0);
     for name in tools {
-        let tool = catalogue.tool(name).unwrap().clone();
-        let mut world = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 7).unwrap();
-        world.set_surface(Some(InkedSurface::load("table").unwrap()));
-        let down = Pose3::translation(0.0, 0.0, 0.4) * Pose3::rotation(Vector3::x() * PI);
-        let radius = tool.radius_m;
-        world
-            .grasp(
-                tool,
-                down,
-                width_for_squeeze(&gripper, radius, 0.008).clamp(0.005, 0.040),
-                InHandPose::new(0.0, 0.0, 30f64.to_radians()),
-            )
-            .unwrap();
-        world.press_onto_surface(1.0, 0.003, 0.001, 12).unwrap();
+        let radius = catalogue.tool(name).unwrap().radius_m;
+        let mut world = pressed_on_table(&catalogue, &gripper, name, 7);
         check_state(&world, &format!("{name} pressed"));
         for (k, (squeeze, dy, dz, dphi)) in actions.into_iter().enumerate() {
             // Within the paper's 5-40 mm.
@@ -221,21 +229,9 @@ fn two_states_that_read_the_same_give_the_same_next_state() {
     let (mut same, mut apart) = (0, 0);
     let (mut worst_turn_deg, mut worst_slide_m) = (0.0f64, 0.0f64);
     for name in tools {
-        let tool = catalogue.tool(name).unwrap().clone();
-        let radius = tool.radius_m;
+        let radius = catalogue.tool(name).unwrap().radius_m;
         let width = |squeeze: f64| width_for_squeeze(&gripper, radius, squeeze).clamp(0.005, 0.040);
-        let mut start = World::new(SimConfig::soft_bubble().unwrap(), gripper.clone(), 11).unwrap();
-        start.set_surface(Some(InkedSurface::load("table").unwrap()));
-        let down = Pose3::translation(0.0, 0.0, 0.4) * Pose3::rotation(Vector3::x() * PI);
-        start
-            .grasp(
-                tool,
-                down,
-                width(0.008),
-                InHandPose::new(0.0, 0.0, 30f64.to_radians()),
-            )
-            .unwrap();
-        start.press_onto_surface(1.0, 0.003, 0.001, 12).unwrap();
+        let start = pressed_on_table(&catalogue, &gripper, name, 11);
         for ((s, dy, dz, dphi), (ddy, ddz, ddphi), (s2, ny, nz, nphi)) in cases {
             let w = width(s);
             let mut a = start.clone();
