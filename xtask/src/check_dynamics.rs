@@ -8,9 +8,10 @@
 //! predicted turn is that angle minus the measured estimate at `t`; the true turn is the
 //! simulator's angle at `t+1` minus its angle at `t`. Per method and tool: R² of the predicted
 //! on the true turn (1 - SS_res / SS_tot), the least-squares slope of predicted on true, the
-//! median |error| and the median |true turn|. Two rows need no model: `pooled-readout` reads
+//! median |error| and the median |true turn|. Three rows need no model: `pooled-readout` reads
 //! the recorded `s_t+1`'s pooled maps as a latent model's prediction is read (what the readout
-//! loses without any model or codec), and `perception` takes the recorded `s_t+1`'s estimate
+//! loses without any model or codec), `codec-readout` the same maps encoded and decoded first
+//! (what the latent codec loses on top), and `perception` takes the recorded `s_t+1`'s estimate
 //! (full-resolution maps): the best a model read through the observation model can do.
 //!
 //! Multi-step: on every chain of `--horizon` consecutive transitions of one sequence, the model
@@ -25,6 +26,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use membrane_control::controller::LatentReadout;
 use membrane_control::tools::resolve_tools;
 use membrane_control::{Method, Models, TaskName};
 use membrane_core::math::{
@@ -318,6 +320,8 @@ fn load(paths: &[PathBuf]) -> Result<BTreeMap<String, TaskRows>> {
 /// Reads the in-hand angle of predicted states: off the state for tool-pose models, by the
 /// observation model on the decoded maps for latent models.
 struct Readout<'a> {
+    /// How latent states are read.
+    latent: LatentReadout,
     codec: Option<&'a membrane_latent::Codec>,
     observer: &'a ObservationModel,
     plane_world: Plane,
@@ -338,14 +342,15 @@ impl Readout<'_> {
         warm: &[Pose3],
     ) -> Result<Vec<Option<Pose3>>> {
         let sd = kind.state_dim();
-        if kind == StateKind::ToolPose {
+        if kind == StateKind::ToolPose || self.latent == LatentReadout::Head {
+            let q = kind.tool_pose_at();
             return Ok(states
                 .chunks_exact(sd)
                 .map(|s| {
                     Some(planar_pose(
-                        f64::from(s[0]),
-                        f64::from(s[1]),
-                        f64::from(s[2]),
+                        f64::from(s[q]),
+                        f64::from(s[q + 1]),
+                        f64::from(s[q + 2]),
                     ))
                 })
                 .collect());
@@ -433,15 +438,13 @@ fn initial_states(
     latents: Option<&[f32]>,
     rows: &[usize],
 ) -> Vec<f32> {
-    let bd = kind.block_dim();
     let mut state = Vec::with_capacity(rows.len() * kind.state_dim());
     for &r in rows {
-        match latents {
-            Some(l) if kind == StateKind::Latent => {
-                state.extend_from_slice(&l[r * LATENT_DIM..(r + 1) * LATENT_DIM]);
-            }
-            _ => state.extend_from_slice(&d.tool_pose_t[r * 3..r * 3 + bd]),
+        if let (Some(l), StateKind::Latent) = (latents, kind) {
+            state.extend_from_slice(&l[r * LATENT_DIM..(r + 1) * LATENT_DIM]);
         }
+        // Every state carries the measured in-hand pose.
+        state.extend_from_slice(&d.tool_pose_t[r * 3..r * 3 + 3]);
         state.extend_from_slice(&d.wrench_t[r * 6..r * 6 + 6]);
         state.extend_from_slice(&d.pose_t[r * 6..r * 6 + 6]);
     }
@@ -622,8 +625,14 @@ fn check_method(
 }
 
 /// The pooled-readout row: the recorded next state's pooled maps read as the planner reads a
-/// predicted state (no model, no codec): what the readout itself loses.
-fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
+/// predicted state (no model, no codec): what the readout itself loses. With `through_codec`,
+/// the `codec-readout` row: the same maps encoded and decoded first, the best a latent model
+/// read this way can do.
+fn check_pooled(
+    rows: &TaskRows,
+    readouts: &mut [Readout<'_>],
+    through_codec: bool,
+) -> Result<MethodReport> {
     let d = &rows.data;
     let mut tools = BTreeMap::new();
     let (mut pred_all, mut true_all) = (Vec::new(), Vec::new());
@@ -644,6 +653,18 @@ fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
             states.extend_from_slice(&d.pose_next[r * 6..r * 6 + 6]);
             maps.extend_from_slice(&d.maps_next[r * MAP_LEN..(r + 1) * MAP_LEN]);
         }
+        if through_codec {
+            let codec = readout
+                .codec
+                .context("the codec-readout row needs the latent codec")?;
+            let mut z = vec![0.0f32; tool_rows.len() * LATENT_DIM];
+            codec
+                .encode_into(&maps, &mut z, &mut readout.ws)
+                .context("encoding the recorded next maps")?;
+            codec
+                .decode_into(&z, &mut maps, &mut readout.ws)
+                .context("decoding the recorded next maps")?;
+        }
         let widths: Vec<f32> = tool_rows.iter().map(|&r| d.action[r * 4]).collect();
         let warm: Vec<Pose3> = tool_rows
             .iter()
@@ -659,15 +680,20 @@ fn check_pooled(rows: &TaskRows, readouts: &mut [Readout<'_>]) -> MethodReport {
             *readout_failures.entry(k.clone()).or_default() += v;
         }
     }
-    MethodReport {
-        method: "pooled-readout".into(),
+    Ok(MethodReport {
+        method: if through_codec {
+            "codec-readout"
+        } else {
+            "pooled-readout"
+        }
+        .into(),
         all: TurnFit::of(&pred_all, &true_all),
         tools,
         multi_step_median_error_deg: Vec::new(),
         chains: 0,
         readout_failures,
         smoothness: None,
-    }
+    })
 }
 
 /// The perception row: the recorded next state's estimate in place of a prediction.
@@ -765,6 +791,7 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
         let mut readouts: Vec<Readout<'_>> = observers
             .iter()
             .map(|observer| Readout {
+                latent: LatentReadout::Maps,
                 codec: models.codec(),
                 observer,
                 plane_world,
@@ -792,17 +819,30 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
             let Some(mut model) = models.dynamics(m)? else {
                 continue;
             };
-            reports_task.push(check_method(
-                m.name(),
-                model.as_mut(),
-                &rows,
-                latents.as_deref(),
-                &mut readouts,
-                args.horizon,
-            )?);
+            let ways: &[(LatentReadout, &str)] = match model.state_kind() {
+                StateKind::Latent => &[(LatentReadout::Head, ""), (LatentReadout::Maps, "/maps")],
+                StateKind::ToolPose => &[(LatentReadout::Head, "")],
+            };
+            for &(way, suffix) in ways {
+                for r in &mut readouts {
+                    r.latent = way;
+                }
+                reports_task.push(check_method(
+                    &format!("{}{suffix}", m.name()),
+                    model.as_mut(),
+                    &rows,
+                    latents.as_deref(),
+                    &mut readouts,
+                    args.horizon,
+                )?);
+            }
+        }
+        for r in &mut readouts {
+            r.latent = LatentReadout::Maps;
         }
         if models.codec().is_some() {
-            reports_task.push(check_pooled(&rows, &mut readouts));
+            reports_task.push(check_pooled(&rows, &mut readouts, false)?);
+            reports_task.push(check_pooled(&rows, &mut readouts, true)?);
         }
         reports_task.push(check_perception(&rows));
         reports.push(TaskReport {

@@ -57,10 +57,29 @@ pub struct ControllerConfig {
     /// (the samples still explore around it). `false` is the paper's: the nominal starts at
     /// the action space's mean width and keeps whatever the updates made of it.
     pub nominal_width_measured: bool,
+    /// How the latent models' predicted states give the in-hand tool pose the cost reads:
+    /// their learned readout (`head`), or the observation model on the decoded maps (`maps`,
+    /// the paper's). Tool-pose models read their state either way.
+    #[serde(default)]
+    pub latent_readout: LatentReadout,
     /// Per-task changes to the settings above (`[tasks.drawing]`, `[tasks.pivoting]`), applied
     /// by [`ControllerConfig::for_task`].
     #[serde(default)]
     pub tasks: TaskOverrides,
+}
+
+/// Where a latent model's predicted state gets its in-hand tool pose
+/// ([`ControllerConfig::latent_readout`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentReadout {
+    /// The model's own tool-pose block, trained against the observation model's estimates of
+    /// the training states (docs/learning.md, "The pose readout").
+    #[default]
+    Head,
+    /// The observation model on the decoded predicted pooled maps, warm-started from the
+    /// measured estimate (the paper's readout).
+    Maps,
 }
 
 /// The per-task tables of `controller.toml`.
@@ -93,6 +112,8 @@ pub struct ControllerOverride {
     pub pseudo_random_tries: Option<usize>,
     /// [`ControllerConfig::nominal_width_measured`].
     pub nominal_width_measured: Option<bool>,
+    /// [`ControllerConfig::latent_readout`].
+    pub latent_readout: Option<LatentReadout>,
 }
 
 impl ControllerConfig {
@@ -107,6 +128,7 @@ impl ControllerConfig {
             failed_estimate_cost: 1.0,
             pseudo_random_tries: 1000,
             nominal_width_measured: false,
+            latent_readout: LatentReadout::Maps,
             tasks: TaskOverrides::default(),
         }
     }
@@ -130,6 +152,7 @@ impl ControllerConfig {
             nominal_width_measured: o
                 .nominal_width_measured
                 .unwrap_or(self.nominal_width_measured),
+            latent_readout: o.latent_readout.unwrap_or(self.latent_readout),
             tasks: TaskOverrides::default(),
         }
     }
@@ -288,6 +311,7 @@ impl membrane_mppi::Dynamics for ModelDynamics {
 /// What the cost of a step needs besides the states.
 struct StepCost<'a> {
     kind: StateKind,
+    readout: LatentReadout,
     cost: TaskCost,
     goals: Vec<PreparedGoal>,
     codec: Option<&'a membrane_latent::Codec>,
@@ -363,11 +387,16 @@ impl StepCost<'_> {
     ) -> crate::Result<()> {
         let n = states.n_rows();
         out.clear();
-        match self.kind {
-            StateKind::ToolPose => {
-                out.extend(states.rows().map(|s| Some(planar_pose(s[0], s[1], s[2]))));
+        match (self.kind, self.readout) {
+            (StateKind::ToolPose, _) | (StateKind::Latent, LatentReadout::Head) => {
+                let q = self.kind.tool_pose_at();
+                out.extend(
+                    states
+                        .rows()
+                        .map(|s| Some(planar_pose(s[q], s[q + 1], s[q + 2]))),
+                );
             }
-            StateKind::Latent => {
+            (StateKind::Latent, LatentReadout::Maps) => {
                 let codec = self
                     .codec
                     .context("a latent model needs the latent codec")?;
@@ -408,7 +437,7 @@ impl StepCost<'_> {
                                 &self.pooled[2 * k + 1],
                             ]),
                             grasp_width_m: a[0],
-                            wrench_ft: row_wrench(&s[LATENT_DIM..LATENT_DIM + 6]),
+                            wrench_ft: row_wrench(&s[dim - 12..dim - 6]),
                             plane_grasp: Some(
                                 self.plane_world.transformed(&x_world_grasp.inverse()),
                             ),
@@ -581,6 +610,7 @@ impl<'a> Planner<'a> {
                 };
                 let cost = StepCost {
                     kind,
+                    readout: parts.config.latent_readout,
                     cost: parts.cost,
                     goals: Vec::new(),
                     codec: parts.codec,
@@ -667,11 +697,11 @@ impl<'a> Planner<'a> {
                     .context("encoding the measured maps")?;
                 row.extend(z.iter().map(|v| f64::from(*v)));
             }
-            StateKind::ToolPose => {
-                let q = m.estimate.planar;
-                row.extend([q.y_m, q.z_m, q.theta_rad]);
-            }
+            StateKind::ToolPose => {}
         }
+        // Both kinds carry the measured in-hand pose.
+        let q = m.estimate.planar;
+        row.extend([q.y_m, q.z_m, q.theta_rad]);
         row.extend(m.wrench_ft.to_vector6().iter());
         row.extend(pose_to_vector6(&m.x_world_grasp).iter());
         Ok(row)

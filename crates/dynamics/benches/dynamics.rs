@@ -1,7 +1,7 @@
 #![allow(missing_docs)] // criterion_group! defines undocumented functions
 //! `cargo bench -p membrane-dynamics --bench dynamics`: the controller's batched dynamics query,
 //! K = 100 samples x T = 2 steps = 200 rows per call of each model at the paper's sizes
-//! (membrane dynamics 41-200-200-27), and the control-step figure: the membrane dynamics query
+//! (membrane dynamics 44-200-200-30), and the control-step figure: the membrane dynamics query
 //! plus the decode of the 200 predicted latents by the shipped autoencoder (budget 4 ms).
 
 use candle_core::Device;

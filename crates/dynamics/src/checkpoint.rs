@@ -3,8 +3,8 @@
 //! normalisation, the training data's hash and the versions that wrote it.
 //!
 //! From PyTorch: `safetensors.torch.load_file("bubble-dynamics.safetensors")` gives a state dict
-//! whose `net.*` entries load into `nn.Sequential(nn.Linear(41, 200), nn.ReLU(), nn.Linear(200,
-//! 200), nn.ReLU(), nn.Linear(200, 27))`; `tool_head.*` is the 10-d embedding layer and
+//! whose `net.*` entries load into `nn.Sequential(nn.Linear(44, 200), nn.ReLU(), nn.Linear(200,
+//! 200), nn.ReLU(), nn.Linear(200, 30))`; `tool_head.*` is the 10-d embedding layer and
 //! `pointnet.*` the frozen trunk (`point.0/2/4` the shared per-point layers, `feature` the layer
 //! after the max pool).
 
@@ -107,21 +107,20 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> Error {
 }
 
 fn layout(kind: LearnedKind) -> (Vec<String>, Vec<String>) {
-    let block = match kind.state_kind() {
-        crate::StateKind::Latent => "latent:15",
-        crate::StateKind::ToolPose => "tool_pose_y_z_theta:3",
+    let blocks: &[&str] = match kind.state_kind() {
+        crate::StateKind::Latent => &["latent:15", "tool_pose_y_z_theta:3"],
+        crate::StateKind::ToolPose => &["tool_pose_y_z_theta:3"],
     };
-    let input = vec![
-        block.to_string(),
+    let delta = if kind.residual() { "delta_" } else { "" };
+    let mut input: Vec<String> = blocks.iter().map(|b| b.to_string()).collect();
+    input.extend([
         "wrench:6".into(),
         "grasp_pose:6".into(),
         "tool_embedding:10".into(),
         "action:4".into(),
-    ];
-    let mut output = vec![
-        format!("{}{}", if kind.residual() { "delta_" } else { "" }, block),
-        format!("{}wrench:6", if kind.residual() { "delta_" } else { "" }),
-    ];
+    ]);
+    let mut output: Vec<String> = blocks.iter().map(|b| format!("{delta}{b}")).collect();
+    output.push(format!("{delta}wrench:6"));
     if kind.has_pose_output() {
         output.push("grasp_pose_correction:6".into());
     }

@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 use crate::pointnet::PretrainConfig;
 use crate::{Error, Result};
 
-/// The weights of the dynamics loss `a1 L_state + a2 MSE(w) + a3 MSE(r)`, where `L_state` is
-/// the decoded-map MSE (latent models) or the object-pose loss (object-pose model).
+/// The weights of the dynamics loss `a1 L_state + a2 MSE(w) + a3 MSE(r) + a4 L_pose`, where
+/// `L_state` is the decoded-map MSE (latent models) or the object-pose loss (object-pose
+/// model), and `L_pose` the object-pose loss of the latent models' tool-pose readout.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LossWeights {
@@ -19,6 +20,10 @@ pub struct LossWeights {
     /// Weight of the grasp-pose term; at 0 the grasp pose comes from the robot action model
     /// alone (the paper's choice).
     pub a3: f64,
+    /// Weight of the latent models' tool-pose readout term (not in the paper, whose latent
+    /// models read the pose off the decoded maps; docs/learning.md). Unused by the object-pose
+    /// model, whose state term is that loss.
+    pub a4: f64,
     /// Divide each term by its no-change error on the training rows (maps, wrench and object
     /// pose of `t` taken as those of `t+1`; grasp pose of the robot action model), so the
     /// weights compare relative errors whatever the units: map errors in m^2 are about 1e-8,
@@ -33,6 +38,7 @@ impl Default for LossWeights {
             a1: 1.0,
             a2: 1e-4,
             a3: 0.0,
+            a4: 1.0,
             normalise_terms: true,
         }
     }
@@ -118,11 +124,11 @@ impl TrainConfig {
             return bad("betas must lie in [0, 1)");
         }
         let w = self.loss;
-        if [w.a1, w.a2, w.a3]
+        if [w.a1, w.a2, w.a3, w.a4]
             .iter()
             .any(|a| !(a.is_finite() && *a >= 0.0))
         {
-            return bad("loss.a1, loss.a2, loss.a3 must be finite and non-negative");
+            return bad("loss.a1, loss.a2, loss.a3, loss.a4 must be finite and non-negative");
         }
         if self.hidden.contains(&0) {
             return bad("hidden widths must be positive");

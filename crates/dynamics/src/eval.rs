@@ -26,7 +26,8 @@ pub struct StepErrors {
     pub latent_mse: Option<f64>,
     /// MSE of the decoded predicted maps vs the recorded maps, square metres (latent models).
     pub map_mse_m2: Option<f64>,
-    /// Object-pose loss (eq. 1) of the predicted vs observed tool pose (tool-pose models).
+    /// Object-pose loss (eq. 1) of the predicted vs observed tool pose (the tool-pose models'
+    /// state, the latent models' readout).
     pub pose_loss_m2: Option<f64>,
     /// MSE of the predicted wrench.
     pub wrench_mse: f64,
@@ -68,7 +69,7 @@ pub fn horizon_errors(
         _ => None,
     };
     let chains = data.sequences(input.rows, max_h.max(1));
-    let mut sums = vec![[0.0f64; 4]; max_h];
+    let mut sums = vec![[0.0f64; 5]; max_h];
     let mut count = 0usize;
     for tool in 0..data.tools.len() {
         let group: Vec<&Vec<usize>> = chains
@@ -85,10 +86,11 @@ pub fn horizon_errors(
         let mut state = vec![0.0f32; k * sd];
         for (s, c) in state.chunks_exact_mut(sd).zip(&group) {
             let r = c[0];
-            match latents {
-                Some(l) => s[..bd].copy_from_slice(&l.t[r * LATENT_DIM..(r + 1) * LATENT_DIM]),
-                None => s[..bd].copy_from_slice(&data.tool_pose_t[r * 3..r * 3 + 3]),
+            let q_at = sk.tool_pose_at();
+            if let Some(l) = latents {
+                s[..LATENT_DIM].copy_from_slice(&l.t[r * LATENT_DIM..(r + 1) * LATENT_DIM]);
             }
+            s[q_at..q_at + TOOL_POSE_DIM].copy_from_slice(&data.tool_pose_t[r * 3..r * 3 + 3]);
             s[bd..bd + WRENCH_DIM].copy_from_slice(&data.wrench_t[r * 6..r * 6 + 6]);
             s[bd + WRENCH_DIM..].copy_from_slice(&data.pose_t[r * 6..r * 6 + 6]);
         }
@@ -103,7 +105,7 @@ pub fn horizon_errors(
             if let (Some(codec), true) = (input.codec, latent) {
                 let z: Vec<f32> = next
                     .chunks_exact(sd)
-                    .flat_map(|s| s[..bd].to_vec())
+                    .flat_map(|s| s[..LATENT_DIM].to_vec())
                     .collect();
                 let zt = Tensor::from_vec(z, (k, LATENT_DIM), &Device::Cpu).ctx("latents")?;
                 let maps = crate::nn::flat(&codec.decode(&zt).ctx("decoding predictions")?)?;
@@ -119,15 +121,21 @@ pub fn horizon_errors(
             }
             for (s, c) in next.chunks_exact(sd).zip(&group) {
                 let r = c[h];
-                let block_err = match latents {
-                    Some(l) => mse(&s[..bd], &l.next[r * LATENT_DIM..(r + 1) * LATENT_DIM]),
-                    None => {
-                        let q: [f32; 3] = [s[0], s[1], s[2]];
-                        let t = &data.tool_pose_next[r * TOOL_POSE_DIM..r * TOOL_POSE_DIM + 3];
-                        object_pose_loss_stats(q, [t[0], t[1], t[2]], &stats)
-                    }
-                };
-                sum[0] += block_err;
+                let latent_err = latents.map_or(0.0, |l| {
+                    mse(
+                        &s[..LATENT_DIM],
+                        &l.next[r * LATENT_DIM..(r + 1) * LATENT_DIM],
+                    )
+                });
+                let q_at = sk.tool_pose_at();
+                let t = &data.tool_pose_next[r * TOOL_POSE_DIM..r * TOOL_POSE_DIM + 3];
+                let pose_err = object_pose_loss_stats(
+                    [s[q_at], s[q_at + 1], s[q_at + 2]],
+                    [t[0], t[1], t[2]],
+                    &stats,
+                );
+                sum[0] += latent_err;
+                sum[4] += pose_err;
                 sum[2] += mse(&s[bd..bd + WRENCH_DIM], &data.wrench_next[r * 6..r * 6 + 6]);
                 sum[3] += mse(
                     &s[bd + WRENCH_DIM..],
@@ -147,7 +155,7 @@ pub fn horizon_errors(
             samples: count,
             latent_mse: latent.then_some(s[0] / n),
             map_mse_m2: latent.then_some(s[1] / n),
-            pose_loss_m2: (!latent).then_some(s[0] / n),
+            pose_loss_m2: Some(s[4] / n),
             wrench_mse: s[2] / n,
             grasp_pose_mse: s[3] / n,
         })

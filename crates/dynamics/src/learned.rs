@@ -2,15 +2,21 @@
 //! bias-free linear latent dynamics and the object-pose dynamics.
 //!
 //! All three read `[block | wrench | grasp pose | tool embedding | action]` where the block is
-//! the latent (41 inputs) or the tool pose (29 inputs). Inputs are normalised with the training
-//! split's statistics (the embedding is not: it is learned). Outputs:
+//! the latent with the in-hand tool pose (44 inputs) or the tool pose alone (29 inputs). Inputs
+//! are normalised with the training split's statistics (the embedding is not: it is learned).
+//! Outputs:
 //!
-//! - bubble dynamics, `41 -> 200 -> 200 -> 27`: normalised changes of the latent and the wrench
-//!   and a correction of the grasp pose over the robot action model;
-//! - object-pose dynamics, `29 -> 200 -> 200 -> 15`: the same with the tool pose for the latent;
-//! - linear, one bias-free map `41 -> 21`: the next latent and wrench themselves, with
-//!   scale-only normalisation so the whole model stays linear in its raw inputs; the grasp pose
-//!   comes from the robot action model.
+//! - bubble dynamics, `44 -> 200 -> 200 -> 30`: normalised changes of the latent, the tool pose
+//!   and the wrench and a correction of the grasp pose over the robot action model;
+//! - object-pose dynamics, `29 -> 200 -> 200 -> 15`: the same without the latent;
+//! - linear, one bias-free map `44 -> 24`: the next latent, tool pose and wrench themselves,
+//!   with scale-only normalisation so the whole model stays linear in its raw inputs; the grasp
+//!   pose comes from the robot action model.
+//!
+//! The latent models' tool pose is their learned readout of the membrane state: trained against
+//! the observation model's estimate of the next state (the object-pose loss), it gives the
+//! planner the in-hand pose of a predicted state without decoding and registering its maps
+//! (docs/learning.md, "The pose readout").
 //!
 //! The grasp-pose correction is used only when the model was trained with `a3 > 0`; at the
 //! paper's `a3 = 0` it is untrained, so the grasp pose is the robot action model's.

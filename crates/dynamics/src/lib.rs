@@ -3,8 +3,8 @@
 //! - [`pointnet`]: the tool embedding, a PointNet classifier pre-trained on ModelNet40 ([`off`])
 //!   or on seeded procedural shapes ([`shapes`]), whose last layer is replaced by a 10-d linear
 //!   layer; only that layer is trained with the dynamics.
-//! - [`LearnedDynamics`]: the membrane dynamics MLP 41 -> 200 -> 200 -> 27, the bias-free
-//!   linear latent dynamics 41 -> 21 and the object-pose dynamics 29 -> 200 -> 200 -> 15.
+//! - [`LearnedDynamics`]: the membrane dynamics MLP 44 -> 200 -> 200 -> 30, the bias-free
+//!   linear latent dynamics 44 -> 24 and the object-pose dynamics 29 -> 200 -> 200 -> 15.
 //! - [`FixedModel`], [`JacobianModel`]: the analytic baselines over the robot action model.
 //! - [`DynamicsModel`]: the one batched interface the controller calls (K samples in,
 //!   caller-owned buffers out, no allocation once warm).
@@ -12,8 +12,8 @@
 //!   stopping, optional multi-step loss; [`eval`]: one-step and horizon errors.
 //! - [`checkpoint`]: safetensors + JSON config, loadable from PyTorch.
 //!
-//! State layouts (f32, one row per sample): latent models `[latent 15 | wrench 6 | grasp pose 6]`
-//! (27), object-pose models `[y, z, theta | wrench 6 | grasp pose 6]` (15). Actions
+//! State layouts (f32, one row per sample): latent models `[latent 15 | tool pose 3 | wrench 6 |
+//! grasp pose 6]` (30), object-pose models `[y, z, theta | wrench 6 | grasp pose 6]` (15). Actions
 //! `[grasp width, dy, dz, dphi]`. Grasp poses are position + axis-angle in the world frame.
 
 pub mod checkpoint;
@@ -54,9 +54,10 @@ pub const EMBEDDING_DIM: usize = 10;
 pub const ACTION_DIM: usize = 4;
 /// In-hand tool pose size `(y, z, theta)`.
 pub const TOOL_POSE_DIM: usize = 3;
-/// Membrane dynamics input: latent + wrench + grasp pose + embedding + action = 41.
-pub const INPUT_DIM: usize = LATENT_DIM + WRENCH_DIM + POSE_DIM + EMBEDDING_DIM + ACTION_DIM;
-/// Membrane dynamics output: next latent + wrench + grasp pose = 27.
-pub const OUTPUT_DIM: usize = LATENT_DIM + WRENCH_DIM + POSE_DIM;
+/// Membrane dynamics input: latent + tool pose + wrench + grasp pose + embedding + action = 44.
+pub const INPUT_DIM: usize =
+    LATENT_DIM + TOOL_POSE_DIM + WRENCH_DIM + POSE_DIM + EMBEDDING_DIM + ACTION_DIM;
+/// Membrane dynamics output: next latent + tool pose + wrench + grasp pose = 30.
+pub const OUTPUT_DIM: usize = LATENT_DIM + TOOL_POSE_DIM + WRENCH_DIM + POSE_DIM;
 /// Pooled deformation maps of both bubbles, `[side][row 0..20][col 0..25]`.
 pub const MAP_LEN: usize = 2 * 20 * 25;

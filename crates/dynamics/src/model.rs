@@ -12,7 +12,10 @@ use crate::{
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StateKind {
-    /// The tactile latent (15): state `[latent | wrench | grasp pose]`, 27 values.
+    /// The tactile latent (15) and the in-hand tool pose `(y, z, theta)` it implies: state
+    /// `[latent | q | wrench | grasp pose]`, 30 values. The tool pose is the learned readout of
+    /// the membrane state: measured by the observation model at the start, predicted by the
+    /// model after each action (docs/learning.md).
     Latent,
     /// The observation model's in-hand tool pose `(y, z, theta)`: state
     /// `[q | wrench | grasp pose]`, 15 values.
@@ -23,8 +26,16 @@ impl StateKind {
     /// Size of the first block.
     pub fn block_dim(self) -> usize {
         match self {
-            Self::Latent => LATENT_DIM,
+            Self::Latent => LATENT_DIM + TOOL_POSE_DIM,
             Self::ToolPose => TOOL_POSE_DIM,
+        }
+    }
+
+    /// Where the in-hand tool pose `(y, z, theta)` starts in a state row.
+    pub fn tool_pose_at(self) -> usize {
+        match self {
+            Self::Latent => LATENT_DIM,
+            Self::ToolPose => 0,
         }
     }
 

@@ -26,7 +26,7 @@ use crate::pointnet::PointNet;
 use crate::robot_model::{GraspFrame, next_grasp_pose_vector6};
 use crate::{
     ACTION_DIM, EMBEDDING_DIM, Error, LATENT_DIM, MAP_LEN, POSE_DIM, Result, StateKind,
-    TrainConfig, Transitions, WRENCH_DIM,
+    TOOL_POSE_DIM, TrainConfig, Transitions, WRENCH_DIM,
 };
 
 /// Latents of every transition's maps at t and t+1 (`n x 15` each).
@@ -69,7 +69,8 @@ pub struct ValLosses {
     pub latent_mse: Option<f64>,
     /// MSE of the decoded predicted maps vs the recorded next maps, square metres.
     pub map_mse_m2: Option<f64>,
-    /// Object-pose loss (eq. 1) of the predicted vs observed next tool pose (object-pose model).
+    /// Object-pose loss (eq. 1) of the predicted vs observed next tool pose (the object-pose
+    /// model's state, the latent models' readout).
     pub pose_loss_m2: Option<f64>,
     /// MSE of the predicted next wrench.
     pub wrench_mse: f64,
@@ -179,21 +180,23 @@ struct Setup<'a> {
     cfg: &'a TrainConfig,
     codec: Option<&'a dyn LatentCodec>,
     t: Tensors,
-    /// Divisors of the state, wrench and grasp-pose terms (see `LossWeights::normalise_terms`).
-    scales: [f64; 3],
+    /// Divisors of the state, wrench, grasp-pose and readout terms (see
+    /// `LossWeights::normalise_terms`).
+    scales: [f64; 4],
 }
 
 /// The no-change errors of the training rows: state term (decoded maps or object pose),
-/// wrench, grasp pose against the robot action model; 1 where a term has no spread.
+/// wrench, grasp pose against the robot action model, and the tool-pose readout (object pose;
+/// latent models); 1 where a term has no spread.
 fn term_scales(
     data: &Transitions,
     rows_idx: &[usize],
     kind: LearnedKind,
     pose_model: &[f32],
     normalise: bool,
-) -> [f64; 3] {
+) -> [f64; 4] {
     if !normalise || rows_idx.is_empty() {
-        return [1.0; 3];
+        return [1.0; 4];
     }
     let mse = |a: &[f32], b: &[f32], d: usize| -> f64 {
         let mut s = 0.0;
@@ -204,32 +207,33 @@ fn term_scales(
         }
         s / (rows_idx.len() * d) as f64
     };
-    let state = match kind.state_kind() {
-        StateKind::Latent => mse(&data.maps_t, &data.maps_next, MAP_LEN),
-        StateKind::ToolPose => {
-            let stats: Vec<PoseLossStats> = data
-                .tools
-                .iter()
-                .map(|t| PoseLossStats::of(&t.points_tool))
-                .collect();
-            let q = |a: &[f32], i: usize| [a[i * 3], a[i * 3 + 1], a[i * 3 + 2]];
-            rows_idx
-                .iter()
-                .map(|&i| {
-                    object_pose_loss_stats(
-                        q(&data.tool_pose_t, i),
-                        q(&data.tool_pose_next, i),
-                        &stats[data.tool[i] as usize],
-                    )
-                })
-                .sum::<f64>()
-                / rows_idx.len() as f64
-        }
+    let tool_pose = || {
+        let stats: Vec<PoseLossStats> = data
+            .tools
+            .iter()
+            .map(|t| PoseLossStats::of(&t.points_tool))
+            .collect();
+        let q = |a: &[f32], i: usize| [a[i * 3], a[i * 3 + 1], a[i * 3 + 2]];
+        rows_idx
+            .iter()
+            .map(|&i| {
+                object_pose_loss_stats(
+                    q(&data.tool_pose_t, i),
+                    q(&data.tool_pose_next, i),
+                    &stats[data.tool[i] as usize],
+                )
+            })
+            .sum::<f64>()
+            / rows_idx.len() as f64
+    };
+    let (state, readout) = match kind.state_kind() {
+        StateKind::Latent => (mse(&data.maps_t, &data.maps_next, MAP_LEN), tool_pose()),
+        StateKind::ToolPose => (tool_pose(), 1.0),
     };
     let wrench = mse(&data.wrench_t, &data.wrench_next, WRENCH_DIM);
     let pose = mse(pose_model, &data.pose_next, POSE_DIM);
     let floor = |v: f64| if v.is_finite() && v > 1e-20 { v } else { 1.0 };
-    [floor(state), floor(wrench), floor(pose)]
+    [floor(state), floor(wrench), floor(pose), floor(readout)]
 }
 
 impl Setup<'_> {
@@ -272,41 +276,52 @@ impl Setup<'_> {
     }
 
     /// Losses of one step's prediction against rows `ids`: (objective, state term, latent mse,
-    /// wrench mse, grasp pose mse).
-    fn losses(&self, p: &Prediction, ids: &Tensor) -> candle_core::Result<[Tensor; 5]> {
+    /// wrench mse, grasp pose mse, tool-pose readout loss (latent models; 0 otherwise)).
+    fn losses(&self, p: &Prediction, ids: &Tensor) -> candle_core::Result<[Tensor; 6]> {
         let t = &self.t;
         let mse = |a: &Tensor, b: &Tensor| (a - b)?.sqr()?.mean_all();
         let block_next = t.block_next.index_select(ids, 0)?;
-        let (state_term, latent_mse) = match self.kind.state_kind() {
+        let stats = || t.tool_stats.index_select(&t.tool.index_select(ids, 0)?, 0);
+        let (state_term, latent_mse, readout) = match self.kind.state_kind() {
             StateKind::Latent => {
                 let codec = self
                     .codec
                     .ok_or_else(|| candle_core::Error::Msg("no codec".into()))?;
-                let maps = codec.decode(&p.block)?;
+                let z = p.block.narrow(1, 0, LATENT_DIM)?;
+                let maps = codec.decode(&z)?;
                 let target = t
                     .maps_next
                     .as_ref()
                     .ok_or_else(|| candle_core::Error::Msg("no maps".into()))?
                     .index_select(ids, 0)?;
-                (mse(&maps, &target)?, mse(&p.block, &block_next)?)
+                let readout = object_pose_loss_tensor(
+                    &p.block.narrow(1, LATENT_DIM, TOOL_POSE_DIM)?,
+                    &block_next.narrow(1, LATENT_DIM, TOOL_POSE_DIM)?,
+                    &stats()?,
+                )?;
+                (
+                    mse(&maps, &target)?,
+                    mse(&z, &block_next.narrow(1, 0, LATENT_DIM)?)?,
+                    readout,
+                )
             }
             StateKind::ToolPose => {
-                let stats = t
-                    .tool_stats
-                    .index_select(&t.tool.index_select(ids, 0)?, 0)?;
-                let l = object_pose_loss_tensor(&p.block, &block_next, &stats)?;
-                (l.clone(), l)
+                let l = object_pose_loss_tensor(&p.block, &block_next, &stats()?)?;
+                (l.clone(), l.clone(), l.zeros_like()?)
             }
         };
         let w = mse(&p.wrench, &t.wrench_next.index_select(ids, 0)?)?;
         let r = mse(&p.pose, &t.pose_next.index_select(ids, 0)?)?;
         let l = self.cfg.loss;
-        let [s1, s2, s3] = self.scales;
+        let [s1, s2, s3, s4] = self.scales;
         let mut obj = ((&state_term * (l.a1 / s1))? + (&w * (l.a2 / s2))?)?;
         if self.correct {
             obj = (obj + (&r * (l.a3 / s3))?)?;
         }
-        Ok([obj, state_term, latent_mse, w, r])
+        if self.kind.state_kind() == StateKind::Latent {
+            obj = (obj + (&readout * (l.a4 / s4))?)?;
+        }
+        Ok([obj, state_term, latent_mse, w, r, readout])
     }
 
     /// The objective of a batch of chains (`steps[j]` = row ids of step j).
@@ -350,7 +365,7 @@ impl Setup<'_> {
         val: &[usize],
         device: &Device,
     ) -> Result<ValLosses> {
-        let mut sums = [0.0f64; 5];
+        let mut sums = [0.0f64; 6];
         for chunk in val.chunks(256) {
             let ids = ids_tensor(chunk, device)?;
             let t = &self.t;
@@ -373,7 +388,7 @@ impl Setup<'_> {
             loss: m[0],
             latent_mse: latent.then_some(m[2]),
             map_mse_m2: latent.then_some(m[1]),
-            pose_loss_m2: (!latent).then_some(m[1]),
+            pose_loss_m2: Some(if latent { m[5] } else { m[1] }),
             wrench_mse: m[3],
             grasp_pose_mse: m[4],
         })
@@ -486,7 +501,7 @@ fn train_from(
     let n = data.len();
     let sk = kind.state_kind();
     let (bd, sd) = (sk.block_dim(), sk.state_dim());
-    let (block_t, block_next): (&[f32], &[f32]) = match sk {
+    let (block_t, block_next): (Vec<f32>, Vec<f32>) = match sk {
         StateKind::Latent => {
             let l = input.latents.ok_or_else(|| Error::Dataset {
                 reason: format!("{} needs the latents of the maps", kind.name()),
@@ -499,10 +514,16 @@ fn train_from(
                     reason: format!("{} needs a codec and n x 15 latents", kind.name()),
                 });
             }
-            (&l.t, &l.next)
+            // The latent with the tool pose it implies (the observation model's estimate).
+            let with_pose = |z: &[f32], q: &[f32]| hcat(&[(z, LATENT_DIM), (q, TOOL_POSE_DIM)], n);
+            (
+                with_pose(&l.t, &data.tool_pose_t),
+                with_pose(&l.next, &data.tool_pose_next),
+            )
         }
-        StateKind::ToolPose => (&data.tool_pose_t, &data.tool_pose_next),
+        StateKind::ToolPose => (data.tool_pose_t.clone(), data.tool_pose_next.clone()),
     };
+    let (block_t, block_next) = (block_t.as_slice(), block_next.as_slice());
     let pose_model: Vec<f32> = data
         .pose_t
         .chunks_exact(POSE_DIM)

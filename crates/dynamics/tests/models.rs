@@ -214,7 +214,7 @@ fn learned_model_needs_a_tool() {
     let f = fixture();
     let mut m = train(&f, LearnedKind::Linear, &tiny_config(1));
     let e = m
-        .predict(&[0.0; 27], &[0.0; 4], &mut [0.0; 27])
+        .predict(&[0.0; 30], &[0.0; 4], &mut [0.0; 30])
         .unwrap_err();
     assert!(matches!(e, Error::NoTool { .. }), "{e}");
 }
@@ -227,8 +227,8 @@ fn checkpoint_round_trip_and_errors() {
     let path = dir.path().join("bubble-dynamics.safetensors");
     checkpoint::save(&a, &path).unwrap();
     let mut b = checkpoint::load(&path, Some(LearnedKind::BubbleDynamics)).unwrap();
-    let (mut pa, mut pb) = (vec![0.0; 27 * 3], vec![1.0; 27 * 3]);
-    let state: Vec<f32> = (0..81).map(|i| (i as f32 * 0.1).cos()).collect();
+    let (mut pa, mut pb) = (vec![0.0; 30 * 3], vec![1.0; 30 * 3]);
+    let state: Vec<f32> = (0..90).map(|i| (i as f32 * 0.1).cos()).collect();
     let action = [
         0.02, 0.01, 0.0, 0.05, 0.03, 0.0, 0.001, -0.02, 0.01, 0.02, -0.004, 0.0,
     ];
@@ -268,7 +268,7 @@ fn checkpoint_round_trip_and_errors() {
     let json = checkpoint::config_path(&lin_path);
     let text = std::fs::read_to_string(&json)
         .unwrap()
-        .replace("\"input_dim\": 41", "\"input_dim\": 40");
+        .replace("\"input_dim\": 44", "\"input_dim\": 40");
     std::fs::write(&json, text).unwrap();
     let e = checkpoint::load(&lin_path, None).unwrap_err().to_string();
     assert!(e.contains("architecture"), "{e}");
