@@ -1040,7 +1040,7 @@ mod tests {
         let args = CheckArgs {
             models: None,
             data: vec![out.clone()],
-            methods: Some("object-pose,jacobian".into()),
+            methods: Some("bubble-dynamics,object-pose,jacobian".into()),
             horizon: 1,
             tools: Vec::new(),
             seed: 0,
@@ -1054,9 +1054,34 @@ mod tests {
         assert_eq!(r.transitions, rows.len());
         assert!(rows.len() >= 9, "{}", rows.len());
         let names: Vec<&str> = r.methods.iter().map(|m| m.method.as_str()).collect();
-        assert_eq!(names, ["object-pose", "jacobian", "perception"]);
-        // The perception row: the estimates' turn against the truth's, by hand.
-        let perception = &r.methods[2];
+        assert_eq!(
+            names,
+            [
+                "bubble-dynamics",
+                "bubble-dynamics/maps",
+                "object-pose",
+                "jacobian",
+                "pooled-readout",
+                "codec-readout",
+                "perception"
+            ]
+        );
+        // The shipped bubble dynamics' learned readout on these fixed states: every row read,
+        // and neighbouring actions (1 mm, 1 deg apart) read in-hand angles at most 5 deg apart
+        // (issue 28's smoothness figure; the world's own turn moves by at most 1.6 deg for such
+        // a nudge, `crates/sim/examples/action_smoothness.rs`).
+        let bd = &r.methods[0];
+        assert_eq!(bd.all.n, rows.len());
+        let sm = bd.smoothness.as_ref().unwrap();
+        assert_eq!(sm.pairs, 3 * rows.len().min(SMOOTHNESS_ROWS));
+        assert!(sm.max_jump_deg <= 5.0, "{sm:?}");
+        assert_eq!(sm.share_above_5_deg, 0.0);
+        // The paper's readout of the same predictions goes through the decoded maps.
+        assert_eq!(
+            r.methods[1].all.n + r.methods[1].all.no_estimate,
+            rows.len()
+        );
+        let perception = &r.methods[6];
         for tool in ["brush", "wrench"] {
             let (p, t): (Vec<f64>, Vec<f64>) = rows
                 .iter()
@@ -1081,7 +1106,7 @@ mod tests {
         }
         // Every tool-pose model reads every row; with one-step rollouts the chains are the
         // rows and the rollout's error is the one-step error.
-        for m in &r.methods[..2] {
+        for m in &r.methods[2..4] {
             assert_eq!(m.all.n, rows.len());
             assert_eq!(m.chains, rows.len());
             assert!(m.all.r2.is_finite() && m.all.slope.is_finite());
@@ -1093,13 +1118,13 @@ mod tests {
         // The Jacobian model keeps the tool still in the world while it touches: 1 mm of
         // motion does not turn it in the hand, 1 deg of wrist turn turns it by 1 deg (or by
         // nothing when it does not touch).
-        let sm = r.methods[1].smoothness.as_ref().unwrap();
+        let sm = r.methods[3].smoothness.as_ref().unwrap();
         assert_eq!(sm.pairs, 3 * rows.len().min(SMOOTHNESS_ROWS));
         assert!(sm.max_jump_deg <= 1.0 + 1e-4, "{sm:?}");
         assert_eq!(sm.share_above_5_deg, 0.0);
         assert!(perception.smoothness.is_none());
         // JSON round trip of the report.
         let json = serde_json::to_value(&reports).unwrap();
-        assert_eq!(json[0]["methods"][0]["method"], "object-pose");
+        assert_eq!(json[0]["methods"][2]["method"], "object-pose");
     }
 }
