@@ -437,7 +437,7 @@ impl StepCost<'_> {
                                 &self.pooled[2 * k + 1],
                             ]),
                             grasp_width_m: a[0],
-                            wrench_ft: row_wrench(&s[dim - 12..dim - 6]),
+                            wrench_ft: row_wrench(&s[pose_at - 6..pose_at]),
                             plane_grasp: Some(
                                 self.plane_world.transformed(&x_world_grasp.inverse()),
                             ),

@@ -38,7 +38,7 @@ impl Default for LossWeights {
             a1: 1.0,
             a2: 1e-4,
             a3: 0.0,
-            a4: 1.0,
+            a4: 3.0,
             normalise_terms: true,
         }
     }
