@@ -186,6 +186,21 @@ fn every_model_fits_the_contract_and_the_learned_ones_beat_fixed() {
         obj_err < 0.5 * fixed_pose_err,
         "object pose {obj_err} fixed {fixed_pose_err}"
     );
+    // The latent models' pose readout learns the same drift (linear in the action here): far
+    // better than the latent fixed model, which keeps the pose.
+    let readout =
+        |m: &mut dyn DynamicsModel| one_step(m, eval_input(&f)).unwrap().pose_loss_m2.unwrap();
+    let fixed_readout = readout(&mut fixed);
+    assert!((fixed_readout - fixed_pose_err).abs() <= 1e-9 * fixed_pose_err.max(1e-30));
+    let (lin_readout, bub_readout) = (readout(&mut linear), readout(&mut bubble));
+    assert!(
+        lin_readout < 0.1 * fixed_readout,
+        "linear readout {lin_readout} fixed {fixed_readout}"
+    );
+    assert!(
+        bub_readout < 0.5 * fixed_readout,
+        "bubble readout {bub_readout} fixed {fixed_readout}"
+    );
     let mut jac = JacobianModel::default();
     let jac_err = one_step(&mut jac, eval_input(&f)).unwrap();
     assert!(jac_err.pose_loss_m2.unwrap().is_finite());
