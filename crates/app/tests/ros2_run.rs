@@ -388,9 +388,22 @@ fn a_stream_that_stays_down_ends_the_episode_with_its_log() {
     }
     assert!(started.elapsed() < PATIENCE);
     assert_eq!(steps, 1, "{text}");
+    // Every stream stopped at once; the error names those past the down deadline when the
+    // step looked (the cameras, at 30 Hz, can cross it a few milliseconds before the F/T
+    // stream), and the F/T stream is down a moment later at the latest.
     assert!(text.contains("stream down"), "{text}");
-    assert!(text.contains("/netft_data"), "{text}");
-    let health = r.backend.health();
+    assert!(
+        text.contains("/netft_data") || text.contains("/pico_flexx_left/image_depth"),
+        "{text}"
+    );
+    let waited = Instant::now();
+    let mut health = r.backend.health();
+    while !health.down.iter().any(|t| t == "/netft_data")
+        && waited.elapsed() < Duration::from_secs(2)
+    {
+        std::thread::sleep(Duration::from_millis(20));
+        health = r.backend.health();
+    }
     assert!(health.down.iter().any(|t| t == "/netft_data"), "{health:?}");
     assert!(
         health.holds >= 1,
