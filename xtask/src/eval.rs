@@ -786,8 +786,37 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
             file.wall_s
         ));
         let drawing = task == "drawing";
+        // Pivoting by the simulator's truth as well: the true final in-hand angle against the
+        // goal, where every episode of the file has one (a simulated run).
+        let truth = !drawing
+            && !file.episodes.is_empty()
+            && file
+                .episodes
+                .iter()
+                .all(|e| e.pivoting.as_ref().is_some_and(|p| p.true_deg.is_some()));
+        let true_error = |method: &str, split: &str| {
+            let errors: Vec<f64> = file
+                .episodes
+                .iter()
+                .filter(|e| e.method == method && e.split == split)
+                .filter_map(|e| {
+                    let p = e.pivoting.as_ref()?;
+                    let t = p.true_deg?;
+                    Some((t - p.goal_deg + 180.0).rem_euclid(360.0) - 180.0)
+                })
+                .map(f64::abs)
+                .collect();
+            if errors.is_empty() {
+                "–".to_string()
+            } else {
+                let s = Stats::of(errors);
+                format!("{:.d$} ± {:.d$}", s.mean, s.std, d = decimals)
+            }
+        };
         if drawing {
             text.push_str("| Method | Train (ours) | Train (paper) | Test (ours) | Test (paper) | Precision train / test (ours) |\n|---|---|---|---|---|---|\n");
+        } else if truth {
+            text.push_str("| Method | Train (ours) | Train, true (ours) | Train (paper) | Test (ours) | Test, true (ours) | Test (paper) |\n|---|---|---|---|---|---|---|\n");
         } else {
             text.push_str("| Method | Train (ours) | Train (paper) | Test (ours) | Test (paper) |\n|---|---|---|---|---|\n");
         }
@@ -798,13 +827,25 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
             let test = splits.and_then(|s| s.get("test"));
             // The paper evaluated the line only.
             let p = paper_numbers(task, m).filter(|_| !drawing || file.path == "line");
-            text.push_str(&format!(
-                "| {label} | {} | {} | {} | {} |",
-                fmt(train),
-                paper(p, 0),
-                fmt(test),
-                paper(p, 2)
-            ));
+            if truth {
+                text.push_str(&format!(
+                    "| {label} | {} | {} | {} | {} | {} | {} |",
+                    fmt(train),
+                    true_error(m, "train"),
+                    paper(p, 0),
+                    fmt(test),
+                    true_error(m, "test"),
+                    paper(p, 2)
+                ));
+            } else {
+                text.push_str(&format!(
+                    "| {label} | {} | {} | {} | {} |",
+                    fmt(train),
+                    paper(p, 0),
+                    fmt(test),
+                    paper(p, 2)
+                ));
+            }
             if drawing {
                 let prec = |s: Option<&SplitStats>| {
                     s.and_then(|s| s.precision.as_ref())

@@ -104,6 +104,27 @@ fn shards_merge_to_the_unsharded_run_whatever_the_threads() {
         "{table}"
     );
     assert!(table.contains("22.80 ± 36.70"), "{table}");
+    // By the simulator's truth as well: the true final angle against the goal, computed here
+    // from the episodes.
+    assert!(table.contains("| Train, true (ours) |"), "{table}");
+    let true_errors: Vec<f64> = eps
+        .iter()
+        .filter(|e| e["method"] == "jacobian")
+        .map(|e| {
+            let p = &e["pivoting"];
+            let d = p["true_deg"].as_f64().unwrap() - p["goal_deg"].as_f64().unwrap();
+            ((d + 180.0).rem_euclid(360.0) - 180.0).abs()
+        })
+        .collect();
+    let n = true_errors.len() as f64;
+    let mean = true_errors.iter().sum::<f64>() / n;
+    let std = (true_errors.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| Jacobian |"))
+        .unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert_eq!(cells[3], format!("{mean:.2} ± {std:.2}"), "{row}");
     assert!(full.join("pivoting-strip.png").is_file());
 
     let sharded = dir.path().join("sharded");
