@@ -317,11 +317,9 @@ fn load(paths: &[PathBuf]) -> Result<BTreeMap<String, TaskRows>> {
     Ok(out)
 }
 
-/// Reads the in-hand angle of predicted states: off the state for tool-pose models, by the
-/// observation model on the decoded maps for latent models.
+/// Reads the in-hand angle of predicted states: off the state's tool-pose block, or for latent
+/// models read [`LatentReadout::Maps`] by the observation model on the decoded maps.
 struct Readout<'a> {
-    /// How latent states are read.
-    latent: LatentReadout,
     codec: Option<&'a membrane_latent::Codec>,
     observer: &'a ObservationModel,
     plane_world: Plane,
@@ -332,17 +330,18 @@ struct Readout<'a> {
 }
 
 impl Readout<'_> {
-    /// The in-hand pose of each state row (`NaN` angle where no estimate), warm-started from
-    /// `warm` (one per row); `widths` are the rows' gripper widths.
+    /// The in-hand pose of each state row read `way` (`None` where no estimate), warm-started
+    /// from `warm` (one per row); `widths` are the rows' gripper widths.
     fn poses(
         &mut self,
         kind: StateKind,
+        way: LatentReadout,
         states: &[f32],
         widths: &[f32],
         warm: &[Pose3],
     ) -> Result<Vec<Option<Pose3>>> {
         let sd = kind.state_dim();
-        if kind == StateKind::ToolPose || self.latent == LatentReadout::Head {
+        if kind == StateKind::ToolPose || way == LatentReadout::Head {
             let q = kind.tool_pose_at();
             return Ok(states
                 .chunks_exact(sd)
@@ -494,6 +493,7 @@ fn one_step_turns(
 #[allow(clippy::too_many_arguments)]
 fn check_method(
     name: &str,
+    way: LatentReadout,
     model: &mut dyn DynamicsModel,
     rows: &TaskRows,
     latents: Option<&[f32]>,
@@ -531,7 +531,7 @@ fn check_method(
             .iter()
             .map(|&r| estimate_pose(d, r, false))
             .collect();
-        let poses = readout.poses(kind, &next, &widths, &warm)?;
+        let poses = readout.poses(kind, way, &next, &widths, &warm)?;
         let (pred, truth) = one_step_turns(rows, &tool_rows, &poses);
         tools.insert(d.tools[tool].name.clone(), TurnFit::of(&pred, &truth));
         pred_all.extend(pred);
@@ -545,14 +545,14 @@ fn check_method(
             let warm: Vec<Pose3> = picked.iter().map(|&r| estimate_pose(d, r, false)).collect();
             let mut next = vec![0.0f32; state.len()];
             model.predict(&state, &base, &mut next)?;
-            let at_base = readout.poses(kind, &next, &widths, &warm)?;
+            let at_base = readout.poses(kind, way, &next, &widths, &warm)?;
             for delta in NEIGHBOURS {
                 let moved: Vec<f32> = base
                     .chunks_exact(4)
                     .flat_map(|a| (0..4).map(move |i| a[i] + delta[i]))
                     .collect();
                 model.predict(&state, &moved, &mut next)?;
-                let at_moved = readout.poses(kind, &next, &widths, &warm)?;
+                let at_moved = readout.poses(kind, way, &next, &widths, &warm)?;
                 for (a, b) in at_base.iter().zip(&at_moved) {
                     match (a, b) {
                         (Some(_), Some(_)) => {
@@ -579,7 +579,7 @@ fn check_method(
             let action = actions_of(d, &step);
             model.predict(&state, &action, &mut next)?;
             let widths: Vec<f32> = step.iter().map(|&r| d.action[r * 4]).collect();
-            let poses = readout.poses(kind, &next, &widths, &warm)?;
+            let poses = readout.poses(kind, way, &next, &widths, &warm)?;
             for (k, (p, c)) in poses.iter().zip(&chains).enumerate() {
                 let (r0, rh) = (c[0], c[h]);
                 let pred = theta_of(p) - f64::from(d.tool_pose_t[r0 * 3 + 2]);
@@ -791,7 +791,6 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
         let mut readouts: Vec<Readout<'_>> = observers
             .iter()
             .map(|observer| Readout {
-                latent: LatentReadout::Maps,
                 codec: models.codec(),
                 observer,
                 plane_world,
@@ -824,11 +823,9 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
                 StateKind::ToolPose => &[(LatentReadout::Head, "")],
             };
             for &(way, suffix) in ways {
-                for r in &mut readouts {
-                    r.latent = way;
-                }
                 reports_task.push(check_method(
                     &format!("{}{suffix}", m.name()),
+                    way,
                     model.as_mut(),
                     &rows,
                     latents.as_deref(),
@@ -836,9 +833,6 @@ pub fn check(args: &CheckArgs) -> Result<Vec<TaskReport>> {
                     args.horizon,
                 )?);
             }
-        }
-        for r in &mut readouts {
-            r.latent = LatentReadout::Maps;
         }
         if models.codec().is_some() {
             reports_task.push(check_pooled(&rows, &mut readouts, false)?);

@@ -18,6 +18,7 @@ use crate::eval_plot;
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use membrane_control::{ControllerConfig, EpisodeOptions, EpisodeOutcome, Method, Models, Runner};
+use membrane_core::math::wrap_angle;
 use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Split, ToolModel};
 use membrane_tasks::score::BoardMask;
@@ -801,10 +802,9 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
                 .filter(|e| e.method == method && e.split == split)
                 .filter_map(|e| {
                     let p = e.pivoting.as_ref()?;
-                    let t = p.true_deg?;
-                    Some((t - p.goal_deg + 180.0).rem_euclid(360.0) - 180.0)
+                    let wrapped = wrap_angle((p.true_deg? - p.goal_deg).to_radians());
+                    Some(wrapped.to_degrees().abs())
                 })
-                .map(f64::abs)
                 .collect();
             if errors.is_empty() {
                 "–".to_string()
@@ -827,25 +827,16 @@ pub fn table_markdown(dir: &Path) -> Result<String> {
             let test = splits.and_then(|s| s.get("test"));
             // The paper evaluated the line only.
             let p = paper_numbers(task, m).filter(|_| !drawing || file.path == "line");
+            let mut cells = vec![fmt(train)];
             if truth {
-                text.push_str(&format!(
-                    "| {label} | {} | {} | {} | {} | {} | {} |",
-                    fmt(train),
-                    true_error(m, "train"),
-                    paper(p, 0),
-                    fmt(test),
-                    true_error(m, "test"),
-                    paper(p, 2)
-                ));
-            } else {
-                text.push_str(&format!(
-                    "| {label} | {} | {} | {} | {} |",
-                    fmt(train),
-                    paper(p, 0),
-                    fmt(test),
-                    paper(p, 2)
-                ));
+                cells.push(true_error(m, "train"));
             }
+            cells.extend([paper(p, 0), fmt(test)]);
+            if truth {
+                cells.push(true_error(m, "test"));
+            }
+            cells.push(paper(p, 2));
+            text.push_str(&format!("| {label} | {} |", cells.join(" | ")));
             if drawing {
                 let prec = |s: Option<&SplitStats>| {
                     s.and_then(|s| s.precision.as_ref())

@@ -83,10 +83,10 @@ pub fn horizon_errors(
         let stats = PoseLossStats::of(&data.tools[tool].points_tool);
         let k = group.len();
         count += k;
+        let q_at = sk.tool_pose_at();
         let mut state = vec![0.0f32; k * sd];
         for (s, c) in state.chunks_exact_mut(sd).zip(&group) {
             let r = c[0];
-            let q_at = sk.tool_pose_at();
             if let Some(l) = latents {
                 s[..LATENT_DIM].copy_from_slice(&l.t[r * LATENT_DIM..(r + 1) * LATENT_DIM]);
             }
@@ -127,7 +127,6 @@ pub fn horizon_errors(
                         &l.next[r * LATENT_DIM..(r + 1) * LATENT_DIM],
                     )
                 });
-                let q_at = sk.tool_pose_at();
                 let t = &data.tool_pose_next[r * TOOL_POSE_DIM..r * TOOL_POSE_DIM + 3];
                 let pose_err = object_pose_loss_stats(
                     [s[q_at], s[q_at + 1], s[q_at + 2]],
