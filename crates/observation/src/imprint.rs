@@ -547,6 +547,8 @@ pub struct ImprintScratch {
     axis_points: Vec<Point3>,
     label: Vec<u32>,
     queue: Vec<u32>,
+    /// The points not yet in a cluster, in point order.
+    unlabeled: Vec<u32>,
 }
 
 impl ImprintScratch {
@@ -568,6 +570,7 @@ impl ImprintScratch {
             axis_points: Vec::with_capacity(2 * pixels),
             label: Vec::with_capacity(p),
             queue: Vec::with_capacity(p),
+            unlabeled: Vec::with_capacity(p),
         }
     }
 
@@ -950,8 +953,10 @@ impl ImprintExtractor {
     }
 
     /// Single-linkage clustering in the grasp y-z plane; keeps the largest cluster (the first
-    /// in point order on a tie). The clusters are grown breadth-first from their first point,
-    /// each pair tested at most once and none once it is placed.
+    /// in point order on a tie). The clusters are grown breadth-first from their first point;
+    /// each point's neighbours are looked for among the points not yet placed only (kept in
+    /// point order, so the clusters and their order are those of testing every later point),
+    /// so a compact imprint of n points costs about n times the first point's reach, not n^2.
     fn keep_largest_cluster(&self, scratch: &mut ImprintScratch) {
         let n = scratch.points.len();
         if n < 2 {
@@ -963,32 +968,37 @@ impl ImprintExtractor {
             selected,
             label,
             queue,
+            unlabeled,
             ..
         } = scratch;
         label.clear();
         label.resize(n, u32::MAX);
+        unlabeled.clear();
+        unlabeled.extend(1..n as u32);
         let (mut best, mut best_size) = (0u32, 0usize);
         let mut cluster = 0u32;
-        for first in 0..n {
-            if label[first] != u32::MAX {
-                continue;
-            }
+        let mut first = 0usize;
+        loop {
             label[first] = cluster;
             queue.clear();
             queue.push(first as u32);
             let mut head = 0;
-            while head < queue.len() {
+            while head < queue.len() && !unlabeled.is_empty() {
                 let pi = points[queue[head] as usize];
                 head += 1;
-                for j in first + 1..n {
-                    if label[j] == u32::MAX {
-                        let (dy, dz) = (pi.y - points[j].y, pi.z - points[j].z);
-                        if dy * dy + dz * dz <= r2 {
-                            label[j] = cluster;
-                            queue.push(j as u32);
-                        }
+                let mut kept = 0;
+                for k in 0..unlabeled.len() {
+                    let j = unlabeled[k] as usize;
+                    let (dy, dz) = (pi.y - points[j].y, pi.z - points[j].z);
+                    if dy * dy + dz * dz <= r2 {
+                        label[j] = cluster;
+                        queue.push(j as u32);
+                    } else {
+                        unlabeled[kept] = unlabeled[k];
+                        kept += 1;
                     }
                 }
+                unlabeled.truncate(kept);
             }
             if queue.len() > best_size {
                 (best, best_size) = (cluster, queue.len());
@@ -996,7 +1006,11 @@ impl ImprintExtractor {
             if best_size == n {
                 return;
             }
+            if unlabeled.is_empty() {
+                break;
+            }
             cluster += 1;
+            first = unlabeled.remove(0) as usize;
         }
         let mut w = 0;
         for i in 0..n {
@@ -1134,6 +1148,83 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Single linkage by its definition: every pair tested, clusters numbered in the order of
+    /// their first point; the largest kept (the first on a tie).
+    fn largest_cluster_by_every_pair(points: &[Point3], r: f64) -> Vec<usize> {
+        let n = points.len();
+        let mut label = vec![usize::MAX; n];
+        let mut sizes = Vec::new();
+        for first in 0..n {
+            if label[first] != usize::MAX {
+                continue;
+            }
+            let c = sizes.len();
+            label[first] = c;
+            let mut stack = vec![first];
+            let mut size = 1;
+            while let Some(i) = stack.pop() {
+                for j in 0..n {
+                    let (dy, dz) = (points[i].y - points[j].y, points[i].z - points[j].z);
+                    if label[j] == usize::MAX && dy * dy + dz * dz <= r * r {
+                        label[j] = c;
+                        size += 1;
+                        stack.push(j);
+                    }
+                }
+            }
+            sizes.push(size);
+        }
+        let best = (0..sizes.len()).fold(0, |b, c| if sizes[c] > sizes[b] { c } else { b });
+        (0..n).filter(|&i| label[i] == best).collect()
+    }
+
+    #[test]
+    fn the_largest_cluster_is_single_linkage_by_its_definition() {
+        use rand::{Rng, SeedableRng};
+        let gripper = GripperModel::load_default().unwrap();
+        let rest = Side::BOTH.map(|s| {
+            RestSurface::nominal(&gripper, &CameraInfo::pico_flexx(s.camera_frame_id())).unwrap()
+        });
+        let config = ImprintConfig::default();
+        let r = config.cluster_radius_m;
+        let extractor = ImprintExtractor::new(config, rest, 25, 20).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut scratch = extractor.scratch();
+        let mut split = 0;
+        for round in 0..60 {
+            // Blobs of points a few radii apart, some touching through a thin chain.
+            let blobs = 1 + round % 4;
+            let mut points = Vec::new();
+            for b in 0..blobs {
+                let (cy, cz) = (0.035 * b as f64, rng.random_range(-0.02..0.02));
+                let spread = rng.random_range(0.002..0.03);
+                for _ in 0..rng.random_range(1..120) {
+                    points.push(Point3::new(
+                        rng.random_range(-0.01..0.01),
+                        cy + rng.random_range(-spread..spread),
+                        cz + rng.random_range(-spread..spread),
+                    ));
+                }
+            }
+            let want = largest_cluster_by_every_pair(&points, r);
+            split += usize::from(want.len() < points.len());
+            scratch.points.clear();
+            scratch.points.extend(&points);
+            scratch.selected.clear();
+            scratch
+                .selected
+                .extend((0..points.len()).map(|i| Candidate {
+                    pixel: i as u32,
+                    deformation_m: 0.004,
+                }));
+            extractor.keep_largest_cluster(&mut scratch);
+            let got: Vec<usize> = scratch.selected.iter().map(|c| c.pixel as usize).collect();
+            assert_eq!(got, want, "round {round}: {} points", points.len());
+            assert_eq!(scratch.points.len(), want.len());
+        }
+        assert!(split >= 15, "only {split} of 60 clouds had more than one cluster");
     }
 
     #[test]
