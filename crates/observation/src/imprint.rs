@@ -1224,7 +1224,10 @@ mod tests {
             assert_eq!(got, want, "round {round}: {} points", points.len());
             assert_eq!(scratch.points.len(), want.len());
         }
-        assert!(split >= 15, "only {split} of 60 clouds had more than one cluster");
+        assert!(
+            split >= 15,
+            "only {split} of 60 clouds had more than one cluster"
+        );
     }
 
     #[test]
