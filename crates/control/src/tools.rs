@@ -3,21 +3,13 @@
 //! drawing paths as it spells them (a built-in name or an SVG file, [`resolve_path`]).
 
 use crate::{Context, Error, bail};
-use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, Split, ToolKind, ToolModel};
 use std::path::Path;
 
 /// Loads a tool URDF file with the catalogue's point sampling (the number of model points and
 /// the name-derived seed), so a file copied out of the catalogue gives the same tool.
 pub fn load_tool_file(file: &Path) -> crate::Result<ToolModel> {
-    let probe = ToolModel::from_urdf(file, 0, 0)
-        .with_context(|| format!("loading tool URDF {}", file.display()))?;
-    ToolModel::from_urdf(
-        file,
-        membrane_scene::tool::DEFAULT_POINTS,
-        tool_seed(0, &probe.name),
-    )
-    .with_context(|| format!("loading tool URDF {}", file.display()))
+    Catalogue::load_file(file).with_context(|| format!("loading tool URDF {}", file.display()))
 }
 
 /// Resolves a comma-separated tool list for tools of `kind`: `train` and `test` (that split of

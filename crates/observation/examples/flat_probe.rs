@@ -27,7 +27,6 @@ use membrane_observation::{
     Plane, RestSurface, WristReading,
 };
 use membrane_output::outln;
-use membrane_scene::catalogue::tool_seed;
 use membrane_scene::{Catalogue, GripperModel, ToolModel};
 use membrane_sim::{InkedSurface, SimConfig, World};
 use std::f64::consts::PI;
@@ -45,15 +44,8 @@ struct Args {
 
 fn load_tool(spec: &str) -> anyhow::Result<ToolModel> {
     if spec.ends_with(".urdf") {
-        let path = Path::new(spec);
-        let probe = ToolModel::from_urdf(path, 0, 0)
-            .with_context(|| format!("loading tool URDF {spec}"))?;
-        return ToolModel::from_urdf(
-            path,
-            membrane_scene::tool::DEFAULT_POINTS,
-            tool_seed(0, &probe.name),
-        )
-        .with_context(|| format!("loading tool URDF {spec}"));
+        return Catalogue::load_file(Path::new(spec))
+            .with_context(|| format!("loading tool URDF {spec}"));
     }
     Ok(Catalogue::load_default()?.tool(spec)?.clone())
 }
@@ -148,10 +140,11 @@ fn run() -> anyhow::Result<()> {
         }
         let wrench =
             world.read_ft().wrench - (payload.gravity_wrench_ft(&gt.x_world_grasp) - hand_at_bias);
+        let plane_grasp = table.transformed(&gt.x_world_grasp.inverse());
         let estimate = |warm: Option<Pose3>, wrist: bool| -> anyhow::Result<Estimate> {
             let input = ObservationInput {
                 wrench_ft: wrench,
-                plane_grasp: Some(table.transformed(&gt.x_world_grasp.inverse())),
+                plane_grasp: Some(plane_grasp),
                 warm_start: warm,
                 wrist: wrist.then_some(WristReading {
                     x_world_grasp: gt.x_world_grasp,

@@ -20,6 +20,14 @@ pub fn tool_seed(seed: u64, name: &str) -> u64 {
 }
 
 impl Catalogue {
+    /// Loads one tool URDF file as [`Catalogue::load_default`] samples its tools
+    /// ([`DEFAULT_POINTS`] points, seeded by [`tool_seed`]`(0, name)`), so a file copied out of
+    /// the catalogue gives the same tool. Mesh paths resolve against [`crate::assets_dir`].
+    pub fn load_file(path: &Path) -> Result<ToolModel> {
+        let name = ToolModel::from_urdf(path, 0, 0)?.name;
+        ToolModel::from_urdf(path, DEFAULT_POINTS, tool_seed(0, &name))
+    }
+
     /// Loads every `*.urdf` in `dir` (not recursive), `n_points` surface points per tool, seeded
     /// by [`tool_seed`]`(seed, name)`. Mesh paths resolve against `assets`.
     pub fn load(dir: &Path, assets: &Path, n_points: usize, seed: u64) -> Result<Self> {
