@@ -267,3 +267,48 @@ fn drawing_keeps_no_stopped_short_action_and_a_block_of_empty_episodes_is_an_err
         "{err}"
     );
 }
+
+#[test]
+fn random_pivoting_sequences_complete_every_action_on_every_pivoting_tool() {
+    // One block of collection's random sequences (8 sequences of 5 actions) per pivoting tool,
+    // on a block where the search without its restarts stopped at least one action short (32
+    // stopped short over these tools' 40 blocks of run seed 11 then, 7 with the restarts:
+    // docs/simulator.md, "What still stops short"). Every action of every sequence now reaches
+    // an equilibrium; sequences the robot's force limit stops are discarded as such.
+    let task = AnyTask::Pivoting(PivotingTask::load_default().unwrap());
+    let catalogue = Catalogue::load_default().unwrap();
+    let blocks = [
+        ("brush", 0),
+        ("rod_aluminium", 1),
+        ("rod_hex_wood", 0),
+        ("screwdriver", 0),
+        ("spatula_metal", 1),
+        ("spatula_silicone", 3),
+        ("spatula_wood", 3),
+        ("wrench", 0),
+    ];
+    let pivoting: Vec<_> = catalogue
+        .by_kind(membrane_scene::ToolKind::Pivot)
+        .map(|t| t.name.clone())
+        .collect();
+    assert_eq!(
+        pivoting.len(),
+        blocks.len(),
+        "a block for every pivoting tool: {pivoting:?}"
+    );
+    for (name, b) in blocks {
+        let tool = catalogue.tool(name).unwrap();
+        let out = block(&task, tool, block_seed(11, name, b), 40, |l| l).unwrap();
+        assert_eq!(out.samples.len(), 40, "{name}: {:?}", out.discarded);
+        assert_eq!(
+            out.discarded.get(membrane_tasks::collect::STOPPED_SHORT),
+            None,
+            "{name} block {b}: {:?}",
+            out.discarded
+        );
+        assert!(
+            out.samples.iter().all(|s| s.t1.label.unwrap().converged),
+            "{name}"
+        );
+    }
+}

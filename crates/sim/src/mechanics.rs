@@ -140,6 +140,8 @@ pub struct Solution {
     pub converged: bool,
     /// Whether the energy descent was needed (the residual Newton alone did not converge).
     pub energy_descent: bool,
+    /// Whether the root was found by a restart of the search ([`SubstepProblem::solve`]).
+    pub restarted: bool,
 }
 
 /// Forces found at an evaluation point.
@@ -358,7 +360,52 @@ impl SubstepProblem<'_> {
     /// a descent of [`Self::energy`] (lagged friction limit, updated between rounds) followed
     /// by Levenberg-Marquardt again from the descent's end. Converged only when the residual
     /// is below `tol_n`.
+    ///
+    /// Where that finds no root, the search restarts ([`Solution::restarted`]): first a longer
+    /// Levenberg-Marquardt from the best point, then from the best point turned in the
+    /// direction of the tool's unbalanced torque by [`SNAP_TURNS_DEG`] (a sliding corner whose
+    /// torque balance has passed a fold: the tool snaps round to the next equilibrium, as a
+    /// held tool pushed past it does), then from the best point nudged by
+    /// [`NUDGES`] (a root on a kink of the residual, where a contact just opens or closes,
+    /// that the one-sided Jacobians step over). The first start that converges is kept; the
+    /// order is fixed, so the result is deterministic.
     pub fn solve(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
+        let first = self.solve_from(x0, tol_n);
+        if first.converged {
+            return first;
+        }
+        let restarted = |s: Solution| Solution {
+            restarted: true,
+            energy_descent: true,
+            ..s
+        };
+        let (x, ok) = self.newton_residual(first.x, tol_n, POLISH_ITERATIONS);
+        if ok {
+            return restarted(self.solution(x, tol_n, true));
+        }
+        let torque_sign = if self.residual(&first.x)[2] >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        let snaps = SNAP_TURNS_DEG
+            .iter()
+            .map(|deg| (2, torque_sign * deg.to_radians()));
+        let nudges = NUDGES
+            .iter()
+            .map(|&(i, d)| (i, if i == 2 { -torque_sign * d } else { d }));
+        for (i, d) in snaps.chain(nudges) {
+            let mut y = first.x;
+            y[i] += d;
+            let s = self.solve_from(y, tol_n);
+            if s.converged {
+                return restarted(s);
+            }
+        }
+        first
+    }
+
+    fn solve_from(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
         let (x, ok) = self.newton_residual(x0, tol_n, 30);
         if ok {
             return self.solution(x, tol_n, false);
@@ -414,6 +461,7 @@ impl SubstepProblem<'_> {
             residual_n,
             converged: residual_n < tol_n,
             energy_descent,
+            restarted: false,
         }
     }
 
@@ -597,6 +645,28 @@ impl SubstepProblem<'_> {
 
 /// Rounds of the energy descent, each with the friction lag updated from the last.
 const LAG_ROUNDS: usize = 6;
+
+/// Levenberg-Marquardt iterations of the first restart, from the best point found.
+const POLISH_ITERATIONS: usize = 200;
+
+/// Turns of the restarts in the direction of the tool's unbalanced torque, degrees.
+pub const SNAP_TURNS_DEG: [f64; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+
+/// The last restarts: `(unknown, step)`, metres for the in-hand position (0, 1), radians for
+/// the in-hand angle (2, against the unbalanced torque).
+const NUDGES: [(usize, f64); 11] = [
+    (2, 0.25 * std::f64::consts::PI / 180.0),
+    (2, std::f64::consts::PI / 180.0),
+    (2, 4.0 * std::f64::consts::PI / 180.0),
+    (1, -5e-5),
+    (0, -5e-5),
+    (1, 5e-5),
+    (0, 5e-5),
+    (1, -2e-4),
+    (0, -2e-4),
+    (1, 2e-4),
+    (0, 2e-4),
+];
 
 /// Central-difference steps of the energy gradient (metres, radians).
 const FD_GRADIENT_STEP: [f64; 6] = [1e-7, 1e-7, 1e-6, 1e-7, 1e-7, 1e-6];

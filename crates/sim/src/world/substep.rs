@@ -33,6 +33,9 @@ pub struct ActionReport {
     pub splits: usize,
     /// Solves that needed the energy descent (a snap-through to another equilibrium).
     pub energy_descents: usize,
+    /// Solves whose equilibrium a restart of the search found
+    /// ([`crate::mechanics::SubstepProblem::solve`]).
+    pub restarts: usize,
     /// The largest balance residual of an accepted substep, N (torques divided by
     /// [`crate::mechanics::LEVER_M`]); always below [`SOLVER_TOLERANCE_N`].
     pub worst_residual_n: f64,
@@ -67,6 +70,8 @@ pub struct SolverCounters {
     pub failed_actions: u64,
     /// Solves that needed the energy descent.
     pub energy_descents: u64,
+    /// Solves whose equilibrium a restart of the search found.
+    pub restarts: u64,
 }
 
 /// How many times an action's substep cap (`max_substeps`) a [`World::move_to`] may take.
@@ -487,6 +492,10 @@ impl World {
         if sol.energy_descent {
             self.counters.energy_descents += 1;
             report.energy_descents += 1;
+        }
+        if sol.restarted {
+            self.counters.restarts += 1;
+            report.restarts += 1;
         }
         let forces = problem.forces(&x);
         let unsupported = forces.env_normal_n == 0.0 && forces.hand_env_c == Vector2::zeros();
