@@ -271,8 +271,8 @@ fn drawing_keeps_no_stopped_short_action_and_a_block_of_empty_episodes_is_an_err
 #[test]
 fn random_pivoting_sequences_complete_every_action_on_every_pivoting_tool() {
     // One block of collection's random sequences (8 sequences of 5 actions) per pivoting tool,
-    // on a block where the search without its restarts stopped at least one action short (32
-    // stopped short over these tools' 40 blocks of run seed 11 then, 7 with the restarts:
+    // on a block where the search without its restarts stopped at least one action short (31
+    // stopped short over these tools' 40 blocks of run seed 11 then, 10 with the restarts:
     // docs/simulator.md, "What still stops short"). Every action of every sequence now reaches
     // an equilibrium; sequences the robot's force limit stops are discarded as such.
     let task = AnyTask::Pivoting(PivotingTask::load_default().unwrap());
@@ -280,7 +280,7 @@ fn random_pivoting_sequences_complete_every_action_on_every_pivoting_tool() {
     let blocks = [
         ("brush", 0),
         ("rod_aluminium", 1),
-        ("rod_hex_wood", 0),
+        ("rod_hex_wood", 3),
         ("screwdriver", 0),
         ("spatula_metal", 1),
         ("spatula_silicone", 3),

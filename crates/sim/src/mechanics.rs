@@ -356,21 +356,17 @@ impl SubstepProblem<'_> {
         )
     }
 
-    /// Finds the equilibrium from `x0`: Levenberg-Marquardt on the residual; when that stalls,
-    /// a descent of [`Self::energy`] (lagged friction limit, updated between rounds) followed
-    /// by Levenberg-Marquardt again from the descent's end. Converged only when the residual
-    /// is below `tol_n`.
-    ///
-    /// Where that finds no root, the search restarts ([`Solution::restarted`]): first a longer
-    /// Levenberg-Marquardt from the best point, then from the best point turned in the
-    /// direction of the tool's unbalanced torque by [`SNAP_TURNS_DEG`] (a sliding corner whose
-    /// torque balance has passed a fold: the tool snaps round to the next equilibrium, as a
-    /// held tool pushed past it does), then from the best point nudged by
-    /// [`NUDGES`] (a root on a kink of the residual, where a contact just opens or closes,
-    /// that the one-sided Jacobians step over). The first start that converges is kept; the
-    /// order is fixed, so the result is deterministic.
-    pub fn solve(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
-        let first = self.solve_from(x0, tol_n);
+    /// [`Self::solve`], and where that finds no root, the search restarts
+    /// ([`Solution::restarted`]): first a longer Levenberg-Marquardt from the best point, then
+    /// from the best point turned in the direction of the tool's unbalanced torque by
+    /// [`SNAP_TURNS_DEG`] (a sliding corner whose torque balance has passed a fold: the tool
+    /// snaps round to the next equilibrium, as a held tool pushed past it does), then from the
+    /// best point nudged by [`NUDGES`] (a root on a kink of the residual, where a contact just
+    /// opens or closes, that the one-sided Jacobians step over). The first start that converges
+    /// is kept; the order is fixed, so the result is deterministic. The world calls it only
+    /// where halving the substep has not helped (the last split).
+    pub fn solve_restarting(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
+        let first = self.solve(x0, tol_n);
         if first.converged {
             return first;
         }
@@ -397,7 +393,7 @@ impl SubstepProblem<'_> {
         for (i, d) in snaps.chain(nudges) {
             let mut y = first.x;
             y[i] += d;
-            let s = self.solve_from(y, tol_n);
+            let s = self.solve(y, tol_n);
             if s.converged {
                 return restarted(s);
             }
@@ -405,7 +401,11 @@ impl SubstepProblem<'_> {
         first
     }
 
-    fn solve_from(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
+    /// Finds the equilibrium from `x0`: Levenberg-Marquardt on the residual; when that stalls,
+    /// a descent of [`Self::energy`] (lagged friction limit, updated between rounds) followed
+    /// by Levenberg-Marquardt again from the descent's end. Converged only when the residual
+    /// is below `tol_n`.
+    pub fn solve(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
         let (x, ok) = self.newton_residual(x0, tol_n, 30);
         if ok {
             return self.solution(x, tol_n, false);

@@ -485,7 +485,13 @@ impl World {
             self.lag[4],
             self.lag[5],
         );
-        let sol = problem.solve(x0, SOLVER_TOLERANCE_N);
+        // Continuation first (the caller halves a substep without an equilibrium); the
+        // restarts only where the last halving found none.
+        let sol = if last {
+            problem.solve_restarting(x0, SOLVER_TOLERANCE_N)
+        } else {
+            problem.solve(x0, SOLVER_TOLERANCE_N)
+        };
         let x = sol.x;
         self.counters.solves += 1;
         report.solves += 1;
