@@ -140,7 +140,8 @@ pub struct Solution {
     pub converged: bool,
     /// Whether the energy descent was needed (the residual Newton alone did not converge).
     pub energy_descent: bool,
-    /// Whether the root was found by a restart of the search ([`SubstepProblem::solve`]).
+    /// Whether the root was found by a restart of the search
+    /// ([`SubstepProblem::solve_restarting`]).
     pub restarted: bool,
 }
 
@@ -654,7 +655,7 @@ pub const SNAP_TURNS_DEG: [f64; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
 
 /// The last restarts: `(unknown, step)`, metres for the in-hand position (0, 1), radians for
 /// the in-hand angle (2, against the unbalanced torque).
-const NUDGES: [(usize, f64); 11] = [
+pub const NUDGES: [(usize, f64); 11] = [
     (2, 0.25 * std::f64::consts::PI / 180.0),
     (2, std::f64::consts::PI / 180.0),
     (2, 4.0 * std::f64::consts::PI / 180.0),

@@ -34,7 +34,7 @@ pub struct ActionReport {
     /// Solves that needed the energy descent (a snap-through to another equilibrium).
     pub energy_descents: usize,
     /// Solves whose equilibrium a restart of the search found
-    /// ([`crate::mechanics::SubstepProblem::solve`]).
+    /// ([`crate::mechanics::SubstepProblem::solve_restarting`]).
     pub restarts: usize,
     /// The largest balance residual of an accepted substep, N (torques divided by
     /// [`crate::mechanics::LEVER_M`]); always below [`SOLVER_TOLERANCE_N`].
