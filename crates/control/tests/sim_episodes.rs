@@ -273,7 +273,7 @@ fn random_pivoting_sequences_complete_every_action_on_every_pivoting_tool() {
     // One block of collection's random sequences (8 sequences of 5 actions) per pivoting tool,
     // on a block where the search without its restarts stopped at least one action short (31
     // stopped short over these tools' 40 blocks of run seed 11 then, 10 with the restarts:
-    // docs/simulator.md, "What still stops short"). Every action of every sequence now reaches
+    // docs/simulator.md, "Where the search stalls"). Every action of every sequence now reaches
     // an equilibrium; sequences the robot's force limit stops are discarded as such.
     let task = AnyTask::Pivoting(PivotingTask::load_default().unwrap());
     let catalogue = Catalogue::load_default().unwrap();

@@ -362,8 +362,9 @@ impl SubstepProblem<'_> {
     /// from the best point turned in the direction of the tool's unbalanced torque by
     /// [`SNAP_TURNS_DEG`] (a sliding corner whose torque balance has passed a fold: the tool
     /// snaps round to the next equilibrium, as a held tool pushed past it does), then from the
-    /// best point nudged by [`NUDGES`] (a root on a kink of the residual, where a contact just
-    /// opens or closes, that the one-sided Jacobians step over). The first start that converges
+    /// best point turned the other way by [`COUNTER_TURNS_RAD`] and shifted by [`SHIFTS_M`] (a
+    /// root on a kink of the residual, where a contact just opens or closes, that the one-sided
+    /// Jacobians step over). The first start that converges
     /// is kept; the order is fixed, so the result is deterministic. The world calls it only
     /// where halving the substep has not helped (the last split).
     pub fn solve_restarting(&self, x0: Vector6<f64>, tol_n: f64) -> Solution {
@@ -388,10 +389,8 @@ impl SubstepProblem<'_> {
         let snaps = SNAP_TURNS_DEG
             .iter()
             .map(|deg| (2, torque_sign * deg.to_radians()));
-        let nudges = NUDGES
-            .iter()
-            .map(|&(i, d)| (i, if i == 2 { -torque_sign * d } else { d }));
-        for (i, d) in snaps.chain(nudges) {
+        let counter_turns = COUNTER_TURNS_RAD.iter().map(|&d| (2, -torque_sign * d));
+        for (i, d) in snaps.chain(counter_turns).chain(SHIFTS_M) {
             let mut y = first.x;
             y[i] += d;
             let s = self.solve(y, tol_n);
@@ -653,12 +652,15 @@ const POLISH_ITERATIONS: usize = 200;
 /// Turns of the restarts in the direction of the tool's unbalanced torque, degrees.
 pub const SNAP_TURNS_DEG: [f64; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
 
-/// The last restarts: `(unknown, step)`, metres for the in-hand position (0, 1), radians for
-/// the in-hand angle (2, against the unbalanced torque).
-pub const NUDGES: [(usize, f64); 11] = [
-    (2, 0.25 * std::f64::consts::PI / 180.0),
-    (2, std::f64::consts::PI / 180.0),
-    (2, 4.0 * std::f64::consts::PI / 180.0),
+/// Turns of the restarts against the tool's unbalanced torque, after [`SNAP_TURNS_DEG`], radians.
+pub const COUNTER_TURNS_RAD: [f64; 3] = [
+    0.25 * std::f64::consts::PI / 180.0,
+    std::f64::consts::PI / 180.0,
+    4.0 * std::f64::consts::PI / 180.0,
+];
+
+/// The last restarts: `(unknown, shift)` of the in-hand position (`q_z` 1, `q_y` 0), metres.
+pub const SHIFTS_M: [(usize, f64); 8] = [
     (1, -5e-5),
     (0, -5e-5),
     (1, 5e-5),
