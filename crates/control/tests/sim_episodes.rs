@@ -312,3 +312,44 @@ fn random_pivoting_sequences_complete_every_action_on_every_pivoting_tool() {
         );
     }
 }
+
+#[test]
+fn drawing_collection_draws_widths_that_grip_the_marker_and_every_action_completes() {
+    // hex_marker's blocks 6 and 9 of run seed 0. Sampled over the paper's whole width range
+    // (10-40 mm), two and three of their episodes ended at an action the world stopped short
+    // (checked when the floor was chosen): a marker held by 0.6-5 N, pushed along the board,
+    // sliding and turning through the fingers (docs/simulator.md). Drawn from the widths that
+    // press each membrane 4 mm in, both blocks keep every episode to its end.
+    let task = DrawingTask::load_default().unwrap();
+    let cfg = task.config().collect;
+    assert_eq!(cfg.min_squeeze_m, 0.004);
+    let tool = Catalogue::load_default()
+        .unwrap()
+        .tool("hex_marker")
+        .unwrap()
+        .clone();
+    let gripper = GripperModel::load_default().unwrap();
+    let bounds = task.config().action_bounds;
+    let floor_m = cfg
+        .gripping_bounds(&bounds, &tool, &gripper)
+        .unwrap()
+        .low()
+        .grasp_width_m;
+    assert!(floor_m > bounds.low().grasp_width_m + 1e-3, "{floor_m}");
+    for k in [6, 9] {
+        let seed = block_seed(0, &tool.name, k);
+        let out = block(&AnyTask::Drawing(task.clone()), &tool, seed, 40, |l| l).unwrap();
+        assert_eq!(out.samples.len(), 40);
+        assert!(out.discarded.is_empty(), "block {k}: {:?}", out.discarded);
+        for s in &out.samples {
+            assert!(s.t1.label.unwrap().converged);
+            assert!(
+                s.action.grasp_width_m >= floor_m - 1e-9,
+                "block {k} episode {} step {}: width {} m under the floor {floor_m} m",
+                s.episode,
+                s.step,
+                s.action.grasp_width_m
+            );
+        }
+    }
+}

@@ -8,8 +8,10 @@
 //! - Drawing: a share `evaluation_line_fraction` of each block's samples draws the evaluation
 //!   line from its fixed start with an epsilon-greedy controller (probability `epsilon` a
 //!   uniformly random action, otherwise [`DrawingTask::jacobian_action`]); the rest draws random
-//!   lines (random start and direction) with the same controller. Episodes end as the task says
-//!   (last goal, drop, leaving the board, action budget).
+//!   lines (random start and direction) with the same controller. The random actions' widths
+//!   are drawn from the widths that grip the marker
+//!   ([`DrawingCollectConfig::gripping_bounds`](crate::config::DrawingCollectConfig::gripping_bounds)).
+//!   Episodes end as the task says (last goal, drop, leaving the board, action budget).
 //! - Pivoting: the tool fed at a random angle, brought to +-45 deg against the table (random
 //!   sign), then `sequence_length` uniformly random actions, their widths drawn from the
 //!   widths that grip the tool
@@ -211,6 +213,8 @@ where
     let drop_m = task.config().episode.drop_deformation_m;
     let plane = surface_plane(task.surface())?;
     DrawingTask::tip(tool)?;
+    // At loose widths a marker pushed along the board slides and turns through the fingers.
+    let bounds = cfg.gripping_bounds(&task.config().action_bounds, tool, observer.gripper())?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n_eval = (cfg.evaluation_line_fraction * n as f64).round() as usize;
     let mut out = BlockOutcome::default();
@@ -253,7 +257,7 @@ where
         let mut width = obs.state.grasp_width_m;
         for step in 0.. {
             let greedy = rng.random::<f64>() >= cfg.epsilon;
-            let random = task.random_action(&mut rng);
+            let random = uniform_action(&bounds, &mut rng);
             let action = match (greedy, q) {
                 (true, Some(q)) => task.jacobian_action(&ep, &x_world_grasp, &q, width),
                 _ => random,

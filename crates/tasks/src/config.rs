@@ -53,9 +53,8 @@ impl StartConfig {
     }
 }
 
-/// The grip the controller may use (planning only: drawing collection samples the task's whole
-/// action space, as the paper's does; pivoting collection has its own floor,
-/// [`PivotingCollectConfig::min_squeeze_m`]).
+/// The grip the controller may use (planning only: collection has its own, lower floors,
+/// [`DrawingCollectConfig::min_squeeze_m`] and [`PivotingCollectConfig::min_squeeze_m`]).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GripConfig {
@@ -128,47 +127,60 @@ fn with_width_floor(
 
 impl PivotingCollectConfig {
     /// The random actions' bounds for `tool` held by `gripper`: `bounds` with the width range
-    /// cut to the widths that grip it (each membrane pressed at least `min_squeeze_m` into it,
-    /// [`squeeze_floor_width_m`]). A tool that no width in the bounds presses that far cannot
-    /// be held: an error naming it, its grasp radius and the squeeze at the tightest width.
+    /// cut to the widths that grip it ([`gripping_bounds`]). A tool that no width in the
+    /// bounds presses `min_squeeze_m` into cannot be held: an error naming it.
     pub fn gripping_bounds(
         &self,
         bounds: &ActionBounds,
         tool: &membrane_scene::ToolModel,
         gripper: &membrane_scene::GripperModel,
     ) -> Result<ActionBounds> {
-        let Some(w) = squeeze_floor_width_m(tool.radius_m, gripper, self.min_squeeze_m) else {
-            return Ok(*bounds);
-        };
-        let wider_closes = gripper.apex_gap_per_width < 0.0;
-        let tightest_m = if wider_closes {
-            bounds.high().grasp_width_m
-        } else {
-            bounds.low().grasp_width_m
-        };
-        let reachable = if wider_closes {
-            w <= tightest_m
-        } else {
-            w >= tightest_m
-        };
-        if !reachable {
-            // Also a NaN floor (a tool without a finite grasp radius).
-            let squeeze_m = tool.radius_m - 0.5 * gripper.apex_gap_m(tightest_m);
-            return Err(Error::InvalidParameter {
-                field: format!("tool {}", tool.name),
-                reason: format!(
-                    "cannot be held: its grasp radius is {:.1} mm, and the tightest width in the \
-                     action bounds ({:.1} mm) presses each membrane {:.1} mm into it, less than \
-                     the {:.1} mm of collect.min_squeeze_m",
-                    1e3 * tool.radius_m,
-                    1e3 * tightest_m,
-                    1e3 * squeeze_m,
-                    1e3 * self.min_squeeze_m
-                ),
-            });
-        }
-        with_width_floor(bounds, w, gripper, "collect.min_squeeze_m")
+        gripping_bounds(bounds, tool, gripper, self.min_squeeze_m)
     }
+}
+
+/// Collection's random-action bounds for `tool` held by `gripper`: `bounds` with the width
+/// range cut to the widths that press each membrane at least `min_squeeze_m` into the tool
+/// ([`squeeze_floor_width_m`]; 0: `bounds` unchanged). A tool that no width in the bounds
+/// presses that far cannot be held: an error naming it, its grasp radius and the squeeze at
+/// the tightest width.
+pub fn gripping_bounds(
+    bounds: &ActionBounds,
+    tool: &membrane_scene::ToolModel,
+    gripper: &membrane_scene::GripperModel,
+    min_squeeze_m: f64,
+) -> Result<ActionBounds> {
+    let Some(w) = squeeze_floor_width_m(tool.radius_m, gripper, min_squeeze_m) else {
+        return Ok(*bounds);
+    };
+    let wider_closes = gripper.apex_gap_per_width < 0.0;
+    let tightest_m = if wider_closes {
+        bounds.high().grasp_width_m
+    } else {
+        bounds.low().grasp_width_m
+    };
+    let reachable = if wider_closes {
+        w <= tightest_m
+    } else {
+        w >= tightest_m
+    };
+    if !reachable {
+        // Also a NaN floor (a tool without a finite grasp radius).
+        let squeeze_m = tool.radius_m - 0.5 * gripper.apex_gap_m(tightest_m);
+        return Err(Error::InvalidParameter {
+            field: format!("tool {}", tool.name),
+            reason: format!(
+                "cannot be held: its grasp radius is {:.1} mm, and the tightest width in the \
+                 action bounds ({:.1} mm) presses each membrane {:.1} mm into it, less than \
+                 the {:.1} mm of collect.min_squeeze_m",
+                1e3 * tool.radius_m,
+                1e3 * tightest_m,
+                1e3 * squeeze_m,
+                1e3 * min_squeeze_m
+            ),
+        });
+    }
+    with_width_floor(bounds, w, gripper, "collect.min_squeeze_m")
 }
 
 /// The commanded grasp width at which `gripper` presses each membrane `squeeze_m` into a tool
@@ -248,6 +260,26 @@ pub struct DrawingCollectConfig {
     pub block_samples: usize,
     /// Default samples per train tool (the paper: 800).
     pub samples_per_tool: usize,
+    /// The random actions' widths stay where each membrane is pressed at least this far into
+    /// the marker, metres ([`DrawingCollectConfig::gripping_bounds`]; 0: the whole width
+    /// range, the paper's). Below it a marker pushed along the board slides and turns through
+    /// the fingers, and the action stops short (docs/simulator.md).
+    #[serde(default)]
+    pub min_squeeze_m: f64,
+}
+
+impl DrawingCollectConfig {
+    /// The random actions' bounds for `tool` held by `gripper`: `bounds` with the width range
+    /// cut to the widths that grip it ([`gripping_bounds`]). A marker that no width in the
+    /// bounds presses `min_squeeze_m` into is an error naming it.
+    pub fn gripping_bounds(
+        &self,
+        bounds: &ActionBounds,
+        tool: &membrane_scene::ToolModel,
+        gripper: &membrane_scene::GripperModel,
+    ) -> Result<ActionBounds> {
+        gripping_bounds(bounds, tool, gripper, self.min_squeeze_m)
+    }
 }
 
 /// How the drawing task follows a path that is not a straight line (docs/control.md,
@@ -603,6 +635,7 @@ impl DrawingConfig {
             ));
         }
         check_non_negative(path, "collect.press_depth_m", c.press_depth_m)?;
+        check_non_negative(path, "collect.min_squeeze_m", c.min_squeeze_m)?;
         check_range(path, "collect.random_line_length_m", c.random_line_length_m)?;
         check_positive(
             path,

@@ -307,6 +307,22 @@ fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() 
     let bad = text.replace("min_squeeze_m = 0.010", "min_squeeze_m = -0.001");
     let err = DrawingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
     assert!(err.to_string().contains("grip.min_squeeze_m"), "{err}");
+    // Drawing collection has its own, lower floor: the shipped markers keep most of the range.
+    let drawing = DrawingConfig::load_default().unwrap();
+    assert_eq!(drawing.collect.min_squeeze_m, 0.004);
+    let bad = text.replace("min_squeeze_m = 0.004", "min_squeeze_m = -0.001");
+    let err = DrawingConfig::from_toml_str(&bad, Path::new("my.toml")).unwrap_err();
+    assert!(err.to_string().contains("collect.min_squeeze_m"), "{err}");
+    // A 9 mm marker: pressed 4 mm in where the apexes are 1 mm apart, (18 - 1) / 0.7 mm.
+    let marker = membrane_scene::ToolBuilder::cylinder("marker_9mm", 0.14, 0.0045)
+        .build()
+        .unwrap();
+    let b = drawing
+        .collect
+        .gripping_bounds(&drawing.action_bounds, &marker, &gripper)
+        .unwrap();
+    assert!((b.low().grasp_width_m - 0.017 / 0.7).abs() < 1e-12, "{b:?}");
+    assert_eq!(b.high(), drawing.action_bounds.high());
 }
 
 #[test]
