@@ -62,6 +62,14 @@ pub struct ControllerConfig {
     /// the paper's). Tool-pose models read their state either way.
     #[serde(default)]
     pub latent_readout: LatentReadout,
+    /// Warm-start the estimate after each action from the planner's predicted in-hand angle
+    /// (the measured estimate's position, the angle the chosen action was predicted to reach)
+    /// instead of the previous estimate: where the membranes cannot tell two angles apart
+    /// (a flat face turned in its own plane), the registration then keeps the angle the model
+    /// expects. Methods without a prediction keep the previous estimate. `false` is the
+    /// paper's.
+    #[serde(default)]
+    pub predicted_warm_start: bool,
     /// Per-task changes to the settings above (`[tasks.drawing]`, `[tasks.pivoting]`), applied
     /// by [`ControllerConfig::for_task`].
     #[serde(default)]
@@ -114,6 +122,8 @@ pub struct ControllerOverride {
     pub nominal_width_measured: Option<bool>,
     /// [`ControllerConfig::latent_readout`].
     pub latent_readout: Option<LatentReadout>,
+    /// [`ControllerConfig::predicted_warm_start`].
+    pub predicted_warm_start: Option<bool>,
 }
 
 impl ControllerConfig {
@@ -129,6 +139,7 @@ impl ControllerConfig {
             pseudo_random_tries: 1000,
             nominal_width_measured: false,
             latent_readout: LatentReadout::Maps,
+            predicted_warm_start: false,
             tasks: TaskOverrides::default(),
         }
     }
@@ -153,6 +164,7 @@ impl ControllerConfig {
                 .nominal_width_measured
                 .unwrap_or(self.nominal_width_measured),
             latent_readout: o.latent_readout.unwrap_or(self.latent_readout),
+            predicted_warm_start: o.predicted_warm_start.unwrap_or(self.predicted_warm_start),
             tasks: TaskOverrides::default(),
         }
     }

@@ -15,7 +15,7 @@ use crate::episode::{
 use crate::methods::Method;
 use crate::{Context, Error, bail};
 use membrane_core::clock::Clock;
-use membrane_core::math::{InHandPose, Pose3, planar_from_pose};
+use membrane_core::math::{InHandPose, Pose3, planar_from_pose, planar_pose};
 use membrane_core::{CameraInfo, DepthCamera, DepthFrame, Robot, Side, WrenchSample, WrenchSensor};
 use membrane_observation::{Estimate, ObservationModel, ObservationSettings};
 use membrane_scene::{GripperModel, ToolModel};
@@ -478,6 +478,12 @@ where
                 ));
             }
         };
+        if runner.config.predicted_warm_start
+            && let Some(theta) = plan.predicted_theta_rad.filter(|t| t.is_finite())
+        {
+            let q = planar_from_pose(&warm);
+            warm = planar_pose(q.y_m, q.z_m, theta);
+        }
         let new_est = estimate(
             &observer,
             &observed,

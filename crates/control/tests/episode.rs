@@ -356,3 +356,61 @@ fn a_camera_dropout_mid_episode_holds_the_robot_and_keeps_the_partial_log() {
         "{counts:?}"
     );
 }
+
+#[test]
+fn the_predicted_warm_start_follows_a_flat_handle_the_membranes_cannot_see_turn() {
+    // spatula_wood, evaluation seed 101, trial 0 (`cargo xtask eval-pivoting --seed 101`), the
+    // shipped models and settings. The handle's 22 mm face is wider than the membrane's patch,
+    // so a turn within its own plane leaves the imprint as it was. Warm-started from the
+    // previous estimate, the registration stays there: the second action turns the tool from
+    // 37 to 84 deg and the estimate reads 11 deg. Warm-started from the angle the planner
+    // predicted, it reads the turn. (Pins the shipped models: after a retraining, find the
+    // trial again with `--record`, docs/control.md "The predicted warm start".)
+    const SEED: u64 = 5346481983129887020;
+    let tool = resolve_tools("spatula_wood", ToolKind::Pivot)
+        .unwrap()
+        .remove(0);
+    let shipped = ControllerConfig::load_default().unwrap();
+    assert!(shipped.for_task(TaskName::Pivoting).predicted_warm_start);
+    assert!(!shipped.for_task(TaskName::Drawing).predicted_warm_start);
+    let mut previous = shipped;
+    previous.tasks.pivoting = Some(membrane_control::controller::ControllerOverride {
+        predicted_warm_start: Some(false),
+        ..shipped.tasks.pivoting.unwrap()
+    });
+    let worst_deg = |config: ControllerConfig| {
+        let method = Method::BubbleDynamics;
+        let models = Models::load(
+            &membrane_control::default_models_dir(),
+            TaskName::Pivoting,
+            &[method],
+        )
+        .unwrap();
+        let out = Runner::new(TaskName::Pivoting, models, config)
+            .run(
+                &tool,
+                method,
+                &EpisodeOptions {
+                    seed: SEED,
+                    record: None,
+                    max_actions: Some(2),
+                    log_clock: None,
+                },
+                &mut |_| {},
+            )
+            .unwrap();
+        out.steps
+            .iter()
+            .map(|s| {
+                let d = s.measured_theta_rad - s.true_theta_rad.unwrap();
+                d.sin().atan2(d.cos()).abs().to_degrees()
+            })
+            .fold(0.0, f64::max)
+    };
+    let (with, without) = (worst_deg(shipped), worst_deg(previous));
+    assert!(
+        with < 5.0,
+        "predicted warm start: {with:.1} deg off the truth"
+    );
+    assert!(without > 45.0, "previous warm start: {without:.1} deg off");
+}
