@@ -330,11 +330,11 @@ fn drawing_collection_draws_widths_that_grip_the_marker_and_every_action_complet
         .clone();
     let gripper = GripperModel::load_default().unwrap();
     let bounds = task.config().action_bounds;
-    let floor_m = cfg
-        .gripping_bounds(&bounds, &tool, &gripper)
-        .unwrap()
-        .low()
-        .grasp_width_m;
+    let floor_m =
+        membrane_tasks::config::gripping_bounds(&bounds, &tool, &gripper, cfg.min_squeeze_m)
+            .unwrap()
+            .low()
+            .grasp_width_m;
     assert!(floor_m > bounds.low().grasp_width_m + 1e-3, "{floor_m}");
     for k in [6, 9] {
         let seed = block_seed(0, &tool.name, k);

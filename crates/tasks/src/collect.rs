@@ -10,7 +10,7 @@
 //!   uniformly random action, otherwise [`DrawingTask::jacobian_action`]); the rest draws random
 //!   lines (random start and direction) with the same controller. The random actions' widths
 //!   are drawn from the widths that grip the marker
-//!   ([`DrawingCollectConfig::gripping_bounds`](crate::config::DrawingCollectConfig::gripping_bounds)).
+//!   ([`gripping_bounds`](crate::config::gripping_bounds) with the drawing `[collect]` floor).
 //!   Episodes end as the task says (last goal, drop, leaving the board, action budget).
 //! - Pivoting: the tool fed at a random angle, brought to +-45 deg against the table (random
 //!   sign), then `sequence_length` uniformly random actions, their widths drawn from the
@@ -214,7 +214,12 @@ where
     let plane = surface_plane(task.surface())?;
     DrawingTask::tip(tool)?;
     // At loose widths a marker pushed along the board slides and turns through the fingers.
-    let bounds = cfg.gripping_bounds(&task.config().action_bounds, tool, observer.gripper())?;
+    let bounds = crate::config::gripping_bounds(
+        &task.config().action_bounds,
+        tool,
+        observer.gripper(),
+        cfg.min_squeeze_m,
+    )?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n_eval = (cfg.evaluation_line_fraction * n as f64).round() as usize;
     let mut out = BlockOutcome::default();

@@ -261,25 +261,11 @@ pub struct DrawingCollectConfig {
     /// Default samples per train tool (the paper: 800).
     pub samples_per_tool: usize,
     /// The random actions' widths stay where each membrane is pressed at least this far into
-    /// the marker, metres ([`DrawingCollectConfig::gripping_bounds`]; 0: the whole width
+    /// the marker, metres ([`gripping_bounds`]; 0: the whole width
     /// range, the paper's). Below it a marker pushed along the board slides and turns through
     /// the fingers, and the action stops short (docs/simulator.md).
     #[serde(default)]
     pub min_squeeze_m: f64,
-}
-
-impl DrawingCollectConfig {
-    /// The random actions' bounds for `tool` held by `gripper`: `bounds` with the width range
-    /// cut to the widths that grip it ([`gripping_bounds`]). A marker that no width in the
-    /// bounds presses `min_squeeze_m` into is an error naming it.
-    pub fn gripping_bounds(
-        &self,
-        bounds: &ActionBounds,
-        tool: &membrane_scene::ToolModel,
-        gripper: &membrane_scene::GripperModel,
-    ) -> Result<ActionBounds> {
-        gripping_bounds(bounds, tool, gripper, self.min_squeeze_m)
-    }
 }
 
 /// How the drawing task follows a path that is not a straight line (docs/control.md,

@@ -317,10 +317,13 @@ fn the_grip_floor_raises_the_width_to_the_squeeze_and_never_leaves_the_bounds() 
     let marker = membrane_scene::ToolBuilder::cylinder("marker_9mm", 0.14, 0.0045)
         .build()
         .unwrap();
-    let b = drawing
-        .collect
-        .gripping_bounds(&drawing.action_bounds, &marker, &gripper)
-        .unwrap();
+    let b = membrane_tasks::config::gripping_bounds(
+        &drawing.action_bounds,
+        &marker,
+        &gripper,
+        drawing.collect.min_squeeze_m,
+    )
+    .unwrap();
     assert!((b.low().grasp_width_m - 0.017 / 0.7).abs() < 1e-12, "{b:?}");
     assert_eq!(b.high(), drawing.action_bounds.high());
 }
