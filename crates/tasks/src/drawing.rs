@@ -538,11 +538,6 @@ impl DrawingTask {
             .get()
     }
 
-    /// A uniformly random action inside the bounds.
-    pub fn random_action(&self, rng: &mut impl Rng) -> GripperAction {
-        uniform_action(&self.config.action_bounds, rng)
-    }
-
     /// Starts an episode drawing `path` (checked first, [`DrawingTask::check_path`]): the hand
     /// placed with the tip above the first stroke's start and the grasp plane along it, then
     /// pressed onto the board.
