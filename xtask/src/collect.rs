@@ -51,7 +51,8 @@ pub struct CollectArgs {
     /// Total samples (default: the task's samples_per_tool times the number of tools).
     #[arg(long)]
     pub samples: Option<usize>,
-    /// `train`, `test`, or a comma-separated list of tool names and/or tool URDF files.
+    /// `train`, `test`, `augment` (the procedural pivoting tools of `assets/urdf/augment/`), or a
+    /// comma-separated list of tool names and/or tool URDF files.
     #[arg(long, default_value = "train")]
     pub tools: String,
     /// Output file (default `out/collect/TASK.mcap` under the workspace root).
@@ -950,6 +951,19 @@ mod tests {
         run(args(TaskName::Pivoting, "brush", 3, &out)).unwrap();
         let n = dataset::DatasetReader::open(&out).unwrap().count();
         assert_eq!(n, 3);
+    }
+
+    #[test]
+    fn augment_selects_the_procedural_pivoting_tools_and_no_marker() {
+        let tools = resolve_tools("augment", TaskName::Pivoting).unwrap();
+        assert_eq!(tools.len(), 16);
+        assert!(tools.iter().all(|t| t.name.starts_with("augment_")));
+        let both = resolve_tools("train,augment", TaskName::Pivoting).unwrap();
+        assert_eq!(both.len(), 21);
+        let err = resolve_tools("augment", TaskName::Drawing)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("augment") && err.contains("Marker"), "{err}");
     }
 
     #[test]

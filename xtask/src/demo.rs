@@ -3,7 +3,8 @@
 //! both tasks on the train and test tools, write `DIR/table.md` and the figures and print the
 //! table. `demo` runs it at reduced size, `reproduce` at the paper's.
 //!
-//! Layout of `DIR`: `data/TASK.mcap` (+ summary), `models/` (what `cargo xtask train` writes,
+//! Layout of `DIR`: `data/TASK.mcap` (+ summary; pivoting also `data/pivoting-augment.mcap`, the
+//! procedural tools of `assets/urdf/augment/`), `models/` (what `cargo xtask train` writes,
 //! the layout of `assets/models`), and the evaluation's outputs. A finished dataset is kept
 //! and not collected again when the command is re-run (collect's resume).
 
@@ -88,14 +89,20 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
     std::fs::create_dir_all(&data_dir)
         .with_context(|| format!("creating {}", data_dir.display()))?;
     let mut data = Vec::new();
-    for task in TaskName::ALL {
-        let name = task.as_str();
+    // Each task's train tools, and for pivoting the procedural tools of `assets/urdf/augment/`
+    // besides them (docs/learning.md, "Procedural tools in the training data").
+    let sets = [
+        (TaskName::Drawing, "train", "drawing"),
+        (TaskName::Pivoting, "train", "pivoting"),
+        (TaskName::Pivoting, "augment", "pivoting-augment"),
+    ];
+    for (task, tools, name) in sets {
         let file = data_dir.join(format!("{name}.mcap"));
         let t0 = Instant::now();
         collect::run(CollectArgs {
             task,
             samples: Some(p.samples_per_task),
-            tools: "train".into(),
+            tools: tools.into(),
             out: Some(file.clone()),
             seed: p.eval.seed,
             shard: None,

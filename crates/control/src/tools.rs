@@ -13,10 +13,14 @@ pub fn load_tool_file(file: &Path) -> crate::Result<ToolModel> {
 }
 
 /// Resolves a comma-separated tool list for tools of `kind`: `train` and `test` (that split of
-/// the catalogue), catalogue names and URDF paths (ending in `.urdf`). A tool of another kind,
-/// a tool listed twice, or an empty selection is an error.
+/// the catalogue), `augment` (the procedural training tools, [`Catalogue::load_augment`]),
+/// catalogue names and URDF paths (ending in `.urdf`). A tool of another kind, a tool listed
+/// twice, or an empty selection is an error.
 pub fn resolve_tools(spec: &str, kind: ToolKind) -> crate::Result<Vec<ToolModel>> {
-    let needs_catalogue = spec.split(',').any(|s| !s.trim().ends_with(".urdf"));
+    let needs_catalogue = spec
+        .split(',')
+        .map(str::trim)
+        .any(|s| !s.ends_with(".urdf") && s != "augment");
     let catalogue = if needs_catalogue {
         Some(Catalogue::load_default().context("loading the tool catalogue")?)
     } else {
@@ -47,6 +51,13 @@ pub fn resolve_tools(spec: &str, kind: ToolKind) -> crate::Result<Vec<ToolModel>
                     Split::Test
                 };
                 for t in c.by_split(kind, split) {
+                    add(t.clone())?;
+                }
+            }
+            ("augment", _) => {
+                let augment =
+                    Catalogue::load_augment().context("loading the augmentation tools")?;
+                for t in augment.tools().iter().filter(|t| t.kind == kind) {
                     add(t.clone())?;
                 }
             }

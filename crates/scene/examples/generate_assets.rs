@@ -55,8 +55,8 @@ struct PointMass {
 }
 
 struct Spec {
-    name: &'static str,
-    what: &'static str,
+    name: String,
+    what: String,
     kind: &'static str,
     split: &'static str,
     length_m: f64,
@@ -159,34 +159,38 @@ fn bubble_rest(a: f64, b: f64, h: f64) -> Mesh {
 fn specs() -> Vec<Spec> {
     use Format::*;
     use Part::*;
-    let marker = |name, what, split, length_m, grasp_radius_m, mass_kg, fm, fe, ink, parts| Spec {
-        name,
-        what,
-        kind: "marker",
-        split,
-        length_m,
-        grasp_radius_m,
-        mass_kg,
-        friction_membrane: fm,
-        friction_environment: fe,
-        ink_width_m: Some(ink),
-        parts,
-        point_mass: None,
-    };
-    let pivot = |name, what, split, length_m, grasp_radius_m, mass_kg, fm, fe, parts| Spec {
-        name,
-        what,
-        kind: "pivot",
-        split,
-        length_m,
-        grasp_radius_m,
-        mass_kg,
-        friction_membrane: fm,
-        friction_environment: fe,
-        ink_width_m: None,
-        parts,
-        point_mass: None,
-    };
+    let marker =
+        |name: &str, what: &str, split, length_m, grasp_radius_m, mass_kg, fm, fe, ink, parts| {
+            Spec {
+                name: name.into(),
+                what: what.into(),
+                kind: "marker",
+                split,
+                length_m,
+                grasp_radius_m,
+                mass_kg,
+                friction_membrane: fm,
+                friction_environment: fe,
+                ink_width_m: Some(ink),
+                parts,
+                point_mass: None,
+            }
+        };
+    let pivot =
+        |name: &str, what: &str, split, length_m, grasp_radius_m, mass_kg, fm, fe, parts| Spec {
+            name: name.into(),
+            what: what.into(),
+            kind: "pivot",
+            split,
+            length_m,
+            grasp_radius_m,
+            mass_kg,
+            friction_membrane: fm,
+            friction_environment: fe,
+            ink_width_m: None,
+            parts,
+            point_mass: None,
+        };
     let mut magnetic = marker(
         "magnetic_fine",
         "Fine-tipped whiteboard marker with a magnet in its end: 13 mm body, 15 mm needle tip of \
@@ -605,6 +609,111 @@ fn specs() -> Vec<Spec> {
     ]
 }
 
+/// The seed of the shipped augmentation tools (`assets/urdf/augment/`).
+const AUGMENT_SEED: u64 = 1;
+/// How many augmentation tools ship.
+const AUGMENT_TOOLS: usize = 16;
+
+/// Procedural pivoting tools that widen the learned models' training data beyond the catalogue's
+/// five train tools (docs/learning.md, "Procedural tools in the training data"): a handle, round
+/// (3-14 mm radius) or flat (5-18 mm thick, up to 26 mm wide), and three times in four a head at the
+/// working end (a blade, a ball or a coaxial disc), 150-230 mm long, 25-120 g of uniform density,
+/// friction 0.4-1.0 against the membrane and 0.3-0.9 against surfaces. Built from URDF
+/// primitives only, so every file follows docs/formats.md; drawn from `seed`, so the same seed
+/// gives the same files. They are `split="train"` tools, kept out of the catalogue's directory:
+/// `--tools augment` selects them, and no evaluation uses them.
+fn augment_specs(seed: u64, count: usize) -> Vec<Spec> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|i| {
+            // Dimensions rounded to 0.1 mm, as a hand-written table would be.
+            let mm = |v: f64| (v * 1e4).round() / 1e4;
+            let length_m = mm(rng.random_range(0.15..0.23));
+            let head_m = if rng.random_bool(0.25) {
+                0.0
+            } else {
+                mm(rng.random_range(0.0..0.4) * length_m)
+            };
+            let (z_lo, z_split, z_hi) = (-length_m / 2.0, length_m / 2.0 - head_m, length_m / 2.0);
+            let mut parts = Vec::new();
+            let (grasp_radius_m, section) = if rng.random_bool(0.5) {
+                let r = mm(rng.random_range(0.003..0.014));
+                parts.push(Part::Cyl {
+                    r,
+                    z0: z_lo,
+                    z1: z_split,
+                });
+                (r, format!("round {:.0} mm", 2000.0 * r))
+            } else {
+                let t = mm(rng.random_range(0.005..0.018));
+                let w = mm(rng.random_range(t..0.026));
+                parts.push(Part::Box {
+                    sx: t,
+                    sy: w,
+                    z0: z_lo,
+                    z1: z_split,
+                });
+                (
+                    t / 2.0,
+                    format!("flat {:.0} x {:.0} mm", 1000.0 * t, 1000.0 * w),
+                )
+            };
+            let head = if head_m <= 0.0 {
+                "no head".to_string()
+            } else {
+                match rng.random_range(0..3) {
+                    0 => {
+                        let sx = mm(rng.random_range(0.002..0.006));
+                        let sy = mm(rng.random_range(0.02..0.055));
+                        parts.push(Part::Box {
+                            sx,
+                            sy,
+                            z0: z_split,
+                            z1: z_hi,
+                        });
+                        format!("a {:.0} x {:.0} mm blade", 1000.0 * sx, 1000.0 * sy)
+                    }
+                    1 => {
+                        let r = mm(rng.random_range(0.006..0.02_f64).min(head_m / 2.0));
+                        parts.push(Part::Sphere { r, z: z_hi - r });
+                        format!("a {:.0} mm ball", 2000.0 * r)
+                    }
+                    _ => {
+                        let r = mm(rng.random_range(0.008..0.022));
+                        parts.push(Part::Cyl {
+                            r,
+                            z0: z_split,
+                            z1: z_hi,
+                        });
+                        format!("a {:.0} mm disc", 2000.0 * r)
+                    }
+                }
+            };
+            let mass_kg: f64 = rng.random_range(0.025..0.12);
+            let friction_membrane: f64 = rng.random_range(0.4..1.0);
+            let friction_environment: f64 = rng.random_range(0.3..0.9);
+            let cent = |v: f64| (v * 100.0).round() / 100.0;
+            Spec {
+                name: format!("augment_{i}"),
+                what: format!(
+                    "Procedural pivoting tool {i} of seed {seed}: {section} handle, {head}"
+                ),
+                kind: "pivot",
+                split: "train",
+                length_m,
+                grasp_radius_m,
+                mass_kg: (mass_kg * 1e3).round() / 1e3,
+                friction_membrane: cent(friction_membrane),
+                friction_environment: cent(friction_environment),
+                ink_width_m: None,
+                parts,
+                point_mass: None,
+            }
+        })
+        .collect()
+}
+
 /// `{}` formatting of a float, with `-0` written as `0`.
 fn f(v: f64) -> String {
     if v == 0.0 { "0".into() } else { format!("{v}") }
@@ -700,6 +809,12 @@ pub fn generate() -> anyhow::Result<Vec<(PathBuf, Vec<u8>)>> {
         PathBuf::from("meshes/bubble_rest.stl"),
         rest.to_stl_binary("membrane: Soft Bubble rest shape (generate_assets)"),
     ));
+    for spec in augment_specs(AUGMENT_SEED, AUGMENT_TOOLS) {
+        files.push((
+            PathBuf::from(format!("urdf/augment/{}.urdf", spec.name)),
+            tool_urdf(&spec).into_bytes(),
+        ));
+    }
     for spec in specs() {
         files.push((
             PathBuf::from(format!("urdf/tools/{}.urdf", spec.name)),

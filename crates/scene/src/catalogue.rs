@@ -85,6 +85,14 @@ impl Catalogue {
         Self::load(&assets.join("urdf/tools"), &assets, DEFAULT_POINTS, 0)
     }
 
+    /// Loads the procedural augmentation tools (`assets/urdf/augment/*.urdf`, written by
+    /// `examples/generate_assets.rs`): pivoting tools that only widen the learned models'
+    /// training data, kept out of the catalogue so that no split or evaluation includes them.
+    pub fn load_augment() -> Result<Self> {
+        let assets = crate::assets_dir();
+        Self::load(&assets.join("urdf/augment"), &assets, DEFAULT_POINTS, 0)
+    }
+
     /// The tool with this name; the error lists the known names.
     pub fn tool(&self, name: &str) -> Result<&ToolModel> {
         self.tools

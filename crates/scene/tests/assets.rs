@@ -237,3 +237,38 @@ fn the_asset_catalogue_doc_lists_every_tool() {
         );
     }
 }
+
+#[test]
+fn augmentation_tools_are_varied_pivot_train_tools_outside_the_catalogue() {
+    let augment = Catalogue::load_augment().expect("augmentation tools load");
+    let c = catalogue();
+    assert_eq!(augment.tools().len(), 16);
+    let mut sections = std::collections::BTreeSet::new();
+    let mut heads = 0;
+    for t in augment.tools() {
+        assert_eq!(t.kind, ToolKind::Pivot, "{}", t.name);
+        assert_eq!(t.split, Split::Train, "{}", t.name);
+        assert!(
+            c.tool(&t.name).is_err(),
+            "{} is also a catalogue tool",
+            t.name
+        );
+        assert!((0.15..=0.23).contains(&t.length_m), "{}: length", t.name);
+        assert!((0.025..=0.12).contains(&t.mass_kg), "{}: mass", t.name);
+        // The tool-frame convention of docs/formats.md, as for the catalogue.
+        let (lo, hi) = t.aabb_tool();
+        assert!((lo.z + t.length_m / 2.0).abs() < 1e-6, "{}: {lo}", t.name);
+        assert!((hi.z - t.length_m / 2.0).abs() < 1e-6, "{}: {hi}", t.name);
+        let at_origin = t.distance_to_surface_m(&Point3::new(t.radius_m, 0.0, 0.0));
+        assert!(at_origin.0 < 1e-6, "{}: grasp section radius", t.name);
+        assert!(t.distance_to_surface_m(&t.com_tool).1, "{}: com", t.name);
+        sections.insert(format!("{:?}", t.shapes[0].shape.shape_type()));
+        heads += usize::from(t.shapes.len() > 1);
+    }
+    // Round and flat handles, with and without a head.
+    assert!(
+        sections.contains("Cylinder") && sections.contains("Cuboid"),
+        "{sections:?}"
+    );
+    assert!((1..16).contains(&heads), "{heads} of 16 tools have a head");
+}

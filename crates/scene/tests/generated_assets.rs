@@ -20,7 +20,7 @@ fn committed_assets_match_the_generator() {
         );
     }
     // Every shipped tool and mesh comes from the generator (no stale files).
-    for sub in ["urdf/tools", "meshes"] {
+    for sub in ["urdf/tools", "urdf/augment", "meshes"] {
         for e in std::fs::read_dir(assets.join(sub)).unwrap() {
             let rel = std::path::Path::new(sub).join(e.unwrap().file_name());
             assert!(
