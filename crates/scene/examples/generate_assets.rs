@@ -159,28 +159,11 @@ fn bubble_rest(a: f64, b: f64, h: f64) -> Mesh {
 fn specs() -> Vec<Spec> {
     use Format::*;
     use Part::*;
-    let marker =
-        |name: &str, what: &str, split, length_m, grasp_radius_m, mass_kg, fm, fe, ink, parts| {
-            Spec {
-                name: name.into(),
-                what: what.into(),
-                kind: "marker",
-                split,
-                length_m,
-                grasp_radius_m,
-                mass_kg,
-                friction_membrane: fm,
-                friction_environment: fe,
-                ink_width_m: Some(ink),
-                parts,
-                point_mass: None,
-            }
-        };
-    let pivot =
-        |name: &str, what: &str, split, length_m, grasp_radius_m, mass_kg, fm, fe, parts| Spec {
+    let spec =
+        |name: &str, what: &str, kind, split, length_m, grasp_radius_m, mass_kg, fm, fe| Spec {
             name: name.into(),
             what: what.into(),
-            kind: "pivot",
+            kind,
             split,
             length_m,
             grasp_radius_m,
@@ -188,9 +171,19 @@ fn specs() -> Vec<Spec> {
             friction_membrane: fm,
             friction_environment: fe,
             ink_width_m: None,
-            parts,
+            parts: Vec::new(),
             point_mass: None,
         };
+    // (length, grasp radius, mass, friction against the membrane and the environment)
+    let marker = |name, what, split, l, r, m, fm, fe, ink, parts| Spec {
+        ink_width_m: Some(ink),
+        parts,
+        ..spec(name, what, "marker", split, l, r, m, fm, fe)
+    };
+    let pivot = |name, what, split, l, r, m, fm, fe, parts| Spec {
+        parts,
+        ..spec(name, what, "pivot", split, l, r, m, fm, fe)
+    };
     let mut magnetic = marker(
         "magnetic_fine",
         "Fine-tipped whiteboard marker with a magnet in its end: 13 mm body, 15 mm needle tip of \
