@@ -82,7 +82,15 @@ pub struct TurnFit {
     /// R² of the predicted on the true turn (1 - SS_res / SS_tot).
     pub r2: f64,
     /// Least-squares slope of the predicted on the true turn.
+    ///
+    /// For a model that predicts the conditional mean of the turn this equals its R² (the
+    /// prediction's covariance with the truth is its own variance), so it measures spread as
+    /// much as bias; [`TurnFit::calibration`] is the slope a planner inverting the model needs.
     pub slope: f64,
+    /// Least-squares slope of the true on the predicted turn: 1 when a predicted turn of `x`
+    /// is followed on average by a true turn of `x` (the model neither under- nor
+    /// over-promises), below 1 when the planner's predicted turns overshoot.
+    pub calibration: f64,
     /// Median |predicted - true turn|, degrees.
     pub median_error_deg: f64,
     /// Median |true turn|, degrees.
@@ -104,17 +112,24 @@ impl TurnFit {
         let mean_p = pairs.iter().map(|p| p.0).sum::<f64>() / n.max(1) as f64;
         let ss_tot: f64 = pairs.iter().map(|p| (p.1 - mean_t).powi(2)).sum();
         let ss_res: f64 = pairs.iter().map(|p| (p.0 - p.1).powi(2)).sum();
+        let ss_pred: f64 = pairs.iter().map(|p| (p.0 - mean_p).powi(2)).sum();
         let sxy: f64 = pairs.iter().map(|p| (p.1 - mean_t) * (p.0 - mean_p)).sum();
         let (r2, slope) = if n >= 2 && ss_tot > 0.0 {
             (1.0 - ss_res / ss_tot, sxy / ss_tot)
         } else {
             (f64::NAN, f64::NAN)
         };
+        let calibration = if n >= 2 && ss_pred > 0.0 {
+            sxy / ss_pred
+        } else {
+            f64::NAN
+        };
         Self {
             n,
             no_estimate: pred.len() - n,
             r2,
             slope,
+            calibration,
             median_error_deg: median(pairs.iter().map(|p| (p.0 - p.1).abs())).to_degrees(),
             median_true_turn_deg: median(pairs.iter().map(|p| p.1.abs())).to_degrees(),
         }
@@ -857,12 +872,13 @@ fn print(reports: &[TaskReport]) {
         );
         outln!("one step, predicted against true in-hand turn:");
         outln!(
-            "{:<16} {:<18} {:>5} {:>7} {:>7} {:>10} {:>10} {:>5}",
+            "{:<16} {:<18} {:>5} {:>7} {:>7} {:>7} {:>10} {:>10} {:>5}",
             "method",
             "tool",
             "n",
             "R2",
             "slope",
+            "calib",
             "med err",
             "med turn",
             "none"
@@ -874,12 +890,13 @@ fn print(reports: &[TaskReport]) {
                 .chain(std::iter::once((&"all".to_string(), &m.all)))
             {
                 outln!(
-                    "{:<16} {:<18} {:>5} {:>7.2} {:>7.2} {:>8.1} ° {:>8.1} ° {:>5}",
+                    "{:<16} {:<18} {:>5} {:>7.2} {:>7.2} {:>7.2} {:>8.1} ° {:>8.1} ° {:>5}",
                     m.method,
                     tool,
                     f.n,
                     f.r2,
                     f.slope,
+                    f.calibration,
                     f.median_error_deg,
                     f.median_true_turn_deg,
                     f.no_estimate
@@ -961,6 +978,8 @@ mod tests {
         assert!((f.r2 - (1.0 - 1.5 / 14.0)).abs() < 1e-12, "{f:?}");
         // Sxy = (-2)(-1.25) + (-1)(-0.75) + 0 + 3(2.25) = 10; slope 10 / 14.
         assert!((f.slope - 10.0 / 14.0).abs() < 1e-12, "{f:?}");
+        // Spred = 1.5625 + 0.5625 + 0.0625 + 5.0625 = 7.25; calibration 10 / 7.25.
+        assert!((f.calibration - 10.0 / 7.25).abs() < 1e-12, "{f:?}");
         // |errors| 0.5, 0, 0.5, 1: median 0.5; |truth| median 2.5.
         assert!(
             (f.median_error_deg - 0.5).abs() < 1e-9 && (f.median_true_turn_deg - 2.5).abs() < 1e-9

@@ -956,10 +956,10 @@ mod tests {
     #[test]
     fn augment_selects_the_procedural_pivoting_tools_and_no_marker() {
         let tools = resolve_tools("augment", TaskName::Pivoting).unwrap();
-        assert_eq!(tools.len(), 16);
+        assert_eq!(tools.len(), 32);
         assert!(tools.iter().all(|t| t.name.starts_with("augment_")));
         let both = resolve_tools("train,augment", TaskName::Pivoting).unwrap();
-        assert_eq!(both.len(), 21);
+        assert_eq!(both.len(), 37);
         let err = resolve_tools("augment", TaskName::Drawing)
             .unwrap_err()
             .to_string();

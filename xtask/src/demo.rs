@@ -90,18 +90,19 @@ pub fn run_pipeline(p: &Pipeline) -> Result<String> {
         .with_context(|| format!("creating {}", data_dir.display()))?;
     let mut data = Vec::new();
     // Each task's train tools, and for pivoting the procedural tools of `assets/urdf/augment/`
-    // besides them (docs/learning.md, "Procedural tools in the training data").
+    // besides them, twice the samples for their 32 tools (docs/learning.md, "Procedural tools
+    // in the training data").
     let sets = [
-        (TaskName::Drawing, "train", "drawing"),
-        (TaskName::Pivoting, "train", "pivoting"),
-        (TaskName::Pivoting, "augment", "pivoting-augment"),
+        (TaskName::Drawing, "train", "drawing", 1),
+        (TaskName::Pivoting, "train", "pivoting", 1),
+        (TaskName::Pivoting, "augment", "pivoting-augment", 2),
     ];
-    for (task, tools, name) in sets {
+    for (task, tools, name, factor) in sets {
         let file = data_dir.join(format!("{name}.mcap"));
         let t0 = Instant::now();
         collect::run(CollectArgs {
             task,
-            samples: Some(p.samples_per_task),
+            samples: Some(p.samples_per_task * factor),
             tools: tools.into(),
             out: Some(file.clone()),
             seed: p.eval.seed,

@@ -14,7 +14,7 @@ use crate::plot::{self, Axis, Figure, Panel};
 use anyhow::{Context, Result, bail};
 use candle_core::Device;
 use indicatif::{ProgressBar, ProgressStyle};
-use membrane_dynamics::config::LearningConfig;
+use membrane_dynamics::config::{LearningConfig, TrainConfig};
 use membrane_dynamics::data::synthetic_linear;
 use membrane_dynamics::eval::{EvalInput, StepErrors, horizon_errors};
 use membrane_dynamics::shapes::procedural_set;
@@ -22,8 +22,8 @@ use membrane_dynamics::train::{
     EpochStats, Latents, TrainInput, TrainReport, encode_latents, fine_tune_model, train_model,
 };
 use membrane_dynamics::{
-    AutoencoderCodec, DynamicsModel, FixedModel, JacobianModel, LatentCodec, LearnedKind,
-    LinearCodec, PointNet, StateKind, Transitions, checkpoint, off,
+    AutoencoderCodec, DynamicsModel, EnsembleDynamics, FixedModel, JacobianModel, LatentCodec,
+    LearnedDynamics, LearnedKind, LinearCodec, PointNet, StateKind, Transitions, checkpoint, off,
 };
 use membrane_sensors::record::dataset::{DatasetReader, Transition};
 use serde_json::{Value, json};
@@ -582,7 +582,60 @@ pub fn run(args: Args) -> Result<()> {
                 &format!("{} / {name}", task.task),
                 &report.epochs,
             )?;
-            models.insert(name.to_string(), record(name, &mut model, Some(&report))?);
+            let mut value = record(name, &mut model, Some(&report))?;
+            // Further members of an ensemble: the same data and split, their own seed.
+            let mut members: Vec<LearnedDynamics> = vec![model];
+            for i in 1..cfg.dynamics.ensemble {
+                let member_cfg = TrainConfig {
+                    seed: cfg.dynamics.seed.wrapping_add(i as u64),
+                    ..cfg.dynamics.clone()
+                };
+                let pb = bar(
+                    cfg.dynamics.epochs as u64,
+                    &format!("{}/{name}.{i}", task.task),
+                );
+                let mut show = |e: &EpochStats| {
+                    pb.set_position(e.epoch as u64 + 1);
+                    pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
+                };
+                let input = TrainInput {
+                    data,
+                    train: &train,
+                    val: &val,
+                    codec: Some(codec),
+                    latents: Some(&latents),
+                    pointnet: &pointnet,
+                };
+                let init_weights = args.init.as_ref().map(|dir| {
+                    let own = dir.join(&task.task).join(format!("{name}.{i}.safetensors"));
+                    if own.is_file() {
+                        own
+                    } else {
+                        dir.join(&task.task).join(format!("{name}.safetensors"))
+                    }
+                });
+                let (member, report) = match init_weights {
+                    Some(w) => {
+                        let init = checkpoint::load(&w, Some(kind))
+                            .with_context(|| format!("loading {} to fine-tune", w.display()))?;
+                        fine_tune_model(&init, input, &member_cfg, &device, &mut show)?
+                    }
+                    None => train_model(kind, input, &member_cfg, &device, &mut show)?,
+                };
+                pb.finish_with_message(format!(
+                    "best val {:.3e} at epoch {}",
+                    report.best.loss, report.best_epoch
+                ));
+                checkpoint::save(&member, &dir.join(format!("{name}.{i}.safetensors")))?;
+                write_csv(&dir.join(format!("{name}.{i}.csv")), &report.epochs)?;
+                members.push(member);
+            }
+            if members.len() > 1 {
+                let mut ensemble = EnsembleDynamics::new(members)?;
+                value["ensemble"] = record(&format!("{name} (ensemble)"), &mut ensemble, None)?;
+                value["ensemble"]["members"] = json!(cfg.dynamics.ensemble);
+            }
+            models.insert(name.to_string(), value);
         }
         models.insert(
             "fixed".into(),

@@ -234,6 +234,24 @@ fn collect_train_and_one_episode_of_each_task_end_to_end() {
         ok(&xtask(&args));
     };
     train("models", &[]);
+    // Every learned model of both tasks is an ensemble of the configured size: its further
+    // members beside it, which the evaluation below plans with (their mean).
+    let members = membrane_dynamics::TrainConfig::default().ensemble;
+    for task in ["drawing", "pivoting"] {
+        for name in ["bubble-dynamics", "linear", "object-pose"] {
+            for i in 0..members + 1 {
+                let file = match i {
+                    0 => format!("models/{task}/{name}.safetensors"),
+                    i => format!("models/{task}/{name}.{i}.safetensors"),
+                };
+                assert_eq!(
+                    dir.path().join(&file).is_file(),
+                    i < members,
+                    "{file} with {members} members"
+                );
+            }
+        }
+    }
     for (task, tool) in [("drawing", "hex_marker"), ("pivoting", "wrench")] {
         ok(&xtask(&[
             &format!("eval-{task}"),

@@ -3,12 +3,15 @@
 //! Layout (what `cargo xtask train --out DIR` writes, and what ships in `assets/models/`):
 //! `DIR/latent.safetensors` (+ `.json`), the shared tactile autoencoder; and per task
 //! `DIR/TASK/{bubble-dynamics,linear,object-pose}.safetensors` (+ `.json`), each holding its
-//! frozen PointNet trunk and tool head.
+//! frozen PointNet trunk and tool head; and, when the models were trained as ensembles
+//! (`[dynamics] ensemble` above 1), the further members `DIR/TASK/NAME.1.safetensors`,
+//! `NAME.2.safetensors`, ..., which the planner averages (`membrane_dynamics::EnsembleDynamics`).
 
 use crate::methods::Method;
 use crate::{Context, bail};
 use membrane_dynamics::{
-    DynamicsModel, FixedModel, JacobianModel, LearnedDynamics, LearnedKind, StateKind,
+    DynamicsModel, EnsembleDynamics, FixedModel, JacobianModel, LearnedDynamics, LearnedKind,
+    StateKind,
 };
 use membrane_tasks::TaskName;
 use std::path::{Path, PathBuf};
@@ -22,7 +25,8 @@ pub fn default_models_dir() -> PathBuf {
 pub struct Models {
     dir: PathBuf,
     codec: Option<membrane_latent::Codec>,
-    learned: Vec<(Method, LearnedDynamics)>,
+    /// Each learned method's members (one, or an ensemble's).
+    learned: Vec<(Method, Vec<LearnedDynamics>)>,
 }
 
 impl std::fmt::Debug for Models {
@@ -35,7 +39,7 @@ impl std::fmt::Debug for Models {
                 &self
                     .learned
                     .iter()
-                    .map(|(m, _)| m.name())
+                    .map(|(m, members)| format!("{} x{}", m.name(), members.len()))
                     .collect::<Vec<_>>(),
             )
             .finish()
@@ -91,15 +95,35 @@ impl Models {
                     task
                 );
             }
-            let model = membrane_dynamics::checkpoint::load(&weights, Some(kind))
-                .with_context(|| format!("loading {}", weights.display()))?;
-            learned.push((m, model));
+            let mut members = vec![
+                membrane_dynamics::checkpoint::load(&weights, Some(kind))
+                    .with_context(|| format!("loading {}", weights.display()))?,
+            ];
+            for i in 1.. {
+                let more = weights.with_file_name(format!("{}.{i}.safetensors", kind.name()));
+                if !more.is_file() {
+                    break;
+                }
+                members.push(
+                    membrane_dynamics::checkpoint::load(&more, Some(kind))
+                        .with_context(|| format!("loading {}", more.display()))?,
+                );
+            }
+            learned.push((m, members));
         }
         Ok(Self {
             dir: dir.to_path_buf(),
             codec,
             learned,
         })
+    }
+
+    /// How many members `method`'s learned model has (0 when not loaded or not learned).
+    pub fn members(&self, method: Method) -> usize {
+        self.learned
+            .iter()
+            .find(|(k, _)| *k == method)
+            .map_or(0, |(_, d)| d.len())
     }
 
     /// The directory the models came from.
@@ -112,21 +136,28 @@ impl Models {
         self.codec.as_ref()
     }
 
-    /// A fresh dynamics model for `method` (learned models are cloned from the loaded ones),
-    /// or `None` for the pseudo-random policy.
+    /// A fresh dynamics model for `method` (learned models are cloned from the loaded ones; an
+    /// ensemble's members averaged), or `None` for the pseudo-random policy.
     pub fn dynamics(&self, method: Method) -> crate::Result<Option<Box<dyn DynamicsModel>>> {
         Ok(match method {
             Method::PseudoRandom => None,
             Method::Fixed => Some(Box::new(FixedModel::new(StateKind::Latent))),
             Method::Jacobian => Some(Box::new(JacobianModel::default())),
             m => {
-                let model = self
+                let members = self
                     .learned
                     .iter()
                     .find(|(k, _)| *k == m)
-                    .map(|(_, d)| d.clone())
+                    .map(|(_, d)| d)
                     .with_context(|| format!("the {m} model was not loaded"))?;
-                Some(Box::new(model))
+                match members.as_slice() {
+                    [one] => Some(Box::new(one.clone())),
+                    _ => Some(Box::new(
+                        EnsembleDynamics::new(members.clone()).with_context(|| {
+                            format!("the {m} ensemble in {}", self.dir.display())
+                        })?,
+                    )),
+                }
             }
         })
     }

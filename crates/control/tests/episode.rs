@@ -359,14 +359,14 @@ fn a_camera_dropout_mid_episode_holds_the_robot_and_keeps_the_partial_log() {
 
 #[test]
 fn the_predicted_warm_start_follows_a_flat_handle_the_membranes_cannot_see_turn() {
-    // spatula_wood, evaluation seed 101, trial 9 (`cargo xtask eval-pivoting --seed 101`), the
+    // spatula_wood, evaluation seed 101, trial 0 (`cargo xtask eval-pivoting --seed 101`), the
     // shipped models and settings. The handle's 22 mm face is wider than the membrane's patch,
     // so a turn within its own plane leaves the imprint as it was. Warm-started from the
     // previous estimate, the registration stays there and the estimate ends the two actions
-    // 68 deg off the truth; warm-started from the angle the planner predicted, it reads the
-    // turn (1.6 deg). (Pins the shipped models: after a retraining, find such a trial again,
+    // 73 deg off the truth; warm-started from the angle the planner predicted, it reads the
+    // turn (1.2 deg). (Pins the shipped models: after a retraining, find such a trial again,
     // docs/control.md "The predicted warm start".)
-    const SEED: u64 = 2778074538608031808;
+    const SEED: u64 = 5346481983129887020;
     let tool = resolve_tools("spatula_wood", ToolKind::Pivot)
         .unwrap()
         .remove(0);

@@ -77,6 +77,11 @@ pub struct TrainConfig {
     /// latent and wrench) instead of a random matrix (ours: the paper does not say; it reaches
     /// the validation minimum in tens of epochs instead of hundreds).
     pub least_squares_init: bool,
+    /// Members trained per learned model (ours; the paper trains one). Member `i` > 0 differs
+    /// from the first only in its seed (`seed + i`: its initialisation and shuffling; the
+    /// split stays the first's) and is saved as `NAME.i.safetensors`; the planner averages
+    /// the members' predictions (`EnsembleDynamics`).
+    pub ensemble: usize,
 }
 
 impl Default for TrainConfig {
@@ -95,6 +100,7 @@ impl Default for TrainConfig {
             loss: LossWeights::default(),
             linear_learning_rate: 1e-2,
             least_squares_init: true,
+            ensemble: 1,
         }
     }
 }
@@ -108,8 +114,8 @@ impl TrainConfig {
                 reason: reason.to_string(),
             })
         };
-        if self.batch_size == 0 || self.multi_step == 0 {
-            return bad("batch_size and multi_step must be at least 1");
+        if self.batch_size == 0 || self.multi_step == 0 || self.ensemble == 0 {
+            return bad("batch_size, multi_step and ensemble must be at least 1");
         }
         if ![self.learning_rate, self.linear_learning_rate]
             .iter()

@@ -346,3 +346,59 @@ fn the_least_squares_start_puts_the_linear_model_near_its_fit() {
         .unwrap();
     assert!(fit < 0.01 * fixed, "least squares {fit}, fixed {fixed}");
 }
+
+#[test]
+fn an_ensemble_predicts_its_members_mean_and_keeps_the_contract() {
+    use membrane_dynamics::EnsembleDynamics;
+    let f = fixture();
+    for kind in [LearnedKind::BubbleDynamics, LearnedKind::ObjectPose] {
+        let members: Vec<LearnedDynamics> = (0..3)
+            .map(|seed| {
+                train(
+                    &f,
+                    kind,
+                    &TrainConfig {
+                        seed,
+                        ..tiny_config(3)
+                    },
+                )
+            })
+            .collect();
+        let mut ensemble = EnsembleDynamics::new(members.clone()).unwrap();
+        assert_eq!(ensemble.name(), kind.name());
+        check_contract(&mut ensemble, &f);
+        let sd = ensemble.state_kind().state_dim();
+        let k = 4;
+        let state: Vec<f32> = (0..k * sd)
+            .map(|i| ((i as f32) * 0.21).cos() * 0.1)
+            .collect();
+        let action: Vec<f32> = (0..k * 4).map(|i| 0.003 * (i % 4) as f32).collect();
+        let mut mean = vec![0.0f32; k * sd];
+        let mut differ = false;
+        for mut m in members {
+            m.set_tool(&f.data.tools[0]).unwrap();
+            let mut one = vec![0.0; k * sd];
+            m.predict(&state, &action, &mut one).unwrap();
+            differ |= one.iter().zip(&mean).any(|(a, b)| (a - b).abs() > 1e-6);
+            for (s, v) in mean.iter_mut().zip(&one) {
+                *s += v / 3.0;
+            }
+        }
+        assert!(differ, "{kind:?}: the members differ");
+        let mut got = vec![0.0; k * sd];
+        ensemble.predict(&state, &action, &mut got).unwrap();
+        for (i, (g, m)) in got.iter().zip(&mean).enumerate() {
+            assert!(
+                (g - m).abs() < 1e-5 * (1.0 + m.abs()),
+                "{kind:?} [{i}]: {g} against {m}"
+            );
+        }
+    }
+    // Members of two kinds, or none, are refused.
+    let mixed = vec![
+        train(&f, LearnedKind::BubbleDynamics, &tiny_config(1)),
+        train(&f, LearnedKind::Linear, &tiny_config(1)),
+    ];
+    assert!(EnsembleDynamics::new(mixed).is_err());
+    assert!(EnsembleDynamics::new(Vec::new()).is_err());
+}

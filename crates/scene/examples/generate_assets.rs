@@ -605,7 +605,7 @@ fn specs() -> Vec<Spec> {
 /// The seed of the shipped augmentation tools (`assets/urdf/augment/`).
 const AUGMENT_SEED: u64 = 1;
 /// How many augmentation tools ship.
-const AUGMENT_TOOLS: usize = 16;
+const AUGMENT_TOOLS: usize = 32;
 
 /// Procedural pivoting tools that widen the learned models' training data beyond the catalogue's
 /// five train tools (docs/learning.md, "Procedural tools in the training data"): a handle, round

@@ -242,7 +242,7 @@ fn the_asset_catalogue_doc_lists_every_tool() {
 fn augmentation_tools_are_varied_pivot_train_tools_outside_the_catalogue() {
     let augment = Catalogue::load_augment().expect("augmentation tools load");
     let c = catalogue();
-    assert_eq!(augment.tools().len(), 16);
+    assert_eq!(augment.tools().len(), 32);
     let mut sections = std::collections::BTreeSet::new();
     let mut heads = 0;
     for t in augment.tools() {
@@ -270,5 +270,5 @@ fn augmentation_tools_are_varied_pivot_train_tools_outside_the_catalogue() {
         sections.contains("Cylinder") && sections.contains("Cuboid"),
         "{sections:?}"
     );
-    assert!((1..16).contains(&heads), "{heads} of 16 tools have a head");
+    assert!((1..32).contains(&heads), "{heads} of 32 tools have a head");
 }
