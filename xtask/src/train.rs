@@ -546,58 +546,20 @@ pub fn run(args: Args) -> Result<()> {
         };
         for kind in LearnedKind::ALL {
             let name = kind.name();
-            let pb = bar(cfg.dynamics.epochs as u64, &format!("{}/{name}", task.task));
-            let input = TrainInput {
-                data,
-                train: &train,
-                val: &val,
-                codec: Some(codec),
-                latents: Some(&latents),
-                pointnet: &pointnet,
-            };
-            let mut show = |e: &EpochStats| {
-                pb.set_position(e.epoch as u64 + 1);
-                pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
-            };
-            let init_weights = args
-                .init
-                .as_ref()
-                .map(|dir| dir.join(&task.task).join(format!("{name}.safetensors")));
-            let (mut model, report) = match init_weights {
-                Some(w) => {
-                    let init = checkpoint::load(&w, Some(kind))
-                        .with_context(|| format!("loading {} to fine-tune", w.display()))?;
-                    fine_tune_model(&init, input, &cfg.dynamics, &device, &mut show)?
-                }
-                None => train_model(kind, input, &cfg.dynamics, &device, &mut show)?,
-            };
-            pb.finish_with_message(format!(
-                "best val {:.3e} at epoch {}",
-                report.best.loss, report.best_epoch
-            ));
-            checkpoint::save(&model, &dir.join(format!("{name}.safetensors")))?;
-            write_csv(&dir.join(format!("{name}.csv")), &report.epochs)?;
-            plot_losses(
-                &dir.join(format!("{name}-loss.png")),
-                &format!("{} / {name}", task.task),
-                &report.epochs,
-            )?;
-            let mut value = record(name, &mut model, Some(&report))?;
-            // Further members of an ensemble: the same data and split, their own seed.
-            let mut members: Vec<LearnedDynamics> = vec![model];
-            for i in 1..cfg.dynamics.ensemble {
+            // Member 0 is the model; further members of an ensemble (`[dynamics] ensemble`)
+            // see the same data and split with their own seed, saved as `NAME.i`.
+            let mut members: Vec<LearnedDynamics> = Vec::new();
+            let mut value = Value::Null;
+            for i in 0..cfg.dynamics.ensemble {
+                let file = match i {
+                    0 => name.to_string(),
+                    i => format!("{name}.{i}"),
+                };
                 let member_cfg = TrainConfig {
                     seed: cfg.dynamics.seed.wrapping_add(i as u64),
                     ..cfg.dynamics.clone()
                 };
-                let pb = bar(
-                    cfg.dynamics.epochs as u64,
-                    &format!("{}/{name}.{i}", task.task),
-                );
-                let mut show = |e: &EpochStats| {
-                    pb.set_position(e.epoch as u64 + 1);
-                    pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
-                };
+                let pb = bar(cfg.dynamics.epochs as u64, &format!("{}/{file}", task.task));
                 let input = TrainInput {
                     data,
                     train: &train,
@@ -606,15 +568,20 @@ pub fn run(args: Args) -> Result<()> {
                     latents: Some(&latents),
                     pointnet: &pointnet,
                 };
+                let mut show = |e: &EpochStats| {
+                    pb.set_position(e.epoch as u64 + 1);
+                    pb.set_message(format!("train {:.3e} val {:.3e}", e.train_loss, e.val.loss));
+                };
+                // Fine-tuning starts each member from its own weights, or the first's.
                 let init_weights = args.init.as_ref().map(|dir| {
-                    let own = dir.join(&task.task).join(format!("{name}.{i}.safetensors"));
+                    let own = dir.join(&task.task).join(format!("{file}.safetensors"));
                     if own.is_file() {
                         own
                     } else {
                         dir.join(&task.task).join(format!("{name}.safetensors"))
                     }
                 });
-                let (member, report) = match init_weights {
+                let (mut model, report) = match init_weights {
                     Some(w) => {
                         let init = checkpoint::load(&w, Some(kind))
                             .with_context(|| format!("loading {} to fine-tune", w.display()))?;
@@ -626,9 +593,17 @@ pub fn run(args: Args) -> Result<()> {
                     "best val {:.3e} at epoch {}",
                     report.best.loss, report.best_epoch
                 ));
-                checkpoint::save(&member, &dir.join(format!("{name}.{i}.safetensors")))?;
-                write_csv(&dir.join(format!("{name}.{i}.csv")), &report.epochs)?;
-                members.push(member);
+                checkpoint::save(&model, &dir.join(format!("{file}.safetensors")))?;
+                write_csv(&dir.join(format!("{file}.csv")), &report.epochs)?;
+                if i == 0 {
+                    plot_losses(
+                        &dir.join(format!("{name}-loss.png")),
+                        &format!("{} / {name}", task.task),
+                        &report.epochs,
+                    )?;
+                    value = record(name, &mut model, Some(&report))?;
+                }
+                members.push(model);
             }
             if members.len() > 1 {
                 let mut ensemble = EnsembleDynamics::new(members)?;

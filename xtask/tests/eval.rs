@@ -233,25 +233,65 @@ fn collect_train_and_one_episode_of_each_task_end_to_end() {
         args.extend_from_slice(extra);
         ok(&xtask(&args));
     };
-    train("models", &[]);
-    // Every learned model of both tasks is an ensemble of the configured size: its further
-    // members beside it, which the evaluation below plans with (their mean).
-    let members = membrane_dynamics::TrainConfig::default().ensemble;
-    for task in ["drawing", "pivoting"] {
-        for name in ["bubble-dynamics", "linear", "object-pose"] {
-            for i in 0..members + 1 {
-                let file = match i {
-                    0 => format!("models/{task}/{name}.safetensors"),
-                    i => format!("models/{task}/{name}.{i}.safetensors"),
-                };
-                assert_eq!(
-                    dir.path().join(&file).is_file(),
-                    i < members,
-                    "{file} with {members} members"
-                );
+    // Every learned model of both tasks in `out` has `members` members on disk: the model and
+    // its further members beside it (`NAME.i`), which the planner averages.
+    let has_members = |out: &str, members: usize| {
+        for task in ["drawing", "pivoting"] {
+            for name in ["bubble-dynamics", "linear", "object-pose"] {
+                for i in 0..members + 1 {
+                    let file = match i {
+                        0 => format!("{out}/{task}/{name}.safetensors"),
+                        i => format!("{out}/{task}/{name}.{i}.safetensors"),
+                    };
+                    assert_eq!(
+                        dir.path().join(&file).is_file(),
+                        i < members,
+                        "{file} with {members} members"
+                    );
+                }
             }
         }
+    };
+    train("models", &[]);
+    has_members("models", membrane_dynamics::TrainConfig::default().ensemble);
+    // An ensemble of two: the first member is the single model above, byte for byte.
+    let config = d("ensemble.toml");
+    std::fs::write(&config, "[dynamics]\nensemble = 2\n").unwrap();
+    train("ensemble", &["--config", &config]);
+    has_members("ensemble", 2);
+    for file in [
+        "pivoting/bubble-dynamics.safetensors",
+        "drawing/linear.safetensors",
+    ] {
+        assert_eq!(
+            std::fs::read(dir.path().join("models").join(file)).unwrap(),
+            std::fs::read(dir.path().join("ensemble").join(file)).unwrap(),
+            "{file}"
+        );
     }
+    let models = membrane_control::Models::load(
+        &dir.path().join("ensemble"),
+        membrane_control::TaskName::Pivoting,
+        &[membrane_control::Method::BubbleDynamics],
+    )
+    .unwrap();
+    assert_eq!(models.members(membrane_control::Method::BubbleDynamics), 2);
+    ok(&xtask(&[
+        "eval-pivoting",
+        "--quiet",
+        "--models",
+        &d("ensemble"),
+        "--methods",
+        "bubble-dynamics",
+        "--trials",
+        "1",
+        "--tools",
+        "wrench",
+        "--max-actions",
+        "2",
+        "--out",
+        &d("eval-ensemble"),
+    ]));
     for (task, tool) in [("drawing", "hex_marker"), ("pivoting", "wrench")] {
         ok(&xtask(&[
             &format!("eval-{task}"),
