@@ -551,10 +551,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut members: Vec<LearnedDynamics> = Vec::new();
             let mut value = Value::Null;
             for i in 0..cfg.dynamics.ensemble {
-                let file = match i {
-                    0 => name.to_string(),
-                    i => format!("{name}.{i}"),
-                };
+                let file = membrane_dynamics::ensemble::member_stem(name, i);
                 let member_cfg = TrainConfig {
                     seed: cfg.dynamics.seed.wrapping_add(i as u64),
                     ..cfg.dynamics.clone()

@@ -95,18 +95,19 @@ impl Models {
                     task
                 );
             }
-            let mut members = vec![
-                membrane_dynamics::checkpoint::load(&weights, Some(kind))
-                    .with_context(|| format!("loading {}", weights.display()))?,
-            ];
-            for i in 1.. {
-                let more = weights.with_file_name(format!("{}.{i}.safetensors", kind.name()));
-                if !more.is_file() {
+            // The model, then an ensemble's further members while their files exist.
+            let mut members = Vec::new();
+            for i in 0.. {
+                let file = weights.with_file_name(format!(
+                    "{}.safetensors",
+                    membrane_dynamics::ensemble::member_stem(kind.name(), i)
+                ));
+                if i > 0 && !file.is_file() {
                     break;
                 }
                 members.push(
-                    membrane_dynamics::checkpoint::load(&more, Some(kind))
-                        .with_context(|| format!("loading {}", more.display()))?,
+                    membrane_dynamics::checkpoint::load(&file, Some(kind))
+                        .with_context(|| format!("loading {}", file.display()))?,
                 );
             }
             learned.push((m, members));

@@ -16,7 +16,10 @@ use crate::model::{DynamicsModel, StateKind};
 #[derive(Debug, Clone)]
 pub struct EnsembleDynamics {
     members: Vec<LearnedDynamics>,
+    /// One further member's predictions.
     scratch: Vec<f32>,
+    /// The first member's predicted angles, one per row.
+    base: Vec<f32>,
 }
 
 impl EnsembleDynamics {
@@ -38,6 +41,7 @@ impl EnsembleDynamics {
         Ok(Self {
             members,
             scratch: Vec::new(),
+            base: Vec::new(),
         })
     }
 
@@ -71,19 +75,16 @@ impl DynamicsModel for EnsembleDynamics {
         let theta_at = sk.tool_pose_at() + 2;
         // The first member's angles: the others' are averaged as offsets from them, wrapped,
         // so that members on either side of +-pi average near it rather than near 0.
-        let base: Vec<f32> = next_state
-            .iter()
-            .skip(theta_at)
-            .step_by(sd)
-            .copied()
-            .collect();
+        self.base.clear();
+        self.base
+            .extend(next_state.iter().skip(theta_at).step_by(sd).copied());
         self.scratch.resize(next_state.len(), 0.0);
         for m in rest.iter_mut() {
             m.predict(state, action, &mut self.scratch)?;
             for ((row, other), &t0) in next_state
                 .chunks_exact_mut(sd)
                 .zip(self.scratch.chunks_exact(sd))
-                .zip(&base)
+                .zip(&self.base)
             {
                 for (a, b) in row.iter_mut().zip(other) {
                     *a += b;
@@ -99,10 +100,18 @@ impl DynamicsModel for EnsembleDynamics {
     }
 }
 
-/// `a` wrapped into `[-pi, pi)`.
+/// `a` wrapped into `(-pi, pi]` ([`membrane_core::math::wrap_angle`]).
 fn wrap_f32(a: f32) -> f32 {
-    use std::f32::consts::{PI, TAU};
-    (a + PI).rem_euclid(TAU) - PI
+    membrane_core::math::wrap_angle(f64::from(a)) as f32
+}
+
+/// The file stem of member `i` of the learned model `name` in a models directory: `name` for
+/// the first (the single model), `name.i` for the further members of an ensemble.
+pub fn member_stem(name: &str, i: usize) -> String {
+    match i {
+        0 => name.to_string(),
+        i => format!("{name}.{i}"),
+    }
 }
 
 #[cfg(test)]
