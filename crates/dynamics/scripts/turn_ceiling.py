@@ -48,6 +48,10 @@ def pooled(rows):
     return np.nan_to_num(np.array(maps, float))
 
 
+# The first columns of `hidden_state`: the true in-hand pose (3) and the membranes' load (3).
+POSE_AND_LOAD = 6
+
+
 def hidden_state(rows):
     out = []
     for _, g in rows:
@@ -82,12 +86,16 @@ class AdditiveInAction:
         return self.g.predict(S) + A @ self.b
 
 
-def classes(train, scored):
-    rows = held(train)
+def estimated(path):
+    """The transitions of `path` whose state has an estimate, their features and true turns."""
+    rows = held(path)
     X, y, _, _ = features(rows)
     ok = ~np.isnan(X).any(1)
-    rows = [r for r, k in zip(rows, ok) if k]
-    X, y = X[ok], y[ok]
+    return [r for r, k in zip(rows, ok) if k], X[ok], y[ok]
+
+
+def classes(train, scored):
+    rows, X, y = estimated(train)
     n_state = X.shape[1] - 4
     pca = PCA(20, random_state=0).fit(pooled(rows))
 
@@ -95,21 +103,18 @@ def classes(train, scored):
         return np.c_[X[:, :n_state], pca.transform(pooled(rows)), X[:, n_state:]]
 
     Xm = with_maps(X, rows)
-    fits = {
-        'unrestricted': gb().fit(X, y),
-        'unrestricted, maps': gb().fit(Xm, y),
-        'additive in the action, maps': AdditiveInAction(n_state + 20).fit(Xm, y),
-    }
+    # (name, fitted predictor, whether it reads the maps)
+    fits = [
+        ('unrestricted', gb().fit(X, y), False),
+        ('unrestricted, maps', gb().fit(Xm, y), True),
+        ('additive in the action, maps', AdditiveInAction(n_state + 20).fit(Xm, y), True),
+    ]
     lin = np.linalg.lstsq(X, y, rcond=None)[0]
     print(f"fitted on {train}: {len(y)} transitions")
     for path in scored:
-        rows2 = held(path)
-        X2, y2, _, _ = features(rows2)
-        ok = ~np.isnan(X2).any(1)
-        rows2 = [r for r, k in zip(rows2, ok) if k]
-        X2, y2 = X2[ok], y2[ok]
+        rows2, X2, y2 = estimated(path)
         X2m = with_maps(X2, rows2)
-        scores = [f"{name} {r2(y2, m.predict(X2m if 'maps' in name else X2)):.3f}" for name, m in fits.items()]
+        scores = [f"{name} {r2(y2, m.predict(X2m if maps else X2)):.3f}" for name, m, maps in fits]
         scores.append(f"least squares, no bias {r2(y2, X2 @ lin):.3f}")
         print(f"  {path} ({len(y2)}): R^2 " + ', '.join(scores))
 
@@ -121,7 +126,7 @@ def hidden(path, test):
     H, H2 = hidden_state(rows), hidden_state(rows2)
     sets = {
         "the check's features": (X, X2),
-        'and the true pose and the membranes\' load': (np.c_[X, H[:, :6]], np.c_[X2, H2[:, :6]]),
+        'and the true pose and the membranes\' load': (np.c_[X, H[:, :POSE_AND_LOAD]], np.c_[X2, H2[:, :POSE_AND_LOAD]]),
         'and everything the simulator records': (np.c_[X, H], np.c_[X2, H2]),
     }
     for name, (F, F2) in sets.items():
